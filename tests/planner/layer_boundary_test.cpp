@@ -156,6 +156,35 @@ TEST(LayerBoundary, TrackingANewModelFindsTheSameRoots) {
   }
 }
 
+TEST(LayerBoundary, ASecondCheckPullsTheLineInUntilItHolds) {
+  // The second check is a surface 0.2 mm further in (as the safety mesh is where sigma changes
+  // fast): every outer end keeps it, and lies at most a few um inside its own root.
+  AnalyticEye eye;
+  const RetinaModel model = fitted_model(eye, 0.0);
+  const SafeSurface surface(model, kK, kMargin);
+  const SafeSurface stricter = surface.with_margin(kMargin + 0.2);
+  BoundaryOptions with_check;
+  with_check.verify = [&](const Eigen::Vector3d& p) { return stricter.clearance_mm(p); };
+  const BoundaryFinder plain(surface, robot(), default_frame(), BoundaryOptions{});
+  const BoundaryFinder checked(surface, robot(), default_frame(), with_check);
+  const BoundaryFinder oracle(stricter, robot(), default_frame(), BoundaryOptions{});
+  for (double depth : {8.0, 12.0, 17.0}) {
+    const LayerBoundary free = plain.layer(depth, 24);
+    const LayerBoundary layer = checked.layer(depth, 24);
+    const LayerBoundary truth = oracle.layer(depth, 24);
+    ASSERT_TRUE(layer.centre_feasible);
+    for (size_t j = 0; j < layer.outer_alpha.size(); ++j) {
+      const double theta = layer.headings[j];
+      EXPECT_GE(
+          stricter.clearance_mm(depth * default_frame().direction(layer.outer_alpha[j], theta)),
+          0.0);
+      EXPECT_LT(layer.outer_alpha[j], free.outer_alpha[j] - 0.1 / depth);
+      EXPECT_LE(layer.outer_alpha[j], truth.outer_alpha[j] + 1e-9);
+      EXPECT_GT(layer.outer_alpha[j] * depth, truth.outer_alpha[j] * depth - 0.01) << depth;
+    }
+  }
+}
+
 TEST(LayerBoundary, FindsSeveralComponents) {
   // A groove along phi = 0 pulls the back of the eye in by 3 mm: deep layers split in two
   // halves, and neither contains the centre direction.

@@ -109,6 +109,7 @@ void CoveragePlanner::build_geometry(const RetinaModel& model, double extra_slac
   }
   BoundaryOptions bo;
   bo.slack_mm = geometry_->slack_mm;
+  bo.verify = line_check_;
   finder_ = std::make_unique<BoundaryFinder>(geometry_->safe, robot_, frame_, bo);
   BoundaryOptions co;
   cover_finder_ = std::make_unique<BoundaryFinder>(geometry_->cover, robot_, frame_, co);

@@ -210,6 +210,51 @@ Intervals BoundaryFinder::scan_ray(double depth, double theta) const {
   return out;
 }
 
+void BoundaryFinder::tighten(double depth, double theta, Intervals* intervals) const {
+  if (!options_.verify) return;
+  constexpr int kMaxSteps = 40;
+  constexpr double kMinStepMm = 0.002;
+  // Moves `end` towards `other` until verify holds (to within kToleranceMm of where it starts
+  // to); false if it gets to `other` first.
+  constexpr double kToleranceMm = 1e-3;
+  auto holds = [&](double alpha) {
+    return options_.verify(depth * frame_.direction(alpha, theta)) >= 0.0;
+  };
+  auto pull = [&](double* end, double other) {
+    const double towards = other > *end ? 1.0 : -1.0;
+    double failing = *end, step_mm = kMinStepMm;
+    double v = options_.verify(depth * frame_.direction(failing, theta));
+    if (v >= 0.0) return true;
+    for (int i = 0; i < kMaxSteps; ++i) {
+      // The clearance grows by at most the distance moved; the wall may meet the shell at a
+      // slant, so the step grows while it does not hold.
+      step_mm = std::max({-v, kMinStepMm, 1.5 * step_mm});
+      const double next = failing + towards * step_mm / depth;
+      if ((other - next) * towards <= 0.0) return false;
+      const double v_next = options_.verify(depth * frame_.direction(next, theta));
+      if (v_next >= 0.0) {
+        double passing = next;
+        while (std::abs(passing - failing) * depth > kToleranceMm) {
+          const double mid = 0.5 * (passing + failing);
+          (holds(mid) ? passing : failing) = mid;
+        }
+        *end = passing;
+        return true;
+      }
+      failing = next;
+      v = v_next;
+    }
+    return false;
+  };
+  Intervals kept;
+  for (auto iv : *intervals) {
+    if (!pull(&iv.second, iv.first)) continue;
+    if (iv.first > 0.0 && !pull(&iv.first, iv.second)) continue;
+    kept.push_back(iv);
+  }
+  *intervals = std::move(kept);
+}
+
 double BoundaryFinder::track_outer(double depth, double theta, double previous,
                                    ClosestPoint* hint_io) const {
   const double min_step = options_.min_step_mm / depth;
@@ -333,6 +378,7 @@ LayerBoundary BoundaryFinder::layer(double depth, int headings,
     } else {
       out.intervals[uj] = scan_ray(depth, theta);
     }
+    tighten(depth, theta, &out.intervals[uj]);
     const Intervals& iv = out.intervals[uj];
     if (!iv.empty() && iv[0].first == 0.0) out.outer_alpha[uj] = iv[0].second;
   }

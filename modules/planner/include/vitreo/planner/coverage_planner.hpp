@@ -13,6 +13,7 @@
 // be cleared (the current one and the next) and rebuilds their paths with the same ring
 // offsets; the later layers are redesigned and refreshed a few per model, in turn.
 
+#include <functional>
 #include <memory>
 #include <optional>
 #include <vector>
@@ -56,6 +57,11 @@ class CoveragePlanner {
   void plan(const RetinaModel& model, double extra_slack_mm = 0.0);
   /// Re-plans on a newer model from layer `current` on (see the header comment).
   void replan(const RetinaModel& model, int current, double extra_slack_mm = 0.0);
+  /// A conservative clearance [mm] (>= 0: allowed) that the lines must keep besides the
+  /// spline's: the node passes the shared safety check's mesh (BoundaryOptions::verify).
+  void set_line_check(std::function<double(const Eigen::Vector3d&)> check) {
+    line_check_ = std::move(check);
+  }
 
   bool has_plan() const { return !layers_.empty(); }
   const PolarFrame& frame() const { return frame_; }
@@ -110,6 +116,7 @@ class CoveragePlanner {
   PolarFrame frame_;
   std::unique_ptr<ModelGeometry> geometry_;
   std::unique_ptr<BoundaryFinder> finder_, cover_finder_;
+  std::function<double(const Eigen::Vector3d&)> line_check_;
   CoverageDesign design_;
   std::vector<PlannedLayer> layers_;
   int refresh_cursor_ = 0;

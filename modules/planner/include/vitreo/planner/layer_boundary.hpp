@@ -21,6 +21,7 @@
 // The lens cone does not depend on depth: its interval along each ray is found once per frame.
 
 #include <Eigen/Core>
+#include <functional>
 #include <utility>
 #include <vector>
 
@@ -54,6 +55,11 @@ struct BoundaryOptions {
   double min_step_mm = 0.05;        // smallest step along the shell while scanning
   double root_tolerance_mm = 1e-5;  // accuracy of each root along the shell
   double joint_margin_rad = 0.0;    // keep (phi, psi) this far inside the joint limits
+  // A second conservative clearance [mm] (>= 0: allowed) that every end of a feasible interval
+  // must also keep: the shared safety check's mesh, whose bound on sigma is coarser than the
+  // spline's where sigma changes fast. Ends are pulled inward along their ray until it holds
+  // (it is 1-Lipschitz). Empty: none.
+  std::function<double(const Eigen::Vector3d&)> verify;
 };
 
 /// One closed line of a layer: points on the shell, in order, for display and tests.
@@ -118,6 +124,9 @@ class BoundaryFinder {
 
  private:
   double joint_margin_rad(const Eigen::Vector3d& d) const;
+  /// Pulls the ends of the intervals of one ray inward until options_.verify holds there;
+  /// drops intervals that vanish.
+  void tighten(double depth_mm, double theta, Intervals* intervals) const;
 
   const SafeSurface* surface_;
   PolarFrame frame_;
