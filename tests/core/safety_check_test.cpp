@@ -192,6 +192,54 @@ TEST_F(SafetyCheckTest, AcceptedPathsHoldTheMarginWhenResampledDensely) {
   EXPECT_GT(rejected, 2);
 }
 
+TEST_F(SafetyCheckTest, StopIsCheckedAlongItsJointLineNotAsABall) {
+  // At 0.15 mm beyond the margin, near the axis where the wall faces the ray: a stop of 0.3 mm
+  // along the shell stays clear (a ball of its length would not), one into the wall does not.
+  const double z = depth_for_axial_gap(0.0, 0.0, dut_.margin_mm() + 0.15);
+  const JointVector q{0.0, 0.0, 0.0, z};
+  const double f = 0.5;
+  const double phi_rate = std::sqrt(0.3 * 2.0 * f * robot_.limits(kPhi).acceleration / z);
+  const JointVector along = dut_.stop_end(q, {phi_rate, 0.0, 0.0, 0.0}, f);
+  EXPECT_NEAR(tip_travel_bound_mm(q, along), 0.3, 1e-9);
+  EXPECT_TRUE(dut_.check_stop(q, along).ok());
+  EXPECT_FALSE(dut_.check_pose(q, tip_travel_bound_mm(q, along)).ok());
+
+  const double z_rate = std::sqrt(0.3 * 2.0 * f * robot_.limits(kInsertion).acceleration);
+  const JointVector into = dut_.stop_end(q, {0.0, 0.0, 0.0, z_rate}, f);
+  EXPECT_NEAR(tip_travel_bound_mm(q, into), 0.3, 1e-9);
+  const PoseReport report = dut_.check_stop(q, into);
+  EXPECT_EQ(report.fault, Fault::kMargin);
+  EXPECT_LT(report.tip_clearance_mm, dut_.margin_mm());
+}
+
+TEST_F(SafetyCheckTest, AcceptedStopsHoldTheMarginWhenResampledDensely) {
+  // Random stops near the bound at up to ~6 mm/s in random directions: whenever check_stop
+  // accepts one, 2000 poses along its joint line all keep the margin.
+  std::mt19937 rng(5);
+  std::uniform_real_distribution<double> angle(-0.6, 0.3), unit(-1.0, 1.0), gap(0.5, 1.2);
+  int accepted = 0, rejected = 0;
+  for (int trial = 0; trial < 200; ++trial) {
+    const double phi = angle(rng), psi = angle(rng);
+    const JointVector q{phi, psi, 0.0, depth_for_axial_gap(phi, psi, gap(rng))};
+    const JointVector v{0.3 * unit(rng), 0.3 * unit(rng), 0.0, 6.0 * unit(rng)};
+    const JointVector end = dut_.stop_end(q, v, 0.5);
+    if (!dut_.check_stop(q, end).ok()) {
+      ++rejected;
+      continue;
+    }
+    ++accepted;
+    double dense_min = std::numeric_limits<double>::infinity();
+    for (int k = 0; k <= 2000; ++k) {
+      JointVector at;
+      for (size_t u = 0; u < at.size(); ++u) at[u] = q[u] + (end[u] - q[u]) * k / 2000.0;
+      dense_min = std::min(dense_min, dut_.tip_clearance_mm(at));
+    }
+    EXPECT_GE(dense_min, dut_.margin_mm()) << "trial " << trial;
+  }
+  EXPECT_GT(accepted, 40);
+  EXPECT_GT(rejected, 20);
+}
+
 TEST_F(SafetyCheckTest, FromUtimeSkipsThePastPart) {
   // The first segment goes through the trocar zone; checked from after it, the rest is fine.
   std::vector<Waypoint> w(3);

@@ -77,6 +77,12 @@ PlannerNode::PlannerNode(lcm::LCM* lcm, const SystemConfig& config, const RobotM
       SubscribeOptions{10, true});
   status_msg_.model_seq = -1;
   status_msg_.trajectory_seq = -1;
+  // Lines keep what the supervisor's check needs on its own mesh, not only on the spline.
+  planner_.set_line_check([this](const Eigen::Vector3d& tip) {
+    return check_.tip_clearance_mm(planner::joints_of(tip, 0.0), 2.0) -
+           config_.procedure.safety_margin_mm - 0.5 * config_.supervisor.check.path_step_mm -
+           config_.planner.boundary_slack_mm;
+  });
 }
 
 PlannerNode::~PlannerNode() = default;
@@ -489,12 +495,18 @@ bool PlannerNode::publish_from(double lead_s) {
 
   // Time-parameterise, sample, check; where the sampled cubics exceed a joint limit, slow down
   // around that place and try again; where the geometry fails, stop short of it.
-  // The supervisor keeps room to stop in every direction (stop distance ~ v^2, see its
-  // stop_distance_mm): near the wall the speed must leave that room within the clearance.
+  // The supervisor checks the controlled stop that would follow every setpoint, along the
+  // straight joint line it runs on (SafetyCheck::check_stop): near the wall the speed must be
+  // low enough that this stop keeps the margin. The stop from speed v along the path runs
+  // along the path's joint tangent for a length ~ v^2; its clearance is bounded from samples of
+  // the stop from full speed.
   std::vector<double> cap(points.size(), std::numeric_limits<double>::infinity());
   {
     const double f = config_.supervisor.stop_deceleration_fraction;
     const double vmax = config_.procedure.tip_speed_mm_s;
+    const double margin = config_.procedure.safety_margin_mm;
+    constexpr int kPieces = 8;
+    constexpr double kSpeedSteps[] = {1.0, 0.85, 0.7, 0.55, 0.4, 0.3, 0.2, 0.1, 0.05};
     double known = -std::numeric_limits<double>::infinity(), known_arc = 0.0;
     for (size_t j = 0; j < points.size(); ++j) {
       const size_t a = j == 0 ? 0 : j - 1, b = std::min(points.size() - 1, j + 1);
@@ -503,7 +515,7 @@ bool PlannerNode::publish_from(double lead_s) {
       const JointVector qa = planner::joints_of(points[a], roll),
                         qb = planner::joints_of(points[b], roll);
       const JointVector q = planner::joints_of(points[j], roll);
-      // Joint rates per unit tip speed, and the stop distance per unit speed squared.
+      // Joint rates per unit tip speed; the stop from speed v rests at q + rate D v^2 / 2.
       double duration = 0.0;
       JointVector rate{};
       for (int k = 0; k < kNumJoints; ++k) {
@@ -511,20 +523,44 @@ bool PlannerNode::publish_from(double lead_s) {
         rate[u] = (qb[u] - qa[u]) / ds;
         duration = std::max(duration, std::abs(rate[u]) / (f * robot_.limits(k).acceleration));
       }
-      const double per_v2 = 0.5 * duration *
-                            (q[kInsertion] * (std::abs(rate[kPhi]) + std::abs(rate[kPsi])) +
-                             std::abs(rate[kInsertion]));
-      // The clearance is a distance from the tip: it changes no faster than the tip moves, so
-      // a clearance queried nearby bounds it from below; query only where that bound would cap
-      // the speed.
-      const double binding = 1.25 * vmax * vmax * std::max(per_v2, 1e-12);
+      JointVector full = q;  // the stop from full speed
+      for (size_t u = 0; u < full.size(); ++u) full[u] += 0.5 * rate[u] * duration * vmax * vmax;
+      const double full_mm = safety::tip_travel_bound_mm(q, full);
+      // The supervisor passes a stop that keeps margin + 2^-(kStopDepth+1) of its length; the
+      // waypoints' velocity is not exactly the tangent.
+      const double need =
+          margin + std::ldexp(full_mm, -(safety::SafetyCheck::kStopDepth + 1)) + 0.01;
+      // The clearance changes no faster than the tip moves, so a clearance queried nearby
+      // bounds it from below; query only where even a ball of the full stop may not fit.
       double excess = known - (arc[j] - known_arc);
-      if (!(excess >= binding)) {
-        known = check_.tip_clearance_mm(q, 5.0) - config_.procedure.safety_margin_mm - 0.01;
-        known_arc = arc[j];
-        excess = known;
+      if (excess >= 1.25 * full_mm + (need - margin)) continue;
+      double c[kPieces + 1];
+      JointVector at[kPieces + 1];
+      for (int k = 0; k <= kPieces; ++k) {
+        const double t = static_cast<double>(k) / kPieces;
+        for (size_t u = 0; u < full.size(); ++u) at[k][u] = q[u] + t * (full[u] - q[u]);
+        c[k] = check_.tip_clearance_mm(at[k], 2.0);
       }
-      cap[j] = excess <= 0.0 ? 0.05 : std::sqrt(0.8 * excess / std::max(per_v2, 1e-12));
+      known = c[0] - margin;
+      known_arc = arc[j];
+      cap[j] = 0.05;
+      for (const double share : kSpeedSteps) {
+        // The stop from share * vmax covers the first share^2 of the full stop's line.
+        const double reach = share * share * kPieces;
+        double bound = c[0];
+        for (int k = 0; k < kPieces && k < reach; ++k) {
+          if (k + 1 <= reach) {
+            const double l = safety::tip_travel_bound_mm(at[k], at[k + 1]);
+            bound = std::min({bound, c[k + 1], 0.5 * (c[k] + c[k + 1] - l)});
+          } else {
+            bound = std::min(bound, c[k] - (reach - k) * full_mm / kPieces);
+          }
+        }
+        if (bound >= need) {
+          cap[j] = share * vmax;
+          break;
+        }
+      }
     }
   }
   std::vector<double> scale(points.size(), 1.0);

@@ -248,18 +248,12 @@ JointSample SupervisorNode::stop_sample(int64_t utime) const {
   return s;
 }
 
+JointVector SupervisorNode::stop_pose(const JointSample& s) const {
+  return check_.stop_end(s.position, s.velocity, config_.supervisor.stop_deceleration_fraction);
+}
+
 double SupervisorNode::stop_distance_mm(const JointSample& s) const {
-  // Synchronised constant deceleration; tip path length <= z_max (|dphi| + |dpsi|) + |dz|.
-  const double f = config_.supervisor.stop_deceleration_fraction;
-  double duration = 0.0;
-  for (int j = 0; j < kNumJoints; ++j) {
-    duration = std::max(duration, std::abs(s.velocity[static_cast<size_t>(j)]) /
-                                      (f * robot_.limits(j).acceleration));
-  }
-  const double d_phi = 0.5 * s.velocity[kPhi] * duration, d_psi = 0.5 * s.velocity[kPsi] * duration;
-  const double d_z = 0.5 * s.velocity[kInsertion] * duration;
-  const double z_max = s.position[kInsertion] + std::max(0.0, d_z);
-  return z_max * (std::abs(d_phi) + std::abs(d_psi)) + std::abs(d_z);
+  return safety::tip_travel_bound_mm(s.position, stop_pose(s));
 }
 
 JointSample SupervisorNode::retract_sample(int64_t utime) const {
@@ -337,17 +331,20 @@ bool SupervisorNode::check_setpoint(const JointSample& next, const JointSample& 
       return false;
     }
   }
-  const double stop_mm = stop_distance_mm(next);
+  const JointVector stop_at = stop_pose(next);
+  const double stop_mm = safety::tip_travel_bound_mm(next.position, stop_at);
   const double travel =
       (robot_.tip_position(next.position) - robot_.tip_position(previous.position)).norm();
-  *report = check_.check_pose(next.position, stop_mm + 0.5 * travel);
+  // The setpoint and every pose of the stop that would follow it (the stop runs on a straight
+  // joint line, so it is checked along that line, not as a ball of its length).
+  *report = check_.check_stop(next.position, stop_at, 0.5 * travel);
   if (std::isfinite(report->tip_clearance_mm)) {
     last_clearance_mm_ = report->tip_clearance_mm;
     min_clearance_mm_ = std::min(min_clearance_mm_, report->tip_clearance_mm);
   }
   if (!report->ok()) {
     std::snprintf(text_.data(), text_.size(),
-                  "setpoint blocked: %s (clearance %.3f mm, needs %.3f mm incl. %.3f mm to stop)",
+                  "setpoint blocked: %s (clearance %.3f mm, needs %.3f mm; stop within %.3f mm)",
                   safety::fault_name(report->fault), report->tip_clearance_mm,
                   report->required_clearance_mm, stop_mm);
     return false;
@@ -701,7 +698,7 @@ Reason SupervisorNode::on_trajectory(const vitreo::trajectory_t& t) {
   end.position = incoming_.back().position;
   end.velocity = incoming_.back().velocity;
   if (moving(end)) {
-    const safety::PoseReport stop = check_.check_pose(end.position, stop_distance_mm(end));
+    const safety::PoseReport stop = check_.check_stop(end.position, stop_pose(end));
     if (!stop.ok()) return reject(Reason::kInvalid, "no safe stop after its last point");
   }
 

@@ -6,6 +6,7 @@
 
 #include <Eigen/Geometry>
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstdio>
 
@@ -188,6 +189,66 @@ PoseReport SafetyCheck::check_pose(const JointVector& q, double extra_clearance_
                                                      r.required_clearance_mm + kClearanceCapMm);
   if (!(r.tip_clearance_mm >= r.required_clearance_mm)) r.fault = Fault::kMargin;
   return r;
+}
+
+double tip_travel_bound_mm(const JointVector& a, const JointVector& b) {
+  return std::max(a[kInsertion], b[kInsertion]) *
+             (std::abs(b[kPhi] - a[kPhi]) + std::abs(b[kPsi] - a[kPsi])) +
+         std::abs(b[kInsertion] - a[kInsertion]);
+}
+
+JointVector SafetyCheck::stop_end(const JointVector& q, const JointVector& v,
+                                  double fraction) const {
+  double duration = 0.0;
+  for (int j = 0; j < kNumJoints; ++j) {
+    duration = std::max(
+        duration, std::abs(v[static_cast<size_t>(j)]) / (fraction * robot_.limits(j).acceleration));
+  }
+  JointVector end = q;
+  for (size_t u = 0; u < end.size(); ++u) end[u] += 0.5 * v[u] * duration;
+  return end;
+}
+
+PoseReport SafetyCheck::check_stop(const JointVector& q, const JointVector& q_stop,
+                                   double extra_clearance_mm) const {
+  const PoseReport start = check_pose(q, extra_clearance_mm);
+  if (!start.ok()) return start;
+  if (!(tip_travel_bound_mm(q, q_stop) > 1e-9)) return start;
+  const PoseReport end = check_pose(q_stop);
+  if (!end.ok()) return end;
+  auto at = [&](double f) {
+    JointVector x;
+    for (size_t u = 0; u < x.size(); ++u) x[u] = q[u] + f * (q_stop[u] - q[u]);
+    return x;
+  };
+  // Bisection where the bound between two checked poses is not enough, depth first (an
+  // explicit stack of at most kStopDepth + 1 pieces: no allocation).
+  struct Piece {
+    double from, to, c_from, c_to;
+    int depth;
+  };
+  std::array<Piece, kStopDepth + 2> stack;
+  size_t size = 0;
+  stack[size++] = {0.0, 1.0, start.tip_clearance_mm, end.tip_clearance_mm, 0};
+  const double margin = procedure_.safety_margin_mm;
+  while (size > 0) {
+    const Piece p = stack[--size];
+    const double travel = tip_travel_bound_mm(at(p.from), at(p.to));
+    const double between = std::min({p.c_from, p.c_to, 0.5 * (p.c_from + p.c_to - travel)});
+    if (between >= margin) continue;
+    const double mid = 0.5 * (p.from + p.to);
+    PoseReport r = check_pose(at(mid));
+    if (!r.ok()) return r;
+    if (p.depth == kStopDepth) {
+      r.fault = Fault::kMargin;
+      r.tip_clearance_mm = between;
+      r.required_clearance_mm = margin;
+      return r;
+    }
+    stack[size++] = {mid, p.to, r.tip_clearance_mm, p.c_to, p.depth + 1};
+    stack[size++] = {p.from, mid, p.c_from, r.tip_clearance_mm, p.depth + 1};
+  }
+  return start;
 }
 
 double SafetyCheck::tip_clearance_mm(const JointVector& q, double cap_mm) const {

@@ -83,8 +83,14 @@ struct PathReport {
   std::string describe(int64_t reference_utime = 0) const;
 };
 
+/// Bound on the tip's travel along the straight joint-space motion from a to b (the tip is at
+/// depth z on the axis d(phi, psi), |d_phi| = 1, |d_psi| <= 1).
+double tip_travel_bound_mm(const JointVector& a, const JointVector& b);
+
 class SafetyCheck {
  public:
+  static constexpr int kStopDepth = 4;  // check_stop halves a piece of the stop at most this often
+
   /// Throws config::Error if the robot's tip is not on its insertion axis.
   SafetyCheck(const ProcedureConfig& procedure, const SafetyCheckConfig& config,
               const RobotModel& robot);
@@ -111,6 +117,23 @@ class SafetyCheck {
   /// tip clearance saturates 2 mm above that (tip_clearance_mm() gives it uncapped).
   /// Real-time safe (no allocation): the lens is checked by its cone only.
   PoseReport check_pose(const JointVector& q, double extra_clearance_mm = 0.0) const;
+
+  /// Where a controlled stop from (q, v) comes to rest: every joint decelerates uniformly over
+  /// the time the slowest needs at `fraction` of its URDF acceleration, so the joints move on the
+  /// straight line from q to this pose.
+  JointVector stop_end(const JointVector& q, const JointVector& v, double fraction) const;
+
+  /// Checks every pose of the straight joint-space motion from q to q_stop (a controlled stop,
+  /// see stop_end). Both ends are checked in full (q with extra_clearance_mm); between two
+  /// checked poses the clearance, 1-Lipschitz in the tip's position, is at least
+  /// min(c_a, c_b, (c_a + c_b - l) / 2), l the bound tip_travel_bound_mm on the tip's travel
+  /// between them; where that is below the margin the piece is halved, down to 1/2^kStopDepth
+  /// of the stop. So a stop that keeps margin + 2^-(kStopDepth+1) of its length passes: far
+  /// less conservative than a ball of the stopping distance where the stop runs along the wall.
+  /// The report is q's, or the failing pose's (for a bound between poses: kMargin with that
+  /// bound as the clearance). Real-time safe.
+  PoseReport check_stop(const JointVector& q, const JointVector& q_stop,
+                        double extra_clearance_mm = 0.0) const;
 
   /// Conservative clearance of the tip sphere at q from the bound surface (< 0 beyond it),
   /// saturating at cap_mm (a small cap keeps it fast far from the retina). Real-time safe.
