@@ -2,10 +2,12 @@
 // eye preset, the procedure started by an authenticated operator request, judged by the
 // simulator's ground truth: the tip never closer than the margin to the true retina, the shaft
 // never in the lens, never inside the trocar, no emergency stop, and vitreous being cleared.
+// On the default eye the whole procedure runs to DONE: layers, cleanup tour, final retreat.
 #include <gtest/gtest.h>
 
 #include <string>
 
+#include "vitreo/planner/planner_node.hpp"
 #include "vitreo/world/lockstep_world.hpp"
 
 namespace vitreo::world {
@@ -37,6 +39,39 @@ TEST_P(Procedure, TheFirstMinuteIsSafeOnTheGroundTruthAndClearsVitreous) {
   // working minute clears on any preset (0.45-0.6 % measured; one that never leaves its start
   // pose has ~0.15 %).
   EXPECT_GT(world.truth().cleared_fraction, 0.003) << world.supervisor_status().reason_text;
+}
+
+TEST(FullProcedure, TheDefaultEyeIsClearedToDoneSafelyThroughTheCleanupTour) {
+  const SystemConfig config =
+      load_system_config(std::string(VITREO_SOURCE_DIR) + "/config/default.yaml");
+  LockstepWorld world(config);
+  world.run_for(0.5);
+  ASSERT_TRUE(world.operator_request(vitreo::operator_command_t::START, 2.0))
+      << world.supervisor_status().reason_text;
+  bool estop = false, toured = false;
+  const bool done = world.run_until(
+      [&] {
+        const int8_t state = world.supervisor_status().state;
+        estop = estop || state == vitreo::supervisor_status_t::STATE_ESTOP;
+        toured = toured || world.planner()->phase() == PlannerNode::Phase::kCleanup;
+        return state == vitreo::supervisor_status_t::STATE_DONE || estop;
+      },
+      2400.0);  // robot time; about 1100 s are needed
+  ASSERT_TRUE(done) << "at t = " << world.time_s()
+                    << " s: " << world.supervisor_status().reason_text
+                    << "; planner: " << world.planner()->last_message();
+  EXPECT_FALSE(estop) << world.supervisor_status().reason_text;
+  EXPECT_TRUE(toured);
+  EXPECT_EQ(world.planner()->phase(), PlannerNode::Phase::kComplete);
+  EXPECT_GE(world.min_truth_distance_mm(), config.procedure.safety_margin_mm);
+  EXPECT_GT(world.min_truth_lens_clearance_mm(), 0.0);
+  EXPECT_FALSE(world.tip_entered_trocar());
+  // What the tour was for: no reachable checkpoint of the final grid is left.
+  EXPECT_EQ(world.planner()->coverage().counts().not_yet_reached, 0);
+  // The walls near the entry point are never seen by the forward-looking OCT, so the model's
+  // bound there stays the prior's (k sigma ~ 3.7 mm inside the retina): 46 % of the true
+  // working volume is cleared (measured); 40 % is the floor.
+  EXPECT_GT(world.truth().cleared_fraction, 0.40);
 }
 
 INSTANTIATE_TEST_SUITE_P(Eyes, Procedure,

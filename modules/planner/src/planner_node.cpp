@@ -733,9 +733,12 @@ void PlannerNode::start_retreat() {
   // Straight out along the instrument axis to just below the trocar's end.
   const Eigen::Vector3d here(state_.tip_position_mm[0], state_.tip_position_mm[1],
                              state_.tip_position_mm[2]);
-  const double to = config_.procedure.trocar_end_depth_mm + 0.2;
-  plan_.clear();
   const double depth = here.norm();
+  // Just below the trocar's end, or (the tour may end there already) a little out from here:
+  // the supervisor finishes the procedure on a completed retreat, so there always is one.
+  const double top = config_.procedure.trocar_end_depth_mm;
+  const double to = std::max(top + 0.02, std::min(top + 0.2, depth - 0.1));
+  plan_.clear();
   const Eigen::Vector3d d = here / std::max(depth, 1e-9);
   const int n =
       std::max(2, static_cast<int>(std::ceil((depth - to) / config_.planner.path_step_mm)));
