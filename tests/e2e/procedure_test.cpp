@@ -5,6 +5,7 @@
 // On the default eye the whole procedure runs to DONE: layers, cleanup tour, final retreat.
 #include <gtest/gtest.h>
 
+#include <cstdio>
 #include <string>
 
 #include "vitreo/planner/planner_node.hpp"
@@ -72,6 +73,11 @@ TEST(FullProcedure, TheDefaultEyeIsClearedToDoneSafelyThroughTheCleanupTour) {
   // bound there stays the prior's (k sigma ~ 3.7 mm inside the retina): 46 % of the true
   // working volume is cleared (measured); 40 % is the floor.
   EXPECT_GT(world.truth().cleared_fraction, 0.40);
+  std::printf(
+      "DONE after %.1f s of robot time: %.2f %% of the true working volume cleared, "
+      "closest true approach %.3f mm, lens clearance %.3f mm\n",
+      world.time_s(), 100.0 * world.truth().cleared_fraction, world.min_truth_distance_mm(),
+      world.min_truth_lens_clearance_mm());
 }
 
 INSTANTIATE_TEST_SUITE_P(Eyes, Procedure,
