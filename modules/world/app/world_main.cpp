@@ -8,6 +8,7 @@
 #include <cstdio>
 #include <iostream>
 #include <memory>
+#include <regex>
 
 #include "vitreo/core/channel_registry.hpp"
 #include "vitreo/core/node_cli.hpp"
@@ -50,6 +51,9 @@ int main(int argc, char** argv) {
     cli.option("eye", "eye preset (default: the configuration's robot_sim.eye)", "");
     cli.option("seed", "seed (default: the configuration's seed)", "");
     cli.option("log", "record every message to this LCM log", "");
+    cli.option("log-channels",
+               "record only channels matching this regular expression (ECMAScript, whole name)",
+               ".*");
     cli.option("max-time", "give up after this much robot time [s]", "3600");
     cli.option("progress", "robot time between progress lines [s]", "10");
     cli.flag("quiet", "no progress lines");
@@ -67,7 +71,15 @@ int main(int argc, char** argv) {
     std::unique_ptr<LogRecorder> recorder;
     if (!cli.get("log").empty()) {
       recorder = std::make_unique<LogRecorder>(cli.get("log"));
+      std::regex wanted;
+      try {
+        wanted = std::regex(cli.get("log-channels"));
+      } catch (const std::regex_error& e) {
+        throw std::invalid_argument("--log-channels: not a regular expression: " +
+                                    cli.get("log-channels") + " (" + e.what() + ")");
+      }
       for (const vitreo::ChannelType& type : vitreo::channel_types()) {
+        if (!std::regex_match(type.channel, wanted)) continue;
         world.on_channel(type.channel,
                          [&](const std::string& channel, const std::vector<uint8_t>& bytes) {
                            recorder->record(world.utime(), channel, bytes);
