@@ -23,7 +23,10 @@ bool watchdog_reason(int32_t code) { return code == 10 || code == 11 || code == 
 constexpr size_t kHistory = 16;              // published trajectories kept for splicing
 constexpr double kConfirmTimeoutS = 0.5;     // give up waiting for a confirmation after this
 constexpr double kRetryAfterFailureS = 1.0;  // wait this long after a trajectory failed its check
-constexpr int kClassifyPerState = 12;        // coverage checkpoints classified per state
+// Coverage checkpoints classified per state: a pass over the grid (~19,000 points) every ~6 s
+// of robot time keeps COVERAGE's split current; classifying was a quarter of the node's CPU at
+// 12 per state. The cleanup tour classifies the whole grid afresh first.
+constexpr int kClassifyPerState = 3;
 // A trajectory that grazes the margin is pushed off this many times, this far either side.
 constexpr int kMarginRepairs = 4;
 constexpr double kRepairHalfWidthMm = 1.5;
@@ -505,8 +508,9 @@ bool PlannerNode::publish_from(double lead_s) {
     const double f = config_.supervisor.stop_deceleration_fraction;
     const double vmax = config_.procedure.tip_speed_mm_s;
     const double margin = config_.procedure.safety_margin_mm;
-    constexpr int kPieces = 8;
-    constexpr double kSpeedSteps[] = {1.0, 0.85, 0.7, 0.55, 0.4, 0.3, 0.2, 0.1, 0.05};
+    constexpr int kPieces = 16;
+    // Increasing: the bound only falls and the need only grows as the stop gets longer.
+    constexpr double kSpeedSteps[] = {0.05, 0.1, 0.2, 0.3, 0.4, 0.55, 0.7, 0.85, 1.0};
     double known = -std::numeric_limits<double>::infinity(), known_arc = 0.0;
     for (size_t j = 0; j < points.size(); ++j) {
       const size_t a = j == 0 ? 0 : j - 1, b = std::min(points.size() - 1, j + 1);
@@ -526,40 +530,45 @@ bool PlannerNode::publish_from(double lead_s) {
       JointVector full = q;  // the stop from full speed
       for (size_t u = 0; u < full.size(); ++u) full[u] += 0.5 * rate[u] * duration * vmax * vmax;
       const double full_mm = safety::tip_travel_bound_mm(q, full);
-      // The supervisor passes a stop that keeps margin + 2^-(kStopDepth+1) of its length; the
-      // waypoints' velocity is not exactly the tangent.
-      const double need =
-          margin + std::ldexp(full_mm, -(safety::SafetyCheck::kStopDepth + 1)) + 0.01;
+      // The supervisor passes a stop of length L that keeps margin + L / 2^(kStopDepth+1); the
+      // waypoints' velocity is not exactly the tangent (0.01 mm).
+      auto need = [&](double length_mm) {
+        return margin + std::ldexp(length_mm, -(safety::SafetyCheck::kStopDepth + 1)) + 0.01;
+      };
       // The clearance changes no faster than the tip moves, so a clearance queried nearby
       // bounds it from below; query only where even a ball of the full stop may not fit.
-      double excess = known - (arc[j] - known_arc);
-      if (excess >= 1.25 * full_mm + (need - margin)) continue;
+      const double excess = known - (arc[j] - known_arc);
+      if (excess >= 1.25 * full_mm + (need(full_mm) - margin)) continue;
+      // Samples of the full stop's line, k / kPieces along it, queried as far as needed.
       double c[kPieces + 1];
       JointVector at[kPieces + 1];
-      for (int k = 0; k <= kPieces; ++k) {
-        const double t = static_cast<double>(k) / kPieces;
-        for (size_t u = 0; u < full.size(); ++u) at[k][u] = q[u] + t * (full[u] - q[u]);
-        c[k] = check_.tip_clearance_mm(at[k], 2.0);
-      }
+      int sampled = 0;
+      auto sample_to = [&](int k) {
+        for (; sampled <= k; ++sampled) {
+          const double t = static_cast<double>(sampled) / kPieces;
+          for (size_t u = 0; u < full.size(); ++u) at[sampled][u] = q[u] + t * (full[u] - q[u]);
+          c[sampled] = check_.tip_clearance_mm(at[sampled], 2.0);
+        }
+      };
+      sample_to(0);
       known = c[0] - margin;
       known_arc = arc[j];
       cap[j] = 0.05;
+      double whole = c[0];  // bound over the whole pieces folded in so far
+      int pieces = 0;
       for (const double share : kSpeedSteps) {
         // The stop from share * vmax covers the first share^2 of the full stop's line.
         const double reach = share * share * kPieces;
-        double bound = c[0];
-        for (int k = 0; k < kPieces && k < reach; ++k) {
-          if (k + 1 <= reach) {
-            const double l = safety::tip_travel_bound_mm(at[k], at[k + 1]);
-            bound = std::min({bound, c[k + 1], 0.5 * (c[k] + c[k + 1] - l)});
-          } else {
-            bound = std::min(bound, c[k] - (reach - k) * full_mm / kPieces);
-          }
+        for (; pieces + 1 <= reach; ++pieces) {
+          sample_to(pieces + 1);
+          const double l = safety::tip_travel_bound_mm(at[pieces], at[pieces + 1]);
+          whole = std::min({whole, c[pieces + 1], 0.5 * (c[pieces] + c[pieces + 1] - l)});
         }
-        if (bound >= need) {
-          cap[j] = share * vmax;
-          break;
-        }
+        const double bound =
+            reach > pieces ? std::min(whole, c[pieces] - (reach - pieces) * full_mm / kPieces)
+                           : whole;
+        if (bound < need(share * share * full_mm)) break;
+        cap[j] = share * vmax;
       }
     }
   }
@@ -709,6 +718,7 @@ bool PlannerNode::publish_from(double lead_s) {
 
 void PlannerNode::start_cleanup() {
   std::vector<Eigen::Vector3d> points, targets;
+  grid_->classify_all(planner_);
   grid_->remaining(&points, &targets);
   const Eigen::Vector3d here(state_.tip_position_mm[0], state_.tip_position_mm[1],
                              state_.tip_position_mm[2]);

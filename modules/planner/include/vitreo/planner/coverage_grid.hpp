@@ -37,6 +37,11 @@ class CoverageGrid {
   /// Classifies up to `budget` checkpoints on the planner's newest model (in turn; a full
   /// pass restarts after the last). Returns how many it classified.
   int classify(const CoveragePlanner& planner, int budget);
+  /// One whole pass over the grid on the planner's newest model.
+  void classify_all(const CoveragePlanner& planner) {
+    cursor_ = 0;
+    classify(planner, static_cast<int>(points_.size()));
+  }
   /// Restarts the classification from the first checkpoint (a new model).
   void restart_classification() { cursor_ = 0; }
   bool classified_once() const { return passes_ > 0; }
