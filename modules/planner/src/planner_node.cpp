@@ -564,9 +564,9 @@ bool PlannerNode::publish_from(double lead_s) {
           const double l = safety::tip_travel_bound_mm(at[pieces], at[pieces + 1]);
           whole = std::min({whole, c[pieces + 1], 0.5 * (c[pieces] + c[pieces + 1] - l)});
         }
-        const double bound =
-            reach > pieces ? std::min(whole, c[pieces] - (reach - pieces) * full_mm / kPieces)
-                           : whole;
+        const double bound = reach > pieces
+                                 ? std::min(whole, c[pieces] - (reach - pieces) * full_mm / kPieces)
+                                 : whole;
         if (bound < need(share * share * full_mm)) break;
         cap[j] = share * vmax;
       }
