@@ -134,7 +134,13 @@ Reason PlannerNode::on_model(const vitreo::retina_model_t& msg) {
 Reason PlannerNode::on_supervisor(const vitreo::supervisor_status_t& s) {
   supervisor_ = s;
   have_supervisor_ = true;
-  if (awaiting_seq_ >= 0 && s.accepted_trajectory_seq >= awaiting_seq_) awaiting_seq_ = -1;
+  if (awaiting_seq_ >= 0 && s.accepted_trajectory_seq >= awaiting_seq_) {
+    awaiting_seq_ = -1;
+    // A rejection or a failed check is news only until a newer trajectory is accepted.
+    if (message_.rfind("supervisor: ", 0) == 0 || message_.rfind("trajectory failed", 0) == 0) {
+      message_ = "trajectory " + std::to_string(s.accepted_trajectory_seq) + " accepted";
+    }
+  }
   if (s.trajectories_rejected > rejections_seen_) {
     rejections_seen_ = s.trajectories_rejected;
     awaiting_seq_ = -1;
@@ -632,6 +638,11 @@ bool PlannerNode::publish_from(double lead_s) {
     final_segment = to_end && timed.points.size() == used.size();
     // Our own pass over every cubic first: slow down everywhere it exceeds a limit at once.
     const std::vector<size_t> hot = planner::hermite_limit_violations(fresh, limits_, 0.97);
+    if (!hot.empty() && std::all_of(hot.begin(), hot.end(), [](size_t k) { return k == 0; })) {
+      // Only the first cubic, from the robot's own setpoint: slowing the rest cannot help.
+      message_ = "the first cubic after the splice exceeds a joint limit";
+      break;
+    }
     if (!hot.empty() && attempt < 7 + kMarginRepairs) {
       for (size_t k : hot) {
         const double s_hot = local_s[k];
