@@ -525,16 +525,11 @@ bool PlannerNode::publish_from(double lead_s) {
       const JointVector qa = planner::joints_of(points[a], roll),
                         qb = planner::joints_of(points[b], roll);
       const JointVector q = planner::joints_of(points[j], roll);
-      // Joint rates per unit tip speed; the stop from speed v rests at q + rate D v^2 / 2.
-      double duration = 0.0;
-      JointVector rate{};
-      for (int k = 0; k < kNumJoints; ++k) {
-        const auto u = static_cast<size_t>(k);
-        rate[u] = (qb[u] - qa[u]) / ds;
-        duration = std::max(duration, std::abs(rate[u]) / (f * robot_.limits(k).acceleration));
-      }
-      JointVector full = q;  // the stop from full speed
-      for (size_t u = 0; u < full.size(); ++u) full[u] += 0.5 * rate[u] * duration * vmax * vmax;
+      // Joint velocities at full speed along the path; the stop from speed v covers the first
+      // (v / vmax)^2 of the stop from full speed (its duration and its line scale with v).
+      JointVector velocity{};
+      for (size_t u = 0; u < velocity.size(); ++u) velocity[u] = vmax * (qb[u] - qa[u]) / ds;
+      const JointVector full = check_.stop_end(q, velocity, f);
       const double full_mm = safety::tip_travel_bound_mm(q, full);
       // The supervisor passes a stop of length L that keeps margin + L / 2^(kStopDepth+1); the
       // waypoints' velocity is not exactly the tangent (0.01 mm).

@@ -222,12 +222,8 @@ void SupervisorNode::on_clock(int64_t utime) {
 void SupervisorNode::begin_stop(const JointSample& from, int64_t from_utime) {
   stop_from_ = from;
   stop_start_us_ = from_utime;
-  const double f = config_.supervisor.stop_deceleration_fraction;
-  stop_duration_s_ = 0.0;
-  for (int j = 0; j < kNumJoints; ++j) {
-    stop_duration_s_ = std::max(stop_duration_s_, std::abs(from.velocity[static_cast<size_t>(j)]) /
-                                                      (f * robot_.limits(j).acceleration));
-  }
+  stop_duration_s_ =
+      check_.stop_duration_s(from.velocity, config_.supervisor.stop_deceleration_fraction);
   for (int j = 0; j < kNumJoints; ++j) {
     const auto u = static_cast<size_t>(j);
     stop_decel_[u] = stop_duration_s_ > 0.0 ? from.velocity[u] / stop_duration_s_ : 0.0;
@@ -250,10 +246,6 @@ JointSample SupervisorNode::stop_sample(int64_t utime) const {
 
 JointVector SupervisorNode::stop_pose(const JointSample& s) const {
   return check_.stop_end(s.position, s.velocity, config_.supervisor.stop_deceleration_fraction);
-}
-
-double SupervisorNode::stop_distance_mm(const JointSample& s) const {
-  return safety::tip_travel_bound_mm(s.position, stop_pose(s));
 }
 
 JointSample SupervisorNode::retract_sample(int64_t utime) const {

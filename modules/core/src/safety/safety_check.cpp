@@ -197,13 +197,18 @@ double tip_travel_bound_mm(const JointVector& a, const JointVector& b) {
          std::abs(b[kInsertion] - a[kInsertion]);
 }
 
-JointVector SafetyCheck::stop_end(const JointVector& q, const JointVector& v,
-                                  double fraction) const {
+double SafetyCheck::stop_duration_s(const JointVector& v, double fraction) const {
   double duration = 0.0;
   for (int j = 0; j < kNumJoints; ++j) {
     duration = std::max(
         duration, std::abs(v[static_cast<size_t>(j)]) / (fraction * robot_.limits(j).acceleration));
   }
+  return duration;
+}
+
+JointVector SafetyCheck::stop_end(const JointVector& q, const JointVector& v,
+                                  double fraction) const {
+  const double duration = stop_duration_s(v, fraction);
   JointVector end = q;
   for (size_t u = 0; u < end.size(); ++u) end[u] += 0.5 * v[u] * duration;
   return end;

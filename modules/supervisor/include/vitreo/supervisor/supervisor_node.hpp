@@ -149,7 +149,6 @@ class SupervisorNode {
   JointSample stop_sample(int64_t utime) const;
   JointSample retract_sample(int64_t utime) const;
   JointVector stop_pose(const JointSample& s) const;  // where a controlled stop from s rests
-  double stop_distance_mm(const JointSample& s) const;
   bool check_setpoint(const JointSample& next, const JointSample& previous, double dt_s,
                       safety::PoseReport* report, SupervisorReason* reason);
   const char* oct_guard(const JointSample& next, double sigma_mm, double stop_mm) const;

@@ -122,6 +122,8 @@ class SafetyCheck {
   /// the time the slowest needs at `fraction` of its URDF acceleration, so the joints move on the
   /// straight line from q to this pose.
   JointVector stop_end(const JointVector& q, const JointVector& v, double fraction) const;
+  /// How long that stop takes [s].
+  double stop_duration_s(const JointVector& v, double fraction) const;
 
   /// Checks every pose of the straight joint-space motion from q to q_stop (a controlled stop,
   /// see stop_end). Both ends are checked in full (q with extra_clearance_mm); between two
