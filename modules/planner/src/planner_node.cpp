@@ -531,10 +531,10 @@ bool PlannerNode::publish_from(double lead_s) {
       for (size_t u = 0; u < velocity.size(); ++u) velocity[u] = vmax * (qb[u] - qa[u]) / ds;
       const JointVector full = check_.stop_end(q, velocity, f);
       const double full_mm = safety::tip_travel_bound_mm(q, full);
-      // The supervisor passes a stop of length L that keeps margin + L / 2^(kStopDepth+1); the
-      // waypoints' velocity is not exactly the tangent (0.01 mm).
+      // What check_stop is sure to pass, and 0.01 mm because the waypoints' velocity is not
+      // exactly the tangent.
       auto need = [&](double length_mm) {
-        return margin + std::ldexp(length_mm, -(safety::SafetyCheck::kStopDepth + 1)) + 0.01;
+        return check_.stop_clearance_needed_mm(length_mm) + 0.01;
       };
       // The clearance changes no faster than the tip moves, so a clearance queried nearby
       // bounds it from below; query only where even a ball of the full stop may not fit.
@@ -563,7 +563,7 @@ bool PlannerNode::publish_from(double lead_s) {
         for (; pieces + 1 <= reach; ++pieces) {
           sample_to(pieces + 1);
           const double l = safety::tip_travel_bound_mm(at[pieces], at[pieces + 1]);
-          whole = std::min({whole, c[pieces + 1], 0.5 * (c[pieces] + c[pieces + 1] - l)});
+          whole = std::min(whole, safety::clearance_between_mm(c[pieces], c[pieces + 1], l));
         }
         const double bound = reach > pieces
                                  ? std::min(whole, c[pieces] - (reach - pieces) * full_mm / kPieces)

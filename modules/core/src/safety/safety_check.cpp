@@ -239,7 +239,7 @@ PoseReport SafetyCheck::check_stop(const JointVector& q, const JointVector& q_st
   while (size > 0) {
     const Piece p = stack[--size];
     const double travel = tip_travel_bound_mm(at(p.from), at(p.to));
-    const double between = std::min({p.c_from, p.c_to, 0.5 * (p.c_from + p.c_to - travel)});
+    const double between = clearance_between_mm(p.c_from, p.c_to, travel);
     if (between >= margin) continue;
     const double mid = 0.5 * (p.from + p.to);
     PoseReport r = check_pose(at(mid));

@@ -22,6 +22,8 @@
 // the instrument axis at the insertion depth (checked at construction).
 
 #include <Eigen/Core>
+#include <algorithm>
+#include <cmath>
 #include <cstdint>
 #include <limits>
 #include <memory>
@@ -83,6 +85,13 @@ struct PathReport {
   std::string describe(int64_t reference_utime = 0) const;
 };
 
+/// Lower bound of the clearance along a motion whose ends have clearances c_a, c_b and whose tip
+/// travels at most travel_mm between them (clearance is 1-Lipschitz in the tip's position).
+inline double clearance_between_mm(double c_a, double c_b, double travel_mm) {
+  const double mid = 0.5 * (c_a + c_b - travel_mm);
+  return std::min(std::min(c_a, c_b), mid);
+}
+
 /// Bound on the tip's travel along the straight joint-space motion from a to b (the tip is at
 /// depth z on the axis d(phi, psi), |d_phi| = 1, |d_psi| <= 1).
 double tip_travel_bound_mm(const JointVector& a, const JointVector& b);
@@ -134,6 +143,11 @@ class SafetyCheck {
   /// less conservative than a ball of the stopping distance where the stop runs along the wall.
   /// The report is q's, or the failing pose's (for a bound between poses: kMargin with that
   /// bound as the clearance). Real-time safe.
+  /// Clearance a stop of stop_mm (tip travel bound) must keep along its line to be sure to pass
+  /// check_stop: the margin plus the halving's resolution.
+  double stop_clearance_needed_mm(double stop_mm) const {
+    return procedure_.safety_margin_mm + std::ldexp(stop_mm, -(kStopDepth + 1));
+  }
   PoseReport check_stop(const JointVector& q, const JointVector& q_stop,
                         double extra_clearance_mm = 0.0) const;
 
