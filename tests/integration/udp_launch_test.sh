@@ -14,6 +14,8 @@ export VITREO_BIN=$binary_dir/bin VITREO_IN_NETNS=1
   set -euo pipefail
   "$0/scripts/launch" --duration 6 --log "$1/run.lcmlog" > "$1/launch.out" 2>&1 ||
     { cat "$1/launch.out"; exit 1; }
+  # The namespace'"'"'s UDP counters: RcvbufErrors > 0 means a receiver'"'"'s buffer overflowed.
+  grep "^Udp:" /proc/net/snmp
   # Replay: lcm-logplayer must open the log; a second logger records what it plays.
   lcm-logger -q -f --lcm-url="udpm://239.255.76.67:7667?ttl=0&recv_buf_size=16777216" "$1/replayed.lcmlog" &
   logger=$!
