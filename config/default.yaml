@@ -73,6 +73,8 @@ mapper:
   movement_shift_sigma_mm: 0.5        # uncertainty of the eye's rigid shift at that reset
   movement_local_sigma_mm: 0.1        # local uncertainty added at that reset
   movement_holdoff_s: 0.5             # no second reset within this long
+  censor_out_of_range: false          # use "no retina within range" as "the retina lies beyond" (off: not yet calibrated)
+  censor_min_advance_mm: 0.25         # per knot cell, only a free depth this much deeper than the last one used
   anatomical_prior:                   # population of eyes (mean, sd) the prior band covers with no data
     samples: 256                      # eyes drawn (seeded by `seed`) to find the principal modes
     modes: 10                         # principal modes kept as explicit filter states

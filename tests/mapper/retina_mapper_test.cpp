@@ -64,6 +64,48 @@ TEST(RetinaMapper, CountsOutOfRangeAndInvalidScansWithoutUpdating) {
   EXPECT_EQ((m.filter().control_points() - before).cwiseAbs().maxCoeff(), 0.0);
 }
 
+// An A-scan that saw nothing within range: the retina lies beyond its free depth. The same
+// fact seen again is not news; a deeper one in the same knot cell is; a free depth the bound
+// already lies beyond is not.
+TEST(RetinaMapper, OutOfRangeScansRaiseTheBoundOncePerFactAndNeverPastTheFreeDepth) {
+  MapperConfig on = test_config();
+  on.censor_out_of_range = true;
+  RetinaMapper m(on, test_domain(), kConfidence, 1);
+  const double k1 = sigma_multiplier(kConfidence, BoundSide::kOneSided);
+  m.flush(0.0);
+  const double phi = 0.1, psi = -0.05;
+  const double bound_before = m.model().lower_bound(phi, psi, k1);
+  const double free_mm = bound_before + 2.5;  // known free well beyond the prior's bound
+  ASSERT_LT(free_mm, truth_r(phi, psi));
+  EXPECT_EQ(m.add_out_of_range(0.1, phi, psi, free_mm), ScanOutcome::kCensored);
+  for (int k = 0; k < 200; ++k) {  // the tip lingers: the same fact 200 times
+    EXPECT_EQ(m.add_out_of_range(0.1 + k / 700.0, phi, psi, free_mm + 1e-3 * (k % 3)),
+              ScanOutcome::kOutOfRange);
+  }
+  m.flush(0.5);
+  const double bound_once = m.model().lower_bound(phi, psi, k1);
+  EXPECT_GT(bound_once, bound_before + 0.3);
+  EXPECT_LT(bound_once, free_mm);
+  // 0.3 mm deeper in the same cell is news again.
+  EXPECT_EQ(m.add_out_of_range(0.6, phi, psi, free_mm + 0.3), ScanOutcome::kCensored);
+  m.flush(0.6);
+  const double bound_twice = m.model().lower_bound(phi, psi, k1);
+  EXPECT_GT(bound_twice, bound_once);
+  EXPECT_LT(bound_twice, free_mm + 0.3);
+  // Behind the bound: nothing new.
+  EXPECT_EQ(m.add_out_of_range(0.7, phi + 0.3, psi, 1.0), ScanOutcome::kOutOfRange);
+  EXPECT_EQ(m.counters().censored, 2);
+  EXPECT_EQ(m.counters().out_of_range, 203);
+  EXPECT_EQ(m.counters().used, 0);
+  // Bad input is counted, never used.
+  EXPECT_EQ(m.add_out_of_range(0.8, phi, psi, std::nan("")), ScanOutcome::kInvalid);
+  EXPECT_EQ(m.add_out_of_range(0.8, 2.0, psi, 15.0), ScanOutcome::kInvalid);
+  // Switched off (the default), it is only counted.
+  RetinaMapper n(test_config(), test_domain(), kConfidence, 1);
+  EXPECT_EQ(n.add_out_of_range(0.1, phi, psi, free_mm), ScanOutcome::kOutOfRange);
+  EXPECT_EQ(n.counters().censored, 0);
+}
+
 TEST(RetinaMapper, GateRejectsSpuriousReadingsAndTheyChangeNothing) {
   RetinaMapper clean(test_config(), test_domain(), kConfidence, 1);
   RetinaMapper dirty(test_config(), test_domain(), kConfidence, 1);

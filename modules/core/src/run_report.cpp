@@ -98,6 +98,7 @@ RunReport report_from_log(const std::string& path) {
       if (bad(decode_checked(e->data, size, &mapper))) continue;
       r.scans_used = mapper.scans_used;
       r.scans_out_of_range = mapper.scans_out_of_range;
+      r.scans_censored = mapper.scans_censored;
       r.scans_gated = mapper.scans_gated;
       mapper_rejects = rejected_in(mapper.health);
     } else if (channel == channels::kRobotStatus) {
@@ -143,7 +144,8 @@ std::string format_report(const RunReport& r, double margin_mm) {
         << (c.reason.empty() ? "" : "  (" + c.reason + ")") << "\n";
   }
   out << "A-scans               " << r.scans_used << " used, " << r.scans_out_of_range
-      << " out of range, " << r.scans_gated << " gated\n";
+      << " out of range (" << r.scans_censored << " of them used as free space), " << r.scans_gated
+      << " gated\n";
   out << "rejected inputs       " << r.rejected_inputs << " (all nodes); undecodable in log "
       << r.undecodable << "\n";
   return out.str();

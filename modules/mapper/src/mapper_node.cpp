@@ -76,7 +76,17 @@ Reason MapperNode::on_scan(const vitreo::oct_scan_t& scan) {
     mapper_->add_invalid();
     reason = Reason::kInvalid;
   } else if (!scan.in_range) {
-    mapper_->add_out_of_range();
+    // Nothing within range: the end of the range is free (a censored measurement).
+    const auto start = std::chrono::steady_clock::now();
+    JointVector q;
+    for (int j = 0; j < kNumJoints; ++j) q[static_cast<size_t>(j)] = scan.joint_position[j];
+    const Eigen::Isometry3d oct = robot_.oct_pose(q);
+    const DirectionDepth free =
+        to_direction_depth(oct.translation() + scan.range_mm * oct.linear().col(2));
+    if (mapper_->add_out_of_range(t_s, free.phi, free.psi, free.depth_mm) ==
+        ScanOutcome::kCensored) {
+      update_times_.add(elapsed_us(start));
+    }
   } else {
     const auto start = std::chrono::steady_clock::now();
     JointVector q;
@@ -111,8 +121,10 @@ void MapperNode::publish(int64_t utime) {
   mapper_->fill_message(&model_msg_);
   model_msg_.utime = utime;
   model_msg_.seq = model_seq_++;
-  model_msg_.last_scan_seq = mapper_->counters().used > 0 ? last_scan_seq_ : -1;
-  model_msg_.scans_used = mapper_->counters().used;
+  // Censored scans change the model too.
+  const int64_t incorporated = mapper_->counters().used + mapper_->counters().censored;
+  model_msg_.last_scan_seq = incorporated > 0 ? last_scan_seq_ : -1;
+  model_msg_.scans_used = incorporated;
   io_.publish(channels::kRetinaModel, model_msg_);
   last_publish_ms_ = 1e-3 * elapsed_us(start);
 
@@ -123,6 +135,7 @@ void MapperNode::publish(int64_t utime) {
   status_msg_.model_seq = model_msg_.seq;
   status_msg_.scans_used = n.used;
   status_msg_.scans_out_of_range = n.out_of_range;
+  status_msg_.scans_censored = n.censored;
   status_msg_.scans_gated = n.gated;
   status_msg_.scans_invalid = n.invalid;
   status_msg_.nis_window_mean = mapper_->nis_window_mean();

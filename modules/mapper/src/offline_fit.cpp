@@ -184,7 +184,8 @@ OfflineFitResult fit_scans(const SystemConfig& config, const std::vector<ScanRow
     for (const ScanRow& s : scans) {
       last_t = s.t_s;
       if (!s.s_mm) {
-        mapper.add_out_of_range();
+        mapper.add_out_of_range(s.t_s, s.phi_rad, s.psi_rad,
+                                s.z_mm + config.robot_sim.oct_range_mm);
         continue;
       }
       mapper.add_scan(s.t_s, s.phi_rad, s.psi_rad, s.z_mm + *s.s_mm);

@@ -158,7 +158,16 @@ void RetinaFilter::admit(const BasisRow& h) {
   }
 }
 
+namespace {
+constexpr double kFoldAfterShrink = 100.0;
+}  // namespace
+
 ScanInnovation RetinaFilter::update(const BasisRow& h, double z_mm, double t_s, double gate_nis) {
+  return update(h, z_mm, t_s, gate_nis, options_.measurement_variance_mm2);
+}
+
+ScanInnovation RetinaFilter::update(const BasisRow& h, double z_mm, double t_s, double gate_nis,
+                                    double measurement_variance_mm2) {
   ScanInnovation out;
   if (!fits(h)) flush(std::max(t_s, last_time_s_));
   const double now = std::max(t_s, last_time_s_);
@@ -169,7 +178,7 @@ ScanInnovation RetinaFilter::update(const BasisRow& h, double z_mm, double t_s, 
   admit(h);
   const int t = t_;
   const double tau = now - base_time_s_;
-  const double r = options_.measurement_variance_mm2;
+  const double r = measurement_variance_mm2;
   int slots[kMaxPatchSize];
   for (int k = 0; k < h.count; ++k)
     slots[k] = slot_of_[static_cast<size_t>(h.index[static_cast<size_t>(k)])];
@@ -230,6 +239,10 @@ ScanInnovation RetinaFilter::update(const BasisRow& h, double z_mm, double t_s, 
     }
   }
   ++scans_accepted_;
+  // A scan that shrank a variance a hundredfold makes every control point that enters this
+  // batch later get its posterior as P_b - y M y^T, a difference of nearly equal numbers (the
+  // prior's modes correlate everything): fold now, so that they come from the exact base.
+  if (hph > kFoldAfterShrink * r) flush(now);
   return out;
 }
 

@@ -1,9 +1,12 @@
 #include "vitreo/mapper/retina_mapper.hpp"
 
+#include <algorithm>
 #include <cmath>
+#include <limits>
 #include <stdexcept>
 
 #include "vitreo/core/geometry.hpp"
+#include "vitreo/mapper/censored_scan.hpp"
 #include "vitreo/mapper/covariance_filter.hpp"
 #include "vitreo/mapper/information_filter.hpp"
 
@@ -16,6 +19,9 @@ RetinaMapper::RetinaMapper(const MapperConfig& config, const SplineGrid& grid, d
   representation_variance_ = vitreo::representation_variance_mm2(config.representation, grid.degree,
                                                                  config.knot_spacing_mm, k2);
   gate_nis_ = config.gate_sigma * config.gate_sigma;
+  lower_bound_sigmas_ = sigma_multiplier(confidence, BoundSide::kOneSided);
+  censored_free_mm_.assign(static_cast<size_t>(grid.intervals_phi) * grid.intervals_psi,
+                           -std::numeric_limits<double>::infinity());
   if (config.prior == "paper") {
     prior_ = paper_prior(grid, config.paper_prior_radius_mm, k2);
   } else {
@@ -86,12 +92,46 @@ ScanOutcome RetinaMapper::add_scan(double t_s, double phi_rad, double psi_rad, d
   return ScanOutcome::kGated;
 }
 
+ScanOutcome RetinaMapper::add_out_of_range(double t_s, double phi_rad, double psi_rad,
+                                           double free_mm) {
+  if (!std::isfinite(t_s) || !std::isfinite(phi_rad) || !std::isfinite(psi_rad) ||
+      !std::isfinite(free_mm) || !grid_.contains(phi_rad, psi_rad)) {
+    ++counters_.invalid;
+    return ScanOutcome::kInvalid;
+  }
+  ++counters_.out_of_range;
+  if (!config_.censor_out_of_range) return ScanOutcome::kOutOfRange;
+  const BasisRow h = basis_row(grid_, phi_rad, psi_rad);
+  double& deepest_used_mm = censored_free_mm_[static_cast<size_t>(
+      std::min(h.first_phi, grid_.intervals_phi - 1) * grid_.intervals_psi +
+      std::min(h.first_psi, grid_.intervals_psi - 1))];
+  if (free_mm < deepest_used_mm + config_.censor_min_advance_mm) return ScanOutcome::kOutOfRange;
+  double mean_mm = 0.0, variance_mm2 = 0.0;
+  filter_->predict(h, t_s, &mean_mm, &variance_mm2);
+  // Already known: the safety bound lies beyond the free depth.
+  if (mean_mm - lower_bound_sigmas_ * std::sqrt(variance_mm2 + representation_variance_) >=
+      free_mm) {
+    return ScanOutcome::kOutOfRange;
+  }
+  const CensoredSite site =
+      censored_site(mean_mm, variance_mm2, free_mm,
+                    representation_variance_ + filter_->options().measurement_variance_mm2);
+  deepest_used_mm = free_mm;
+  if (!site.informative) return ScanOutcome::kOutOfRange;
+  filter_->update(h, site.value_mm, t_s, 0.0, site.variance_mm2);
+  ++counters_.censored;
+  return ScanOutcome::kCensored;
+}
+
 double RetinaMapper::nis_window_mean() const {
   return nis_count_ == 0 ? 0.0 : nis_sum_ / static_cast<double>(nis_count_);
 }
 
 void RetinaMapper::reset_after_movement(double t_s) {
   filter_->reset(reset_prior_, t_s);
+  // What was free before the eye moved is not known to be free now.
+  std::fill(censored_free_mm_.begin(), censored_free_mm_.end(),
+            -std::numeric_limits<double>::infinity());
   ++counters_.movement_resets;
   last_reset_s_ = t_s;
   scans_since_reset_ = 0;

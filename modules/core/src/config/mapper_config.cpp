@@ -70,6 +70,8 @@ MapperConfig MapperConfig::from_section(const config::Section& s) {
   c.movement_shift_sigma_mm = s.number("movement_shift_sigma_mm", 0.0, 10.0);
   c.movement_local_sigma_mm = s.number("movement_local_sigma_mm", 1e-3, 10.0);
   c.movement_holdoff_s = s.number("movement_holdoff_s", 0.0, 60.0);
+  c.censor_out_of_range = s.flag("censor_out_of_range");
+  c.censor_min_advance_mm = s.number("censor_min_advance_mm", 0.0, 10.0);
   c.anatomical = AnatomicalPriorConfig::from_section(s.section("anatomical_prior"));
   c.representation = RepresentationConfig::from_section(s.section("representation"));
   return c;

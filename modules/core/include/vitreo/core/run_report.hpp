@@ -26,7 +26,7 @@ struct RunReport {
   bool planner_complete = false;
   double path_length_mm = 0.0;
   int32_t coverage_total = 0, coverage_cleared = 0, coverage_unreachable = 0;
-  int64_t scans_used = 0, scans_out_of_range = 0, scans_gated = 0;
+  int64_t scans_used = 0, scans_out_of_range = 0, scans_censored = 0, scans_gated = 0;
   int64_t rejected_inputs = 0;  // over every node's status
   int64_t undecodable = 0;      // messages in the log that fail the checked decoder
 };

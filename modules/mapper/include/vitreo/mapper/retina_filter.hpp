@@ -79,6 +79,10 @@ class RetinaFilter {
   /// With gate_nis > 0 a scan whose NIS e^2 / S exceeds it is rejected and changes nothing.
   /// Folds the current batch first if h would overflow it.
   ScanInnovation update(const BasisRow& h, double z_mm, double t_s, double gate_nis);
+  /// The same with a measurement variance of its own instead of the configured R (a
+  /// pseudo-measurement, e.g. the Gaussian site of a censored scan).
+  ScanInnovation update(const BasisRow& h, double z_mm, double t_s, double gate_nis,
+                        double measurement_variance_mm2);
   /// Predictive mean h x and variance h P h^T (no R) at h, time t_s, given every accepted scan.
   void predict(const BasisRow& h, double t_s, double* mean_mm, double* variance_mm2);
 

@@ -4,7 +4,12 @@
 // kinematics; vitreo-fit feeds it from a file.
 //
 // Per A-scan (real-time safe: no allocation, lock or print):
-//  - out of range (no retina within range): counted, no update;
+//  - out of range (no retina within range): the retina lies beyond the free depth c at the end
+//    of the range. Used (censored_site) only where it is news: c beyond the model's one-sided
+//    lower bound there, and at least censor_min_advance_mm deeper than the deepest free depth
+//    already used in that knot cell (the same fact seen by hundreds of A-scans is applied
+//    once, not hundreds of times, which would make the bound over-confident); otherwise
+//    counted, no update;
 //  - non-finite, or outside the model's domain: counted as invalid, no update;
 //  - otherwise the filter's exact update behind a Mahalanobis gate |e| <= g sqrt(S + rho)
 //    (rho: the representation variance, so that what the spline cannot fit is not an outlier);
@@ -33,13 +38,14 @@ namespace vitreo {
 
 struct MapperCounters {
   int64_t used = 0;          // updated the model
-  int64_t out_of_range = 0;  // no retina within range
+  int64_t out_of_range = 0;  // no retina within range (censored ones included)
+  int64_t censored = 0;      // of those, used as "the retina lies beyond the free depth"
   int64_t gated = 0;         // rejected by the innovation gate
   int64_t invalid = 0;       // non-finite or outside the model's domain
   int64_t movement_resets = 0;
 };
 
-enum class ScanOutcome { kUsed, kOutOfRange, kGated, kInvalid };
+enum class ScanOutcome { kUsed, kOutOfRange, kCensored, kGated, kInvalid };
 
 class RetinaMapper {
  public:
@@ -53,7 +59,10 @@ class RetinaMapper {
   /// One A-scan in range, observing the retina at r_mm along direction (phi, psi) at robot time
   /// t_s (non-decreasing).
   ScanOutcome add_scan(double t_s, double phi_rad, double psi_rad, double r_mm);
-  /// One A-scan that saw no retina within range.
+  /// One A-scan that saw no retina within range, whose range ended at free_mm along direction
+  /// (phi, psi): kCensored if it updated the model, else kOutOfRange (or kInvalid).
+  ScanOutcome add_out_of_range(double t_s, double phi_rad, double psi_rad, double free_mm);
+  /// One A-scan that saw no retina within range, where its ray is not known: counted only.
   void add_out_of_range() { ++counters_.out_of_range; }
   /// Counts an A-scan rejected before it reached add_scan (non-finite pose, bad range).
   void add_invalid() { ++counters_.invalid; }
@@ -82,6 +91,9 @@ class RetinaMapper {
   SplineGrid grid_;
   double representation_variance_ = 0.0;
   double gate_nis_ = 0.0;
+  double lower_bound_sigmas_ = 0.0;  // one-sided multiplier of the safety bound
+  // Per knot cell, the deepest free depth used so far (censored scans); -inf: none.
+  std::vector<double> censored_free_mm_;
   GaussianPrior prior_;
   GaussianPrior reset_prior_;  // the prior plus shift modes and local uncertainty
   std::unique_ptr<RetinaFilter> filter_;
