@@ -216,6 +216,45 @@ TEST(LayerBoundary, FindsSeveralComponents) {
   EXPECT_EQ(dut.layer(8.0, 32).components, 1);
 }
 
+TEST(LayerBoundary, TrackingALayerWithoutItsCentreFindsEveryEndOfEveryInterval) {
+  // The groove layer (two components, centre infeasible) on a model whose bound tightens: the
+  // inner and outer ends of every interval, tracked from the old layer, equal a fresh scan's.
+  AnalyticEye eye;
+  const SplineGrid grid = testing::default_grid();
+  Eigen::VectorXd points = testing::fit_control_points(grid, [&](double phi, double psi) {
+    return eye.r(phi, psi) - 3.0 * std::exp(-phi * phi / (2 * 0.08 * 0.08));
+  });
+  const CovarianceBand layout(grid);
+  auto model_with = [&](double sigma_mm) {
+    std::vector<double> band(static_cast<size_t>(grid.size() * layout.width()), 0.0);
+    for (int i = 0; i < grid.size(); ++i)
+      band[static_cast<size_t>(i * layout.width())] = sigma_mm * sigma_mm;
+    return RetinaModel(BsplineSurface(grid, points), band, 0.0);
+  };
+  const RetinaModel before = model_with(0.06), after = model_with(0.03);
+  const SafeSurface s0(before, kK, kMargin), s1(after, kK, kMargin);
+  const BoundaryFinder f0(s0, robot(), default_frame(), BoundaryOptions{});
+  const BoundaryFinder f1(s1, robot(), default_frame(), BoundaryOptions{});
+  const LayerBoundary old_layer = f0.layer(19.0, 64);
+  ASSERT_FALSE(old_layer.centre_feasible);
+  const LayerBoundary tracked = f1.layer(19.0, 64, &old_layer);
+  const LayerBoundary scanned = f1.layer(19.0, 64);
+  EXPECT_EQ(tracked.components, scanned.components);
+  int ends = 0;
+  for (size_t j = 0; j < 64; ++j) {
+    ASSERT_EQ(tracked.intervals[j].size(), scanned.intervals[j].size()) << j;
+    for (size_t a = 0; a < tracked.intervals[j].size(); ++a) {
+      // Both are the feasible end of a bracket of root_tolerance_mm about the same root.
+      EXPECT_NEAR(tracked.intervals[j][a].first * 19.0, scanned.intervals[j][a].first * 19.0,
+                  BoundaryOptions{}.root_tolerance_mm);
+      EXPECT_NEAR(tracked.intervals[j][a].second * 19.0, scanned.intervals[j][a].second * 19.0,
+                  BoundaryOptions{}.root_tolerance_mm);
+      ends += 2;
+    }
+  }
+  EXPECT_GT(ends, 60);
+}
+
 TEST(LayerBoundary, ConeCutBracketsTheLensCone) {
   const SystemConfig config = load_system_config(VITREO_SOURCE_DIR "/config/default.yaml");
   const LensCone cone(config.procedure.lens, config.procedure.instrument_radius_mm);

@@ -255,8 +255,8 @@ void BoundaryFinder::tighten(double depth, double theta, Intervals* intervals) c
   *intervals = std::move(kept);
 }
 
-double BoundaryFinder::track_outer(double depth, double theta, double previous,
-                                   ClosestPoint* hint_io) const {
+double BoundaryFinder::track_end(double depth, double theta, double previous, bool inside_above,
+                                 ClosestPoint* hint_io) const {
   const double min_step = options_.min_step_mm / depth;
   const double limit = scan_limit(theta);
   ClosestPoint hint;
@@ -271,9 +271,11 @@ double BoundaryFinder::track_outer(double depth, double theta, double previous,
     hint.phi = std::nan("");
     f = feasibility_at(depth, alpha, theta, &hint);
   }
+  // Feasible: the end lies away from the interval; infeasible: towards it.
+  const double away = inside_above ? -1.0 : 1.0;
   for (int iter = 0; iter < 24; ++iter) {
     const double step = std::max(std::abs(f) / depth, min_step);
-    const double next = f >= 0.0 ? std::min(alpha + step, limit) : std::max(alpha - step, 0.0);
+    const double next = std::clamp(alpha + (f >= 0.0 ? away : -away) * step, 0.0, limit);
     if (std::abs(f) > kLocalQueryMm) hint.phi = std::nan("");
     const double f_next = feasibility_at(depth, next, theta, &hint);
     if ((f >= 0.0) != (f_next >= 0.0)) {
@@ -287,9 +289,32 @@ double BoundaryFinder::track_outer(double depth, double theta, double previous,
     f = f_next;
   }
   if (hint_io) hint_io->phi = std::nan("");
+  return std::nan("");
+}
+
+double BoundaryFinder::track_outer(double depth, double theta, double previous,
+                                   ClosestPoint* hint_io) const {
+  const double root = track_end(depth, theta, previous, false, hint_io);
+  if (!std::isnan(root)) return root;
   const Intervals full = scan_ray(depth, theta);
   if (!full.empty() && full.front().first == 0.0) return full.front().second;
   return -1.0;
+}
+
+// Every end of a previous ray's intervals tracked on the new model; empty if one cannot be
+// (the caller scans the ray afresh). An interval reaching the centre or the ray's limit keeps
+// that end.
+static bool track_intervals(const BoundaryFinder& finder, double depth, double theta, double limit,
+                            const Intervals& previous, Intervals* out) {
+  out->clear();
+  for (const auto& [a, b] : previous) {
+    const double lo = a == 0.0 ? 0.0 : finder.track_end(depth, theta, a, true);
+    const double hi = b >= limit ? limit : finder.track_end(depth, theta, b, false);
+    if (std::isnan(lo) || std::isnan(hi) || !(lo < hi)) return false;
+    if (!out->empty() && !(out->back().second < lo)) return false;  // merged or reordered
+    out->emplace_back(lo, hi);
+  }
+  return true;
 }
 
 int label_components(const std::vector<Intervals>& intervals,
@@ -375,7 +400,10 @@ LayerBoundary BoundaryFinder::layer(double depth, int headings,
       } else if (!out.intervals[uj].empty() && out.intervals[uj][0].first == 0.0) {
         out.intervals[uj].erase(out.intervals[uj].begin());
       }
-    } else {
+    } else if (!previous || previous->depth_mm != depth ||
+               previous->headings.size() != static_cast<size_t>(headings) ||
+               !track_intervals(*this, depth, theta, scan_limit(theta), previous->intervals[uj],
+                                &out.intervals[uj])) {
       out.intervals[uj] = scan_ray(depth, theta);
     }
     tighten(depth, theta, &out.intervals[uj]);

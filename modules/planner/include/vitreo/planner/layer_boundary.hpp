@@ -117,9 +117,15 @@ class BoundaryFinder {
   /// new one.
   double track_outer(double depth_mm, double theta, double previous_alpha,
                      ClosestPoint* hint = nullptr) const;
+  /// Re-finds an end of a feasible interval near a previous one: an outer end (the interval
+  /// lies below it in alpha) or, with inside_above, an inner end. NaN when no root is
+  /// bracketed within a few steps or the end has reached the ray's limits.
+  double track_end(double depth_mm, double theta, double previous_alpha, bool inside_above,
+                   ClosestPoint* hint = nullptr) const;
 
   /// The layer at `depth_mm` with `headings` rays. With `previous` (same depth and headings,
-  /// an older model) the outer line is tracked instead of scanned.
+  /// an older model) the ends of its intervals are tracked instead of scanned (a ray whose
+  /// ends cannot all be tracked is scanned afresh).
   LayerBoundary layer(double depth_mm, int headings, const LayerBoundary* previous = nullptr) const;
 
  private:
