@@ -1,14 +1,16 @@
-// vitreo-bench-censor: censored scans ("nothing within range") against the truth, in a
-// layered descent where the tip may go only as deep as the model's one-sided 99.99 % lower
-// bound allows (less margin and instrument radius). Layers 0.5 mm apart, a raster of A-scans
-// every 0.02 rad; after every layer the bound is checked against the true retina on a 0.015 rad
-// grid. Prints, per eye, the scans used, the smallest truth - bound over every check (negative:
-// the bound passed the retina) and how many checked directions were violated, with censoring on
-// and off. docs/retina_model.md, section 9, has the figures and why censoring is off by default.
+// vitreo-bench-censor: the mapper alone in a layered descent against each eye preset's true
+// retina, with and without censored scans ("nothing within range" used as "the retina lies
+// beyond the range's end"). The tip may go only as deep as the model's one-sided 99.99 % lower
+// bound allows, less margin and instrument radius; layers 0.5 mm apart from the trocar's end, a
+// raster of A-scans every 0.02 rad over |phi|, |psi| <= 1.2 rad (in range: the truth plus the
+// OCT's noise). After every layer the bound is checked against the truth on a 0.015 rad grid,
+// split into directions where the tip can be (true retina deeper than the trocar's end plus
+// 0.75 mm) and the shallower wall beside the entry. Prints the scans used, the smallest
+// truth - bound over every check (negative: the bound passed the retina), the mean at the end
+// and how many checks were violated. docs/retina_model.md, section 9, has the figures.
 //
-//   build/bin/vitreo-bench-censor [--layers] [EYE.yaml ...]   (default: every preset in
-//   config/eyes)
-// --layers prints the figures after every layer.
+//   build/bin/vitreo-bench-censor [--layers] [--config FILE] [EYE.yaml ...]
+//       (default: every preset in config/eyes; --layers: the figures after every layer)
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
@@ -17,7 +19,6 @@
 #include <string>
 #include <vector>
 
-#include "../support/censored_descent.hpp"
 #include "vitreo/core/geometry.hpp"
 #include "vitreo/core/robot_model.hpp"
 #include "vitreo/core/system_config.hpp"
@@ -25,12 +26,121 @@
 #include "vitreo/mapper/retina_mapper.hpp"
 #include "vitreo/robot_sim/eye_model.hpp"
 
+namespace vitreo {
+namespace {
+
+struct DescentResult {
+  int64_t in_range = 0, censored = 0, gated = 0, movement_resets = 0;
+  // Over the directions whose true retina lies deeper than the trocar's end plus margin and
+  // instrument radius (where the tip can be on the ray):
+  int violations = 0;       // checks where the bound passed the truth
+  double min_gap_mm = 1e9;  // smallest truth - lower bound over every layer
+  // Over the shallower ones (the wall beside the entry, grazing from it):
+  int shallow_violations = 0;
+  double shallow_min_gap_mm = 1e9;
+  double mean_final_gap_mm = 0;  // truth - bound at the end, mean over the test directions
+  double mean_prior_gap_mm = 0;
+};
+
+// Sweeps layer after layer (0.5 mm apart) over a raster of directions, the tip at the layer's
+// depth where the bound allows it; checks the bound against the truth after every layer.
+DescentResult descend(const SystemConfig& config, const SplineGrid& grid,
+                      const robot_sim::EyeModel& eye, bool censor, double last_depth_mm,
+                      bool verbose) {
+  MapperConfig mc = config.mapper;
+  mc.censor_out_of_range = censor;
+  RetinaMapper mapper(mc, grid, config.procedure.confidence, config.seed);
+  const double k1 = sigma_multiplier(config.procedure.confidence, BoundSide::kOneSided);
+  const double keep_out_mm =
+      config.procedure.safety_margin_mm + config.procedure.instrument_radius_mm;
+  const double range_mm = config.robot_sim.oct_range_mm;
+  std::mt19937_64 rng(config.seed);
+  std::normal_distribution<double> noise(0.0, config.robot_sim.disturbances.oct_noise_sd_mm);
+  const double lo = -1.2, hi = 1.2, scan_step = 0.02, test_step = 0.015;
+  mapper.flush(0.0);
+  DescentResult out;
+  double worst_phi = 0.0, worst_psi = 0.0, worst_truth = 0.0;
+  auto check = [&](double* mean_gap) {
+    const RetinaModel model = mapper.model();
+    double sum = 0.0;
+    int n = 0;
+    for (double phi = lo; phi <= hi; phi += test_step) {
+      for (double psi = lo; psi <= hi; psi += test_step) {
+        const auto truth = eye.retina_range_mm(phi, psi);
+        if (!truth) continue;
+        const double gap = *truth - model.lower_bound(phi, psi, k1);
+        if (*truth < config.procedure.trocar_end_depth_mm + keep_out_mm) {
+          out.shallow_min_gap_mm = std::min(out.shallow_min_gap_mm, gap);
+          if (gap < 0.0) ++out.shallow_violations;
+          continue;
+        }
+        if (gap < out.min_gap_mm) {
+          out.min_gap_mm = gap;
+          worst_phi = phi;
+          worst_psi = psi;
+          worst_truth = *truth;
+        }
+        if (gap < 0.0) ++out.violations;
+        sum += gap;
+        ++n;
+      }
+    }
+    if (mean_gap) *mean_gap = sum / std::max(n, 1);
+  };
+  check(&out.mean_prior_gap_mm);
+  double t_s = 0.0;
+  for (double depth = config.procedure.trocar_end_depth_mm; depth <= last_depth_mm; depth += 0.5) {
+    const RetinaModel model = mapper.model();
+    double dir = 1.0;
+    for (double psi = lo; psi <= hi; psi += scan_step, dir = -dir) {
+      for (int i = 0; i <= static_cast<int>((hi - lo) / scan_step); ++i) {
+        const double phi = dir > 0 ? lo + i * scan_step : hi - i * scan_step;
+        if (depth > model.lower_bound(phi, psi, k1) - keep_out_mm) continue;  // not allowed
+        const auto truth = eye.retina_range_mm(phi, psi);
+        if (!truth) continue;
+        t_s += 1.0 / 700.0;
+        if (*truth - depth <= range_mm) {
+          mapper.add_scan(t_s, phi, psi, *truth + noise(rng));
+          ++out.in_range;
+        } else if (mapper.add_out_of_range(t_s, phi, psi, depth + range_mm) ==
+                   ScanOutcome::kCensored) {
+          ++out.censored;
+        }
+      }
+    }
+    mapper.flush(t_s);
+    const double before = out.min_gap_mm;
+    out.min_gap_mm = 1e9;
+    double mean_gap = 0.0;
+    check(&mean_gap);
+    if (verbose) {
+      std::printf(
+          "  layer %5.1f mm: censored %6lld in range %7lld gated %6lld resets %lld | "
+          "min gap %.3f mm at (%.3f, %.3f), r %.2f mm, mean gap %.3f\n",
+          depth, static_cast<long long>(out.censored), static_cast<long long>(out.in_range),
+          static_cast<long long>(mapper.counters().gated),
+          static_cast<long long>(mapper.counters().movement_resets), out.min_gap_mm, worst_phi,
+          worst_psi, worst_truth, mean_gap);
+    }
+    out.min_gap_mm = std::min(before, out.min_gap_mm);
+  }
+  check(&out.mean_final_gap_mm);
+  out.gated = mapper.counters().gated;
+  out.movement_resets = mapper.counters().movement_resets;
+  return out;
+}
+
+}  // namespace
+}  // namespace vitreo
+
 int main(int argc, char** argv) {
   using namespace vitreo;
-  using vitreo::testing::DescentResult;
   try {
-    const SystemConfig config =
-        load_system_config(std::string(VITREO_SOURCE_DIR) + "/config/default.yaml");
+    std::string config_file = std::string(VITREO_SOURCE_DIR) + "/config/default.yaml";
+    for (int i = 1; i + 1 < argc; ++i) {
+      if (std::string(argv[i]) == "--config") config_file = argv[i + 1];
+    }
+    const SystemConfig config = load_system_config(config_file);
     const RobotModel robot = RobotModel::load(config.robot_urdf);
     const SplineGrid grid = reachable_grid(config, robot);
     std::vector<std::string> files;
@@ -38,6 +148,8 @@ int main(int argc, char** argv) {
     for (int i = 1; i < argc; ++i) {
       if (std::string(argv[i]) == "--layers") {
         verbose = true;
+      } else if (std::string(argv[i]) == "--config") {
+        ++i;
       } else {
         files.push_back(argv[i]);
       }
@@ -49,16 +161,18 @@ int main(int argc, char** argv) {
       }
       std::sort(files.begin(), files.end());
     }
-    std::printf("%-22s %-4s %9s %9s %12s %12s %12s %10s\n", "eye", "cens", "censored", "in range",
-                "min gap mm", "final gap mm", "prior gap mm", "violations");
+    std::printf("%-22s %-4s %9s %9s %12s %12s %12s %10s %17s %10s\n", "eye", "cens", "censored",
+                "in range", "min gap mm", "final gap mm", "prior gap mm", "violations",
+                "shallow min gap", "violations");
     for (const std::string& file : files) {
       const robot_sim::EyeModel eye = robot_sim::EyeModel::load(file);
       for (const bool censor : {false, true}) {
-        const DescentResult r = testing::descend(config, grid, eye, censor, 22.0, verbose);
-        std::printf("%-22s %-4s %9lld %9lld %12.3f %12.3f %12.3f %10d\n",
+        const DescentResult r = descend(config, grid, eye, censor, 22.0, verbose);
+        std::printf("%-22s %-4s %9lld %9lld %12.3f %12.3f %12.3f %10d %17.3f %10d\n",
                     std::filesystem::path(file).filename().c_str(), censor ? "on" : "off",
                     static_cast<long long>(r.censored), static_cast<long long>(r.in_range),
-                    r.min_gap_mm, r.mean_final_gap_mm, r.mean_prior_gap_mm, r.violations);
+                    r.min_gap_mm, r.mean_final_gap_mm, r.mean_prior_gap_mm, r.violations,
+                    r.shallow_min_gap_mm, r.shallow_violations);
         std::fflush(stdout);
       }
     }

@@ -158,10 +158,6 @@ void RetinaFilter::admit(const BasisRow& h) {
   }
 }
 
-namespace {
-constexpr double kFoldAfterShrink = 100.0;
-}  // namespace
-
 ScanInnovation RetinaFilter::update(const BasisRow& h, double z_mm, double t_s, double gate_nis) {
   return update(h, z_mm, t_s, gate_nis, options_.measurement_variance_mm2);
 }
@@ -239,10 +235,6 @@ ScanInnovation RetinaFilter::update(const BasisRow& h, double z_mm, double t_s, 
     }
   }
   ++scans_accepted_;
-  // A scan that shrank a variance a hundredfold makes every control point that enters this
-  // batch later get its posterior as P_b - y M y^T, a difference of nearly equal numbers (the
-  // prior's modes correlate everything): fold now, so that they come from the exact base.
-  if (hph > kFoldAfterShrink * r) flush(now);
   return out;
 }
 
