@@ -185,9 +185,9 @@ TEST(LayerBoundary, ASecondCheckPullsTheLineInUntilItHolds) {
   }
 }
 
-TEST(LayerBoundary, FindsSeveralComponents) {
-  // A groove along phi = 0 pulls the back of the eye in by 3 mm: deep layers split in two
-  // halves, and neither contains the centre direction.
+// A groove along phi = 0 pulls the back of the eye in by 3 mm: deep layers split in two
+// halves, and neither contains the centre direction. sigma_mm: on every control point alone.
+RetinaModel groove_model(double sigma_mm) {
   AnalyticEye eye;
   const SplineGrid grid = testing::default_grid();
   Eigen::VectorXd points = testing::fit_control_points(grid, [&](double phi, double psi) {
@@ -195,7 +195,13 @@ TEST(LayerBoundary, FindsSeveralComponents) {
   });
   const CovarianceBand layout(grid);
   std::vector<double> band(static_cast<size_t>(grid.size() * layout.width()), 0.0);
-  const RetinaModel model(BsplineSurface(grid, points), band, 0.0);
+  for (int i = 0; i < grid.size(); ++i)
+    band[static_cast<size_t>(i * layout.width())] = sigma_mm * sigma_mm;
+  return RetinaModel(BsplineSurface(grid, points), band, 0.0);
+}
+
+TEST(LayerBoundary, FindsSeveralComponents) {
+  const RetinaModel model = groove_model(0.0);
   const SafeSurface surface(model, kK, kMargin);
   const PolarFrame frame = default_frame();
   const BoundaryFinder dut(surface, robot(), frame, BoundaryOptions{});
@@ -219,19 +225,7 @@ TEST(LayerBoundary, FindsSeveralComponents) {
 TEST(LayerBoundary, TrackingALayerWithoutItsCentreFindsEveryEndOfEveryInterval) {
   // The groove layer (two components, centre infeasible) on a model whose bound tightens: the
   // inner and outer ends of every interval, tracked from the old layer, equal a fresh scan's.
-  AnalyticEye eye;
-  const SplineGrid grid = testing::default_grid();
-  Eigen::VectorXd points = testing::fit_control_points(grid, [&](double phi, double psi) {
-    return eye.r(phi, psi) - 3.0 * std::exp(-phi * phi / (2 * 0.08 * 0.08));
-  });
-  const CovarianceBand layout(grid);
-  auto model_with = [&](double sigma_mm) {
-    std::vector<double> band(static_cast<size_t>(grid.size() * layout.width()), 0.0);
-    for (int i = 0; i < grid.size(); ++i)
-      band[static_cast<size_t>(i * layout.width())] = sigma_mm * sigma_mm;
-    return RetinaModel(BsplineSurface(grid, points), band, 0.0);
-  };
-  const RetinaModel before = model_with(0.06), after = model_with(0.03);
+  const RetinaModel before = groove_model(0.06), after = groove_model(0.03);
   const SafeSurface s0(before, kK, kMargin), s1(after, kK, kMargin);
   const BoundaryFinder f0(s0, robot(), default_frame(), BoundaryOptions{});
   const BoundaryFinder f1(s1, robot(), default_frame(), BoundaryOptions{});
