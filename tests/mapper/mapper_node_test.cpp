@@ -20,6 +20,7 @@ class MapperNodeTest : public ::testing::Test {
     config_.mapper.knot_spacing_mm = 3.0;  // small model: fast test
     config_.mapper.anatomical.samples = 64;
     config_.mapper.anatomical.modes = 6;
+    configure(&config_);
     robot_ = std::make_unique<RobotModel>(RobotModel::load(config_.robot_urdf));
     node_ = std::make_unique<MapperNode>(&lcm_, config_, *robot_);
     listener_.subscribe<vitreo::retina_model_t>(channels::kRetinaModel, [this](const auto& m) {
@@ -31,6 +32,33 @@ class MapperNodeTest : public ::testing::Test {
       ++statuses_;
       return Reason::kNone;
     });
+  }
+
+  virtual void configure(SystemConfig*) {}
+
+  // The tip seeing nothing for 0.1 s, where the range's end lies 3 mm beyond the prior's
+  // one-sided bound: returns the bound at that free point in the first and the last model, and
+  // the point's depth.
+  void linger_out_of_range(double* bound_before, double* bound_after, double* free_depth_mm) {
+    const double k1 = sigma_multiplier(config_.procedure.confidence, BoundSide::kOneSided);
+    const int64_t t0 = 1'000'000;
+    send(t0, 0.1, 0.0, 7.0, false, 0.0);  // the prior goes out
+    ASSERT_EQ(models_.size(), 1u);
+    const RetinaModel prior = *RetinaModel::from_message(models_.front(), nullptr);
+    auto free_point = [&](double depth) {
+      const Eigen::Isometry3d oct = robot_->oct_pose(JointVector{0.1, 0.0, 0.3, depth});
+      return to_direction_depth(oct.translation() + 3.7 * oct.linear().col(2));
+    };
+    // The free point's depth grows one for one with the insertion's.
+    const DirectionDepth at7 = free_point(7.0);
+    const double depth = 7.0 + prior.lower_bound(at7.phi, at7.psi, k1) + 3.0 - at7.depth_mm;
+    for (int k = 1; k <= 70; ++k) send(t0 + k * 1'000'000 / 700, 0.1, 0.0, depth, false, 0.0);
+    ASSERT_GE(models_.size(), 2u);
+    const DirectionDepth free = free_point(depth);
+    *bound_before = prior.lower_bound(free.phi, free.psi, k1);
+    *bound_after =
+        RetinaModel::from_message(models_.back(), nullptr)->lower_bound(free.phi, free.psi, k1);
+    *free_depth_mm = free.depth_mm;
   }
 
   void send(int64_t utime, double phi, double psi, double depth, bool in_range, double distance,
@@ -126,6 +154,34 @@ TEST(DurationHistogram, PercentilesAreConservativeBinEdges) {
   EXPECT_LT(h.percentile_us(0.5), 500.0 * 1.07);
   EXPECT_GE(h.percentile_us(0.99), 990.0);
   EXPECT_LT(h.percentile_us(0.99), 990.0 * 1.07);
+}
+
+// Off (the default), A-scans that see nothing within range are only counted.
+TEST_F(MapperNodeTest, OutOfRangeScansAreOnlyCountedByDefault) {
+  double before = 0.0, after = 0.0, free_mm = 0.0;
+  linger_out_of_range(&before, &after, &free_mm);
+  EXPECT_EQ(status_.scans_out_of_range, 71);
+  EXPECT_EQ(status_.scans_censored, 0);
+  EXPECT_EQ(models_.back().scans_used, 0);
+  EXPECT_EQ(after, before);
+}
+
+// With censoring on, they reach the model through the kinematics: the free point at the
+// range's end, once per fact; MAPPER_STATUS counts it and the model names it.
+class MapperNodeCensorTest : public MapperNodeTest {
+ protected:
+  void configure(SystemConfig* config) override { config->mapper.censor_out_of_range = true; }
+};
+
+TEST_F(MapperNodeCensorTest, OutOfRangeScansAreUsedAsFreeSpace) {
+  double before = 0.0, after = 0.0, free_mm = 0.0;
+  linger_out_of_range(&before, &after, &free_mm);
+  EXPECT_EQ(status_.scans_out_of_range, 71);
+  EXPECT_EQ(status_.scans_censored, 1) << "the same free ray is one fact";
+  EXPECT_EQ(status_.scans_used, 0);
+  EXPECT_EQ(models_.back().scans_used, 1);
+  EXPECT_GT(after, before + 0.05);
+  EXPECT_LT(after, free_mm);
 }
 
 }  // namespace

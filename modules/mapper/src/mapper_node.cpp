@@ -60,6 +60,12 @@ MapperNode::MapperNode(lcm::LCM* lcm, const SystemConfig& config, const RobotMod
       SubscribeOptions{1000, true});
 }
 
+Eigen::Isometry3d MapperNode::oct_pose_of(const vitreo::oct_scan_t& scan) const {
+  JointVector q;
+  for (int j = 0; j < kNumJoints; ++j) q[static_cast<size_t>(j)] = scan.joint_position[j];
+  return robot_.oct_pose(q);
+}
+
 Reason MapperNode::on_scan(const vitreo::oct_scan_t& scan) {
   if (first_utime_ < 0) {
     first_utime_ = scan.utime;
@@ -75,12 +81,12 @@ Reason MapperNode::on_scan(const vitreo::oct_scan_t& scan) {
       (scan.in_range && scan.distance_mm > scan.range_mm)) {
     mapper_->add_invalid();
     reason = Reason::kInvalid;
+  } else if (!scan.in_range && !config_.mapper.censor_out_of_range) {
+    mapper_->add_out_of_range();
   } else if (!scan.in_range) {
     // Nothing within range: the end of the range is free (a censored measurement).
     const auto start = std::chrono::steady_clock::now();
-    JointVector q;
-    for (int j = 0; j < kNumJoints; ++j) q[static_cast<size_t>(j)] = scan.joint_position[j];
-    const Eigen::Isometry3d oct = robot_.oct_pose(q);
+    const Eigen::Isometry3d oct = oct_pose_of(scan);
     const DirectionDepth free =
         to_direction_depth(oct.translation() + scan.range_mm * oct.linear().col(2));
     if (mapper_->add_out_of_range(t_s, free.phi, free.psi, free.depth_mm) ==
@@ -89,9 +95,7 @@ Reason MapperNode::on_scan(const vitreo::oct_scan_t& scan) {
     }
   } else {
     const auto start = std::chrono::steady_clock::now();
-    JointVector q;
-    for (int j = 0; j < kNumJoints; ++j) q[static_cast<size_t>(j)] = scan.joint_position[j];
-    const Eigen::Isometry3d oct = robot_.oct_pose(q);
+    const Eigen::Isometry3d oct = oct_pose_of(scan);
     mapper::PendingScan offered;
     offered.t_s = t_s;
     offered.point_mm = oct.translation() + scan.distance_mm * oct.linear().col(2);

@@ -51,6 +51,8 @@ class MapperNode {
 
  private:
   Reason on_scan(const vitreo::oct_scan_t& scan);
+  /// The OCT frame at the scan's joint pose (forward kinematics).
+  Eigen::Isometry3d oct_pose_of(const vitreo::oct_scan_t& scan) const;
   void publish(int64_t utime);
 
   NodeIo io_;
