@@ -112,6 +112,12 @@ void RetinaFilter::begin_batch(double t_s) {
   last_time_s_ = std::max(last_time_s_, t_s);
 }
 
+namespace {
+// A point may enter a batch only while the batch has reduced its variance by less than this
+// share; otherwise the batch is folded first (admit).
+constexpr double kMinEntryVarianceShare = 1e-2;
+}  // namespace
+
 bool RetinaFilter::fits(const BasisRow& h) const {
   int missing = 0;
   for (int k = 0; k < h.count; ++k) {
@@ -120,7 +126,8 @@ bool RetinaFilter::fits(const BasisRow& h) const {
   return t_ + missing <= capacity_;
 }
 
-void RetinaFilter::admit(const BasisRow& h) {
+bool RetinaFilter::admit(const BasisRow& h) {
+  const int t_before = t_;
   for (int k = 0; k < h.count; ++k) {
     const int index = h.index[static_cast<size_t>(k)];
     if (slot_of_[static_cast<size_t>(index)] >= 0) continue;
@@ -155,7 +162,22 @@ void RetinaFilter::admit(const BasisRow& h) {
     batch_index_[static_cast<size_t>(slot)] = index;
     slot_of_[static_cast<size_t>(index)] = slot;
     ++t_;
+    // The batch has already told this point most of what it knows (through correlation: the
+    // prior's modes couple every point), so var = diag - y M y^T is a difference of nearly
+    // equal numbers and the point's row of P_T carries too few digits (it once made P_T
+    // indefinite and the mean run off). Take back what this call admitted: the caller folds
+    // and admits again from the exact base.
+    const double unreduced =
+        diag +
+        (process_noise_ ? (last_time_s_ - base_time_s_) * options_.process_noise_mm2_per_s : 0.0);
+    if (slot > 0 && var < kMinEntryVarianceShare * unreduced) {
+      for (int r = t_before; r < t_; ++r)
+        slot_of_[static_cast<size_t>(batch_index_[static_cast<size_t>(r)])] = -1;
+      t_ = t_before;
+      return false;
+    }
   }
+  return true;
 }
 
 ScanInnovation RetinaFilter::update(const BasisRow& h, double z_mm, double t_s, double gate_nis) {
@@ -171,7 +193,10 @@ ScanInnovation RetinaFilter::update(const BasisRow& h, double z_mm, double t_s, 
     pt_.diagonal().head(t_).array() += (now - last_time_s_) * options_.process_noise_mm2_per_s;
   }
   last_time_s_ = now;
-  admit(h);
+  if (!admit(h)) {
+    flush(now);
+    admit(h);  // into an empty batch: every entry from the base, exactly
+  }
   const int t = t_;
   const double tau = now - base_time_s_;
   const double r = measurement_variance_mm2;
@@ -240,7 +265,10 @@ ScanInnovation RetinaFilter::update(const BasisRow& h, double z_mm, double t_s, 
 
 void RetinaFilter::predict(const BasisRow& h, double t_s, double* mean_mm, double* variance_mm2) {
   if (!fits(h)) flush(std::max(t_s, last_time_s_));
-  admit(h);
+  if (!admit(h)) {
+    flush(std::max(t_s, last_time_s_));
+    admit(h);
+  }
   const double ahead = std::max(t_s, last_time_s_) - last_time_s_;
   double mean = 0.0, var = 0.0;
   for (int a = 0; a < h.count; ++a) {

@@ -147,7 +147,9 @@ class RetinaFilter {
 
  private:
   bool fits(const BasisRow& h) const;
-  void admit(const BasisRow& h);
+  // Enters h's control points into the batch; false (and nothing entered) if the batch has
+  // already reduced one's variance so much that its posterior would lose its digits.
+  bool admit(const BasisRow& h);
   // Dense scratch for one scan (capacity each).
   Eigen::VectorXd q_, ph_, ga_, gb_, tmp_a_, tmp_b_;
 };
