@@ -143,9 +143,10 @@ bool RetinaFilter::admit(const BasisRow& h) {
     // [P_b(index, T), 0] (its random-walk increment is independent of the batch's scans).
     //   P(index, T_a) = P_b(index, T_a) - y (M_a P_b(T, T_a) + M_b(:, a)),
     //   P(index, index) = P_b(index, index) + tau q - y M_a y^T,   x(index) = x_b + y c_a.
-    double var =
+    const double unreduced =
         diag +
         (process_noise_ ? (last_time_s_ - base_time_s_) * options_.process_noise_mm2_per_s : 0.0);
+    double var = unreduced;
     double x = mean;
     if (slot > 0) {
       auto v = tmp_b_.head(slot);
@@ -167,9 +168,6 @@ bool RetinaFilter::admit(const BasisRow& h) {
     // equal numbers and the point's row of P_T carries too few digits (it once made P_T
     // indefinite and the mean run off). Take back what this call admitted: the caller folds
     // and admits again from the exact base.
-    const double unreduced =
-        diag +
-        (process_noise_ ? (last_time_s_ - base_time_s_) * options_.process_noise_mm2_per_s : 0.0);
     if (slot > 0 && var < kMinEntryVarianceShare * unreduced) {
       for (int r = t_before; r < t_; ++r)
         slot_of_[static_cast<size_t>(batch_index_[static_cast<size_t>(r)])] = -1;
@@ -178,6 +176,12 @@ bool RetinaFilter::admit(const BasisRow& h) {
     }
   }
   return true;
+}
+
+void RetinaFilter::admit_or_fold(const BasisRow& h, double t_s) {
+  if (admit(h)) return;
+  flush(std::max(t_s, last_time_s_));
+  admit(h);  // into an empty batch: every entry from the base, exactly
 }
 
 ScanInnovation RetinaFilter::update(const BasisRow& h, double z_mm, double t_s, double gate_nis) {
@@ -193,10 +197,7 @@ ScanInnovation RetinaFilter::update(const BasisRow& h, double z_mm, double t_s, 
     pt_.diagonal().head(t_).array() += (now - last_time_s_) * options_.process_noise_mm2_per_s;
   }
   last_time_s_ = now;
-  if (!admit(h)) {
-    flush(now);
-    admit(h);  // into an empty batch: every entry from the base, exactly
-  }
+  admit_or_fold(h, now);
   const int t = t_;
   const double tau = now - base_time_s_;
   const double r = measurement_variance_mm2;
@@ -265,10 +266,7 @@ ScanInnovation RetinaFilter::update(const BasisRow& h, double z_mm, double t_s, 
 
 void RetinaFilter::predict(const BasisRow& h, double t_s, double* mean_mm, double* variance_mm2) {
   if (!fits(h)) flush(std::max(t_s, last_time_s_));
-  if (!admit(h)) {
-    flush(std::max(t_s, last_time_s_));
-    admit(h);
-  }
+  admit_or_fold(h, t_s);
   const double ahead = std::max(t_s, last_time_s_) - last_time_s_;
   double mean = 0.0, var = 0.0;
   for (int a = 0; a < h.count; ++a) {

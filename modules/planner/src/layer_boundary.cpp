@@ -304,8 +304,9 @@ double BoundaryFinder::track_outer(double depth, double theta, double previous,
 // Every end of a previous ray's intervals tracked on the new model; empty if one cannot be
 // (the caller scans the ray afresh). An interval reaching the centre or the ray's limit keeps
 // that end.
-static bool track_intervals(const BoundaryFinder& finder, double depth, double theta, double limit,
+static bool track_intervals(const BoundaryFinder& finder, double depth, double theta,
                             const Intervals& previous, Intervals* out) {
+  const double limit = finder.scan_limit(theta);
   out->clear();
   for (const auto& [a, b] : previous) {
     const double lo = a == 0.0 ? 0.0 : finder.track_end(depth, theta, a, true);
@@ -379,9 +380,9 @@ LayerBoundary BoundaryFinder::layer(double depth, int headings,
   ClosestPoint unknown;
   unknown.phi = std::nan("");
   out.outer_hint.assign(static_cast<size_t>(headings), unknown);
-  const bool track = previous && previous->depth_mm == depth &&
-                     previous->headings.size() == static_cast<size_t>(headings) &&
-                     previous->centre_feasible;
+  const bool same_rays = previous && previous->depth_mm == depth &&
+                         previous->headings.size() == static_cast<size_t>(headings);
+  const bool track = same_rays && previous->centre_feasible;
   for (int j = 0; j < headings; ++j) {
     const auto uj = static_cast<size_t>(j);
     const double theta = 2.0 * M_PI * j / headings;
@@ -400,10 +401,8 @@ LayerBoundary BoundaryFinder::layer(double depth, int headings,
       } else if (!out.intervals[uj].empty() && out.intervals[uj][0].first == 0.0) {
         out.intervals[uj].erase(out.intervals[uj].begin());
       }
-    } else if (!previous || previous->depth_mm != depth ||
-               previous->headings.size() != static_cast<size_t>(headings) ||
-               !track_intervals(*this, depth, theta, scan_limit(theta), previous->intervals[uj],
-                                &out.intervals[uj])) {
+    } else if (!same_rays ||
+               !track_intervals(*this, depth, theta, previous->intervals[uj], &out.intervals[uj])) {
       out.intervals[uj] = scan_ray(depth, theta);
     }
     tighten(depth, theta, &out.intervals[uj]);

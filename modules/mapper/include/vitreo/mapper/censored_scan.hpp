@@ -11,7 +11,8 @@
 //     Var[y] = var - var^2 lambda (z + lambda) / S,
 // and that update is what one Gaussian pseudo-measurement of y (the "site") does to the
 // filter, so the filter applies it as an ordinary scan with the site's value and variance.
-// docs/retina_model.md, section 9, says when the mapper applies it and why that is calibrated.
+// docs/retina_model.md, section 9, says when the mapper applies it, and why it is off by
+// default (measured: the bound it yields is not calibrated).
 
 namespace vitreo {
 
@@ -23,8 +24,8 @@ struct CensoredSite {
   double posterior_variance_mm2 = 0.0;
 };
 
-/// phi(z) / Phi(z) for the standard normal, accurate for every finite z (an asymptotic series
-/// where Phi(z) underflows).
+/// phi(z) / Phi(z) for the standard normal, accurate for every finite z (Mills' continued
+/// fraction in the left tail, where phi / Phi cancels).
 double inverse_mills_ratio(double z);
 
 /// The site of "r > free_mm" for y ~ N(mean_mm, variance_mm2) and r = y + N(0, noise_variance).

@@ -150,6 +150,8 @@ class RetinaFilter {
   // Enters h's control points into the batch; false (and nothing entered) if the batch has
   // already reduced one's variance so much that its posterior would lose its digits.
   bool admit(const BasisRow& h);
+  // admit, folding the batch first (at t_s) when it refuses.
+  void admit_or_fold(const BasisRow& h, double t_s);
   // Dense scratch for one scan (capacity each).
   Eigen::VectorXd q_, ph_, ga_, gb_, tmp_a_, tmp_b_;
 };
