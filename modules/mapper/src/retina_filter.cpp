@@ -228,7 +228,11 @@ ScanInnovation RetinaFilter::update(const BasisRow& h, double z_mm, double t_s, 
   xt_.head(t).noalias() += (e * inv_s) * ph;
 
   // The low-rank form for everything outside T: with r = [P_b(T,T) h; h] and
-  // g = [h; tau q h] - M r, M += g g^T / S and c += g e / S.
+  // g = [h; tau q h] - M r, M += g g^T / S_w and c += g e / S_w, where S_w = r^T g + R is S as
+  // the low-rank form itself gives it (W g = P h^T). S_w equals S exactly, but the form must
+  // use its own: with the local filter's S its rounding errors are not damped but grew
+  // geometrically (~2x per scan) over a batch whose variances had shrunk, until the points
+  // entering the batch made P_T indefinite and a fold turned the mean into NaN.
   auto q = q_.head(t);
   q.setZero();
   for (int k = 0; k < h.count; ++k)
@@ -245,12 +249,20 @@ ScanInnovation RetinaFilter::update(const BasisRow& h, double z_mm, double t_s, 
       gb.noalias() -= w * mc_.col(slots[k]).head(t);
       gb[slots[k]] += tau * options_.process_noise_mm2_per_s * w;
     }
-    mb_.topLeftCorner(t, t).noalias() += (inv_s * ga) * gb.transpose();
-    mc_.topLeftCorner(t, t).noalias() += (inv_s * gb) * gb.transpose();
-    cb_.head(t).noalias() += (e * inv_s) * gb;
   }
-  ma_.topLeftCorner(t, t).noalias() += (inv_s * ga) * ga.transpose();
-  ca_.head(t).noalias() += (e * inv_s) * ga;
+  double s_w = q.dot(ga) + r;
+  if (process_noise_) {
+    for (int k = 0; k < h.count; ++k) s_w += h.weight[static_cast<size_t>(k)] * gb_[slots[k]];
+  }
+  const double inv_s_w = 1.0 / s_w;
+  if (process_noise_) {
+    const auto gb = gb_.head(t);
+    mb_.topLeftCorner(t, t).noalias() += (inv_s_w * ga) * gb.transpose();
+    mc_.topLeftCorner(t, t).noalias() += (inv_s_w * gb) * gb.transpose();
+    cb_.head(t).noalias() += (e * inv_s_w) * gb;
+  }
+  ma_.topLeftCorner(t, t).noalias() += (inv_s_w * ga) * ga.transpose();
+  ca_.head(t).noalias() += (e * inv_s_w) * ga;
   if (accumulate_information_) {
     const double inv_r = 1.0 / r;
     for (int a = 0; a < h.count; ++a) {
