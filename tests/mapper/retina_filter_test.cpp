@@ -121,6 +121,39 @@ INSTANTIATE_TEST_SUITE_P(Forms, FilterMatchesOracle,
                                            Case{Kind::kCovariance, 3, 0, 1e-3, 16, false},
                                            Case{Kind::kCovariance, 1, 2, 1e-3, 32, true}));
 
+// Strong global modes over a small local variance: once a batch has pinned the modes, points
+// entering it have lost most of their variance, admit refuses them and the batch is folded
+// first. The refused points' forward solves must not linger in their slots: the next batch
+// reuses those slots, and a stale solve there corrupted P_b(T, T) and Y (on the eye presets the
+// mean became NaN).
+TEST(InformationFilter, MatchesTheOracleAfterABatchRefusesAPoint) {
+  const SplineGrid g = testing::small_grid(2, 12, 10);
+  const GaussianPrior prior = testing::test_prior(g, 0.002, 3, 7);
+  const FilterOptions options;
+  InformationFilter filter(g, options, prior);
+  DenseKalman oracle(prior, options.measurement_variance_mm2, 0.0);
+  const std::vector<Scan> scans = testing::sweep_scans(g, 4000, 2e-3, 0.0, 5);
+  int refusals = 0;
+  for (size_t k = 0; k < scans.size(); ++k) {
+    const Scan& s = scans[k];
+    const BasisRow h = basis_row(g, s.phi, s.psi);
+    const int before = filter.batch_size();
+    const int64_t folds_before = filter.folds();
+    const ScanInnovation fast = filter.update(h, s.z, s.t, 0.0);
+    const ScanInnovation slow = oracle.update(h, s.z, s.t, 0.0);
+    // A fold although the scan's points would have fitted: admit refused one.
+    if (filter.folds() > folds_before && before + h.count <= options.batch_capacity) ++refusals;
+    ASSERT_NEAR(fast.innovation_mm, slow.innovation_mm, 1e-9) << "scan " << k;
+    ASSERT_NEAR(fast.variance_mm2, slow.variance_mm2, 1e-9 * slow.variance_mm2) << "scan " << k;
+  }
+  EXPECT_GE(refusals, 1);
+  filter.flush(scans.back().t);
+  const testing::Agreement a = compare(filter, oracle, 200, 3);
+  EXPECT_LT(a.max_abs_mean_mm, 1e-9);
+  EXPECT_LT(a.max_rel_sigma, 1e-7);
+  EXPECT_LT(a.max_abs_band_mm2, 1e-9);
+}
+
 TEST(InformationFilter, RejectsProcessNoise) {
   const SplineGrid g = testing::small_grid(2, 4, 4);
   FilterOptions options;

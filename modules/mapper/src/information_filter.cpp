@@ -72,13 +72,8 @@ void InformationFilter::reset(const GaussianPrior& prior, double t_s) {
   if (prior.num_modes() > num_modes_) {
     throw std::invalid_argument("information filter: prior has more modes than the filter");
   }
-  // Discard any batch (its forward solves belong to the old factor).
-  for (int k = 0; k < t_; ++k) {
-    chol_->clear_forward(
-        forward_.data() + static_cast<size_t>(k) * static_cast<size_t>(chol_->size()),
-        paths_.data() + static_cast<size_t>(k) * static_cast<size_t>(chol_->num_supernodes()),
-        path_size_[static_cast<size_t>(k)]);
-  }
+  // Any batch is discarded by begin_batch below; its forward solves are cleared when their
+  // slots are filled again (base_entries).
   std::vector<double>& v = chol_->values();
   std::fill(v.begin(), v.end(), 0.0);
   const int k = prior.num_modes();
@@ -112,6 +107,10 @@ void InformationFilter::base_entries(int index, int slot, double* base_cov_row, 
   const size_t ns = static_cast<size_t>(chol_->num_supernodes());
   double* u = forward_.data() + static_cast<size_t>(slot) * n;
   int* path = paths_.data() + static_cast<size_t>(slot) * ns;
+  // forward_unit needs u zero: clear what the slot's last solve left on its path. Clearing
+  // here rather than at the fold also covers slots that admit took back (filled, then refused
+  // and beyond t_): their stale solves once entered the next batch's P_b(T, T) and Y.
+  chol_->clear_forward(u, path, path_size_[static_cast<size_t>(slot)]);
   chol_->forward_unit(index, u, path, &path_size_[static_cast<size_t>(slot)]);
   const int len = path_size_[static_cast<size_t>(slot)];
   for (int k = 0; k < slot; ++k) {
@@ -172,12 +171,6 @@ void InformationFilter::fold(double /*t_s*/) {
   }
   if (!chol_->refactorize_changed()) {
     throw std::logic_error("information filter: information matrix lost positive definiteness");
-  }
-  const size_t ns = static_cast<size_t>(chol_->num_supernodes());
-  for (int a = 0; a < t; ++a) {
-    chol_->clear_forward(forward_.data() + static_cast<size_t>(a) * static_cast<size_t>(n),
-                         paths_.data() + static_cast<size_t>(a) * ns,
-                         path_size_[static_cast<size_t>(a)]);
   }
 }
 

@@ -48,8 +48,10 @@ class InformationFilter final : public RetinaFilter {
   int n_control_ = 0;
   int num_modes_ = 0;
   std::unique_ptr<SupernodalCholesky> chol_;
-  std::vector<double> forward_;  // n x capacity: u = L^-1 e_i of each slot, pivot order
-  std::vector<int> paths_;       // capacity x nsuper: supernode path of each slot
+  // n x capacity: u = L^-1 e_i of each slot, pivot order; non-zero only on the slot's path,
+  // which base_entries clears before the slot's next solve.
+  std::vector<double> forward_;
+  std::vector<int> paths_;  // capacity x nsuper: supernode path of each slot
   std::vector<int> path_size_;
   std::vector<double> y_rows_, w_rows_;  // n x capacity row-major: Y = P_b(:, T) and Y M
   std::vector<int> band_neighbor_;       // N * band_width: neighbour control point or -1
