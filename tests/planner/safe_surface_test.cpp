@@ -36,6 +36,32 @@ RetinaModel correlated_model() {
   return RetinaModel(base.surface(), band, 1e-6);
 }
 
+TEST(SafeSurface, BoundMatchesTheModelForEveryDegree) {
+  // The bound is evaluated from per-cell polynomials; the model evaluates the basis directly.
+  for (int degree = 1; degree <= 3; ++degree) {
+    const SplineGrid g = default_grid(degree);
+    Eigen::VectorXd points(g.size());
+    for (int i = 0; i < g.size(); ++i) points[i] = 20.0 + 0.3 * std::sin(0.37 * i);
+    const CovarianceBand layout(g);
+    std::vector<double> band(static_cast<size_t>(g.size() * layout.width()), 0.0);
+    for (int c = 0; c < g.size(); ++c) {
+      // Diagonally dominant, so positive definite.
+      band[static_cast<size_t>(c * layout.width())] = 0.2 + 0.05 * std::cos(0.11 * c);
+      for (int k = 1; k < layout.width(); ++k)
+        band[static_cast<size_t>(c * layout.width() + k)] = 0.001 * ((c + k) % 3);
+    }
+    const RetinaModel model(BsplineSurface(g, points), band, 1e-4);
+    const SafeSurface dut(model, 3.719, 0.75);
+    std::mt19937 rng(11);
+    std::uniform_real_distribution<double> angle(-1.3, 1.3);
+    for (int trial = 0; trial < 300; ++trial) {
+      const double phi = angle(rng), psi = angle(rng);
+      EXPECT_NEAR(dut.bound_sample(phi, psi).r, model.lower_bound(phi, psi, 3.719), 1e-10)
+          << "degree " << degree << " at " << phi << ", " << psi;
+    }
+  }
+}
+
 TEST(SafeSurface, BoundDerivativesMatchFiniteDifferences) {
   const RetinaModel model = correlated_model();
   const SafeSurface dut(model, 3.719, 0.75);

@@ -13,6 +13,34 @@ namespace {
 constexpr double kMinVariance = 1e-14;  // mm^2; keeps sigma's derivatives finite
 constexpr int kFanSamplesPerInterval = 8;
 
+// Value and derivatives (d/dtp, d/dts, second) of sum c[i * side + j] tp^i ts^j.
+void eval_polynomial(const double* c, int side, double tp, double ts, double out[6]) {
+  double v = 0.0, vp = 0.0, vs = 0.0, vpp = 0.0, vps = 0.0, vss = 0.0;
+  for (int i = side - 1; i >= 0; --i) {
+    // The row polynomial in ts and its derivatives (Horner).
+    double r = 0.0, rs = 0.0, rss = 0.0;
+    const double* row = c + i * side;
+    for (int j = side - 1; j >= 0; --j) {
+      rss = rss * ts + 2.0 * rs;
+      rs = rs * ts + r;
+      r = r * ts + row[j];
+    }
+    // Horner in tp over the rows.
+    vpp = vpp * tp + 2.0 * vp;
+    vp = vp * tp + v;
+    v = v * tp + r;
+    vps = vps * tp + vs;
+    vs = vs * tp + rs;
+    vss = vss * tp + rss;
+  }
+  out[0] = v;
+  out[1] = vp;
+  out[2] = vs;
+  out[3] = vpp;
+  out[4] = vps;
+  out[5] = vss;
+}
+
 // d(phi, psi) and its derivatives.
 struct DirectionJet {
   Eigen::Vector3d d, d_p, d_s, d_pp, d_ps, d_ss;
@@ -37,33 +65,22 @@ SafeSurface::SafeSurface(const RetinaModel& model, double k_sigma, double margin
   d->k_sigma = k_sigma;
   const SplineGrid& g = d->model.grid();
   const int n = g.degree + 1;
-  d->patch_size = n * n;
+  d->mean_side = n;
+  d->var_side = 2 * g.degree + 1;
   const int cells = g.intervals_phi * g.intervals_psi;
-  d->means.resize(static_cast<size_t>(cells * d->patch_size));
-  d->covs.resize(static_cast<size_t>(cells * d->patch_size * d->patch_size));
-  const CovarianceBand& layout = d->model.band_layout();
-  const std::vector<double>& band = d->model.band();
-  const Eigen::VectorXd& cp = d->model.surface().control_points();
-  auto entry = [&](int a_phi, int a_psi, int b_phi, int b_psi) {
-    const bool a_first = (b_phi > a_phi) || (b_phi == a_phi && b_psi >= a_psi);
-    const int owner = a_first ? g.index(a_phi, a_psi) : g.index(b_phi, b_psi);
-    const int slot = layout.slot(a_phi, a_psi, b_phi, b_psi);
-    return band[static_cast<size_t>(owner * layout.width() + slot)];
-  };
-  for (int ip = 0; ip < g.intervals_phi; ++ip) {
-    for (int is = 0; is < g.intervals_psi; ++is) {
-      const int cell = ip * g.intervals_psi + is;
-      double* mean = d->means.data() + cell * d->patch_size;
-      double* cov = d->covs.data() + cell * d->patch_size * d->patch_size;
-      for (int a = 0; a < d->patch_size; ++a) {
-        const int a_phi = ip + a / n, a_psi = is + a % n;
-        mean[a] = cp[g.index(a_phi, a_psi)];
-        for (int b = 0; b < d->patch_size; ++b) {
-          const int b_phi = ip + b / n, b_psi = is + b % n;
-          cov[a * d->patch_size + b] = entry(a_phi, a_psi, b_phi, b_psi);
-        }
-      }
-    }
+  d->poly_stride = n * n + d->var_side * d->var_side;
+  d->polys.assign(static_cast<size_t>(cells * d->poly_stride), 0.0);
+  d->poly_ready.assign(static_cast<size_t>(cells), 0);
+  // Monomial coefficients of the uniform basis: B_a(t) = sum_e basis[a][e] t^e (degree <= 3,
+  // so the second derivative is linear).
+  const AxisWeights w0 = uniform_basis_weights(g.degree, 0.0);
+  const AxisWeights w1 = uniform_basis_weights(g.degree, 1.0);
+  for (int a = 0; a < n; ++a) {
+    const auto ua = static_cast<size_t>(a);
+    d->basis[a][0] = w0.value[ua];
+    d->basis[a][1] = w0.d1[ua];
+    d->basis[a][2] = 0.5 * w0.d2[ua];
+    d->basis[a][3] = (w1.d2[ua] - w0.d2[ua]) / 6.0;
   }
   // The closing fan: dense samples of the four edges of the domain.
   const double phi_lo = g.phi_min_rad, phi_hi = g.phi_max_rad();
@@ -186,63 +203,80 @@ const SafeSurface::Seed* SafeSurface::nearest_seed(const Eigen::Vector3d& p,
   return best;
 }
 
+const double* SafeSurface::cell_polynomials(int cell) const {
+  // Built on first use: most cells are never queried by a plan.
+  Data* d = d_.get();
+  double* out = d->polys.data() + static_cast<size_t>(cell) * static_cast<size_t>(d->poly_stride);
+  if (d->poly_ready[static_cast<size_t>(cell)]) return out;
+  const SplineGrid& g = d->model.grid();
+  const int n = g.degree + 1, m = n * n, side = d->var_side;
+  const int i_phi = cell / g.intervals_psi, i_psi = cell % g.intervals_psi;
+  const CovarianceBand& layout = d->model.band_layout();
+  const std::vector<double>& band = d->model.band();
+  const Eigen::VectorXd& cp = d->model.surface().control_points();
+  // basis_of[k][q]: coefficient of t_phi^e t_psi^f (q = e n + f) in the product basis
+  // function k = (a, b) of the cell.
+  double basis_of[kMaxPatchSize][kMaxPatchSize];
+  for (int k = 0; k < m; ++k) {
+    for (int q = 0; q < m; ++q) basis_of[k][q] = d->basis[k / n][q / n] * d->basis[k % n][q % n];
+  }
+  int index[kMaxPatchSize];
+  for (int k = 0; k < m; ++k) index[k] = g.index(i_phi + k / n, i_psi + k % n);
+  for (int q = 0; q < m; ++q) {
+    double c = 0.0;
+    for (int k = 0; k < m; ++k) c += basis_of[k][q] * cp[index[k]];
+    out[q] = c;
+  }
+  // Variance: h^T C h with h = basis_of^T tau (tau the monomials), so its coefficients are
+  // those of basis_of C basis_of^T gathered by the sum of the exponents.
+  double cov[kMaxPatchSize][kMaxPatchSize];
+  for (int k = 0; k < m; ++k) {
+    const int ka = i_phi + k / n, kb = i_psi + k % n;
+    for (int l = 0; l < m; ++l) {
+      const int la = i_phi + l / n, lb = i_psi + l % n;
+      const bool k_first = (la > ka) || (la == ka && lb >= kb);
+      const int owner = k_first ? index[k] : index[l];
+      cov[k][l] = band[static_cast<size_t>(owner * layout.width() + layout.slot(ka, kb, la, lb))];
+    }
+  }
+  double cb[kMaxPatchSize][kMaxPatchSize];  // C basis_of
+  for (int k = 0; k < m; ++k) {
+    for (int q = 0; q < m; ++q) {
+      double c = 0.0;
+      for (int l = 0; l < m; ++l) c += cov[k][l] * basis_of[l][q];
+      cb[k][q] = c;
+    }
+  }
+  double* var = out + m;
+  for (int q = 0; q < m; ++q) {
+    for (int r = 0; r < m; ++r) {
+      double c = 0.0;
+      for (int k = 0; k < m; ++k) c += basis_of[k][q] * cb[k][r];
+      var[(q / n + r / n) * side + (q % n + r % n)] += c;
+    }
+  }
+  d->poly_ready[static_cast<size_t>(cell)] = 1;
+  return out;
+}
+
 BoundSample SafeSurface::bound_sample(double phi, double psi) const {
   const SplineGrid& g = grid();
   const PatchLocation at = locate(g, phi, psi);
-  const AxisWeights wp = uniform_basis_weights(g.degree, at.t_phi);
-  const AxisWeights ws = uniform_basis_weights(g.degree, at.t_psi);
+  const double* poly = cell_polynomials(at.i_phi * g.intervals_psi + at.i_psi);
+  const int n = d_->mean_side;
+  double mean[6], var[6];
+  eval_polynomial(poly, n, at.t_phi, at.t_psi, mean);
+  eval_polynomial(poly + n * n, d_->var_side, at.t_phi, at.t_psi, var);
+  // Per unit of t to per radian.
   const double ip = 1.0 / g.spacing_phi_rad, is = 1.0 / g.spacing_psi_rad;
-  const int n = g.degree + 1;
-  const int m = d_->patch_size;
-  double h[kMaxPatchSize], hp[kMaxPatchSize], hs[kMaxPatchSize], hpp[kMaxPatchSize],
-      hps[kMaxPatchSize], hss[kMaxPatchSize];
-  for (int a = 0; a < n; ++a) {
-    const auto ua = static_cast<size_t>(a);
-    for (int b = 0; b < n; ++b) {
-      const auto ub = static_cast<size_t>(b);
-      const int k = a * n + b;
-      h[k] = wp.value[ua] * ws.value[ub];
-      hp[k] = wp.d1[ua] * ws.value[ub] * ip;
-      hs[k] = wp.value[ua] * ws.d1[ub] * is;
-      hpp[k] = wp.d2[ua] * ws.value[ub] * ip * ip;
-      hps[k] = wp.d1[ua] * ws.d1[ub] * ip * is;
-      hss[k] = wp.value[ua] * ws.d2[ub] * is * is;
-    }
+  const double scale[6] = {1.0, ip, is, ip * ip, ip * is, is * is};
+  for (int i = 1; i < 6; ++i) {
+    mean[i] *= scale[i];
+    var[i] *= scale[i];
   }
-  const int cell = at.i_phi * g.intervals_psi + at.i_psi;
-  const double* mean = patch_mean(cell);
-  const double* cov = patch_cov(cell);
-  BoundSample mu;
-  double bh[kMaxPatchSize], bhp[kMaxPatchSize], bhs[kMaxPatchSize];
-  for (int a = 0; a < m; ++a) {
-    mu.r += h[a] * mean[a];
-    mu.r_phi += hp[a] * mean[a];
-    mu.r_psi += hs[a] * mean[a];
-    mu.r_phi_phi += hpp[a] * mean[a];
-    mu.r_phi_psi += hps[a] * mean[a];
-    mu.r_psi_psi += hss[a] * mean[a];
-    double x = 0.0, xp = 0.0, xs = 0.0;
-    const double* row = cov + a * m;
-    for (int b = 0; b < m; ++b) {
-      x += row[b] * h[b];
-      xp += row[b] * hp[b];
-      xs += row[b] * hs[b];
-    }
-    bh[a] = x;
-    bhp[a] = xp;
-    bhs[a] = xs;
-  }
-  double q = 0.0, qp = 0.0, qs = 0.0, qpp = 0.0, qps = 0.0, qss = 0.0;
-  for (int a = 0; a < m; ++a) {
-    q += h[a] * bh[a];
-    qp += 2.0 * hp[a] * bh[a];
-    qs += 2.0 * hs[a] * bh[a];
-    qpp += 2.0 * (hpp[a] * bh[a] + hp[a] * bhp[a]);
-    qps += 2.0 * (hps[a] * bh[a] + hp[a] * bhs[a]);
-    qss += 2.0 * (hss[a] * bh[a] + hs[a] * bhs[a]);
-  }
-  q = std::max(q, 0.0) + d_->model.representation_variance_mm2();
+  double q = std::max(var[0], 0.0) + d_->model.representation_variance_mm2();
   q = std::max(q, kMinVariance);
+  const double qp = var[1], qs = var[2], qpp = var[3], qps = var[4], qss = var[5];
   const double sigma = std::sqrt(q);
   const double s_p = qp / (2.0 * sigma), s_s = qs / (2.0 * sigma);
   const double s3 = 4.0 * sigma * sigma * sigma;
@@ -250,12 +284,12 @@ BoundSample SafeSurface::bound_sample(double phi, double psi) const {
   const double s_ps = qps / (2.0 * sigma) - qp * qs / s3;
   const double s_ss = qss / (2.0 * sigma) - qs * qs / s3;
   BoundSample out;
-  out.r = mu.r - d_->k_sigma * sigma;
-  out.r_phi = mu.r_phi - d_->k_sigma * s_p;
-  out.r_psi = mu.r_psi - d_->k_sigma * s_s;
-  out.r_phi_phi = mu.r_phi_phi - d_->k_sigma * s_pp;
-  out.r_phi_psi = mu.r_phi_psi - d_->k_sigma * s_ps;
-  out.r_psi_psi = mu.r_psi_psi - d_->k_sigma * s_ss;
+  out.r = mean[0] - d_->k_sigma * sigma;
+  out.r_phi = mean[1] - d_->k_sigma * s_p;
+  out.r_psi = mean[2] - d_->k_sigma * s_s;
+  out.r_phi_phi = mean[3] - d_->k_sigma * s_pp;
+  out.r_phi_psi = mean[4] - d_->k_sigma * s_ps;
+  out.r_psi_psi = mean[5] - d_->k_sigma * s_ss;
   return out;
 }
 

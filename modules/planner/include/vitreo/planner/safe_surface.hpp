@@ -98,11 +98,9 @@ class SafeSurface {
   double seed_cover_mm() const { return d_->seed_cover_mm; }
 
  private:
-  // Patch data: the (d+1)^2 control points and the (d+1)^4 covariance block of each knot cell.
-  const double* patch_mean(int cell) const { return d_->means.data() + cell * d_->patch_size; }
-  const double* patch_cov(int cell) const {
-    return d_->covs.data() + cell * d_->patch_size * d_->patch_size;
-  }
+  // The knot cell's mean and variance as polynomials in its (t_phi, t_psi): (d+1)^2 then
+  // (2d+1)^2 monomial coefficients, built on first use (so a surface is not thread-safe).
+  const double* cell_polynomials(int cell) const;
   // Fan of the domain edge: dense samples of the edge curve, 4 edges in order.
   struct FanEdge {
     std::vector<Eigen::Vector3d> points;  // C(s_i)
@@ -125,8 +123,10 @@ class SafeSurface {
     explicit Data(const RetinaModel& m) : model(m) {}
     RetinaModel model;
     double k_sigma = 0.0;
-    int patch_size = 0;
-    std::vector<double> means, covs;
+    int mean_side = 0, var_side = 0, poly_stride = 0;
+    double basis[4][4] = {};    // monomial coefficients of the uniform basis functions
+    std::vector<double> polys;  // per cell: see cell_polynomials
+    std::vector<char> poly_ready;
     std::vector<FanEdge> fan;
     std::vector<Seed> seeds;
     std::vector<int> bucket_start;  // CSR over buckets into seed_order
