@@ -74,7 +74,10 @@ Piece sample_ring(const Ring& ring, double theta0, double span, double step_mm) 
   piece.points.push_back(ring.point(theta));
   while (dir * (end - theta) > 1e-12) {
     const double radius = std::max(z * std::sin(std::max(ring.alpha(theta), 1e-3)), 1e-3);
-    const double d = std::min(0.05, step_mm / radius);
+    // At most step_mm apart, and at most 0.05 rad to follow the outline's detail, but never
+    // closer than half a step: on a small ring that detail is scaled down, and points ~20 um
+    // apart would turn its interpolation kinks into sharp corners.
+    const double d = std::min(step_mm / radius, std::max(0.05, 0.5 * step_mm / radius));
     theta = dir > 0 ? std::min(end, theta + d) : std::max(end, theta - d);
     piece.points.push_back(ring.point(theta));
   }
@@ -303,8 +306,12 @@ double ShellOutline::at(double theta) const {
   auto a = [&](int k) { return alpha_rad[static_cast<size_t>(((k % n) + n) % n)]; };
   const double p0 = a(i - 1), p1 = a(i), p2 = a(i + 1), p3 = a(i + 2);
   if (p0 < 0 || p1 < 0 || p2 < 0 || p3 < 0) return (1 - t) * p1 + t * p2;
-  return 0.5 * ((2 * p1) + (-p0 + p2) * t + (2 * p0 - 5 * p1 + 4 * p2 - p3) * t * t +
-                (-p0 + 3 * p1 - 3 * p2 + p3) * t * t * t);
+  const double spline = 0.5 * ((2 * p1) + (-p0 + p2) * t + (2 * p0 - 5 * p1 + 4 * p2 - p3) * t * t +
+                               (-p0 + 3 * p1 - 3 * p2 + p3) * t * t * t);
+  // Never beyond the two roots it lies between: next to a narrow spike of the outline (a
+  // finger of the free part where the shell grazes the wall) the spline overshoots outward,
+  // into the margin.
+  return std::clamp(spline, std::min(p1, p2), std::max(p1, p2));
 }
 
 ShellOutline ShellOutline::from_boundary(const LayerBoundary& boundary) {

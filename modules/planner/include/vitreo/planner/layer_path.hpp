@@ -33,7 +33,7 @@ namespace vitreo::planner {
 struct ShellOutline {
   double depth_mm = 0.0;
   std::vector<double> alpha_rad;  // at theta_j = 2 pi j / n; < 0 where c is not feasible
-  /// Periodic Catmull-Rom interpolation.
+  /// Periodic Catmull-Rom interpolation, kept between the two samples it lies between.
   double at(double theta) const;
   static ShellOutline from_boundary(const LayerBoundary& boundary);
 };
