@@ -8,6 +8,7 @@
 #include "planner_test_support.hpp"
 #include "vitreo/core/geometry.hpp"
 #include "vitreo/core/system_config.hpp"
+#include "vitreo/planner/layer_path.hpp"
 
 namespace vitreo::planner {
 namespace {
@@ -273,6 +274,33 @@ TEST(LayerBoundary, ConeCutBracketsTheLensCone) {
     EXPECT_GT(std::cos(theta), 0.0);
   }
   EXPECT_GT(cut, 10);
+}
+
+TEST(ShellOutline, NeverReachesPastTheRootsItInterpolates) {
+  // A finger of the free part two rays wide, as where a shell grazes a staphyloma's shelf: the
+  // unclamped spline rose 0.017 rad above the finger's roots between them, into the margin.
+  ShellOutline outline;
+  outline.depth_mm = 20.7;
+  outline.alpha_rad.assign(128, 0.25);
+  outline.alpha_rad[67] = 0.4753;
+  outline.alpha_rad[68] = 0.4586;
+  const int n = static_cast<int>(outline.alpha_rad.size());
+  for (int i = 0; i < n; ++i) {
+    const double a = outline.alpha_rad[static_cast<size_t>(i)];
+    const double b = outline.alpha_rad[static_cast<size_t>((i + 1) % n)];
+    for (double t = 0.0; t <= 1.0; t += 0.01) {
+      const double alpha = outline.at(2.0 * M_PI * (i + t) / n);
+      EXPECT_LE(alpha, std::max(a, b) + 1e-12) << "ray " << i << " + " << t;
+      EXPECT_GE(alpha, std::min(a, b) - 1e-12) << "ray " << i << " + " << t;
+    }
+  }
+  // Away from the finger it is still the smooth spline through the roots.
+  outline.alpha_rad.assign(128, 0.0);
+  for (int i = 0; i < n; ++i)
+    outline.alpha_rad[static_cast<size_t>(i)] = 0.3 + 0.05 * std::sin(2.0 * M_PI * i / n);
+  for (double theta = 0.0; theta < 2.0 * M_PI; theta += 0.013) {
+    EXPECT_NEAR(outline.at(theta), 0.3 + 0.05 * std::sin(theta), 1e-6);
+  }
 }
 
 }  // namespace
