@@ -3,6 +3,8 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <functional>
+#include <map>
 
 #include "vitreo/core/geometry.hpp"
 
@@ -13,9 +15,72 @@ double k_sigma(const ProcedureConfig& p) {
   return sigma_multiplier(p.confidence, BoundSide::kOneSided);
 }
 
-// Headings used for the design's mean wall profile (cheaper than the layers' own).
+// Headings of the design's sections (fewer than the layers' own).
 constexpr int kProfileHeadings = 16;
 constexpr double kProfileStepMm = 1.0;
+constexpr double kProfileMinStepMm = 0.125;
+constexpr double kProfileArcMm = 0.05;
+
+// The outer line's angle at each of kProfileHeadings headings, as walls of the design's
+// sections: rings are the outer line scaled towards c, and its angle differs between headings
+// (ring_design.hpp). Depths kProfileStepMm apart, halved down to kProfileMinStepMm where linear
+// interpolation would misplace the wall by more than kProfileArcMm along the shell in some
+// heading (shelves of the wall, the bottom).
+std::vector<MeridianWall> wall_profiles(const BoundaryFinder& finder, double top, double bottom) {
+  std::map<double, std::vector<double>> slices;  // depth -> outer angle per heading
+  auto slice = [&](double z) {
+    const LayerBoundary b = finder.layer(z, kProfileHeadings);
+    if (!b.centre_feasible) return false;
+    std::vector<double>& alpha = slices[z];
+    for (double a : b.outer_alpha) alpha.push_back(std::max(0.0, a));
+    return true;
+  };
+  for (double z = top; z < bottom; z += kProfileStepMm) {
+    if (!slice(z)) break;
+  }
+  slices[bottom] = std::vector<double>(kProfileHeadings, 0.0);
+  // Halve a step while the middle slice departs from the line between its ends.
+  std::function<void(double, double)> refine = [&](double z0, double z1) {
+    if (z1 - z0 < 2.0 * kProfileMinStepMm) return;
+    const double mid = 0.5 * (z0 + z1);
+    if (!slice(mid)) return;
+    const std::vector<double>&a0 = slices.at(z0), &a1 = slices.at(z1), &am = slices.at(mid);
+    double error = 0.0;
+    for (size_t k = 0; k < am.size(); ++k) {
+      error = std::max(error, std::abs(am[k] - 0.5 * (a0[k] + a1[k])));
+    }
+    if (error * mid <= kProfileArcMm) return;
+    refine(z0, mid);
+    refine(mid, z1);
+  };
+  // A coarse step is refined where the second difference at either of its ends (8 times the
+  // error at the middle, for a quadratic) says so; the step to the bottom always is.
+  std::vector<double> depth;
+  std::vector<const std::vector<double>*> alpha;  // map nodes stay put while slices are added
+  for (const auto& entry : slices) {
+    depth.push_back(entry.first);
+    alpha.push_back(&entry.second);
+  }
+  auto bent = [&](size_t i) {
+    if (i == 0 || i + 1 >= depth.size()) return false;
+    for (size_t k = 0; k < alpha[i]->size(); ++k) {
+      const double second = (*alpha[i + 1])[k] - 2.0 * (*alpha[i])[k] + (*alpha[i - 1])[k];
+      if (std::abs(second) / 8.0 * depth[i] > kProfileArcMm) return true;
+    }
+    return false;
+  };
+  for (size_t i = 0; i + 1 < depth.size(); ++i) {
+    if (bent(i) || bent(i + 1) || i + 2 == depth.size()) refine(depth[i], depth[i + 1]);
+  }
+  std::vector<MeridianWall> walls(kProfileHeadings);
+  for (const auto& [z, alpha_by_heading] : slices) {
+    for (size_t k = 0; k < walls.size(); ++k) {
+      walls[k].depth_mm.push_back(z);
+      walls[k].alpha_rad.push_back(alpha_by_heading[k]);
+    }
+  }
+  return walls;
+}
 
 // The extra inflation of the lens (beyond its margin and the instrument radius) whose tangent
 // cone keeps the shaft's axis `distance` from the lens spheroid. Inflating the semi-axes by m
@@ -164,24 +229,8 @@ bool CoveragePlanner::segment_clear(const Eigen::Vector3d& a, const Eigen::Vecto
 void CoveragePlanner::design_layers() {
   const double top = config_.procedure.trocar_end_depth_mm;
   // Wall profiles of the safe surface (where lines go) and the margin surface (what the
-  // cleaning sphere must reach), at depths kProfileStepMm apart.
-  auto profile = [&](const BoundaryFinder& finder, double bottom) {
-    MeridianWall wall;
-    for (double z = top; z < bottom; z += kProfileStepMm) {
-      const LayerBoundary b = finder.layer(z, kProfileHeadings);
-      if (!b.centre_feasible) break;
-      // The widest heading: rings are the outer line scaled towards c, so their spacing is the
-      // design's where the cap is widest and smaller elsewhere.
-      double widest = 0.0;
-      for (double a : b.outer_alpha) widest = std::max(widest, a);
-      wall.depth_mm.push_back(z);
-      wall.alpha_rad.push_back(widest);
-    }
-    wall.depth_mm.push_back(bottom);
-    wall.alpha_rad.push_back(0.0);
-    return wall;
-  };
-  const MeridianWall site_wall = profile(*finder_, bottom_mm_);
+  // cleaning sphere must reach).
+  const std::vector<MeridianWall> site_walls = wall_profiles(*finder_, top, bottom_mm_);
   // The margin surface's bottom along c.
   double lo = bottom_mm_, hi = bottom_mm_ + 2.0;
   for (int i = 0; i < 40; ++i) {
@@ -191,12 +240,12 @@ void CoveragePlanner::design_layers() {
     else
       hi = mid;
   }
-  const MeridianWall cover_wall = profile(*cover_finder_, lo);
+  const std::vector<MeridianWall> cover_walls = wall_profiles(*cover_finder_, top, lo);
   DesignOptions o;
   o.design_radius_mm = config_.procedure.cleaning_radius_mm - config_.planner.design_slack_mm;
   o.sample_mm = config_.planner.design_sample_mm;
   o.layer_spacing_mm = config_.planner.layer_spacing_mm;
-  design_ = design_rings(site_wall, top, bottom_mm_, o, &cover_wall);
+  design_ = design_rings(site_walls, top, bottom_mm_, o, &cover_walls);
 
   layers_.clear();
   for (size_t j = 0; j < design_.rows.size(); ++j) {
@@ -205,11 +254,12 @@ void CoveragePlanner::design_layers() {
     layer.spec.index = static_cast<int>(j);
     layer.outward = j % 2 == 0;
     // An outward layer ends where its (inward-built) loop starts, arriving along its outer
-    // line; the next, inward, layer leaves from there along the cone outline (a corner, not a
-    // turn back), and complete loops keep turning the same way.
+    // line; the next, inward, layer leaves from there along the cone outline (a corner, not
+    // a turn back), and complete loops keep turning the same way.
     layer.spec.cone_first = !layer.outward;
     layer.spec.loop_direction = layer.outward ? 1.0 : -1.0;
-    // The design is made at the cap's widest heading: sites as fractions of its outer angle.
+    // Sites are fractions of the outer line (the design reports them at the widest
+    // heading).
     for (double a : row.site_alpha_rad) {
       if (row.wall_alpha_rad > 0.0) layer.spec.ring_fractions.push_back(a / row.wall_alpha_rad);
     }

@@ -4,6 +4,7 @@
 #include <cmath>
 #include <cstdlib>
 #include <limits>
+#include <stdexcept>
 #include <utility>
 
 namespace vitreo::planner {
@@ -17,6 +18,7 @@ double half_width(double r, double z, double radius) {
   return std::acos(std::clamp(c, -1.0, 1.0));
 }
 
+// Samples of one section, h apart.
 struct Samples {
   double h = 0.05;
   double top = 0.0;
@@ -30,40 +32,28 @@ struct Samples {
   int rows() const { return static_cast<int>(row_r.size()); }
   double alpha_of(int row, int k) const { return (k + 0.5) * h / row_r[static_cast<size_t>(row)]; }
 
-  // Calls fn(index) for every sample within `radius` of the site (z, a') or of its mirror.
+  // Calls fn(index) for every sample within `radius` of the site (z, a_site) or of the mirror
+  // site (z, -a_mirror) of the opposite section.
   template <typename Fn>
-  void for_each_in_disc(double z, double a_site, double radius, Fn fn) const {
+  void for_each_in_disc(double z, double a_site, double a_mirror, double radius, Fn fn) const {
     const int i0 = std::max(0, static_cast<int>(std::floor((z - radius - top) / h)) - 1);
     const int i1 = std::min(rows() - 1, static_cast<int>(std::ceil((z + radius - top) / h)) + 1);
     for (int i = i0; i <= i1; ++i) {
       const double r = row_r[static_cast<size_t>(i)];
       const double delta = half_width(r, z, radius);
       if (!std::isfinite(delta)) continue;
-      const double lo = std::max(0.0, std::min(a_site - delta, -a_site - delta));
-      const double hi = std::max(a_site + delta, delta - a_site);
+      const double lo = std::max(0.0, std::min(a_site - delta, -a_mirror - delta));
+      const double hi = std::max(a_site + delta, delta - a_mirror);
       const int k0 = std::max(0, static_cast<int>(std::floor(lo * r / h - 0.5)));
       const int k1 = std::min(row_count[static_cast<size_t>(i)] - 1,
                               static_cast<int>(std::ceil(hi * r / h - 0.5)));
       for (int k = k0; k <= k1; ++k) {
         const double ak = alpha_of(i, k);
-        if (std::abs(ak - a_site) <= delta || std::abs(ak + a_site) <= delta) {
+        if (std::abs(ak - a_site) <= delta || std::abs(ak + a_mirror) <= delta) {
           fn(static_cast<size_t>(row_first[static_cast<size_t>(i)] + k));
         }
       }
     }
-  }
-  // Counts the site's cover of every sample.
-  void mark(double z, double a_site, double radius) {
-    for_each_in_disc(z, a_site, radius, [&](size_t idx) { ++covered[idx]; });
-  }
-  void unmark(double z, double a_site, double radius) {
-    for_each_in_disc(z, a_site, radius, [&](size_t idx) { --covered[idx]; });
-  }
-  // True if every sample the site covers is covered by another site too.
-  bool redundant(double z, double a_site, double radius) const {
-    bool all = true;
-    for_each_in_disc(z, a_site, radius, [&](size_t idx) { all = all && covered[idx] >= 2; });
-    return all;
   }
 };
 
@@ -74,6 +64,108 @@ std::pair<double, double> admissible(double r, double a, double z, double a_max,
   if (!std::isfinite(delta)) return {1.0, 0.0};
   return {std::max(0.0, a - delta), std::min(a + delta, a_max)};
 }
+
+// A site: the ring at depth z and fraction f of the outer line there (f = 1: the outer line or
+// a wall ring, f = 0: the centre). In section k it lies at f A_k(z).
+struct Site {
+  double z, f;
+};
+
+// All sections and the counts of the sites covering their samples.
+class Sections {
+ public:
+  // Samples down to the deepest cover, or to bottom without covers.
+  Sections(const std::vector<MeridianWall>& walls, const std::vector<MeridianWall>* covers,
+           double top, double bottom, double h, double radius)
+      : walls_(walls), radius_(radius), top_(top), samples_(walls.size()), table_(walls.size()) {
+    for (size_t k = 0; k < walls.size(); ++k) {
+      for (double w = top; w <= bottom + kTableStepMm; w += kTableStepMm) {
+        table_[k].push_back(walls[k].alpha_at(w));
+      }
+    }
+    const double weight_scale = 1.0 / static_cast<double>(walls.size());
+    for (size_t k = 0; k < walls.size(); ++k) {
+      Samples& s = samples_[k];
+      s.h = h;
+      s.top = top;
+      const MeridianWall& cover = covers ? (*covers)[k] : walls[k];
+      const double cover_bottom = covers ? std::max(bottom, cover.depth_mm.back()) : bottom;
+      for (double r = top + 0.5 * h; r < cover_bottom; r += h) {
+        const double amax = cover.alpha_at(r);
+        const int count = static_cast<int>(std::floor(amax * r / h));
+        s.row_r.push_back(r);
+        s.row_first.push_back(static_cast<int>(s.a.size()));
+        s.row_count.push_back(count);
+        for (int i = 0; i < count; ++i) {
+          const double a = (i + 0.5) * h / r;
+          s.a.push_back(a);
+          s.weight.push_back(weight_scale * h * h * 2.0 * M_PI * r * std::sin(a));
+        }
+      }
+      s.covered.assign(s.a.size(), 0);
+      s.dead.assign(s.a.size(), 0);
+    }
+  }
+
+  size_t count() const { return samples_.size(); }
+  Samples& operator[](size_t k) { return samples_[k]; }
+  const Samples& operator[](size_t k) const { return samples_[k]; }
+  double alpha(size_t k, double z) const { return walls_[k].alpha_at(z); }
+  // The wall of section k at the depths top + i kTableStepMm (i < table_size()).
+  static constexpr double kTableStepMm = 0.01;
+  size_t table_size() const { return table_.front().size(); }
+  double top() const { return top_; }
+  double tabulated_alpha(size_t k, size_t i) const { return table_[k][i]; }
+  double alpha(size_t k, const Site& site) const { return site.f * alpha(k, site.z); }
+  double widest(double z) const {
+    double a = 0.0;
+    for (const MeridianWall& w : walls_) a = std::max(a, w.alpha_at(z));
+    return a;
+  }
+  size_t mirror(size_t k) const { return (k + samples_.size() / 2) % samples_.size(); }
+
+  void mark(const Site& site) { add(site, 1); }
+  void unmark(const Site& site) { add(site, -1); }
+  // True if every sample the site covers is covered by another site too.
+  bool redundant(const Site& site) const {
+    bool all = true;
+    for (size_t k = 0; k < count() && all; ++k) {
+      samples_[k].for_each_in_disc(site.z, alpha(k, site), alpha(mirror(k), site), radius_,
+                                   [&](size_t i) { all = all && samples_[k].covered[i] >= 2; });
+    }
+    return all;
+  }
+  // Volume of the samples only this site covers (swept, averaged over the sections).
+  double unique_volume_mm3(const Site& site) const {
+    double v = 0.0;
+    for (size_t k = 0; k < count(); ++k) {
+      samples_[k].for_each_in_disc(site.z, alpha(k, site), alpha(mirror(k), site), radius_,
+                                   [&](size_t i) {
+                                     if (samples_[k].covered[i] == 1) v += samples_[k].weight[i];
+                                   });
+    }
+    return v;
+  }
+  // Ring length averaged over the sections.
+  double ring_length_mm(const Site& site) const {
+    double sum = 0.0;
+    for (size_t k = 0; k < count(); ++k) sum += 2.0 * M_PI * site.z * std::sin(alpha(k, site));
+    return sum / static_cast<double>(count());
+  }
+
+ private:
+  void add(const Site& site, int delta) {
+    for (size_t k = 0; k < count(); ++k) {
+      samples_[k].for_each_in_disc(site.z, alpha(k, site), alpha(mirror(k), site), radius_,
+                                   [&](size_t i) { samples_[k].covered[i] += delta; });
+    }
+  }
+
+  const std::vector<MeridianWall>& walls_;
+  double radius_, top_;
+  std::vector<Samples> samples_;
+  std::vector<std::vector<double>> table_;
+};
 
 }  // namespace
 
@@ -87,162 +179,94 @@ double MeridianWall::alpha_at(double depth) const {
   return std::max(0.0, (1.0 - t) * alpha_rad[i - 1] + t * alpha_rad[i]);
 }
 
-namespace {
-
-// Largest layer gap for which two staggered rows (the deeper one with spacing s) are covered:
-// the isosceles triangle of two sites s apart and the apex between them Delta away has
-// circumradius (Delta^2 + s^2 / 4) / (2 Delta) <= r.
-double staggered_gap(double s, double r) {
-  if (s >= 2.0 * r) return 0.0;
-  return r + std::sqrt(r * r - 0.25 * s * s);
-}
-
-// Largest gap below a row of spacing s whose next row has twice its sites, at +-s/4 from the
-// old ones: the triangle of two old sites s apart and a new site s/4 off their middle has
-// circumradius^2 = s^2/4 + y^2, y = (Delta^2 - 3 s^2 / 16) / (2 Delta).
-double doubling_gap(double s, double r) {
-  double lo = 0.0, hi = 2.0 * r;
-  for (int i = 0; i < 60; ++i) {
-    const double d = 0.5 * (lo + hi);
-    const double y = (d * d - 3.0 * s * s / 16.0) / (2.0 * d);
-    if (s * s / 4.0 + y * y <= r * r)
-      lo = d;
-    else
-      hi = d;
-  }
-  return lo;
-}
-
-}  // namespace
-
-std::vector<LatticeRow> lattice_rows(double top, double bottom, const MeridianWall& wall,
-                                     const DesignOptions& options) {
-  const double r = options.design_radius_mm;
-  const double shrink = 0.995;  // keep the gaps a hair below their limits
-  std::vector<LatticeRow> rows;
-  double z = top + options.first_row_below_top_mm;
-  const double last = bottom - options.last_row_above_bottom_mm;
-  double delta = options.first_spacing_mm / z;  // angular site spacing of the band
-  double offset = 0.0;                          // parity of the row: 0 or 1/2 (or 1/4 steps)
-  while (z <= last + 1e-9) {
-    LatticeRow row;
-    row.depth_mm = z;
-    row.delta_rad = delta;
-    row.offset = offset;
-    rows.push_back(row);
-    // The next row: staggered in the same band if its spacing stays below the limit, else
-    // the band doubles its sites.
-    double next_z = z, gap = 0.0;
-    double next_delta = delta, next_offset = offset == 0.0 ? 0.5 : 0.0;
-    // Fixed point: the gap depends on the next row's spacing, which grows with its depth.
-    gap = staggered_gap(z * delta, r) * shrink;
-    for (int it = 0; it < 30; ++it) gap = staggered_gap((z + gap) * delta, r) * shrink;
-    if ((z + gap) * delta > options.max_spacing_mm || gap < 0.5 * r) {
-      gap = doubling_gap(z * delta, r) * shrink;
-      next_delta = 0.5 * delta;
-      // Old sites at (k + o) delta; new ones at (k + o +- 1/4) delta = (2k + 2o +- 1/2) delta'.
-      next_offset = std::fmod(2.0 * offset + 0.5, 1.0);
-    }
-    next_z = z + gap;
-    if (next_z > last && z < last - 0.25 * r) next_z = last;  // end exactly at the last row
-    if (next_z <= z + 1e-6 || next_z > last + 1e-9) break;
-    z = next_z;
-    delta = next_delta;
-    offset = next_offset;
-  }
-  (void)wall;
-  return rows;
-}
-
 CoverageDesign design_rings(const MeridianWall& wall, double top, double bottom,
-                            const DesignOptions& options, const MeridianWall* cover_wall) {
-  const MeridianWall& cover = cover_wall ? *cover_wall : wall;
-  std::vector<LatticeRow> lattice;
-  if (options.lattice) {
-    lattice = lattice_rows(top, bottom, wall, options);
-  } else {
-    // Uniform layers, no more than layer_spacing apart, the last one near the bottom.
+                            const DesignOptions& options, const MeridianWall* cover) {
+  const std::vector<MeridianWall> walls{wall};
+  if (!cover) return design_rings(walls, top, bottom, options);
+  const std::vector<MeridianWall> covers{*cover};
+  return design_rings(walls, top, bottom, options, &covers);
+}
+
+CoverageDesign design_rings(const std::vector<MeridianWall>& walls, double top, double bottom,
+                            const DesignOptions& options, const std::vector<MeridianWall>* covers) {
+  if (walls.empty() || (walls.size() > 1 && walls.size() % 2 != 0) ||
+      (covers && covers->size() != walls.size())) {
+    throw std::invalid_argument(
+        "design_rings: the sections must be one or an even number of uniform headings, with "
+        "one cover per wall");
+  }
+  // Uniform layers, no more than layer_spacing apart, the last one near the bottom.
+  std::vector<double> rows;
+  {
     const double first = top + options.first_row_below_top_mm;
     const double last = bottom - options.last_row_above_bottom_mm;
     const int gaps =
         std::max(0, static_cast<int>(std::ceil((last - first) / options.layer_spacing_mm - 1e-9)));
-    for (int l = 0; l <= gaps; ++l) {
-      LatticeRow row;
-      row.depth_mm = gaps > 0 ? first + (last - first) * l / gaps : first;
-      lattice.push_back(row);
-    }
+    for (int l = 0; l <= gaps; ++l)
+      rows.push_back(gaps > 0 ? first + (last - first) * l / gaps : first);
   }
-  std::vector<double> rows;
-  for (const LatticeRow& l : lattice) rows.push_back(l.depth_mm);
   const double rd = options.design_radius_mm;
-  const double h = options.sample_mm;
+  Sections sections(walls, covers, top, bottom, options.sample_mm, rd);
+  const size_t n_sections = sections.count();
   CoverageDesign out;
-  // Samples of M.
-  Samples s;
-  s.h = h;
-  s.top = top;
-  const double cover_bottom = cover_wall ? std::max(bottom, cover.depth_mm.back()) : bottom;
-  for (double r = top + 0.5 * h; r < cover_bottom; r += h) {
-    const double amax = cover.alpha_at(r);
-    const int count = static_cast<int>(std::floor(amax * r / h));
-    s.row_r.push_back(r);
-    s.row_first.push_back(static_cast<int>(s.a.size()));
-    s.row_count.push_back(count);
-    for (int k = 0; k < count; ++k) {
-      const double a = (k + 0.5) * h / r;
-      s.a.push_back(a);
-      s.weight.push_back(h * h * 2.0 * M_PI * r * std::sin(a));
-    }
+  for (size_t k = 0; k < n_sections; ++k) {
+    for (double w : sections[k].weight) out.volume_mm3 += w;
   }
-  s.covered.assign(s.a.size(), 0);
-  s.dead.assign(s.a.size(), 0);
-  for (double w : s.weight) out.volume_mm3 += w;
 
   const size_t n_rows = rows.size();
-  std::vector<double> row_alpha(n_rows);
-  for (size_t j = 0; j < n_rows; ++j) row_alpha[j] = wall.alpha_at(rows[j]);
   out.rows.resize(n_rows);
   out.wall_rings.assign(n_rows, {});
   for (size_t j = 0; j < n_rows; ++j) {
     out.rows[j].depth_mm = rows[j];
-    out.rows[j].wall_alpha_rad = row_alpha[j];
-    if (row_alpha[j] > 0.0) s.mark(rows[j], row_alpha[j], rd);
+    out.rows[j].wall_alpha_rad = sections.widest(rows[j]);
+    if (out.rows[j].wall_alpha_rad > 0.0) sections.mark({rows[j], 1.0});
   }
-  // Rows that can reach a sample within their free part.
-  auto row_can_cover = [&](double r, double a, size_t j) {
-    const auto iv = admissible(r, a, rows[j], row_alpha[j], rd);
+  // Rows that can reach a sample of section k within their free part there.
+  std::vector<std::vector<double>> row_alpha(n_sections, std::vector<double>(n_rows));
+  for (size_t k = 0; k < n_sections; ++k) {
+    for (size_t j = 0; j < n_rows; ++j) row_alpha[k][j] = sections.alpha(k, rows[j]);
+  }
+  auto row_can_cover = [&](size_t k, double r, double a, size_t j) {
+    const auto iv = admissible(r, a, rows[j], row_alpha[k][j], rd);
     return iv.first <= iv.second;
   };
 
   // 1. Wall rings for samples no row can cover.
   struct WallNeed {
     double lo, hi;  // admissible wall-ring depths
-    size_t sample;
   };
   std::vector<WallNeed> needs;
-  for (int i = 0; i < s.rows(); ++i) {
-    const double r = s.row_r[static_cast<size_t>(i)];
-    for (int k = 0; k < s.row_count[static_cast<size_t>(i)]; ++k) {
-      const size_t idx = static_cast<size_t>(s.row_first[static_cast<size_t>(i)] + k);
-      if (s.covered[idx]) continue;
-      const double a = s.a[idx];
-      bool reachable = false;
-      for (size_t j = 0; j < n_rows && !reachable; ++j) reachable = row_can_cover(r, a, j);
-      if (reachable) continue;
-      // Wall points (w, A(w)) within rd: scan w.
-      double lo = std::numeric_limits<double>::infinity(), hi = -lo;
-      for (double w = std::max(top, r - rd); w <= std::min(bottom, r + rd); w += 0.01) {
-        const double aw = wall.alpha_at(w);
-        if (aw > 0.0 && meridian_distance(r, a, w, aw) <= rd) {
-          lo = std::min(lo, w);
-          hi = std::max(hi, w);
+  for (size_t k = 0; k < n_sections; ++k) {
+    Samples& s = sections[k];
+    for (int i = 0; i < s.rows(); ++i) {
+      const double r = s.row_r[static_cast<size_t>(i)];
+      for (int q = 0; q < s.row_count[static_cast<size_t>(i)]; ++q) {
+        const size_t idx = static_cast<size_t>(s.row_first[static_cast<size_t>(i)] + q);
+        if (s.covered[idx]) continue;
+        const double a = s.a[idx];
+        bool reachable = false;
+        for (size_t j = 0; j < n_rows && !reachable; ++j) reachable = row_can_cover(k, r, a, j);
+        if (reachable) continue;
+        // Wall points (w, A_k(w)) within rd: scan w.
+        double lo = std::numeric_limits<double>::infinity(), hi = -lo;
+        const double step = Sections::kTableStepMm;
+        const auto i0 = static_cast<size_t>(std::max(0.0, std::ceil((r - rd - top) / step)));
+        const size_t i1 = std::min(sections.table_size() - 1,
+                                   static_cast<size_t>(std::floor((r + rd - top) / step)));
+        for (size_t i = i0; i <= i1; ++i) {
+          const double w = top + step * static_cast<double>(i);
+          const double aw = sections.tabulated_alpha(k, i);
+          if (w <= bottom && aw > 0.0 && meridian_distance(r, a, w, aw) <= rd) {
+            lo = std::min(lo, w);
+            hi = std::max(hi, w);
+          }
         }
+        if (lo > hi) {
+          s.dead[idx] = 1;
+          continue;
+        }
+        needs.push_back({lo, hi});
       }
-      if (lo > hi) {
-        s.dead[idx] = 1;
-        continue;
-      }
-      needs.push_back({lo, hi, idx});
     }
   }
   std::sort(needs.begin(), needs.end(),
@@ -254,100 +278,89 @@ CoverageDesign design_rings(const MeridianWall& wall, double top, double bottom,
     rings.push_back(need.hi);
   }
   for (double w : rings) {
-    const double aw = wall.alpha_at(w);
-    s.mark(w, aw, rd);
+    sections.mark({w, 1.0});
     // Assign to the slab it lies in: between rows j and j + 1.
     size_t j = 0;
     while (j + 1 < n_rows && rows[j + 1] <= w) ++j;
     out.wall_rings[j].push_back(w);
   }
 
-  // 2. Rows top to bottom. First an advancing front: each site below the middle of a gap of
-  // the row above (the staggered position), as long as the spacing stays within what covers
-  // the band below the row; then interval stabbing of the samples only this row can still
-  // cover, for what the front missed (where the fan of the shells bends the pattern).
+  // 2. Rows top to bottom: interval stabbing, in fractions of the outer line, of the samples
+  // only this row can still cover.
   for (size_t j = 0; j < n_rows; ++j) {
     const double z = rows[j];
-    // The lattice sites of this row inside its free part (not too close to the wall site).
-    std::vector<double> front;
-    if (options.lattice) {
-      const LatticeRow& l = lattice[j];
-      const double a_max = row_alpha[j] - options.min_wall_gap_mm / z;
-      for (int k = 0;; ++k) {
-        const double a = (k + l.offset) * l.delta_rad;
-        if (a > a_max) break;
-        front.push_back(a);
-      }
-      std::reverse(front.begin(), front.end());
-      for (double a : front) s.mark(z, a, rd);
-    } else if (options.wall_stagger_mm > 0.0) {
-      // Lines every wall_stagger_mm along the shell from the wall, every other layer shifted
-      // by half a spacing (the staggered pattern, referred to the wall where rings are longest).
-      const double step = options.wall_stagger_mm;
-      for (int k = 0;; ++k) {
-        const double u = (k + 1.0 - 0.5 * static_cast<double>(j % 2)) * step;
-        const double a = row_alpha[j] - u / z;
-        if (a * z < 0.5 * step) break;
-        front.push_back(a);
-      }
-      for (double a : front) s.mark(z, a, rd);
-    }
+    RowDesign& row = out.rows[j];
+    // Fraction intervals of the samples only this row can still cover.
     struct Need {
       double lo, hi;
     };
-    std::vector<Need> must;
-    for (int i = 0; i < s.rows(); ++i) {
-      const double r = s.row_r[static_cast<size_t>(i)];
-      if (r > rows[j] + rd) break;
-      if (r < rows[j] - rd) continue;
-      for (int k = 0; k < s.row_count[static_cast<size_t>(i)]; ++k) {
-        const size_t idx = static_cast<size_t>(s.row_first[static_cast<size_t>(i)] + k);
-        if (s.covered[idx] || s.dead[idx]) continue;
-        const double a = s.a[idx];
-        bool later = false;
-        for (size_t m = j + 1; m < n_rows && !later && rows[m] - rd <= r; ++m) {
-          later = row_can_cover(r, a, m);
+    auto needs_of_row = [&]() {
+      std::vector<Need> must;
+      for (size_t k = 0; k < n_sections; ++k) {
+        Samples& s = sections[k];
+        const double a_wall = row_alpha[k][j];
+        for (int i = 0; i < s.rows(); ++i) {
+          const double r = s.row_r[static_cast<size_t>(i)];
+          if (r > z + rd) break;
+          if (r < z - rd) continue;
+          for (int q = 0; q < s.row_count[static_cast<size_t>(i)]; ++q) {
+            const size_t idx = static_cast<size_t>(s.row_first[static_cast<size_t>(i)] + q);
+            if (s.covered[idx] || s.dead[idx]) continue;
+            const double a = s.a[idx];
+            bool later = false;
+            for (size_t m = j + 1; m < n_rows && !later && rows[m] - rd <= r; ++m) {
+              later = row_can_cover(k, r, a, m);
+            }
+            if (later) continue;
+            const auto iv = admissible(r, a, z, a_wall, rd);
+            if (iv.first > iv.second || a_wall <= 0.0) {
+              s.dead[idx] = 1;
+              continue;
+            }
+            must.push_back({iv.first / a_wall, iv.second / a_wall});
+          }
         }
-        if (later) continue;
-        const auto iv = admissible(r, a, rows[j], row_alpha[j], rd);
-        if (iv.first > iv.second) {
-          s.dead[idx] = 1;
+      }
+      return must;
+    };
+    // Groups of intervals with a common point, swept from the wall inwards (as many groups as
+    // the optimal stabbing has stabs), as their common parts.
+    auto stab = [](std::vector<Need> must) {
+      std::sort(must.begin(), must.end(), [](const Need& x, const Need& y) { return x.lo > y.lo; });
+      std::vector<Need> groups;
+      Need group{1.0, 0.0};
+      for (const Need& need : must) {
+        if (group.lo <= group.hi && need.hi >= group.lo) {
+          group.lo = std::max(group.lo, need.lo);
+          group.hi = std::min(group.hi, need.hi);
           continue;
         }
-        must.push_back({iv.first, iv.second});
+        if (group.lo <= group.hi) groups.push_back(group);
+        group = need;
       }
-    }
-    // Sweep from the wall inwards: take the interval whose lower end is highest, put a site at
-    // that lower end; it stabs every interval containing it.
-    std::sort(must.begin(), must.end(), [](const Need& x, const Need& y) { return x.lo > y.lo; });
-    // Groups of intervals with a common point, swept from the wall inwards (as many groups as
-    // the optimal stabbing has stabs); each site at the middle of its group's common part, so
-    // that the next row's gaps stay even.
-    std::vector<double> sites = front;
-    double group_lo = 1.0, group_hi = 0.0;
-    for (const Need& need : must) {
-      if (group_lo <= group_hi && need.hi >= group_lo) {
-        group_lo = std::max(group_lo, need.lo);
-        group_hi = std::min(group_hi, need.hi);
-        continue;
-      }
-      if (group_lo <= group_hi) sites.push_back(0.5 * (group_lo + group_hi));
-      group_lo = need.lo;
-      group_hi = need.hi;
-    }
-    if (group_lo <= group_hi) sites.push_back(0.5 * (group_lo + group_hi));
-    RowDesign& row = out.rows[j];
-    for (size_t k = 0; k < sites.size(); ++k) {
-      const double a = sites[k];
-      if (k >= front.size()) s.mark(rows[j], a, rd);  // the front is marked already
-      if (a * rows[j] < options.centre_site_mm) {
-        // Close to the axis: the site moves onto it (the layer visits c).
-        s.unmark(rows[j], a, rd);
-        if (!row.centre_site) s.mark(rows[j], 0.0, rd);
+      if (group.lo <= group.hi) groups.push_back(group);
+      return groups;
+    };
+    auto tiny = [&](double f) { return f * row.wall_alpha_rad * z < options.centre_site_mm; };
+    auto place = [&](double f) {
+      sections.mark({z, f});
+      row.site_alpha_rad.push_back(f * row.wall_alpha_rad);
+    };
+    // Each site at the middle of its group's common part, so that the next row's gaps stay
+    // even. A site close to the axis moves onto it (the layer visits c: a small ring is all
+    // turning); what the centre then misses is stabbed again, as far out as each group allows.
+    for (const Need& g : stab(needs_of_row())) {
+      const double f = 0.5 * (g.lo + g.hi);
+      if (!tiny(f)) {
+        place(f);
+      } else if (!row.centre_site) {
+        sections.mark({z, 0.0});
         row.centre_site = true;
-      } else {
-        row.site_alpha_rad.push_back(a);
       }
+    }
+    if (row.centre_site) {
+      for (const Need& g : stab(needs_of_row()))
+        place(tiny(0.5 * (g.lo + g.hi)) ? g.hi : 0.5 * (g.lo + g.hi));
     }
     std::sort(row.site_alpha_rad.begin(), row.site_alpha_rad.end(), std::greater<double>());
   }
@@ -356,48 +369,83 @@ CoverageDesign design_rings(const MeridianWall& wall, double top, double bottom,
   // sites of the rows stay: they are the outer lines).
   {
     struct Candidate {
-      double length, z, a;
+      double length;
+      Site site;
+      double alpha;  // an interior site's angle in the row's design
       size_t row;
       int kind;  // 0 interior, 1 centre, 2 wall ring
     };
     std::vector<Candidate> candidates;
     for (size_t j = 0; j < n_rows; ++j) {
-      for (double a : out.rows[j].site_alpha_rad) {
-        candidates.push_back({2.0 * M_PI * rows[j] * std::sin(a), rows[j], a, j, 0});
+      const RowDesign& row = out.rows[j];
+      for (double a : row.site_alpha_rad) {
+        const Site site{rows[j], a / row.wall_alpha_rad};
+        candidates.push_back({sections.ring_length_mm(site), site, a, j, 0});
       }
-      if (out.rows[j].centre_site) candidates.push_back({0.0, rows[j], 0.0, j, 1});
+      if (row.centre_site) candidates.push_back({0.0, {rows[j], 0.0}, 0.0, j, 1});
       for (double w : out.wall_rings[j]) {
-        candidates.push_back(
-            {2.0 * M_PI * w * std::sin(wall.alpha_at(w)), w, wall.alpha_at(w), j, 2});
+        const Site site{w, 1.0};
+        candidates.push_back({sections.ring_length_mm(site), site, 0.0, j, 2});
       }
     }
     std::stable_sort(candidates.begin(), candidates.end(),
                      [](const Candidate& x, const Candidate& y) { return x.length > y.length; });
     for (const Candidate& c : candidates) {
-      if (!s.redundant(c.z, c.a, rd)) continue;
-      s.unmark(c.z, c.a, rd);
+      if (!sections.redundant(c.site)) continue;
+      sections.unmark(c.site);
       RowDesign& row = out.rows[c.row];
       if (c.kind == 0) {
         row.site_alpha_rad.erase(
-            std::find(row.site_alpha_rad.begin(), row.site_alpha_rad.end(), c.a));
+            std::find(row.site_alpha_rad.begin(), row.site_alpha_rad.end(), c.alpha));
       } else if (c.kind == 1) {
         row.centre_site = false;
       } else {
         auto& rings_j = out.wall_rings[c.row];
-        rings_j.erase(std::find(rings_j.begin(), rings_j.end(), c.z));
+        rings_j.erase(std::find(rings_j.begin(), rings_j.end(), c.site.z));
       }
     }
   }
 
-  // Report.
-  for (size_t idx = 0; idx < s.a.size(); ++idx) {
-    if (!s.covered[idx]) out.uncovered_volume_mm3 += s.weight[idx];
+  // 4. Drop wall rings that cover too little alone for their length, the poorest first: a
+  // whole loop of the shell for a sliver of one heading's shelf is longer than the cleanup
+  // tour's visit of what it would cover.
+  for (;;) {
+    double worst_yield = options.wall_ring_min_yield_mm2;
+    size_t worst_row = 0, worst_index = 0;
+    bool found = false;
+    for (size_t j = 0; j < n_rows; ++j) {
+      for (size_t i = 0; i < out.wall_rings[j].size(); ++i) {
+        const Site site{out.wall_rings[j][i], 1.0};
+        const double length = sections.ring_length_mm(site);
+        const double yield = length > 0.0 ? sections.unique_volume_mm3(site) / length : 1e9;
+        if (yield < worst_yield) {
+          worst_yield = yield;
+          worst_row = j;
+          worst_index = i;
+          found = true;
+        }
+      }
+    }
+    if (!found) break;
+    auto& rings_j = out.wall_rings[worst_row];
+    sections.unmark({rings_j[worst_index], 1.0});
+    rings_j.erase(rings_j.begin() + static_cast<long>(worst_index));
   }
-  auto ring = [](double r, double a) { return 2.0 * M_PI * r * std::sin(a); };
+
+  // Report.
+  for (size_t k = 0; k < n_sections; ++k) {
+    const Samples& s = sections[k];
+    for (size_t idx = 0; idx < s.a.size(); ++idx) {
+      if (!s.covered[idx]) out.uncovered_volume_mm3 += s.weight[idx];
+    }
+  }
   for (size_t j = 0; j < n_rows; ++j) {
-    out.ring_length_mm += ring(rows[j], row_alpha[j]);
-    for (double a : out.rows[j].site_alpha_rad) out.ring_length_mm += ring(rows[j], a);
-    for (double w : out.wall_rings[j]) out.ring_length_mm += ring(w, wall.alpha_at(w));
+    const RowDesign& row = out.rows[j];
+    out.ring_length_mm += sections.ring_length_mm({rows[j], 1.0});
+    for (double a : row.site_alpha_rad) {
+      out.ring_length_mm += sections.ring_length_mm({rows[j], a / row.wall_alpha_rad});
+    }
+    for (double w : out.wall_rings[j]) out.ring_length_mm += sections.ring_length_mm({w, 1.0});
   }
   return out;
 }

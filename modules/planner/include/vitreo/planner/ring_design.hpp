@@ -11,18 +11,29 @@
 // r_j, plus wall sites (w, A(w)) on the wall itself, where A(r) is the wall's angle (the outer
 // line) at depth r. The axis a = 0 is a mirror (the plane continues at theta + pi).
 //
-// Construction (all on samples of M, h apart):
-//  1. Wall rings: a sample that no layer can reach inside its own free part [0, A(r_j)] is
+// The outer line's angle depends on the heading (the cap is not round where the retina is not:
+// a staphyloma, a tilted globe), and every ring is the outer line scaled towards c by a fixed
+// fraction f. So the design is made on K sections at uniform headings theta_k = 2 pi k / K at
+// once, each with its own wall A_k: a site (z, f) lies at f A_k(z) in section k, a wall ring of
+// depth w at A_k(w), and the mirror of section k is section k + K/2. A section of one
+// profile alone (the widest, say) proves nothing for the others: where a cap narrows fast
+// between two layers in some headings only, the wall there forms a shelf that the widest
+// section does not have.
+//
+// Construction (all on samples of every section, h apart):
+//  1. Wall rings: a sample that no layer can reach inside its own free part [0, A_k(r_j)] is
 //     covered by an extra ring on the wall at an intermediate depth w (the outer line of the
 //     shell w); their depths are a minimum stabbing of the samples' admissible w-intervals.
 //  2. Layers top to bottom: layer j must cover every still-uncovered sample that no deeper
-//     layer can reach (r <= r_{j+1} - r_d), each giving an interval of admissible site angles
-//     [a - delta, a + delta] clipped to [0, A(r_j)], with cos(delta) = (r^2 + r_j^2 - r_d^2) /
-//     (2 r r_j). The fewest sites stabbing all intervals (sweep from the wall inwards, a site at
-//     the lower end of the interval that ends first) are placed; that is optimal per layer and
-//     reproduces the staggered hexagonal pattern (layer spacing 1.5 r_d, line spacing
-//     sqrt(3) r_d) where the geometry allows, bending it where the fan of the shells or the
-//     wall does not.
+//     layer can reach (r <= r_{j+1} - r_d), each giving an interval of admissible site
+//     fractions [a - delta, a + delta] / A_k(r_j) clipped to [0, 1], with cos(delta) =
+//     (r^2 + r_j^2 - r_d^2) / (2 r r_j). The fewest sites stabbing all intervals (sweep from
+//     the wall inwards) are placed; that is optimal per layer and reproduces the staggered
+//     hexagonal pattern (layer spacing 1.5 r_d, line spacing sqrt(3) r_d) where the geometry
+//     allows, bending it where the fan of the shells or the wall does not.
+//  3. Sites whose every sample another site covers too are dropped, longest rings first.
+//  4. Wall rings that cover too little alone per mm of their length are dropped, the poorest
+//     first (the cleanup tour visits what they would have covered).
 // Samples that no site can cover are reported (their swept volume), not hidden.
 
 #include <algorithm>
@@ -42,28 +53,17 @@ struct MeridianWall {
 struct DesignOptions {
   double design_radius_mm = 0.98;       // r_d: the cleaning radius less a slack
   double sample_mm = 0.05;              // spacing of the samples of M
-  double centre_site_mm = 0.3;          // a site closer than this to the axis (arc) is the centre
+  double centre_site_mm = 0.5;          // a site closer than this to the axis (arc) is the centre
   double first_row_below_top_mm = 0.1;  // first layer this far below the top (trocar end)
   double last_row_above_bottom_mm = 0.55;  // last layer this far above the deepest point
-  double first_spacing_mm = 1.3;           // line spacing of the first layer
-  double max_spacing_mm = 1.9;             // a band's spacing grows with depth up to this
-  double min_wall_gap_mm = 0.4;            // lattice sites closer to the wall are dropped
   double layer_spacing_mm = 1.4;           // uniform layers at most this far apart
-  bool lattice = false;                    // place the staggered fan lattice before stabbing
-  double wall_stagger_mm = 0.0;            // > 0: lines this far apart from the wall, staggered
+  // A wall ring must cover at least this much volume that nothing else covers per mm of its
+  // length (a line of the hexagonal pattern: 2.6 r_d^2, about 2.5 mm^2).
+  double wall_ring_min_yield_mm2 = 0.05;
 };
 
-/// One layer of the lattice: sites at angles (k + offset) delta, k = 0, 1, ...
-struct LatticeRow {
-  double depth_mm = 0.0;
-  double delta_rad = 0.0;
-  double offset = 0.0;
-};
-
-/// The layer depths and lattice of the staggered fan lattice between top and bottom.
-std::vector<LatticeRow> lattice_rows(double top_mm, double bottom_mm, const MeridianWall& wall,
-                                     const DesignOptions& options);
-
+// Angles are those of the widest section at the row's depth: a site's fraction of its outer
+// line is site_alpha_rad / wall_alpha_rad.
 struct RowDesign {
   double depth_mm = 0.0;
   double wall_alpha_rad = 0.0;         // the outer line (a site)
@@ -76,16 +76,21 @@ struct CoverageDesign {
   /// wall_rings[j]: depths of the wall rings between row j and row j + 1 (the last entry:
   /// below the last row).
   std::vector<std::vector<double>> wall_rings;
-  double volume_mm3 = 0.0;            // of M swept about the axis (sum of 2 pi r sin(a) dA)
+  // Swept about the axis (2 pi r sin(a) dA, averaged over the sections).
+  double volume_mm3 = 0.0;            // of M
   double uncovered_volume_mm3 = 0.0;  // of samples no site covers
-  double ring_length_mm = 0.0;        // sum of 2 pi r sin(a) over all sites (circular caps)
+  double ring_length_mm = 0.0;        // of all rings (the same average)
 };
 
-/// The design over M between top and bottom depth: the lattice, then wall rings and interval
-/// stabbing for whatever it leaves uncovered.
-/// `wall` is where the outer lines (sites) are: the safe surface; `cover` (if given) is the
-/// boundary of what must be covered, farther out (the margin surface: the tip centre cannot go
-/// there, but the cleaning sphere reaches it).
+/// The design over the sections between top and bottom depth. `walls[k]` is the wall at
+/// heading 2 pi k / K: where the outer lines (sites) are, on the safe surface; `covers` (if
+/// given, one per heading) bound what must be covered, farther out (the margin surface: the
+/// tip centre cannot go there, but the cleaning sphere reaches it). K is 1 (a round cap) or
+/// even; throws std::invalid_argument otherwise.
+CoverageDesign design_rings(const std::vector<MeridianWall>& walls, double top_mm, double bottom_mm,
+                            const DesignOptions& options,
+                            const std::vector<MeridianWall>* covers = nullptr);
+/// A round cap: one section.
 CoverageDesign design_rings(const MeridianWall& wall, double top_mm, double bottom_mm,
                             const DesignOptions& options, const MeridianWall* cover = nullptr);
 
