@@ -2,7 +2,9 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
+#include <vector>
 
 namespace vitreo::planner {
 namespace {
@@ -109,6 +111,78 @@ TEST(RingDesign, FarFromTheFanTheStabbingIsNearlyHexagonal) {
   const double per_site = area / sites;
   EXPECT_GT(per_site, 0.8 * 2.598 * rd * rd) << sites << " sites";
   EXPECT_LT(uncovered_fraction(d, wall, z0 - 0.2, z0 + 15.5, rd), 1e-3);
+}
+
+// Oracle for a design over several sections: section k's sites are the rows' fractions of
+// walls[k] (and its mirror, section k + K/2, across the axis), its wall rings on walls[k].
+double uncovered_fraction_of_section(const CoverageDesign& d,
+                                     const std::vector<MeridianWall>& walls, size_t k, double top,
+                                     double bottom, double radius) {
+  const size_t n = walls.size(), m = (k + n / 2) % n;
+  std::vector<std::pair<double, double>> sites;  // (depth, angle), mirrored ones negative
+  for (size_t j = 0; j < d.rows.size(); ++j) {
+    const RowDesign& row = d.rows[j];
+    std::vector<double> fractions{1.0};
+    for (double a : row.site_alpha_rad) fractions.push_back(a / row.wall_alpha_rad);
+    if (row.centre_site) fractions.push_back(0.0);
+    for (double f : fractions) {
+      sites.emplace_back(row.depth_mm, f * walls[k].alpha_at(row.depth_mm));
+      sites.emplace_back(row.depth_mm, -f * walls[m].alpha_at(row.depth_mm));
+    }
+    for (double w : d.wall_rings[j]) {
+      sites.emplace_back(w, walls[k].alpha_at(w));
+      sites.emplace_back(w, -walls[m].alpha_at(w));
+    }
+  }
+  double total = 0.0, missed = 0.0;
+  for (double r = top + 0.0137; r < bottom; r += 0.071) {
+    for (double u = 0.0231; u < walls[k].alpha_at(r) * r; u += 0.071) {
+      const double a = u / r, w = std::sin(a);
+      total += w;
+      bool hit = false;
+      for (const auto& [z, b] : sites) hit = hit || meridian_distance(r, a, z, b) <= radius + 1e-9;
+      if (!hit) missed += w;
+    }
+  }
+  return missed / total;
+}
+
+TEST(RingDesign, CoversEverySectionOfAnUnevenCap) {
+  // A sphere's cap whose outer angle is 30 % narrower towards heading pi, where the wall also
+  // has a pocket between two layers (0.1 rad wider from 15.0 to 15.7 mm): every layer's outer
+  // line stays inside it, as where a shell grazes a staphyloma's shelf.
+  double bottom = 0.0;
+  const double top = 3.5;
+  const MeridianWall round = sphere_wall(10.74, 0.75, top, &bottom);
+  const int headings = 16;
+  std::vector<MeridianWall> walls(headings);
+  for (int k = 0; k < headings; ++k) {
+    const double narrow = 0.5 * (1.0 - std::cos(2.0 * M_PI * k / headings));  // 0 .. 1 at pi
+    for (size_t i = 0; i < round.depth_mm.size(); ++i) {
+      const double r = round.depth_mm[i];
+      const double pocket = r > 15.0 && r < 15.7 ? 0.1 * narrow : 0.0;
+      walls[static_cast<size_t>(k)].depth_mm.push_back(r);
+      walls[static_cast<size_t>(k)].alpha_rad.push_back(round.alpha_rad[i] * (1.0 - 0.3 * narrow) +
+                                                        pocket);
+    }
+  }
+  DesignOptions o;
+  o.design_radius_mm = 0.98;
+  o.wall_ring_min_yield_mm2 = 0.0;  // every wall ring a sample needs
+  const CoverageDesign d = design_rings(walls, top, bottom, o);
+  EXPECT_LT(d.uncovered_volume_mm3, 1e-3 * d.volume_mm3);
+  for (size_t k = 0; k < walls.size(); ++k) {
+    EXPECT_LT(uncovered_fraction_of_section(d, walls, k, top, bottom, o.design_radius_mm), 2e-3)
+        << "section " << k;
+  }
+  // The design of the widest section alone does not cover the narrow ones.
+  const CoverageDesign widest = design_rings(walls[0], top, bottom, o);
+  double worst = 0.0;
+  for (size_t k = 0; k < walls.size(); ++k) {
+    worst = std::max(
+        worst, uncovered_fraction_of_section(widest, walls, k, top, bottom, o.design_radius_mm));
+  }
+  EXPECT_GT(worst, 5e-3);
 }
 
 }  // namespace
