@@ -5,7 +5,7 @@
 // robot's actual tip passes within the cleaning radius of it.
 //
 // Each checkpoint inside is also classified: reachable if some feasible tip position (wall,
-// joint limits, lens cone, trocar) lies within 0.9 r_c of it — the point itself or one of a
+// joint limits, lens cone, trocar) lies within 0.8 r_c of it — the point itself or one of a
 // few probes towards the centre direction and along the axes — and unreachable otherwise
 // (behind the lens cone, in the trocar zone, or beyond the margin). The probe that worked is
 // kept as the tip target of the cleanup tour.
