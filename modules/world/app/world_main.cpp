@@ -142,6 +142,11 @@ int main(int argc, char** argv) {
     if (!world.supervisor_status().reason_text.empty()) {
       std::printf("vitreo-world: supervisor: %s\n", world.supervisor_status().reason_text.c_str());
     }
+    const vitreo::planner::CoverageCounts grid = world.planner()->coverage().counts();
+    std::printf(
+        "vitreo-world: coverage grid %d of %d checkpoints cleared, %d reachable not yet reached, "
+        "%d unreachable\n",
+        grid.cleared, grid.total, grid.not_yet_reached, grid.unreachable);
     const bool safe = world.min_truth_distance_mm() >= config.procedure.safety_margin_mm;
     return safe && state_of() == vitreo::supervisor_status_t::STATE_DONE ? 0 : 1;
   });
