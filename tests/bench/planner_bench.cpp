@@ -17,7 +17,7 @@
 // arrival to the published trajectory (CPU time of the planner's handlers) over S seconds of
 // robot time.
 //
-//   build/bin/vitreo-bench-planner [--eye FILE] [--sigma MM] [--replans N] [--world S]
+//   build/bin/vitreo-bench-planner [--eye FILE] [--sigma MM] [--prior] [--replans N] [--world S]
 #include <time.h>
 
 #include <algorithm>
@@ -32,6 +32,7 @@
 
 #include "../planner/planner_test_support.hpp"
 #include "vitreo/core/system_config.hpp"
+#include "vitreo/mapper/retina_mapper.hpp"
 #include "vitreo/planner/coverage_planner.hpp"
 #include "vitreo/robot_sim/eye_model.hpp"
 #include "vitreo/world/lockstep_world.hpp"
@@ -108,7 +109,7 @@ struct Row {
 };
 
 Row run(const std::string& eye_file, const vitreo::SystemConfig& config,
-        const vitreo::RobotModel& robot, double sigma_mm, int replans) {
+        const vitreo::RobotModel& robot, double sigma_mm, int replans, bool prior) {
   Row row;
   const vitreo::robot_sim::EyeModel eye = vitreo::robot_sim::EyeModel::load(eye_file);
   row.eye = eye.name();
@@ -117,7 +118,14 @@ Row run(const std::string& eye_file, const vitreo::SystemConfig& config,
       robot.limits(vitreo::kPsi).lower, robot.limits(vitreo::kPsi).upper,
       vitreo::knot_spacing_rad(config.mapper.knot_spacing_mm,
                                config.procedure.nominal_globe_radius_mm));
-  const vitreo::RetinaModel model = true_model(eye, grid, sigma_mm);
+  // The converged fit, or (--prior) the mapper's model before any reading: what the first
+  // plan of a whole procedure sees.
+  const vitreo::RetinaModel model = [&] {
+    if (!prior) return true_model(eye, grid, sigma_mm);
+    vitreo::RetinaMapper mapper(config.mapper, grid, config.procedure.confidence, config.seed);
+    mapper.flush(0.0);
+    return mapper.model();
+  }();
   CoveragePlanner planner(config, robot);
   const double extra = 0.05;  // the shared check's chord bound and sampling slack, typically
   double t0 = cpu_now();
@@ -137,6 +145,20 @@ Row run(const std::string& eye_file, const vitreo::SystemConfig& config,
   }
   const vitreo::planner::TipPath path = planner.path_from(0);
   row.length_mm = path.length_mm();
+  // The path on the truth: the tip sphere's closest approach to the true retina.
+  double closest = 1e9;
+  for (size_t i = 0; i < path.size(); ++i) {
+    closest = std::min(closest,
+                       eye.retina_distance_mm(path[i].p) - config.procedure.instrument_radius_mm);
+  }
+  double by_kind[5] = {0, 0, 0, 0, 0};
+  for (size_t i = 1; i < path.size(); ++i)
+    by_kind[static_cast<int>(path[i].kind)] += (path[i].p - path[i - 1].p).norm();
+  std::fprintf(stderr,
+               "%s: path %.0f mm: lines %.0f, joins %.0f, transfers %.0f; closest true approach "
+               "%.3f mm (margin %.2f)\n",
+               row.eye.c_str(), row.length_mm, by_kind[0], by_kind[1], by_kind[2], closest,
+               config.procedure.safety_margin_mm);
   // The true working volume.
   const vitreo::robot_sim::WorkingVolume volume(eye, config.procedure);
   const double h = 0.25;
@@ -162,8 +184,16 @@ Row run(const std::string& eye_file, const vitreo::SystemConfig& config,
       continue;
     }
     const Eigen::Vector3d& p = inside[i];
-    if (std::getenv("VITREO_BENCH_GAPS"))
-      std::fprintf(stderr, "gap %.3f %.3f %.3f\n", p.x(), p.y(), p.z());
+    if (std::getenv("VITREO_BENCH_GAPS")) {
+      // Where the gap is: depth, heading and angle from c, distance to the path and the wall.
+      double nearest = 1e9;
+      for (size_t k = 0; k < path.size(); ++k) nearest = std::min(nearest, (path[k].p - p).norm());
+      double alpha = 0, theta = 0;
+      planner.frame().to_polar(p.normalized(), &alpha, &theta);
+      std::fprintf(stderr,
+                   "gap %.3f %.3f %.3f r %.2f alpha %.3f theta %.2f path %.3f retina %.3f\n", p.x(),
+                   p.y(), p.z(), p.norm(), alpha, theta, nearest, eye.retina_distance_mm(p));
+    }
     if (eye.retina_distance_mm(p) < config.procedure.safety_margin_mm + 1.0) {
       ++gap_wall;
     } else if (cone.angular_clearance_rad(p) * p.norm() < 1.5) {
@@ -245,6 +275,7 @@ int main(int argc, char** argv) {
   double sigma = 0.03;
   int replans = 40;
   double world_s = 0.0;
+  bool prior = false;
   for (int i = 1; i < argc; ++i) {
     if (!std::strcmp(argv[i], "--eye") && i + 1 < argc)
       only = argv[++i];
@@ -254,8 +285,11 @@ int main(int argc, char** argv) {
       replans = std::atoi(argv[++i]);
     else if (!std::strcmp(argv[i], "--world") && i + 1 < argc)
       world_s = std::atof(argv[++i]);
+    else if (!std::strcmp(argv[i], "--prior"))
+      prior = true;
     else {
-      std::fprintf(stderr, "usage: %s [--eye FILE] [--sigma MM] [--replans N] [--world S]\n",
+      std::fprintf(stderr,
+                   "usage: %s [--eye FILE] [--sigma MM] [--prior] [--replans N] [--world S]\n",
                    argv[0]);
       return 2;
     }
@@ -282,7 +316,7 @@ int main(int argc, char** argv) {
       "plan [ms] | re-plan p50 / p99 / max [ms] |\n");
   std::printf("|---|---:|---:|---:|---:|---:|---:|---:|---:|\n");
   for (const std::string& e : eyes) {
-    const Row r = run(e, config, robot, sigma, replans);
+    const Row r = run(e, config, robot, sigma, replans, prior);
     std::printf("| %s | %d | %.0f | %.0f | %.0f | %.2f | %.2f %% | %.0f | %.1f / %.1f / %.1f |\n",
                 r.eye.c_str(), r.layers, r.length_mm, r.volume_mm3, r.bound_mm, r.ratio,
                 100.0 * r.covered, r.plan_ms, r.replan_p50_ms, r.replan_p99_ms, r.replan_max_ms);
