@@ -16,6 +16,7 @@
 
 #include "vitreo/core/geometry.hpp"
 #include "vitreo/planner/acs.hpp"
+#include "vitreo/planner/coverage_grid.hpp"
 #include "vitreo/planner/timing.hpp"
 
 namespace vitreo::planner {
@@ -223,7 +224,8 @@ TourResult plan_cleanup_tour(const CoveragePlanner& planner, const safety::Safet
                              const std::vector<Eigen::Vector3d>& targets, const TourOptions& o) {
   TourResult result;
   // 1. Stops by greedy set cover of the checkpoints.
-  const double reach = 0.95 * o.cleaning_radius_mm;
+  // A checkpoint's own target lies exactly this far away (rounding aside).
+  const double reach = kTourReachFraction * o.cleaning_radius_mm + 1e-6;
   std::vector<char> covered(checkpoints.size(), 0);
   std::vector<Eigen::Vector3d> stops;
   for (size_t i = 0; i < checkpoints.size(); ++i) {

@@ -41,10 +41,8 @@ int CoverageGrid::classify(const CoveragePlanner& planner, int budget) {
     // Cheap rejection: outside the bound surface altogether.
     if (p.norm() > 1e-9 && g->cover.inside(p) && g->cover.clearance_mm(p, 1.0) >= 0.0) {
       f |= kInside;
-      // Probes: the point, then towards c's axis and along the axes, 0.8 r_c away: the tour
-      // must sweep the point from a probe the shared check may stop it short of (0.19 mm short
-      // of a probe on the margin, seen in a whole run, left a point 1.09 mm from the tip).
-      const double reach = 0.8 * radius_;
+      // Probes: the point, then towards c's axis and along the axes, within the tour's reach.
+      const double reach = kTourReachFraction * radius_;
       Eigen::Vector3d axial = p - p.dot(c) * c;  // from the axis to p
       const Eigen::Vector3d towards =
           axial.norm() > 1e-9 ? Eigen::Vector3d(-axial.normalized()) : Eigen::Vector3d::UnitX();

@@ -735,8 +735,11 @@ void PlannerNode::start_cleanup() {
   ++plan_version_;
   plan_progress_s_ = 0.0;
   phase_length_mm_ = plan_.length_mm();
-  message_ = "cleanup tour of " + std::to_string(tour.visited) + " checkpoints (" +
-             std::to_string(points.size()) + " left)";
+  message_ = "cleanup tour: " + std::to_string(tour.visited) + " stops for " +
+             std::to_string(points.size()) + " checkpoints left";
+  if (tour.failed_legs > 0) {
+    message_ += " (" + std::to_string(tour.failed_legs) + " transfers not found)";
+  }
   restart_from_rest_ = true;
   if (plan_.size() < 2) {
     start_retreat();

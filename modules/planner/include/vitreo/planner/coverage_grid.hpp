@@ -21,6 +21,11 @@
 
 namespace vitreo::planner {
 
+/// How close, as a fraction of r_c, a tip target must be to a checkpoint for the cleanup tour
+/// to count on sweeping it: the shared check may stop a leg short of a target on the margin
+/// (0.19 mm short was seen, which left a checkpoint 0.9 r_c away unswept).
+inline constexpr double kTourReachFraction = 0.8;
+
 struct CoverageCounts {
   int total = 0;            // checkpoints inside the margin surface
   int cleared = 0;          // of them, swept
