@@ -408,28 +408,32 @@ CoverageDesign design_rings(const std::vector<MeridianWall>& walls, double top, 
 
   // 4. Drop wall rings that cover too little alone for their length, the poorest first: a
   // whole loop of the shell for a sliver of one heading's shelf is longer than the cleanup
-  // tour's visit of what it would cover.
-  for (;;) {
-    double worst_yield = options.wall_ring_min_yield_mm2;
-    size_t worst_row = 0, worst_index = 0;
-    bool found = false;
+  // tour's visit of what it would cover. A ring's yield only grows as others go, so one pass
+  // in the order of the first yields, each re-measured when its turn comes, is enough.
+  {
+    struct WallRing {
+      double yield;
+      size_t row;
+      double depth;
+    };
+    auto yield_of = [&](double depth) {
+      const Site site{depth, 1.0};
+      const double length = sections.ring_length_mm(site);
+      return length > 0.0 ? sections.unique_volume_mm3(site) / length : 1e9;
+    };
+    std::vector<WallRing> by_yield;
     for (size_t j = 0; j < n_rows; ++j) {
-      for (size_t i = 0; i < out.wall_rings[j].size(); ++i) {
-        const Site site{out.wall_rings[j][i], 1.0};
-        const double length = sections.ring_length_mm(site);
-        const double yield = length > 0.0 ? sections.unique_volume_mm3(site) / length : 1e9;
-        if (yield < worst_yield) {
-          worst_yield = yield;
-          worst_row = j;
-          worst_index = i;
-          found = true;
-        }
-      }
+      for (double w : out.wall_rings[j]) by_yield.push_back({yield_of(w), j, w});
     }
-    if (!found) break;
-    auto& rings_j = out.wall_rings[worst_row];
-    sections.unmark({rings_j[worst_index], 1.0});
-    rings_j.erase(rings_j.begin() + static_cast<long>(worst_index));
+    std::stable_sort(by_yield.begin(), by_yield.end(),
+                     [](const WallRing& x, const WallRing& y) { return x.yield < y.yield; });
+    for (const WallRing& ring : by_yield) {
+      if (ring.yield >= options.wall_ring_min_yield_mm2) break;
+      if (yield_of(ring.depth) >= options.wall_ring_min_yield_mm2) continue;
+      sections.unmark({ring.depth, 1.0});
+      auto& rings_j = out.wall_rings[ring.row];
+      rings_j.erase(std::find(rings_j.begin(), rings_j.end(), ring.depth));
+    }
   }
 
   // Report.
