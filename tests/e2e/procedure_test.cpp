@@ -57,7 +57,7 @@ TEST(FullProcedure, TheDefaultEyeIsClearedToDoneSafelyThroughTheCleanupTour) {
         toured = toured || world.planner()->phase() == PlannerNode::Phase::kCleanup;
         return state == vitreo::supervisor_status_t::STATE_DONE || estop;
       },
-      2400.0);  // robot time; about 1100 s are needed
+      2400.0);  // robot time; about 400 s are needed
   ASSERT_TRUE(done) << "at t = " << world.time_s()
                     << " s: " << world.supervisor_status().reason_text
                     << "; planner: " << world.planner()->last_message();
@@ -67,8 +67,10 @@ TEST(FullProcedure, TheDefaultEyeIsClearedToDoneSafelyThroughTheCleanupTour) {
   EXPECT_GE(world.min_truth_distance_mm(), config.procedure.safety_margin_mm);
   EXPECT_GT(world.min_truth_lens_clearance_mm(), 0.0);
   EXPECT_FALSE(world.tip_entered_trocar());
-  // What the tour was for: no reachable checkpoint of the final grid is left.
+  // What the tour was for: no reachable checkpoint of the final grid is left, and the tour
+  // swept every one it was given (none counted unreachable after a failed transfer).
   EXPECT_EQ(world.planner()->coverage().counts().not_yet_reached, 0);
+  EXPECT_EQ(world.planner()->coverage().counts().missed_by_tour, 0);
   // The walls near the entry point are never seen by the forward-looking OCT, so the model's
   // bound there stays the prior's (k sigma ~ 3.7 mm inside the retina): 46 % of the true
   // working volume is cleared (measured); 40 % is the floor.

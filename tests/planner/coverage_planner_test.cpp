@@ -156,6 +156,19 @@ TEST_F(CoveragePlannerTest, CoverageGridClearsWhatTheTipPasses) {
   const CoverageCounts after = grid.counts();
   EXPECT_GT(after.cleared, 0);
   EXPECT_EQ(after.total, after.cleared + after.not_yet_reached + after.unreachable);
+  // What a tour left unswept counts as unreachable from then on, through reclassification,
+  // and is not offered to a tour again.
+  const int missed = grid.mark_missed_by_tour();
+  EXPECT_EQ(missed, after.not_yet_reached);
+  grid.classify_all(*planner_);
+  const CoverageCounts final_counts = grid.counts();
+  EXPECT_EQ(final_counts.not_yet_reached, 0);
+  EXPECT_EQ(final_counts.missed_by_tour, missed);
+  EXPECT_EQ(final_counts.unreachable, after.unreachable + missed);
+  std::vector<Eigen::Vector3d> left;
+  grid.remaining(&left, nullptr);
+  EXPECT_TRUE(left.empty());
+  EXPECT_EQ(grid.mark_missed_by_tour(), 0);
 }
 
 }  // namespace

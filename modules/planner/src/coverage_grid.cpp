@@ -37,7 +37,7 @@ int CoverageGrid::classify(const CoveragePlanner& planner, int budget) {
     }
     const size_t i = cursor_++;
     const Eigen::Vector3d& p = points_[i];
-    uint8_t f = static_cast<uint8_t>((flags_[i] & kCleared) | kClassified);
+    uint8_t f = static_cast<uint8_t>((flags_[i] & (kCleared | kMissedByTour)) | kClassified);
     // Cheap rejection: outside the bound surface altogether.
     if (p.norm() > 1e-9 && g->cover.inside(p) && g->cover.clearance_mm(p, 1.0) >= 0.0) {
       f |= kInside;
@@ -89,6 +89,17 @@ void CoverageGrid::sweep(const Eigen::Vector3d& tip) {
   }
 }
 
+int CoverageGrid::mark_missed_by_tour() {
+  int missed = 0;
+  for (uint8_t& f : flags_) {
+    if ((f & kInside) && (f & kReachable) && !(f & (kCleared | kMissedByTour))) {
+      f = static_cast<uint8_t>(f | kMissedByTour);
+      ++missed;
+    }
+  }
+  return missed;
+}
+
 CoverageCounts CoverageGrid::counts() const {
   CoverageCounts c;
   for (uint8_t f : flags_) {
@@ -96,10 +107,11 @@ CoverageCounts CoverageGrid::counts() const {
     ++c.total;
     if (f & kCleared) {
       ++c.cleared;
-    } else if (f & kReachable) {
+    } else if ((f & kReachable) && !(f & kMissedByTour)) {
       ++c.not_yet_reached;
     } else {
       ++c.unreachable;
+      if (f & kMissedByTour) ++c.missed_by_tour;
     }
   }
   return c;
@@ -111,7 +123,7 @@ void CoverageGrid::remaining(std::vector<Eigen::Vector3d>* points,
   if (targets) targets->clear();
   for (size_t i = 0; i < flags_.size(); ++i) {
     const uint8_t f = flags_[i];
-    if ((f & kInside) && (f & kReachable) && !(f & kCleared)) {
+    if ((f & kInside) && (f & kReachable) && !(f & (kCleared | kMissedByTour))) {
       points->push_back(points_[i]);
       if (targets) targets->push_back(targets_[i]);
     }

@@ -161,7 +161,12 @@ Reason PlannerNode::on_supervisor(const vitreo::supervisor_status_t& s) {
     if (phase_ == Phase::kLayers) {
       start_cleanup();
     } else if (phase_ == Phase::kCleanup) {
+      const int missed = grid_->mark_missed_by_tour();
       start_retreat();
+      if (missed > 0) {
+        message_ = "the cleanup tour left " + std::to_string(missed) +
+                   " checkpoints unswept (now counted unreachable); " + message_;
+      }
     }
   }
   return Reason::kNone;

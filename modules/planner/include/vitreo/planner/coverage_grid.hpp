@@ -30,7 +30,8 @@ struct CoverageCounts {
   int total = 0;            // checkpoints inside the margin surface
   int cleared = 0;          // of them, swept
   int not_yet_reached = 0;  // reachable, not swept
-  int unreachable = 0;      // not reachable, not swept
+  int unreachable = 0;      // not reachable, not swept (missed by the tour included)
+  int missed_by_tour = 0;   // of them: reachable, but the cleanup tour did not sweep them
 };
 
 class CoverageGrid {
@@ -54,6 +55,10 @@ class CoverageGrid {
   /// Marks every checkpoint within the cleaning radius of the tip as cleared. Real-time safe.
   void sweep(const Eigen::Vector3d& tip_mm);
 
+  /// After the cleanup tour: what it did not sweep (no transfer found, a leg stopped short)
+  /// counts as unreachable from now on, and is not offered to another tour. Returns how many.
+  int mark_missed_by_tour();
+
   CoverageCounts counts() const;
   /// Reachable, not cleared: checkpoint positions and their tip targets.
   void remaining(std::vector<Eigen::Vector3d>* points, std::vector<Eigen::Vector3d>* targets) const;
@@ -66,7 +71,8 @@ class CoverageGrid {
   bool reachable(size_t i) const { return (flags_[i] & kReachable) != 0; }
 
  private:
-  enum : uint8_t { kInside = 1, kReachable = 2, kCleared = 4, kClassified = 8 };
+  // kCleared and kMissedByTour persist through classification; the others are re-derived.
+  enum : uint8_t { kInside = 1, kReachable = 2, kCleared = 4, kClassified = 8, kMissedByTour = 16 };
   size_t index(int i, int j, int k) const {
     return (static_cast<size_t>(i) * dims_[1] + static_cast<size_t>(j)) * dims_[2] +
            static_cast<size_t>(k);
