@@ -87,7 +87,7 @@ mapper:
     misalignment_sd_deg: 1.5          # insertion axis vs. toward the globe centre, per axis
     entry_offset_sd_mm: 0.15          # the entry point off the ellipsoid (local shape there)
     mode_inflation: 1.2               # safety factor on the population's spread
-    near_local_sigma_mm: 0.15         # local departures (deviations) where the retina is near the entry
+    near_local_sigma_mm: 0.40         # local departures where the retina is near the entry (0.15 let the bound pass the truth beside the entry once readings arrived)
     far_local_sigma_mm: 0.55          # ... and on the far wall (fovea, optic disc, staphyloma)
     near_range_mm: 8.0                # nominal range below which the near sigma applies ...
     far_range_mm: 16.0                # ... and above which the far sigma applies

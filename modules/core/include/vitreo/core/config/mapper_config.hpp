@@ -23,7 +23,7 @@ struct AnatomicalPriorConfig {
   double misalignment_sd_deg = 1.5;   // insertion axis vs. toward the globe centre, per axis
   double entry_offset_sd_mm = 0.15;   // entry point off the ellipsoid (local shape there)
   double mode_inflation = 1.2;        // safety factor on the population's spread
-  double near_local_sigma_mm = 0.15;  // local departures where the retina is near the entry
+  double near_local_sigma_mm = 0.40;  // local departures where the retina is near the entry
   double far_local_sigma_mm = 0.55;   // ... and on the far wall (fovea, disc, staphyloma)
   double near_range_mm = 8.0;         // nominal r below which "near" applies ...
   double far_range_mm = 16.0;         // ... and above which "far" applies (smooth in between)
