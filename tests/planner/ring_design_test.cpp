@@ -25,37 +25,47 @@ MeridianWall sphere_wall(double radius, double margin, double top, double* botto
   return wall;
 }
 
-// Oracle: every point of the section on a grid offset from the design's own samples is within
-// the design radius of a site (sites mirrored about the axis), except a reported remainder.
-double uncovered_fraction(const CoverageDesign& d, const MeridianWall& cover, double top,
-                          double bottom, double radius) {
-  std::vector<std::pair<double, double>> sites;  // (depth, angle)
+// Oracle: every point of section k (up to covers[k]) on a grid offset from the design's own
+// samples is within the design radius of a site, except a reported remainder. The section's
+// sites are the rows' fractions of walls[k] and its wall rings on walls[k], with those of its
+// mirror, section k + K/2, across the axis.
+double uncovered_fraction_of_section(const CoverageDesign& d,
+                                     const std::vector<MeridianWall>& walls,
+                                     const std::vector<MeridianWall>& covers, size_t k, double top,
+                                     double bottom, double radius) {
+  const size_t n = walls.size(), m = (k + n / 2) % n;
+  std::vector<std::pair<double, double>> sites;  // (depth, angle), mirrored ones negative
   for (size_t j = 0; j < d.rows.size(); ++j) {
     const RowDesign& row = d.rows[j];
-    sites.emplace_back(row.depth_mm, row.wall_alpha_rad);
-    for (double a : row.site_alpha_rad) sites.emplace_back(row.depth_mm, a);
-    if (row.centre_site) sites.emplace_back(row.depth_mm, 0.0);
-    for (double w : d.wall_rings[j]) sites.emplace_back(w, cover.alpha_at(w));
+    std::vector<double> fractions{1.0};
+    for (double a : row.site_alpha_rad) fractions.push_back(a / row.wall_alpha_rad);
+    if (row.centre_site) fractions.push_back(0.0);
+    for (double f : fractions) {
+      sites.emplace_back(row.depth_mm, f * walls[k].alpha_at(row.depth_mm));
+      sites.emplace_back(row.depth_mm, -f * walls[m].alpha_at(row.depth_mm));
+    }
+    for (double w : d.wall_rings[j]) {
+      sites.emplace_back(w, walls[k].alpha_at(w));
+      sites.emplace_back(w, -walls[m].alpha_at(w));
+    }
   }
   double total = 0.0, missed = 0.0;
   for (double r = top + 0.0137; r < bottom; r += 0.071) {
-    const double amax = cover.alpha_at(r);
-    for (double u = 0.0231; u < amax * r; u += 0.071) {
-      const double a = u / r;
-      const double w = std::sin(a);  // weight of the ring through this point
+    for (double u = 0.0231; u < covers[k].alpha_at(r) * r; u += 0.071) {
+      const double a = u / r, w = std::sin(a);  // weight of the ring through this point
       total += w;
       bool hit = false;
-      for (const auto& [z, b] : sites) {
-        if (meridian_distance(r, a, z, b) <= radius + 1e-9 ||
-            meridian_distance(r, a, z, -b) <= radius + 1e-9) {
-          hit = true;
-          break;
-        }
-      }
+      for (const auto& [z, b] : sites) hit = hit || meridian_distance(r, a, z, b) <= radius + 1e-9;
       if (!hit) missed += w;
     }
   }
   return missed / total;
+}
+
+// One round section: lines on `wall`, coverage up to `cover`.
+double uncovered_fraction(const CoverageDesign& d, const MeridianWall& wall,
+                          const MeridianWall& cover, double top, double bottom, double radius) {
+  return uncovered_fraction_of_section(d, {wall}, {cover}, 0, top, bottom, radius);
 }
 
 TEST(RingDesign, CoversTheSectionOfASphere) {
@@ -72,7 +82,7 @@ TEST(RingDesign, CoversTheSectionOfASphere) {
     EXPECT_LE(d.rows[j].depth_mm - d.rows[j - 1].depth_mm, o.layer_spacing_mm + 1e-9);
   }
   EXPECT_LT(d.uncovered_volume_mm3, 1e-3 * d.volume_mm3);
-  EXPECT_LT(uncovered_fraction(d, wall, top, bottom, o.design_radius_mm), 1e-3);
+  EXPECT_LT(uncovered_fraction(d, wall, wall, top, bottom, o.design_radius_mm), 1e-3);
 }
 
 TEST(RingDesign, CoversTheMarginBandBeyondTheLines) {
@@ -87,7 +97,7 @@ TEST(RingDesign, CoversTheMarginBandBeyondTheLines) {
   for (const RowDesign& row : d.rows) {
     EXPECT_NEAR(row.wall_alpha_rad, wall.alpha_at(row.depth_mm), 1e-12);  // lines stay inside
   }
-  EXPECT_LT(uncovered_fraction(d, cover, top, cover_bottom, o.design_radius_mm), 1e-3);
+  EXPECT_LT(uncovered_fraction(d, wall, cover, top, cover_bottom, o.design_radius_mm), 1e-3);
 }
 
 TEST(RingDesign, FarFromTheFanTheStabbingIsNearlyHexagonal) {
@@ -110,41 +120,7 @@ TEST(RingDesign, FarFromTheFanTheStabbingIsNearlyHexagonal) {
   const double area = width * 15.7;
   const double per_site = area / sites;
   EXPECT_GT(per_site, 0.8 * 2.598 * rd * rd) << sites << " sites";
-  EXPECT_LT(uncovered_fraction(d, wall, z0 - 0.2, z0 + 15.5, rd), 1e-3);
-}
-
-// Oracle for a design over several sections: section k's sites are the rows' fractions of
-// walls[k] (and its mirror, section k + K/2, across the axis), its wall rings on walls[k].
-double uncovered_fraction_of_section(const CoverageDesign& d,
-                                     const std::vector<MeridianWall>& walls, size_t k, double top,
-                                     double bottom, double radius) {
-  const size_t n = walls.size(), m = (k + n / 2) % n;
-  std::vector<std::pair<double, double>> sites;  // (depth, angle), mirrored ones negative
-  for (size_t j = 0; j < d.rows.size(); ++j) {
-    const RowDesign& row = d.rows[j];
-    std::vector<double> fractions{1.0};
-    for (double a : row.site_alpha_rad) fractions.push_back(a / row.wall_alpha_rad);
-    if (row.centre_site) fractions.push_back(0.0);
-    for (double f : fractions) {
-      sites.emplace_back(row.depth_mm, f * walls[k].alpha_at(row.depth_mm));
-      sites.emplace_back(row.depth_mm, -f * walls[m].alpha_at(row.depth_mm));
-    }
-    for (double w : d.wall_rings[j]) {
-      sites.emplace_back(w, walls[k].alpha_at(w));
-      sites.emplace_back(w, -walls[m].alpha_at(w));
-    }
-  }
-  double total = 0.0, missed = 0.0;
-  for (double r = top + 0.0137; r < bottom; r += 0.071) {
-    for (double u = 0.0231; u < walls[k].alpha_at(r) * r; u += 0.071) {
-      const double a = u / r, w = std::sin(a);
-      total += w;
-      bool hit = false;
-      for (const auto& [z, b] : sites) hit = hit || meridian_distance(r, a, z, b) <= radius + 1e-9;
-      if (!hit) missed += w;
-    }
-  }
-  return missed / total;
+  EXPECT_LT(uncovered_fraction(d, wall, wall, z0 - 0.2, z0 + 15.5, rd), 1e-3);
 }
 
 TEST(RingDesign, CoversEverySectionOfAnUnevenCap) {
@@ -172,15 +148,16 @@ TEST(RingDesign, CoversEverySectionOfAnUnevenCap) {
   const CoverageDesign d = design_rings(walls, top, bottom, o);
   EXPECT_LT(d.uncovered_volume_mm3, 1e-3 * d.volume_mm3);
   for (size_t k = 0; k < walls.size(); ++k) {
-    EXPECT_LT(uncovered_fraction_of_section(d, walls, k, top, bottom, o.design_radius_mm), 2e-3)
+    EXPECT_LT(uncovered_fraction_of_section(d, walls, walls, k, top, bottom, o.design_radius_mm),
+              2e-3)
         << "section " << k;
   }
   // The design of the widest section alone does not cover the narrow ones.
   const CoverageDesign widest = design_rings(walls[0], top, bottom, o);
   double worst = 0.0;
   for (size_t k = 0; k < walls.size(); ++k) {
-    worst = std::max(
-        worst, uncovered_fraction_of_section(widest, walls, k, top, bottom, o.design_radius_mm));
+    worst = std::max(worst, uncovered_fraction_of_section(widest, walls, walls, k, top, bottom,
+                                                          o.design_radius_mm));
   }
   EXPECT_GT(worst, 5e-3);
 }
