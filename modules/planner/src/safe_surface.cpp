@@ -227,8 +227,8 @@ const double* SafeSurface::cell_polynomials(int cell) const {
     for (int k = 0; k < m; ++k) c += basis_of[k][q] * cp[index[k]];
     out[q] = c;
   }
-  // Variance: h^T C h with h = basis_of^T tau (tau the monomials), so its coefficients are
-  // those of basis_of C basis_of^T gathered by the sum of the exponents.
+  // Variance: h^T C h with h = basis_of tau (tau the monomials), so its coefficients are those
+  // of basis_of^T C basis_of gathered by the sum of the exponents.
   double cov[kMaxPatchSize][kMaxPatchSize];
   for (int k = 0; k < m; ++k) {
     const int ka = i_phi + k / n, kb = i_psi + k % n;
