@@ -92,7 +92,7 @@ void CoverageGrid::sweep(const Eigen::Vector3d& tip) {
 int CoverageGrid::mark_missed_by_tour() {
   int missed = 0;
   for (uint8_t& f : flags_) {
-    if ((f & kInside) && (f & kReachable) && !(f & (kCleared | kMissedByTour))) {
+    if (offered(f)) {
       f = static_cast<uint8_t>(f | kMissedByTour);
       ++missed;
     }
@@ -107,7 +107,7 @@ CoverageCounts CoverageGrid::counts() const {
     ++c.total;
     if (f & kCleared) {
       ++c.cleared;
-    } else if ((f & kReachable) && !(f & kMissedByTour)) {
+    } else if (offered(f)) {
       ++c.not_yet_reached;
     } else {
       ++c.unreachable;
@@ -122,8 +122,7 @@ void CoverageGrid::remaining(std::vector<Eigen::Vector3d>* points,
   points->clear();
   if (targets) targets->clear();
   for (size_t i = 0; i < flags_.size(); ++i) {
-    const uint8_t f = flags_[i];
-    if ((f & kInside) && (f & kReachable) && !(f & (kCleared | kMissedByTour))) {
+    if (offered(flags_[i])) {
       points->push_back(points_[i]);
       if (targets) targets->push_back(targets_[i]);
     }

@@ -161,12 +161,7 @@ Reason PlannerNode::on_supervisor(const vitreo::supervisor_status_t& s) {
     if (phase_ == Phase::kLayers) {
       start_cleanup();
     } else if (phase_ == Phase::kCleanup) {
-      const int missed = grid_->mark_missed_by_tour();
       start_retreat();
-      if (missed > 0) {
-        message_ = "the cleanup tour left " + std::to_string(missed) +
-                   " checkpoints unswept (now counted unreachable); " + message_;
-      }
     }
   }
   return Reason::kNone;
@@ -754,6 +749,12 @@ void PlannerNode::start_cleanup() {
 }
 
 void PlannerNode::start_retreat() {
+  // The tour is over (or had nothing to do): what it left unswept is not reachable after all.
+  const int missed = grid_->mark_missed_by_tour();
+  if (missed > 0) {
+    message_ = "the cleanup tour left " + std::to_string(missed) +
+               " checkpoints unswept (now counted unreachable); " + message_;
+  }
   // Straight out along the instrument axis to just below the trocar's end.
   const Eigen::Vector3d here(state_.tip_position_mm[0], state_.tip_position_mm[1],
                              state_.tip_position_mm[2]);

@@ -77,7 +77,7 @@ class Sections {
   // Samples down to the deepest cover, or to bottom without covers.
   Sections(const std::vector<MeridianWall>& walls, const std::vector<MeridianWall>* covers,
            double top, double bottom, double h, double radius)
-      : walls_(walls), radius_(radius), top_(top), samples_(walls.size()), table_(walls.size()) {
+      : walls_(walls), radius_(radius), samples_(walls.size()), table_(walls.size()) {
     for (size_t k = 0; k < walls.size(); ++k) {
       for (double w = top; w <= bottom + kTableStepMm; w += kTableStepMm) {
         table_[k].push_back(walls[k].alpha_at(w));
@@ -114,7 +114,6 @@ class Sections {
   // The wall of section k at the depths top + i kTableStepMm (i < table_size()).
   static constexpr double kTableStepMm = 0.01;
   size_t table_size() const { return table_.front().size(); }
-  double top() const { return top_; }
   double tabulated_alpha(size_t k, size_t i) const { return table_[k][i]; }
   double alpha(size_t k, const Site& site) const { return site.f * alpha(k, site.z); }
   double widest(double z) const {
@@ -127,23 +126,13 @@ class Sections {
   void mark(const Site& site) { add(site, 1); }
   void unmark(const Site& site) { add(site, -1); }
   // True if every sample the site covers is covered by another site too.
-  bool redundant(const Site& site) const {
-    bool all = true;
-    for (size_t k = 0; k < count() && all; ++k) {
-      samples_[k].for_each_in_disc(site.z, alpha(k, site), alpha(mirror(k), site), radius_,
-                                   [&](size_t i) { all = all && samples_[k].covered[i] >= 2; });
-    }
-    return all;
-  }
+  bool redundant(const Site& site) const { return unique_volume_mm3(site) == 0.0; }
   // Volume of the samples only this site covers (swept, averaged over the sections).
   double unique_volume_mm3(const Site& site) const {
     double v = 0.0;
-    for (size_t k = 0; k < count(); ++k) {
-      samples_[k].for_each_in_disc(site.z, alpha(k, site), alpha(mirror(k), site), radius_,
-                                   [&](size_t i) {
-                                     if (samples_[k].covered[i] == 1) v += samples_[k].weight[i];
-                                   });
-    }
+    for_each_covered(site, [&](size_t k, size_t i) {
+      if (samples_[k].covered[i] == 1) v += samples_[k].weight[i];
+    });
     return v;
   }
   // Ring length averaged over the sections.
@@ -154,15 +143,20 @@ class Sections {
   }
 
  private:
-  void add(const Site& site, int delta) {
+  // Calls fn(section, sample) for every sample the site covers, in every section.
+  template <typename Fn>
+  void for_each_covered(const Site& site, Fn fn) const {
     for (size_t k = 0; k < count(); ++k) {
       samples_[k].for_each_in_disc(site.z, alpha(k, site), alpha(mirror(k), site), radius_,
-                                   [&](size_t i) { samples_[k].covered[i] += delta; });
+                                   [&](size_t i) { fn(k, i); });
     }
+  }
+  void add(const Site& site, int delta) {
+    for_each_covered(site, [&](size_t k, size_t i) { samples_[k].covered[i] += delta; });
   }
 
   const std::vector<MeridianWall>& walls_;
-  double radius_, top_;
+  double radius_;
   std::vector<Samples> samples_;
   std::vector<std::vector<double>> table_;
 };

@@ -73,6 +73,10 @@ class CoverageGrid {
  private:
   // kCleared and kMissedByTour persist through classification; the others are re-derived.
   enum : uint8_t { kInside = 1, kReachable = 2, kCleared = 4, kClassified = 8, kMissedByTour = 16 };
+  // Reachable and neither swept nor given up by the tour: what a tour is offered.
+  static bool offered(uint8_t f) {
+    return (f & kInside) && (f & kReachable) && !(f & (kCleared | kMissedByTour));
+  }
   size_t index(int i, int j, int k) const {
     return (static_cast<size_t>(i) * dims_[1] + static_cast<size_t>(j)) * dims_[2] +
            static_cast<size_t>(k);
