@@ -81,21 +81,14 @@ double RetinaModel::variance(double phi, double psi) const {
   const SplineGrid& g = grid();
   const BasisRow row = basis_row(g, phi, psi);
   const int n = g.degree + 1;
-  const int width = layout_.width();
   double v = 0.0;
   for (int a = 0; a < row.count; ++a) {
     const int a_phi = row.first_phi + a / n, a_psi = row.first_psi + a % n;
     const double wa = row.weight[static_cast<size_t>(a)];
     for (int b = a; b < row.count; ++b) {
       const int b_phi = row.first_phi + b / n, b_psi = row.first_psi + b % n;
-      // The band stores P(c, c + offset) at the control point with the smaller (phi, psi)
-      // in band order; slot() accepts either order.
-      const bool a_first = (b_phi > a_phi) || (b_phi == a_phi && b_psi >= a_psi);
-      const int owner =
-          a_first ? row.index[static_cast<size_t>(a)] : row.index[static_cast<size_t>(b)];
-      const int s = layout_.slot(a_phi, a_psi, b_phi, b_psi);
-      const double p = band_[static_cast<size_t>(owner * width + s)];
-      v += (a == b ? 1.0 : 2.0) * wa * row.weight[static_cast<size_t>(b)] * p;
+      v += (a == b ? 1.0 : 2.0) * wa * row.weight[static_cast<size_t>(b)] *
+           covariance_mm2(a_phi, a_psi, b_phi, b_psi);
     }
   }
   return std::max(0.0, v) + representation_variance_;

@@ -211,8 +211,6 @@ const double* SafeSurface::cell_polynomials(int cell) const {
   const SplineGrid& g = d->model.grid();
   const int n = g.degree + 1, m = n * n, side = d->var_side;
   const int i_phi = cell / g.intervals_psi, i_psi = cell % g.intervals_psi;
-  const CovarianceBand& layout = d->model.band_layout();
-  const std::vector<double>& band = d->model.band();
   const Eigen::VectorXd& cp = d->model.surface().control_points();
   // basis_of[k][q]: coefficient of t_phi^e t_psi^f (q = e n + f) in the product basis
   // function k = (a, b) of the cell.
@@ -231,12 +229,9 @@ const double* SafeSurface::cell_polynomials(int cell) const {
   // of basis_of^T C basis_of gathered by the sum of the exponents.
   double cov[kMaxPatchSize][kMaxPatchSize];
   for (int k = 0; k < m; ++k) {
-    const int ka = i_phi + k / n, kb = i_psi + k % n;
     for (int l = 0; l < m; ++l) {
-      const int la = i_phi + l / n, lb = i_psi + l % n;
-      const bool k_first = (la > ka) || (la == ka && lb >= kb);
-      const int owner = k_first ? index[k] : index[l];
-      cov[k][l] = band[static_cast<size_t>(owner * layout.width() + layout.slot(ka, kb, la, lb))];
+      cov[k][l] =
+          d->model.covariance_mm2(i_phi + k / n, i_psi + k % n, i_phi + l / n, i_psi + l % n);
     }
   }
   double cb[kMaxPatchSize][kMaxPatchSize];  // C basis_of

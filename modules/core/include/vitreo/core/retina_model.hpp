@@ -49,6 +49,15 @@ class RetinaModel {
   const CovarianceBand& band_layout() const { return layout_; }
   const std::vector<double>& band() const { return band_; }
   double representation_variance_mm2() const { return representation_variance_; }
+  /// P(a, b) [mm^2] for two control points that share a patch (either order). The band stores
+  /// it at the one that comes first in (phi, psi) order.
+  double covariance_mm2(int a_phi, int a_psi, int b_phi, int b_psi) const {
+    const SplineGrid& g = grid();
+    const bool a_first = (b_phi > a_phi) || (b_phi == a_phi && b_psi >= a_psi);
+    const int owner = a_first ? g.index(a_phi, a_psi) : g.index(b_phi, b_psi);
+    return band_[static_cast<size_t>(owner * layout_.width() +
+                                     layout_.slot(a_phi, a_psi, b_phi, b_psi))];
+  }
 
   double mean(double phi, double psi) const { return surface_.value(phi, psi); }
   /// h P h^T + representation variance at (phi, psi) [mm^2].
