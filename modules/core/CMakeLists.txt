@@ -8,3 +8,4 @@ vitreo_add_library(core
 vitreo_add_executable(log-check SOURCES app/log_check_main.cpp DEPS vitreo_core)
 vitreo_add_executable(keygen SOURCES app/keygen_main.cpp DEPS vitreo_core)
 vitreo_add_executable(report SOURCES app/report_main.cpp DEPS vitreo_core)
+vitreo_add_executable(record SOURCES app/record_main.cpp DEPS vitreo_core)

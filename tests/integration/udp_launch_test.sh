@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Integration test over real UDP multicast, inside a private network namespace: launch the four
-# processes and lcm-logger for a few seconds, then check from the recorded log that every
+# processes and the log recorder for a few seconds, then check from the recorded log that every
 # channel arrived at its configured rate (+-10 %) with no sequence gaps, that every message
 # decodes with the C++ validators and (when a JDK is present) with the Java types lcm-spy uses,
 # and that lcm-logplayer plays the log back.
@@ -12,27 +12,35 @@ export VITREO_BIN=$binary_dir/bin VITREO_IN_NETNS=1
 
 "$source_dir/scripts/netns-run" bash -c '
   set -euo pipefail
+  # Mid-run, the recorder is stopped for 0.3 s, as a loaded machine might deschedule it: its
+  # deep queue must still take every message (lcm-logger, with a queue of 30, loses hundreds).
+  recorder="vitreo-record .*$1/run.lcmlog"
+  ( sleep 3; pkill -STOP -f "$recorder"; sleep 0.3; pkill -CONT -f "$recorder" ) &
+  stopper=$!
   "$0/scripts/launch" --duration 6 --log "$1/run.lcmlog" > "$1/launch.out" 2>&1 ||
     { cat "$1/launch.out"; exit 1; }
+  wait $stopper || { echo "the recorder was not found to stop" >&2; exit 1; }
   # The namespace'"'"'s UDP counters: RcvbufErrors > 0 means a receiver'"'"'s buffer overflowed.
   grep "^Udp:" /proc/net/snmp
-  # Replay: lcm-logplayer must open the log; a second logger records what it plays.
-  lcm-logger -q -f --lcm-url="udpm://239.255.76.67:7667?ttl=0&recv_buf_size=16777216" "$1/replayed.lcmlog" &
-  logger=$!
+  # Replay: lcm-logplayer must open the log; a second recorder records what it plays.
+  "$VITREO_BIN/vitreo-record" --quiet "$1/replayed.lcmlog" &
+  replay_recorder=$!
   sleep 0.3
   lcm-logplayer --speed=2 --lcm-url="udpm://239.255.76.67:7667?ttl=0" "$1/run.lcmlog"
   sleep 0.5
-  kill -INT $logger; wait $logger || true
+  kill -INT $replay_recorder; wait $replay_recorder || true
 ' "$source_dir" "$work"
 
 echo "== recorded log"
-"$binary_dir/bin/vitreo-log-check" --config "$source_dir/config/default.yaml" "$work/run.lcmlog"
+"$binary_dir/bin/vitreo-log-check" --config "$source_dir/config/default.yaml" "$work/run.lcmlog" |
+  tee "$work/recorded.txt"
 
-echo "== replayed log (it must decode and carry every channel; UDP replay may drop a few)"
-"$binary_dir/bin/vitreo-log-check" --config "$source_dir/config/default.yaml" --tolerance 1e9 \
-  "$work/replayed.lcmlog" > "$work/replayed.txt" || true
-cat "$work/replayed.txt"
-if grep "^problem:" "$work/replayed.txt" | grep -v "sequence gaps"; then exit 1; fi
+echo "== replayed log (played at x2: every message, in sequence, at twice the rates)"
+"$binary_dir/bin/vitreo-log-check" --config "$source_dir/config/default.yaml" --speed 2 \
+  "$work/replayed.lcmlog" | tee "$work/replayed.txt"
+diff <(awk 'NF == 7 { print $1, $2 }' "$work/recorded.txt") \
+  <(awk 'NF == 7 { print $1, $2 }' "$work/replayed.txt") ||
+  { echo "the replay does not carry every recorded message (<: recorded, >: replayed)" >&2; exit 1; }
 
 jar=$binary_dir/share/java/vitreo_lcmtypes.jar
 if command -v javac > /dev/null; then

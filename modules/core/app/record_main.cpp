@@ -1,0 +1,53 @@
+// vitreo-record: records LCM traffic into an LCM log file with a deep subscription queue, so
+// that a recorder descheduled for a moment loses nothing (see log_recorder.hpp). Stops on
+// SIGINT/SIGTERM, flushes, and prints what it recorded per channel.
+#include <cstdio>
+#include <string>
+
+#include "vitreo/core/log_recorder.hpp"
+#include "vitreo/core/node_cli.hpp"
+#include "vitreo/core/node_runtime.hpp"
+
+int main(int argc, char** argv) {
+  return vitreo::guarded_main("vitreo-record", [&] {
+    vitreo::CommandLine cli("vitreo-record", "Records LCM traffic into an LCM log file.");
+    cli.option("lcm-url", "LCM URL", vitreo::kDefaultLcmUrl);
+    cli.option("channels", "channels to record (LCM regular expression)", ".*");
+    cli.option("queue", "messages held while the recorder waits for the CPU", "65536");
+    cli.flag("quiet", "print only errors");
+    cli.allow_positional("LOG", "the log file to create", 1, 1);
+    if (!cli.parse(argc, argv)) return cli.exit_code();
+    const double queue = cli.get_number("queue");
+    if (!(queue >= 1 && queue <= 1e8) || queue != static_cast<int>(queue)) {
+      std::fprintf(stderr,
+                   "vitreo-record: --queue must be a whole number of messages in [1, 1e8]\n");
+      return 2;
+    }
+    vitreo::install_shutdown_handlers();
+    auto lcm = vitreo::open_lcm(cli.get("lcm-url"), "vitreo-record");
+    if (!lcm) return 1;
+    vitreo::LogRecorderOptions options;
+    options.channel_regex = cli.get("channels");
+    options.queue_capacity = static_cast<int>(queue);
+    vitreo::LogRecorder recorder(*lcm, cli.positional()[0], options);
+    const int loop_status = vitreo::run_event_loop(*lcm, 100, [] {});
+    vitreo::drain(*lcm);
+    recorder.flush();
+    if (!cli.is_set("quiet")) {
+      std::printf("vitreo-record: %lld messages on %zu channels to %s\n",
+                  static_cast<long long>(recorder.recorded()), recorder.per_channel().size(),
+                  recorder.path().c_str());
+      for (const auto& [channel, count] : recorder.per_channel()) {
+        std::printf("  %-20s %lld\n", channel.c_str(), static_cast<long long>(count));
+      }
+    }
+    if (recorder.write_failures() > 0) {
+      std::fprintf(stderr, "vitreo-record: %lld failed writes; first: %s\n",
+                   static_cast<long long>(recorder.write_failures()),
+                   recorder.first_error().c_str());
+      return 1;
+    }
+    if (loop_status != 0) std::fprintf(stderr, "vitreo-record: LCM failed while recording\n");
+    return loop_status;
+  });
+}

@@ -1,0 +1,62 @@
+#include "vitreo/core/log_recorder.hpp"
+
+#include <cerrno>
+#include <cstring>
+#include <stdexcept>
+
+namespace vitreo {
+
+LogRecorder::LogRecorder(lcm::LCM& lcm, const std::string& path, LogRecorderOptions options)
+    : lcm_(lcm), path_(path) {
+  if (options.queue_capacity < 1) {
+    throw std::runtime_error("log recorder: queue capacity must be at least 1 message, got " +
+                             std::to_string(options.queue_capacity));
+  }
+  errno = 0;
+  log_ = lcm_eventlog_create(path.c_str(), "w");
+  if (log_ == nullptr) {
+    throw std::runtime_error("cannot create the log file '" + path +
+                             "': " + (errno != 0 ? std::strerror(errno) : "unknown error"));
+  }
+  subscription_ = lcm_subscribe(lcm_.getUnderlyingLCM(), options.channel_regex.c_str(),
+                                &LogRecorder::on_message, this);
+  if (subscription_ == nullptr) {
+    lcm_eventlog_destroy(log_);
+    throw std::runtime_error("LCM refused the channel expression '" + options.channel_regex + "'");
+  }
+  lcm_subscription_set_queue_capacity(subscription_, options.queue_capacity);
+}
+
+LogRecorder::~LogRecorder() {
+  lcm_unsubscribe(lcm_.getUnderlyingLCM(), subscription_);
+  lcm_eventlog_destroy(log_);
+}
+
+void LogRecorder::on_message(const lcm_recv_buf_t* buffer, const char* channel, void* self) {
+  static_cast<LogRecorder*>(self)->record(*buffer, channel);
+}
+
+void LogRecorder::record(const lcm_recv_buf_t& buffer, const char* channel) {
+  lcm_eventlog_event_t event{};
+  event.eventnum = recorded_ + write_failures_;
+  event.timestamp = buffer.recv_utime;
+  event.channellen = static_cast<int32_t>(std::strlen(channel));
+  event.datalen = static_cast<int32_t>(buffer.data_size);
+  event.channel = const_cast<char*>(channel);  // the C API takes non-const but only reads
+  event.data = buffer.data;
+  if (lcm_eventlog_write_event(log_, &event) != 0) {
+    if (write_failures_++ == 0) first_error_ = "cannot write to '" + path_ + "'";
+    return;
+  }
+  ++recorded_;
+  ++per_channel_[channel];
+}
+
+bool LogRecorder::flush() {
+  if (std::fflush(log_->f) == 0) return true;
+  if (write_failures_++ == 0)
+    first_error_ = "cannot write to '" + path_ + "': " + std::strerror(errno);
+  return false;
+}
+
+}  // namespace vitreo
