@@ -17,7 +17,8 @@
 // arrival to the published trajectory (CPU time of the planner's handlers) over S seconds of
 // robot time.
 //
-//   build/bin/vitreo-bench-planner [--eye FILE] [--sigma MM] [--prior] [--replans N] [--world S]
+//   build/bin/vitreo-bench-planner [--config FILE] [--eye FILE] [--sigma MM] [--prior]
+//                                  [--replans N] [--world S]
 #include <time.h>
 
 #include <algorithm>
@@ -137,6 +138,22 @@ Row run(const std::string& eye_file, const vitreo::SystemConfig& config,
                "mm, bottom %.2f mm\n",
                row.eye.c_str(), planner.design().volume_mm3, planner.design().uncovered_volume_mm3,
                planner.design().ring_length_mm, planner.bottom_mm());
+  {
+    // Where the design's length goes: swept section volume per mm of ring, by kind of line.
+    const auto& d = planner.design();
+    auto kind = [](const char* name, const vitreo::planner::LineShare& s) {
+      std::fprintf(stderr, " %s %.0f mm at %.2f mm^2;", name, s.length_mm,
+                   s.length_mm > 0 ? s.volume_mm3 / s.length_mm : 0.0);
+    };
+    std::fprintf(
+        stderr, "%s: design efficiency (hexagonal %.2f mm^2):", row.eye.c_str(),
+        M_PI * std::pow(config.procedure.cleaning_radius_mm - config.planner.design_slack_mm, 2) /
+            1.2092);
+    kind("outer lines", d.outer_share);
+    kind("interior rings", d.interior_share);
+    kind("wall rings", d.wall_ring_share);
+    std::fprintf(stderr, "\n");
+  }
   for (int l = 0; l < planner.layer_count(); ++l) {
     const auto& layer = planner.layer(l);
     std::fprintf(stderr, "  layer %d depth %.2f rings %zu centre %d walls %zu length %.0f\n", l,
@@ -272,6 +289,7 @@ void run_world(const vitreo::SystemConfig& config, double seconds, double sigma)
 
 int main(int argc, char** argv) {
   std::string only;
+  std::string config_file = std::string(VITREO_SOURCE_DIR) + "/config/default.yaml";
   double sigma = 0.03;
   int replans = 40;
   double world_s = 0.0;
@@ -287,15 +305,17 @@ int main(int argc, char** argv) {
       world_s = std::atof(argv[++i]);
     else if (!std::strcmp(argv[i], "--prior"))
       prior = true;
+    else if (!std::strcmp(argv[i], "--config") && i + 1 < argc)
+      config_file = argv[++i];
     else {
       std::fprintf(stderr,
-                   "usage: %s [--eye FILE] [--sigma MM] [--prior] [--replans N] [--world S]\n",
+                   "usage: %s [--config FILE] [--eye FILE] [--sigma MM] [--prior] [--replans N] "
+                   "[--world S]\n",
                    argv[0]);
       return 2;
     }
   }
-  const vitreo::SystemConfig config =
-      vitreo::load_system_config(std::string(VITREO_SOURCE_DIR) + "/config/default.yaml");
+  const vitreo::SystemConfig config = vitreo::load_system_config(config_file);
   const vitreo::RobotModel robot = vitreo::RobotModel::load(config.robot_urdf);
   if (world_s > 0.0) {
     run_world(config, world_s, sigma);

@@ -83,6 +83,19 @@ TEST(RingDesign, CoversTheSectionOfASphere) {
   }
   EXPECT_LT(d.uncovered_volume_mm3, 1e-3 * d.volume_mm3);
   EXPECT_LT(uncovered_fraction(d, wall, wall, top, bottom, o.design_radius_mm), 1e-3);
+  // The shares of the kinds of line add up to the covered volume and the rings' length; lines
+  // on the wall get less per mm than interior rings, and none more than the hexagonal limit.
+  const double shared =
+      d.outer_share.volume_mm3 + d.interior_share.volume_mm3 + d.wall_ring_share.volume_mm3;
+  EXPECT_NEAR(shared, d.volume_mm3 - d.uncovered_volume_mm3, 1e-9 * d.volume_mm3);
+  EXPECT_NEAR(d.outer_share.length_mm + d.interior_share.length_mm + d.wall_ring_share.length_mm,
+              d.ring_length_mm, 1e-9 * d.ring_length_mm);
+  const double hexagonal = M_PI * o.design_radius_mm * o.design_radius_mm / 1.2092;
+  const double outer = d.outer_share.volume_mm3 / d.outer_share.length_mm;
+  const double interior = d.interior_share.volume_mm3 / d.interior_share.length_mm;
+  EXPECT_LT(outer, interior);
+  EXPECT_LT(interior, hexagonal);
+  EXPECT_GT(interior, 0.5 * hexagonal);
 }
 
 TEST(RingDesign, CoversTheMarginBandBeyondTheLines) {

@@ -135,6 +135,14 @@ class Sections {
     });
     return v;
   }
+  // Volume of the samples the site covers, each shared equally among the sites covering it.
+  double shared_volume_mm3(const Site& site) const {
+    double v = 0.0;
+    for_each_covered(site, [&](size_t k, size_t i) {
+      if (samples_[k].covered[i] > 0) v += samples_[k].weight[i] / samples_[k].covered[i];
+    });
+    return v;
+  }
   // Ring length averaged over the sections.
   double ring_length_mm(const Site& site) const {
     double sum = 0.0;
@@ -437,13 +445,21 @@ CoverageDesign design_rings(const std::vector<MeridianWall>& walls, double top, 
       if (!s.covered[idx]) out.uncovered_volume_mm3 += s.weight[idx];
     }
   }
+  auto add = [&](LineShare* share, const Site& site) {
+    const double length = sections.ring_length_mm(site);
+    share->length_mm += length;
+    share->volume_mm3 += sections.shared_volume_mm3(site);
+    out.ring_length_mm += length;
+  };
   for (size_t j = 0; j < n_rows; ++j) {
     const RowDesign& row = out.rows[j];
-    out.ring_length_mm += sections.ring_length_mm({rows[j], 1.0});
-    for (double a : row.site_alpha_rad) {
-      out.ring_length_mm += sections.ring_length_mm({rows[j], a / row.wall_alpha_rad});
+    if (row.wall_alpha_rad > 0.0) {
+      add(&out.outer_share, {rows[j], 1.0});
+      for (double a : row.site_alpha_rad)
+        add(&out.interior_share, {rows[j], a / row.wall_alpha_rad});
+      if (row.centre_site) add(&out.interior_share, {rows[j], 0.0});
     }
-    for (double w : out.wall_rings[j]) out.ring_length_mm += sections.ring_length_mm({w, 1.0});
+    for (double w : out.wall_rings[j]) add(&out.wall_ring_share, {w, 1.0});
   }
   return out;
 }

@@ -71,15 +71,25 @@ struct RowDesign {
   bool centre_site = false;            // a site on the axis (the layer visits c)
 };
 
+/// What one kind of line of a design costs and yields: the rings' length, and the swept volume
+/// they cover, each sample shared equally among the sites covering it. volume / length is the
+/// kind's efficiency in mm^2: the hexagonal covering of the plane reaches pi r_d^2 / 1.2092
+/// (2.50 mm^2 at r_d = 0.98 mm), the least any covering by parallel lines needs (Kershner).
+struct LineShare {
+  double length_mm = 0.0;
+  double volume_mm3 = 0.0;
+};
+
 struct CoverageDesign {
   std::vector<RowDesign> rows;
   /// wall_rings[j]: depths of the wall rings between row j and row j + 1 (the last entry:
   /// below the last row).
   std::vector<std::vector<double>> wall_rings;
   // Swept about the axis (2 pi r sin(a) dA, averaged over the sections).
-  double volume_mm3 = 0.0;            // of M
-  double uncovered_volume_mm3 = 0.0;  // of samples no site covers
-  double ring_length_mm = 0.0;        // of all rings (the same average)
+  double volume_mm3 = 0.0;                                 // of M
+  double uncovered_volume_mm3 = 0.0;                       // of samples no site covers
+  double ring_length_mm = 0.0;                             // of all rings (the same average)
+  LineShare outer_share, interior_share, wall_ring_share;  // interior: with the centre visits
 };
 
 /// The design over the sections between top and bottom depth. `walls[k]` is the wall at
