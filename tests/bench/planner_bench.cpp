@@ -8,7 +8,8 @@
 //    volume (WorkingVolume: 0.5 mm inside the true retina, outside the lens cone, deeper than
 //    the trocar), sampled on a 0.25 mm grid;
 //  - the true coverage of V by the path: the fraction of V (0.5 mm grid) within r_c of it;
-//  - the full plan's time, and the re-plan time over a sequence of tightening models.
+//  - the full plan's time (the median of --plans fresh plans), and the re-plan time over a
+//    sequence of tightening models.
 // Times are CPU time of this thread (independent of other load).
 //
 // With --world S: the planner node in the lockstep world (real simulator and supervisor), the
@@ -18,7 +19,7 @@
 // robot time.
 //
 //   build/bin/vitreo-bench-planner [--config FILE] [--eye FILE] [--sigma MM] [--prior]
-//                                  [--replans N] [--world S]
+//                                  [--plans N] [--replans N] [--world S]
 #include <time.h>
 
 #include <algorithm>
@@ -27,6 +28,7 @@
 #include <cstdlib>
 #include <cstring>
 #include <filesystem>
+#include <memory>
 #include <string>
 #include <unordered_map>
 #include <vector>
@@ -110,7 +112,7 @@ struct Row {
 };
 
 Row run(const std::string& eye_file, const vitreo::SystemConfig& config,
-        const vitreo::RobotModel& robot, double sigma_mm, int replans, bool prior) {
+        const vitreo::RobotModel& robot, double sigma_mm, int plans, int replans, bool prior) {
   Row row;
   const vitreo::robot_sim::EyeModel eye = vitreo::robot_sim::EyeModel::load(eye_file);
   row.eye = eye.name();
@@ -127,11 +129,22 @@ Row run(const std::string& eye_file, const vitreo::SystemConfig& config,
     mapper.flush(0.0);
     return mapper.model();
   }();
-  CoveragePlanner planner(config, robot);
   const double extra = 0.05;  // the shared check's chord bound and sampling slack, typically
-  double t0 = cpu_now();
-  planner.plan(model, extra);
-  row.plan_ms = (cpu_now() - t0) * 1e3;
+  // The full plan from scratch, `plans` times on fresh planners (no cache carries over): the
+  // median, since the machine's noise only ever adds.
+  std::unique_ptr<CoveragePlanner> fresh;
+  std::vector<double> plan_ms;
+  for (int k = 0; k < std::max(1, plans); ++k) {
+    fresh = std::make_unique<CoveragePlanner>(config, robot);
+    const double t0 = cpu_now();
+    fresh->plan(model, extra);
+    plan_ms.push_back((cpu_now() - t0) * 1e3);
+  }
+  std::sort(plan_ms.begin(), plan_ms.end());
+  row.plan_ms = plan_ms[plan_ms.size() / 2];
+  std::fprintf(stderr, "%s: %zu full plans: %.0f to %.0f ms\n", eye.name().c_str(), plan_ms.size(),
+               plan_ms.front(), plan_ms.back());
+  CoveragePlanner& planner = *fresh;
   row.layers = planner.layer_count();
   std::fprintf(stderr,
                "%s: design volume %.0f mm^3, design uncovered %.2f mm^3, design ring length %.0f "
@@ -229,7 +242,7 @@ Row run(const std::string& eye_file, const vitreo::SystemConfig& config,
     const double s = sigma_mm * (1.0 + 0.5 * std::cos(0.7 * k));
     const vitreo::RetinaModel next = true_model(eye, grid, s);
     const int layer = (k * planner.layer_count()) / std::max(1, replans);
-    t0 = cpu_now();
+    const double t0 = cpu_now();
     planner.replan(next, layer, extra);
     times.push_back((cpu_now() - t0) * 1e3);
   }
@@ -292,6 +305,7 @@ int main(int argc, char** argv) {
   std::string config_file = std::string(VITREO_SOURCE_DIR) + "/config/default.yaml";
   double sigma = 0.03;
   int replans = 40;
+  int plans = 5;
   double world_s = 0.0;
   bool prior = false;
   for (int i = 1; i < argc; ++i) {
@@ -301,6 +315,8 @@ int main(int argc, char** argv) {
       sigma = std::atof(argv[++i]);
     else if (!std::strcmp(argv[i], "--replans") && i + 1 < argc)
       replans = std::atoi(argv[++i]);
+    else if (!std::strcmp(argv[i], "--plans") && i + 1 < argc)
+      plans = std::atoi(argv[++i]);
     else if (!std::strcmp(argv[i], "--world") && i + 1 < argc)
       world_s = std::atof(argv[++i]);
     else if (!std::strcmp(argv[i], "--prior"))
@@ -309,8 +325,8 @@ int main(int argc, char** argv) {
       config_file = argv[++i];
     else {
       std::fprintf(stderr,
-                   "usage: %s [--config FILE] [--eye FILE] [--sigma MM] [--prior] [--replans N] "
-                   "[--world S]\n",
+                   "usage: %s [--config FILE] [--eye FILE] [--sigma MM] [--prior] [--plans N] "
+                   "[--replans N] [--world S]\n",
                    argv[0]);
       return 2;
     }
@@ -336,7 +352,7 @@ int main(int argc, char** argv) {
       "plan [ms] | re-plan p50 / p99 / max [ms] |\n");
   std::printf("|---|---:|---:|---:|---:|---:|---:|---:|---:|\n");
   for (const std::string& e : eyes) {
-    const Row r = run(e, config, robot, sigma, replans, prior);
+    const Row r = run(e, config, robot, sigma, plans, replans, prior);
     std::printf("| %s | %d | %.0f | %.0f | %.0f | %.2f | %.2f %% | %.0f | %.1f / %.1f / %.1f |\n",
                 r.eye.c_str(), r.layers, r.length_mm, r.volume_mm3, r.bound_mm, r.ratio,
                 100.0 * r.covered, r.plan_ms, r.replan_p50_ms, r.replan_p99_ms, r.replan_max_ms);

@@ -26,13 +26,25 @@ constexpr double kProfileArcMm = 0.05;
 // (ring_design.hpp). Depths kProfileStepMm apart, halved down to kProfileMinStepMm where linear
 // interpolation would misplace the wall by more than kProfileArcMm along the shell in some
 // heading (shelves of the wall, the bottom).
-std::vector<MeridianWall> wall_profiles(const BoundaryFinder& finder, double top, double bottom) {
+// `found` (if given) receives the slices; `seeds` (if given) are slices of a surface inside this
+// one at some of the same depths: each of their outer ends starts the search for this one's
+// (tracked outwards, instead of a scan of the whole ray).
+using ProfileSlices = std::map<double, LayerBoundary>;
+std::vector<MeridianWall> wall_profiles(const BoundaryFinder& finder, double top, double bottom,
+                                        ProfileSlices* found = nullptr,
+                                        const ProfileSlices* seeds = nullptr) {
   std::map<double, std::vector<double>> slices;  // depth -> outer angle per heading
   auto slice = [&](double z) {
-    const LayerBoundary b = finder.layer(z, kProfileHeadings);
+    const LayerBoundary* seed = nullptr;
+    if (seeds) {
+      const auto it = seeds->find(z);
+      if (it != seeds->end()) seed = &it->second;
+    }
+    LayerBoundary b = finder.layer(z, kProfileHeadings, seed);
     if (!b.centre_feasible) return false;
     std::vector<double>& alpha = slices[z];
     for (double a : b.outer_alpha) alpha.push_back(std::max(0.0, a));
+    if (found) found->emplace(z, std::move(b));
     return true;
   };
   for (double z = top; z < bottom; z += kProfileStepMm) {
@@ -230,7 +242,9 @@ void CoveragePlanner::design_layers() {
   const double top = config_.procedure.trocar_end_depth_mm;
   // Wall profiles of the safe surface (where lines go) and the margin surface (what the
   // cleaning sphere must reach).
-  const std::vector<MeridianWall> site_walls = wall_profiles(*finder_, top, bottom_mm_);
+  ProfileSlices site_slices;
+  const std::vector<MeridianWall> site_walls =
+      wall_profiles(*finder_, top, bottom_mm_, &site_slices);
   // The margin surface's bottom along c.
   double lo = bottom_mm_, hi = bottom_mm_ + 2.0;
   for (int i = 0; i < 40; ++i) {
@@ -240,7 +254,10 @@ void CoveragePlanner::design_layers() {
     else
       hi = mid;
   }
-  const std::vector<MeridianWall> cover_walls = wall_profiles(*cover_finder_, top, lo);
+  // The margin surface lies outside the safe surface: each of its outer ends is tracked
+  // outwards from the safe surface's at the same depth and heading (half the scans' cost).
+  const std::vector<MeridianWall> cover_walls =
+      wall_profiles(*cover_finder_, top, lo, nullptr, &site_slices);
   DesignOptions o;
   o.design_radius_mm = config_.procedure.cleaning_radius_mm - config_.planner.design_slack_mm;
   o.sample_mm = config_.planner.design_sample_mm;
