@@ -144,6 +144,9 @@ Row run(const std::string& eye_file, const vitreo::SystemConfig& config,
   row.plan_ms = plan_ms[plan_ms.size() / 2];
   std::fprintf(stderr, "%s: %zu full plans: %.0f to %.0f ms\n", eye.name().c_str(), plan_ms.size(),
                plan_ms.front(), plan_ms.back());
+  // Once more (untimed) with the design's line shares measured, for the report below.
+  fresh->set_measure_line_shares(true);
+  fresh->plan(model, extra);
   CoveragePlanner& planner = *fresh;
   row.layers = planner.layer_count();
   std::fprintf(stderr,

@@ -74,6 +74,7 @@ TEST(RingDesign, CoversTheSectionOfASphere) {
   const MeridianWall wall = sphere_wall(10.74, 0.75, top, &bottom);
   DesignOptions o;
   o.design_radius_mm = 0.98;
+  o.measure_line_shares = true;
   const CoverageDesign d = design_rings(wall, top, bottom, o);
   ASSERT_GE(d.rows.size(), 10u);
   // Layers no more than the configured spacing apart, the first just below the trocar.

@@ -262,6 +262,7 @@ void CoveragePlanner::design_layers() {
   o.design_radius_mm = config_.procedure.cleaning_radius_mm - config_.planner.design_slack_mm;
   o.sample_mm = config_.planner.design_sample_mm;
   o.layer_spacing_mm = config_.planner.layer_spacing_mm;
+  o.measure_line_shares = measure_line_shares_;
   design_ = design_rings(site_walls, top, bottom_mm_, o, &cover_walls);
 
   layers_.clear();

@@ -57,10 +57,10 @@ struct Samples {
   }
 };
 
-// Admissible angles of a site on the row (z, free up to a_max) for the sample (r, a), with the
-// mirror: [max(0, a - delta), min(a + delta, a_max)], empty if lo > hi.
-std::pair<double, double> admissible(double r, double a, double z, double a_max, double radius) {
-  const double delta = half_width(r, z, radius);
+// Admissible angles of a site on a row (free up to a_max) for a sample at angle a, delta the
+// half_width between their depths, with the mirror: [max(0, a - delta), min(a + delta, a_max)],
+// empty if lo > hi.
+std::pair<double, double> admissible(double delta, double a, double a_max) {
   if (!std::isfinite(delta)) return {1.0, 0.0};
   return {std::max(0.0, a - delta), std::min(a + delta, a_max)};
 }
@@ -228,8 +228,24 @@ CoverageDesign design_rings(const std::vector<MeridianWall>& walls, double top, 
   for (size_t k = 0; k < n_sections; ++k) {
     for (size_t j = 0; j < n_rows; ++j) row_alpha[k][j] = sections.alpha(k, rows[j]);
   }
-  auto row_can_cover = [&](size_t k, double r, double a, size_t j) {
-    const auto iv = admissible(r, a, rows[j], row_alpha[k][j], rd);
+  // half_width between every depth of the samples (the same in every section) and every row:
+  // it depends on the two depths only.
+  size_t sample_rows = 0, longest = 0;
+  for (size_t k = 0; k < n_sections; ++k) {
+    if (static_cast<size_t>(sections[k].rows()) > sample_rows) {
+      sample_rows = static_cast<size_t>(sections[k].rows());
+      longest = k;
+    }
+  }
+  std::vector<double> row_delta(sample_rows * n_rows);
+  for (size_t i = 0; i < sample_rows; ++i) {
+    for (size_t j = 0; j < n_rows; ++j) {
+      row_delta[i * n_rows + j] = half_width(sections[longest].row_r[i], rows[j], rd);
+    }
+  }
+  auto delta_of = [&](int i, size_t j) { return row_delta[static_cast<size_t>(i) * n_rows + j]; };
+  auto row_can_cover = [&](size_t k, int i, double a, size_t j) {
+    const auto iv = admissible(delta_of(i, j), a, row_alpha[k][j]);
     return iv.first <= iv.second;
   };
 
@@ -247,7 +263,7 @@ CoverageDesign design_rings(const std::vector<MeridianWall>& walls, double top, 
         if (s.covered[idx]) continue;
         const double a = s.a[idx];
         bool reachable = false;
-        for (size_t j = 0; j < n_rows && !reachable; ++j) reachable = row_can_cover(k, r, a, j);
+        for (size_t j = 0; j < n_rows && !reachable; ++j) reachable = row_can_cover(k, i, a, j);
         if (reachable) continue;
         // Wall points (w, A_k(w)) within rd: scan w.
         double lo = std::numeric_limits<double>::infinity(), hi = -lo;
@@ -311,10 +327,10 @@ CoverageDesign design_rings(const std::vector<MeridianWall>& walls, double top, 
             const double a = s.a[idx];
             bool later = false;
             for (size_t m = j + 1; m < n_rows && !later && rows[m] - rd <= r; ++m) {
-              later = row_can_cover(k, r, a, m);
+              later = row_can_cover(k, i, a, m);
             }
             if (later) continue;
-            const auto iv = admissible(r, a, z, a_wall, rd);
+            const auto iv = admissible(delta_of(i, j), a, a_wall);
             if (iv.first > iv.second || a_wall <= 0.0) {
               s.dead[idx] = 1;
               continue;
@@ -448,7 +464,7 @@ CoverageDesign design_rings(const std::vector<MeridianWall>& walls, double top, 
   auto add = [&](LineShare* share, const Site& site) {
     const double length = sections.ring_length_mm(site);
     share->length_mm += length;
-    share->volume_mm3 += sections.shared_volume_mm3(site);
+    if (options.measure_line_shares) share->volume_mm3 += sections.shared_volume_mm3(site);
     out.ring_length_mm += length;
   };
   for (size_t j = 0; j < n_rows; ++j) {

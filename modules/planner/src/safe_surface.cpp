@@ -41,6 +41,18 @@ void eval_polynomial(const double* c, int side, double tp, double ts, double out
   out[5] = vss;
 }
 
+// The value alone of sum c[i * side + j] tp^i ts^j.
+double eval_polynomial_value(const double* c, int side, double tp, double ts) {
+  double v = 0.0;
+  for (int i = side - 1; i >= 0; --i) {
+    const double* row = c + i * side;
+    double r = 0.0;
+    for (int j = side - 1; j >= 0; --j) r = r * ts + row[j];
+    v = v * tp + r;
+  }
+  return v;
+}
+
 // d(phi, psi) and its derivatives.
 struct DirectionJet {
   Eigen::Vector3d d, d_p, d_s, d_pp, d_ps, d_ss;
@@ -288,8 +300,21 @@ BoundSample SafeSurface::bound_sample(double phi, double psi) const {
   return out;
 }
 
+double SafeSurface::bound_value(double phi, double psi) const {
+  // bound_sample's value without its derivatives (most queries need no more).
+  const SplineGrid& g = grid();
+  const PatchLocation at = locate(g, phi, psi);
+  const double* poly = cell_polynomials(at.i_phi * g.intervals_psi + at.i_psi);
+  const int n = d_->mean_side;
+  const double mean = eval_polynomial_value(poly, n, at.t_phi, at.t_psi);
+  const double var = eval_polynomial_value(poly + n * n, d_->var_side, at.t_phi, at.t_psi);
+  const double q =
+      std::max(std::max(var, 0.0) + d_->model.representation_variance_mm2(), kMinVariance);
+  return mean - d_->k_sigma * std::sqrt(q);
+}
+
 double SafeSurface::bound_radius_mm(double phi, double psi) const {
-  return std::max(0.0, bound_sample(phi, psi).r);
+  return std::max(0.0, bound_value(phi, psi));
 }
 
 void SafeSurface::surface_point(double phi, double psi, Eigen::Vector3d* s, Eigen::Vector3d* s_phi,
@@ -305,7 +330,7 @@ bool SafeSurface::inside(const Eigen::Vector3d& p) const {
   const DirectionDepth dd = to_direction_depth(p);
   if (dd.depth_mm <= 0.0) return false;  // the entry point is on the fan
   if (!grid().contains(dd.phi, dd.psi)) return false;
-  return dd.depth_mm < bound_sample(dd.phi, dd.psi).r;
+  return dd.depth_mm < bound_value(dd.phi, dd.psi);
 }
 
 ClosestPoint SafeSurface::closest_on_surface(const Eigen::Vector3d& p, double phi0,
@@ -449,7 +474,8 @@ void SafeSurface::fan_closest(const Eigen::Vector3d& p, ClosestPoint* best) cons
     double x1 = b - ratio * (b - a), x2 = a + ratio * (b - a);
     Eigen::Vector3d q1, q2;
     double f1 = at(x1, &q1), f2 = at(x2, &q2);
-    for (int it = 0; it < 60 && b - a > 1e-12; ++it) {
+    // To 1e-10 rad: 2.5e-9 mm at 25 mm, far below the roots' tolerance.
+    for (int it = 0; it < 60 && b - a > 1e-10; ++it) {
       if (f1 < f2) {
         b = x2;
         x2 = x1;

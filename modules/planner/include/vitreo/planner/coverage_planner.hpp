@@ -68,6 +68,9 @@ class CoveragePlanner {
   int layer_count() const { return static_cast<int>(layers_.size()); }
   const PlannedLayer& layer(int l) const { return layers_[static_cast<size_t>(l)]; }
   const CoverageDesign& design() const { return design_; }
+  /// Whether the next plans' designs measure their line shares (CoverageDesign::outer_share
+  /// etc.: a diagnostic that costs ~4 % of a plan, off by default).
+  void set_measure_line_shares(bool on) { measure_line_shares_ = on; }
   /// The whole path from layer `first` on: layer paths joined by transfers.
   TipPath path_from(int first) const;
   /// The transfer from the end of layer l to the start of layer l + 1.
@@ -118,6 +121,7 @@ class CoveragePlanner {
   std::unique_ptr<BoundaryFinder> finder_, cover_finder_;
   std::function<double(const Eigen::Vector3d&)> line_check_;
   CoverageDesign design_;
+  bool measure_line_shares_ = false;
   std::vector<PlannedLayer> layers_;
   int refresh_cursor_ = 0;
   double bottom_mm_ = 0.0;

@@ -60,6 +60,7 @@ struct DesignOptions {
   // A wall ring must cover at least this much volume that nothing else covers per mm of its
   // length (a line of the hexagonal pattern: 2.6 r_d^2, about 2.5 mm^2).
   double wall_ring_min_yield_mm2 = 0.05;
+  bool measure_line_shares = false;  // fill CoverageDesign's *_share volumes (a diagnostic)
 };
 
 // Angles are those of the widest section at the row's depth: a site's fraction of its outer
@@ -86,10 +87,12 @@ struct CoverageDesign {
   /// below the last row).
   std::vector<std::vector<double>> wall_rings;
   // Swept about the axis (2 pi r sin(a) dA, averaged over the sections).
-  double volume_mm3 = 0.0;                                 // of M
-  double uncovered_volume_mm3 = 0.0;                       // of samples no site covers
-  double ring_length_mm = 0.0;                             // of all rings (the same average)
-  LineShare outer_share, interior_share, wall_ring_share;  // interior: with the centre visits
+  double volume_mm3 = 0.0;            // of M
+  double uncovered_volume_mm3 = 0.0;  // of samples no site covers
+  double ring_length_mm = 0.0;        // of all rings (the same average)
+  // Lengths always; volumes with DesignOptions::measure_line_shares. Interior: with the centre
+  // visits.
+  LineShare outer_share, interior_share, wall_ring_share;
 };
 
 /// The design over the sections between top and bottom depth. `walls[k]` is the wall at

@@ -65,6 +65,8 @@ class SafeSurface {
   /// r_lb at (phi, psi), clamped into the domain, and with derivatives.
   double bound_radius_mm(double phi, double psi) const;
   BoundSample bound_sample(double phi, double psi) const;
+  /// bound_sample(phi, psi).r, without the derivatives.
+  double bound_value(double phi, double psi) const;
   /// S(u) and its first derivatives.
   void surface_point(double phi, double psi, Eigen::Vector3d* s, Eigen::Vector3d* s_phi,
                      Eigen::Vector3d* s_psi) const;
