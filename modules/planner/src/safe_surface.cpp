@@ -184,29 +184,38 @@ const SafeSurface::Seed* SafeSurface::nearest_seed(const Eigen::Vector3d& p,
   const Seed* best = nullptr;
   double best_d2 = radius_mm * radius_mm;
   const int max_ring = std::max({d_->buckets[0], d_->buckets[1], d_->buckets[2]}) + 1;
+  auto visit = [&](int i, int j, int k) {
+    const int b = (i * d_->buckets[1] + j) * d_->buckets[2] + k;
+    for (int s = d_->bucket_start[static_cast<size_t>(b)];
+         s < d_->bucket_start[static_cast<size_t>(b + 1)]; ++s) {
+      const Seed& seed = d_->seeds[static_cast<size_t>(d_->seed_order[static_cast<size_t>(s)])];
+      const double d2 = (seed.point - p).squaredNorm();
+      if (d2 < best_d2) {
+        best_d2 = d2;
+        best = &seed;
+      }
+    }
+  };
   for (int ring = 0; ring <= max_ring; ++ring) {
     // Every point in ring `ring` is at least (ring - 1) bucket sizes away.
     const double reach = std::max(0, ring - 1) * d_->bucket_size_mm;
     if (reach * reach > best_d2) break;
-    for (int i = centre[0] - ring; i <= centre[0] + ring; ++i) {
-      if (i < 0 || i >= d_->buckets[0]) continue;
-      for (int j = centre[1] - ring; j <= centre[1] + ring; ++j) {
-        if (j < 0 || j >= d_->buckets[1]) continue;
-        for (int k = centre[2] - ring; k <= centre[2] + ring; ++k) {
-          if (k < 0 || k >= d_->buckets[2]) continue;
-          if (std::max({std::abs(i - centre[0]), std::abs(j - centre[1]),
-                        std::abs(k - centre[2])}) != ring)
-            continue;
-          const int b = (i * d_->buckets[1] + j) * d_->buckets[2] + k;
-          for (int s = d_->bucket_start[static_cast<size_t>(b)];
-               s < d_->bucket_start[static_cast<size_t>(b + 1)]; ++s) {
-            const Seed& seed =
-                d_->seeds[static_cast<size_t>(d_->seed_order[static_cast<size_t>(s)])];
-            const double d2 = (seed.point - p).squaredNorm();
-            if (d2 < best_d2) {
-              best_d2 = d2;
-              best = &seed;
-            }
+    // The shell of the cube of half-width `ring` (in the order of a scan of the whole cube):
+    // where i or j is on a face, every k; elsewhere only the two k faces.
+    const int i0 = std::max(0, centre[0] - ring),
+              i1 = std::min(d_->buckets[0] - 1, centre[0] + ring);
+    const int j0 = std::max(0, centre[1] - ring),
+              j1 = std::min(d_->buckets[1] - 1, centre[1] + ring);
+    const int k0 = std::max(0, centre[2] - ring),
+              k1 = std::min(d_->buckets[2] - 1, centre[2] + ring);
+    for (int i = i0; i <= i1; ++i) {
+      const bool i_face = std::abs(i - centre[0]) == ring;
+      for (int j = j0; j <= j1; ++j) {
+        if (i_face || std::abs(j - centre[1]) == ring) {
+          for (int k = k0; k <= k1; ++k) visit(i, j, k);
+        } else {
+          for (const int k : {centre[2] - ring, centre[2] + ring}) {
+            if (k >= 0 && k < d_->buckets[2]) visit(i, j, k);  // p may lie outside the box
           }
         }
       }
