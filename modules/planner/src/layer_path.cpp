@@ -106,12 +106,23 @@ std::vector<std::pair<double, double>> free_runs(const Ring& ring, const LensCon
           ? static_cast<int>(std::min<double>(
                 kSamples, std::ceil(clearance_mm / (mean_radius * kTwoPi / kSamples))))
           : kSamples;
-  std::vector<char> eroded = ok;
-  for (int i = 0; i < kSamples; ++i) {
-    if (ok[static_cast<size_t>(i)]) continue;
-    for (int k = -erode; k <= erode; ++k)
-      eroded[static_cast<size_t>(((i + k) % kSamples + kSamples) % kSamples)] = 0;
+  // A sample survives if no blocked sample lies within `erode` samples of it, either way
+  // round: the distance to the nearest blocked sample in two sweeps each way (twice round the
+  // ring, so that the seam is crossed), linear in the samples.
+  std::vector<int> gap(kSamples, kSamples);
+  for (int pass = 0, last = -kSamples; pass < 2 * kSamples; ++pass) {
+    const int i = pass % kSamples;
+    if (!ok[static_cast<size_t>(i)]) last = pass;
+    gap[static_cast<size_t>(i)] = std::min(gap[static_cast<size_t>(i)], pass - last);
   }
+  for (int pass = 2 * kSamples - 1, last = 3 * kSamples; pass >= 0; --pass) {
+    const int i = pass % kSamples;
+    if (!ok[static_cast<size_t>(i)]) last = pass;
+    gap[static_cast<size_t>(i)] = std::min(gap[static_cast<size_t>(i)], last - pass);
+  }
+  std::vector<char> eroded(kSamples);
+  for (int i = 0; i < kSamples; ++i)
+    eroded[static_cast<size_t>(i)] = gap[static_cast<size_t>(i)] > erode;
   std::vector<std::pair<double, double>> runs;
   int first_blocked = -1;
   for (int i = 0; i < kSamples; ++i) {

@@ -12,6 +12,7 @@ namespace {
 
 constexpr double kMinVariance = 1e-14;  // mm^2; keeps sigma's derivatives finite
 constexpr int kFanSamplesPerInterval = 8;
+constexpr size_t kFanBlock = 8;  // samples per block of the nearest-sample search
 
 // Value and derivatives (d/dtp, d/dts, second) of sum c[i * side + j] tp^i ts^j.
 void eval_polynomial(const double* c, int side, double tp, double ts, double out[6]) {
@@ -106,7 +107,15 @@ SafeSurface::SafeSurface(const RetinaModel& model, double k_sigma, double margin
       const double s = lo + (hi - lo) * i / count;
       const double phi = varies_psi ? fixed : s, psi = varies_psi ? s : fixed;
       edge.params.push_back(s);
-      edge.points.push_back(bound_radius_mm(phi, psi) * direction(phi, psi));
+      edge.points.push_back(sampled_bound_mm(phi, psi) * direction(phi, psi));
+    }
+    for (size_t b = 0; b * kFanBlock < edge.points.size(); ++b) {
+      const size_t first = b * kFanBlock, last = std::min(edge.points.size(), first + kFanBlock);
+      const Eigen::Vector3d& middle = edge.points[(first + last) / 2];
+      double reach = 0.0;
+      for (size_t i = first; i < last; ++i)
+        reach = std::max(reach, (edge.points[i] - middle).norm());
+      edge.block_reach.push_back(reach);
     }
     return edge;
   };
@@ -126,7 +135,7 @@ void SafeSurface::build_seeds(Data* d) const {
     for (int j = 0; j <= ns; ++j) {
       const double phi = g.phi_min_rad + (g.phi_max_rad() - g.phi_min_rad) * i / np;
       const double psi = g.psi_min_rad + (g.psi_max_rad() - g.psi_min_rad) * j / ns;
-      Seed seed{bound_radius_mm(phi, psi) * direction(phi, psi), phi, psi};
+      Seed seed{sampled_bound_mm(phi, psi) * direction(phi, psi), phi, psi};
       lo = lo.cwiseMin(seed.point);
       hi = hi.cwiseMax(seed.point);
       d->seeds.push_back(seed);
@@ -322,6 +331,15 @@ double SafeSurface::bound_value(double phi, double psi) const {
   return mean - d_->k_sigma * std::sqrt(q);
 }
 
+double SafeSurface::sampled_bound_mm(double phi, double psi) const {
+  // From the model's own basis sums: one query at a point costs far less this way than
+  // building the cell's polynomials, which the seeds and the fan samples, one or a few per
+  // cell of the whole domain, would otherwise force for every cell.
+  const RetinaModel& m = d_->model;
+  return std::max(0.0, m.mean(phi, psi) -
+                           d_->k_sigma * std::sqrt(std::max(m.variance(phi, psi), kMinVariance)));
+}
+
 double SafeSurface::bound_radius_mm(double phi, double psi) const {
   return std::max(0.0, bound_value(phi, psi));
 }
@@ -465,11 +483,21 @@ void SafeSurface::fan_closest(const Eigen::Vector3d& p, ClosestPoint* best) cons
     size_t arg = 0;
     double d_min = std::numeric_limits<double>::infinity();
     Eigen::Vector3d nearest;
-    for (size_t i = 0; i < edge.points.size(); ++i) {
-      const double d = segment(edge.points[i], &nearest);
-      if (d < d_min) {
-        d_min = d;
-        arg = i;
+    // Blocks of samples: the segment to a sample is within the sample's distance from the
+    // block's middle sample of the segment to that one, so a block whose middle is farther
+    // than the best so far by more than its reach holds no better sample (the same argmin as
+    // a scan of every sample).
+    for (size_t b = 0; b < edge.block_reach.size(); ++b) {
+      const size_t first = b * kFanBlock, last = std::min(edge.points.size(), first + kFanBlock);
+      if (segment(edge.points[(first + last) / 2], &nearest) - edge.block_reach[b] >= d_min) {
+        continue;
+      }
+      for (size_t i = first; i < last; ++i) {
+        const double d = segment(edge.points[i], &nearest);
+        if (d < d_min) {
+          d_min = d;
+          arg = i;
+        }
       }
     }
     const size_t i0 = arg > 0 ? arg - 1 : 0;

@@ -109,6 +109,8 @@ class SafeSurface {
     std::vector<double> params;           // the varying parameter s_i
     bool varies_psi = true;               // edge at fixed phi (varying psi) or fixed psi
     double fixed = 0.0;                   // the fixed parameter
+    // Per block of consecutive points: the farthest of its points from its middle one.
+    std::vector<double> block_reach;
   };
   // Seeds: samples of S with their parameters, bucketed on a cubic grid.
   struct Seed {
@@ -140,6 +142,8 @@ class SafeSurface {
   };
   SafeSurface(std::shared_ptr<Data> data, double margin) : d_(std::move(data)), margin_(margin) {}
   void build_seeds(Data* d) const;
+  /// bound_radius_mm for one-off samples (seeds, fan edges): from the model directly.
+  double sampled_bound_mm(double phi, double psi) const;
 
   std::shared_ptr<Data> d_;
   double margin_;
