@@ -1,13 +1,19 @@
 // Loop timing statistics, the command line, and command authentication.
 #include <gtest/gtest.h>
 
+#include <pthread.h>
 #include <sys/stat.h>
+#include <lcm/lcm-cpp.hpp>
 
+#include <chrono>
+#include <csignal>
 #include <filesystem>
 #include <fstream>
+#include <thread>
 
 #include "vitreo/core/auth.hpp"
 #include "vitreo/core/node_cli.hpp"
+#include "vitreo/core/node_runtime.hpp"
 #include "vitreo/core/rate_loop.hpp"
 #include "vitreo/robot_command_t.hpp"
 
@@ -39,6 +45,26 @@ std::vector<char*> argv_of(std::vector<std::string>& args) {
   std::vector<char*> argv;
   for (auto& a : args) argv.push_back(a.data());
   return argv;
+}
+
+// Ctrl-C arrives while the loop waits in LCM: the wait fails with EINTR, which is the shutdown
+// request and not an LCM failure (every node used to exit 1 on a clean stop).
+TEST(EventLoop, ASignalDuringTheWaitStopsTheLoopCleanly) {
+  lcm::LCM lcm("memq://");
+  install_shutdown_handlers();
+  g_shutdown_requested.store(false);
+  const pthread_t loop_thread = pthread_self();
+  std::thread stopper([loop_thread] {
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    pthread_kill(loop_thread, SIGINT);  // to the waiting thread itself
+  });
+  int cycles = 0;
+  const int status = run_event_loop(lcm, 5000, [&] { ++cycles; });
+  stopper.join();
+  EXPECT_EQ(status, 0);
+  EXPECT_TRUE(g_shutdown_requested.load());
+  EXPECT_LE(cycles, 1);  // the 5 s wait was cut short by the signal
+  g_shutdown_requested.store(false);
 }
 
 TEST(CommandLine, ParsesOptionsAndRejectsUnknownOnes) {

@@ -28,7 +28,7 @@ export VITREO_BIN=$binary_dir/bin VITREO_IN_NETNS=1
   sleep 0.3
   lcm-logplayer --speed=2 --lcm-url="udpm://239.255.76.67:7667?ttl=0" "$1/run.lcmlog"
   sleep 0.5
-  kill -INT $replay_recorder; wait $replay_recorder || true
+  kill -INT $replay_recorder; wait $replay_recorder
 ' "$source_dir" "$work"
 
 echo "== recorded log"

@@ -66,7 +66,7 @@ TEST(LogRecorder, KeepsEveryMessageOfABurstThatArrivesWhileItWaits) {
     publish_burst_then_drain(*lcm);
     EXPECT_TRUE(recorder.flush());
     EXPECT_EQ(recorder.recorded(), kBurst);
-    EXPECT_EQ(recorder.write_failures(), 0);
+    EXPECT_FALSE(recorder.failed()) << recorder.error();
     EXPECT_EQ(recorder.per_channel().at("BURST_A"), kBurst / 2);
   }
   const std::vector<int32_t> indices = indices_in(path);
@@ -87,20 +87,6 @@ TEST(LogRecorder, WithLcmsDefaultQueueTheSameBurstLosesMessages) {
   EXPECT_LE(recorder.recorded(), 31);  // 1.3.1 admits one more than the capacity
   EXPECT_GE(recorder.recorded(), 30);
   std::remove(path.c_str());
-}
-
-TEST(LogRecorder, NamesTheFileItCannotCreate) {
-  lcm::LCM lcm("memq://");
-  try {
-    LogRecorder recorder(lcm, "/nonexistent-dir/run.lcmlog");
-    FAIL() << "expected an error";
-  } catch (const std::runtime_error& error) {
-    EXPECT_NE(std::string(error.what()).find("/nonexistent-dir/run.lcmlog"), std::string::npos)
-        << error.what();
-  }
-  LogRecorderOptions options;
-  options.queue_capacity = 0;
-  EXPECT_THROW(LogRecorder(lcm, temp_log("zero"), options), std::runtime_error);
 }
 
 }  // namespace

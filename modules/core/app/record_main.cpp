@@ -30,9 +30,26 @@ int main(int argc, char** argv) {
     options.channel_regex = cli.get("channels");
     options.queue_capacity = static_cast<int>(queue);
     vitreo::LogRecorder recorder(*lcm, cli.positional()[0], options);
-    const int loop_status = vitreo::run_event_loop(*lcm, 100, [] {});
-    vitreo::drain(*lcm);
+    // Flushed every few thousand messages, so that a full disk is found while recording (and
+    // the recording stops) rather than at the end.
+    constexpr int64_t kFlushEvery = 4096;
+    int64_t flushed_at = 0;
+    const int loop_status = vitreo::run_event_loop(*lcm, 100, [&] {
+      if (recorder.recorded() - flushed_at >= kFlushEvery) {
+        flushed_at = recorder.recorded();
+        recorder.flush();
+      }
+      if (recorder.failed()) vitreo::g_shutdown_requested.store(true);
+    });
+    // What is still queued or in the socket's buffer: until 50 ms pass without a message
+    // (at most 2 s: the publishers are normally stopped first).
+    for (int round = 0; round < 40 && lcm->handleTimeout(50) > 0; ++round) vitreo::drain(*lcm);
     recorder.flush();
+    if (recorder.failed()) {
+      std::fprintf(stderr, "vitreo-record: %s (%lld messages lost after it)\n",
+                   recorder.error().c_str(), static_cast<long long>(recorder.lost_after_failure()));
+      return 1;
+    }
     if (!cli.is_set("quiet")) {
       std::printf("vitreo-record: %lld messages on %zu channels to %s\n",
                   static_cast<long long>(recorder.recorded()), recorder.per_channel().size(),
@@ -40,12 +57,6 @@ int main(int argc, char** argv) {
       for (const auto& [channel, count] : recorder.per_channel()) {
         std::printf("  %-20s %lld\n", channel.c_str(), static_cast<long long>(count));
       }
-    }
-    if (recorder.write_failures() > 0) {
-      std::fprintf(stderr, "vitreo-record: %lld failed writes; first: %s\n",
-                   static_cast<long long>(recorder.write_failures()),
-                   recorder.first_error().c_str());
-      return 1;
     }
     if (loop_status != 0) std::fprintf(stderr, "vitreo-record: LCM failed while recording\n");
     return loop_status;

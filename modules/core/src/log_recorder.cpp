@@ -37,15 +37,20 @@ void LogRecorder::on_message(const lcm_recv_buf_t* buffer, const char* channel, 
 }
 
 void LogRecorder::record(const lcm_recv_buf_t& buffer, const char* channel) {
+  if (failed()) {
+    ++lost_after_failure_;
+    return;
+  }
   lcm_eventlog_event_t event{};
-  event.eventnum = recorded_ + write_failures_;
   event.timestamp = buffer.recv_utime;
   event.channellen = static_cast<int32_t>(std::strlen(channel));
   event.datalen = static_cast<int32_t>(buffer.data_size);
   event.channel = const_cast<char*>(channel);  // the C API takes non-const but only reads
   event.data = buffer.data;
-  if (lcm_eventlog_write_event(log_, &event) != 0) {
-    if (write_failures_++ == 0) first_error_ = "cannot write to '" + path_ + "'";
+  errno = 0;
+  if (lcm_eventlog_write_event(log_, &event) != 0 || std::ferror(log_->f)) {
+    fail("writing");
+    ++lost_after_failure_;
     return;
   }
   ++recorded_;
@@ -53,10 +58,20 @@ void LogRecorder::record(const lcm_recv_buf_t& buffer, const char* channel) {
 }
 
 bool LogRecorder::flush() {
+  if (failed()) return false;
+  errno = 0;
   if (std::fflush(log_->f) == 0) return true;
-  if (write_failures_++ == 0)
-    first_error_ = "cannot write to '" + path_ + "': " + std::strerror(errno);
+  fail("flushing");
   return false;
+}
+
+void LogRecorder::fail(const char* what) {
+  // The log may end in a partial event: nothing more is appended to it (readers would take
+  // what follows for the rest of that event).
+  first_error_ = std::string(what) + " '" + path_ + "' failed" +
+                 (errno != 0 ? std::string(": ") + std::strerror(errno) : std::string()) +
+                 "; the log is complete only up to an unknown point before event " +
+                 std::to_string(recorded_);
 }
 
 }  // namespace vitreo

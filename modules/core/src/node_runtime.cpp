@@ -1,5 +1,6 @@
 #include "vitreo/core/node_runtime.hpp"
 
+#include <cerrno>
 #include <iostream>
 
 #include "vitreo/core/node_cli.hpp"
@@ -30,6 +31,9 @@ int drain(lcm::LCM& lcm) {
 int run_event_loop(lcm::LCM& lcm, int timeout_ms, const std::function<void()>& on_cycle) {
   while (!g_shutdown_requested.load()) {
     const int status = lcm.handleTimeout(timeout_ms);
+    // A signal (the shutdown request itself, or one the process ignores) interrupts LCM's wait:
+    // that is not a failure of LCM.
+    if (status < 0 && errno == EINTR) continue;
     if (status < 0) return 1;
     if (status > 0) drain(lcm);
     on_cycle();

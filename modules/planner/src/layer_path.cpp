@@ -103,8 +103,8 @@ std::vector<std::pair<double, double>> free_runs(const Ring& ring, const LensCon
   // Erode blocked stretches by the clearance (in samples, from the ring's mean radius).
   const int erode =
       mean_radius > 0.0
-          ? static_cast<int>(std::min<double>(
-                kSamples, std::ceil(clearance_mm / (mean_radius * kTwoPi / kSamples))))
+          ? std::max(0, static_cast<int>(std::min<double>(
+                            kSamples, std::ceil(clearance_mm / (mean_radius * kTwoPi / kSamples)))))
           : kSamples;
   // A sample survives if no blocked sample lies within `erode` samples of it, either way
   // round: the distance to the nearest blocked sample in two sweeps each way (twice round the

@@ -31,26 +31,30 @@ class LogRecorder {
   LogRecorder& operator=(const LogRecorder&) = delete;
   ~LogRecorder();
 
+  /// Messages handed to the log file (buffered: on disk once flush() has succeeded).
   int64_t recorded() const { return recorded_; }
-  /// Writes that failed (a message, or a flush; disk full, I/O error); the first error is kept.
-  int64_t write_failures() const { return write_failures_; }
-  const std::string& first_error() const { return first_error_; }
+  /// A write or flush failed (disk full, I/O error): nothing more is written, and messages
+  /// that arrive afterwards are counted as lost. error() says what failed.
+  bool failed() const { return !first_error_.empty(); }
+  const std::string& error() const { return first_error_; }
+  int64_t lost_after_failure() const { return lost_after_failure_; }
   const std::map<std::string, int64_t>& per_channel() const { return per_channel_; }
   const std::string& path() const { return path_; }
 
-  /// Flushes the log to the operating system; false (and a counted failure) on an I/O error.
+  /// Flushes the log to the operating system; false once anything has failed.
   bool flush();
 
  private:
   static void on_message(const lcm_recv_buf_t* buffer, const char* channel, void* self);
   void record(const lcm_recv_buf_t& buffer, const char* channel);
+  void fail(const char* what);
 
   lcm::LCM& lcm_;
   std::string path_;
   lcm_eventlog_t* log_ = nullptr;
   lcm_subscription_t* subscription_ = nullptr;
   int64_t recorded_ = 0;
-  int64_t write_failures_ = 0;
+  int64_t lost_after_failure_ = 0;
   std::string first_error_;
   std::map<std::string, int64_t> per_channel_;
 };

@@ -125,7 +125,9 @@ class BoundaryFinder {
 
   /// The layer at `depth_mm` with `headings` rays. With `previous` (same depth and headings,
   /// an older model) the ends of its intervals are tracked instead of scanned (a ray whose
-  /// ends cannot all be tracked is scanned afresh).
+  /// ends cannot all be tracked is scanned afresh). `previous` may also be the layer of a
+  /// surface inside this one (the safe surface for the margin surface): then only outer_alpha
+  /// and centre_feasible of the result are meaningful, since the other intervals are copied.
   LayerBoundary layer(double depth_mm, int headings, const LayerBoundary* previous = nullptr) const;
 
  private:
