@@ -18,7 +18,10 @@
 // arrival to the published trajectory (CPU time of the planner's handlers) over S seconds of
 // robot time.
 //
-//   build/bin/vitreo-bench-planner [--config FILE] [--eye FILE] [--sigma MM] [--prior]
+// With --tour: the cleanup tour the node would plan after the layers (the coverage grid on the
+// model, swept along the layered path), and the true coverage of the layers and the tour.
+//
+//   build/bin/vitreo-bench-planner [--config FILE] [--eye FILE] [--sigma MM] [--prior] [--tour]
 //                                  [--plans N] [--replans N] [--world S]
 #include <time.h>
 
@@ -34,8 +37,11 @@
 #include <vector>
 
 #include "../planner/planner_test_support.hpp"
+#include "vitreo/core/safety/safety_check.hpp"
 #include "vitreo/core/system_config.hpp"
 #include "vitreo/mapper/retina_mapper.hpp"
+#include "vitreo/planner/cleanup_tour.hpp"
+#include "vitreo/planner/coverage_grid.hpp"
 #include "vitreo/planner/coverage_planner.hpp"
 #include "vitreo/robot_sim/eye_model.hpp"
 #include "vitreo/world/lockstep_world.hpp"
@@ -108,11 +114,24 @@ struct Row {
   int layers = 0;
   double length_mm = 0, volume_mm3 = 0, bound_mm = 0, ratio = 0, covered = 0;
   double plan_ms = 0, replan_p50_ms = 0, replan_p99_ms = 0, replan_max_ms = 0;
+  double covered_after_tour = -1;  // with --tour
   std::vector<size_t> gaps;  // uncovered samples near the wall, the lens cone, the trocar, inside
 };
 
+// Calls fn(x) along the path at most step_mm apart.
+template <typename Fn>
+void walk(const vitreo::planner::TipPath& path, double step_mm, Fn fn) {
+  for (size_t i = 0; i + 1 < path.size(); ++i) {
+    const Eigen::Vector3d a = path[i].p, b = path[i + 1].p;
+    const int n = std::max(1, static_cast<int>(std::ceil((b - a).norm() / step_mm)));
+    for (int k = 0; k < n; ++k) fn(a + (b - a) * (static_cast<double>(k) / n));
+  }
+  if (path.size() > 0) fn(path[path.size() - 1].p);
+}
+
 Row run(const std::string& eye_file, const vitreo::SystemConfig& config,
-        const vitreo::RobotModel& robot, double sigma_mm, int plans, int replans, bool prior) {
+        const vitreo::RobotModel& robot, double sigma_mm, int plans, int replans, bool prior,
+        bool tour) {
   Row row;
   const vitreo::robot_sim::EyeModel eye = vitreo::robot_sim::EyeModel::load(eye_file);
   row.eye = eye.name();
@@ -239,6 +258,42 @@ Row run(const std::string& eye_file, const vitreo::SystemConfig& config,
   }
   row.gaps = {gap_wall, gap_lens, gap_trocar, gap_inner};
   row.covered = checked ? static_cast<double>(covered) / static_cast<double>(checked) : 0.0;
+  if (tour) {
+    // The cleanup tour as the node plans it: the coverage grid on this model, swept along the
+    // layered path, then the tour through what it left, and the true coverage of both.
+    const double reach = robot.limits(vitreo::kInsertion).upper;
+    const double side = std::min(reach, 1.3 * config.procedure.nominal_globe_radius_mm);
+    vitreo::planner::CoverageGrid coverage(config.planner.checkpoint_spacing_mm, rc,
+                                           Eigen::Vector3d(-side, -side, 0.0),
+                                           Eigen::Vector3d(side, side, reach));
+    coverage.classify_all(planner);
+    walk(path, 0.05, [&](const Eigen::Vector3d& x) { coverage.sweep(x); });
+    std::vector<Eigen::Vector3d> points, targets;
+    coverage.remaining(&points, &targets);
+    vitreo::safety::SafetyCheck check(config.procedure, config.supervisor.check, robot);
+    check.set_model(model);
+    const double t0 = cpu_now();
+    const vitreo::planner::TourResult result =
+        vitreo::planner::plan_cleanup_tour(planner, check, robot, path[path.size() - 1].p, points,
+                                           targets, vitreo::planner::TourOptions::from(config));
+    const double tour_s = cpu_now() - t0;
+    walk(result.path, 0.05, [&](const Eigen::Vector3d& x) { coverage.sweep(x); });
+    const PathIndex tour_index(result.path, rc);
+    size_t covered_after = 0;
+    for (size_t i = 0; i < inside.size(); i += 8) {
+      if (index.within(inside[i], rc) || tour_index.within(inside[i], rc)) ++covered_after;
+    }
+    row.covered_after_tour =
+        checked ? static_cast<double>(covered_after) / static_cast<double>(checked) : 0.0;
+    const vitreo::planner::CoverageCounts counts = coverage.counts();
+    std::fprintf(stderr,
+                 "%s: cleanup tour: %zu checkpoints left by the layers, %d stops, %.0f mm, %d "
+                 "transfers planned with OMPL (%d not found), %.1f s; afterwards %lld reachable "
+                 "checkpoints not yet reached; true volume within r_c %.2f %%\n",
+                 row.eye.c_str(), points.size(), result.visited, result.path.length_mm(),
+                 result.planned_legs, result.failed_legs, tour_s,
+                 static_cast<long long>(counts.not_yet_reached), 100.0 * row.covered_after_tour);
+  }
   // Re-plans on a tightening sequence of models, the robot moving through the layers.
   std::vector<double> times;
   for (int k = 0; k < replans; ++k) {
@@ -311,6 +366,7 @@ int main(int argc, char** argv) {
   int plans = 5;
   double world_s = 0.0;
   bool prior = false;
+  bool tour = false;
   for (int i = 1; i < argc; ++i) {
     if (!std::strcmp(argv[i], "--eye") && i + 1 < argc)
       only = argv[++i];
@@ -324,12 +380,14 @@ int main(int argc, char** argv) {
       world_s = std::atof(argv[++i]);
     else if (!std::strcmp(argv[i], "--prior"))
       prior = true;
+    else if (!std::strcmp(argv[i], "--tour"))
+      tour = true;
     else if (!std::strcmp(argv[i], "--config") && i + 1 < argc)
       config_file = argv[++i];
     else {
       std::fprintf(stderr,
-                   "usage: %s [--config FILE] [--eye FILE] [--sigma MM] [--prior] [--plans N] "
-                   "[--replans N] [--world S]\n",
+                   "usage: %s [--config FILE] [--eye FILE] [--sigma MM] [--prior] [--tour] "
+                   "[--plans N] [--replans N] [--world S]\n",
                    argv[0]);
       return 2;
     }
@@ -355,7 +413,7 @@ int main(int argc, char** argv) {
       "plan [ms] | re-plan p50 / p99 / max [ms] |\n");
   std::printf("|---|---:|---:|---:|---:|---:|---:|---:|---:|\n");
   for (const std::string& e : eyes) {
-    const Row r = run(e, config, robot, sigma, plans, replans, prior);
+    const Row r = run(e, config, robot, sigma, plans, replans, prior, tour);
     std::printf("| %s | %d | %.0f | %.0f | %.0f | %.2f | %.2f %% | %.0f | %.1f / %.1f / %.1f |\n",
                 r.eye.c_str(), r.layers, r.length_mm, r.volume_mm3, r.bound_mm, r.ratio,
                 100.0 * r.covered, r.plan_ms, r.replan_p50_ms, r.replan_p99_ms, r.replan_max_ms);
