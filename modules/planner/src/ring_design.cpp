@@ -77,10 +77,18 @@ class Sections {
   // Samples down to the deepest cover, or to bottom without covers.
   Sections(const std::vector<MeridianWall>& walls, const std::vector<MeridianWall>* covers,
            double top, double bottom, double h, double radius)
-      : walls_(walls), radius_(radius), samples_(walls.size()), table_(walls.size()) {
+      : walls_(walls),
+        radius_(radius),
+        samples_(walls.size()),
+        table_(walls.size()),
+        table_cos_(walls.size()),
+        table_sin_(walls.size()) {
     for (size_t k = 0; k < walls.size(); ++k) {
       for (double w = top; w <= bottom + kTableStepMm; w += kTableStepMm) {
-        table_[k].push_back(walls[k].alpha_at(w));
+        const double alpha = walls[k].alpha_at(w);
+        table_[k].push_back(alpha);
+        table_cos_[k].push_back(std::cos(alpha));
+        table_sin_[k].push_back(std::sin(alpha));
       }
     }
     const double weight_scale = 1.0 / static_cast<double>(walls.size());
@@ -115,6 +123,8 @@ class Sections {
   static constexpr double kTableStepMm = 0.01;
   size_t table_size() const { return table_.front().size(); }
   double tabulated_alpha(size_t k, size_t i) const { return table_[k][i]; }
+  double tabulated_cos(size_t k, size_t i) const { return table_cos_[k][i]; }
+  double tabulated_sin(size_t k, size_t i) const { return table_sin_[k][i]; }
   double alpha(size_t k, const Site& site) const { return site.f * alpha(k, site.z); }
   double widest(double z) const {
     double a = 0.0;
@@ -166,7 +176,7 @@ class Sections {
   const std::vector<MeridianWall>& walls_;
   double radius_;
   std::vector<Samples> samples_;
-  std::vector<std::vector<double>> table_;
+  std::vector<std::vector<double>> table_, table_cos_, table_sin_;
 };
 
 }  // namespace
@@ -265,16 +275,20 @@ CoverageDesign design_rings(const std::vector<MeridianWall>& walls, double top, 
         bool reachable = false;
         for (size_t j = 0; j < n_rows && !reachable; ++j) reachable = row_can_cover(k, i, a, j);
         if (reachable) continue;
-        // Wall points (w, A_k(w)) within rd: scan w.
+        // Wall points (w, A_k(w)) within rd: scan w (the law of cosines with the wall's
+        // tabulated cosines and sines: cos(a - aw) without a cosine per pair).
         double lo = std::numeric_limits<double>::infinity(), hi = -lo;
         const double step = Sections::kTableStepMm;
-        const auto i0 = static_cast<size_t>(std::max(0.0, std::ceil((r - rd - top) / step)));
-        const size_t i1 = std::min(sections.table_size() - 1,
+        const auto t0 = static_cast<size_t>(std::max(0.0, std::ceil((r - rd - top) / step)));
+        const size_t t1 = std::min(sections.table_size() - 1,
                                    static_cast<size_t>(std::floor((r + rd - top) / step)));
-        for (size_t i = i0; i <= i1; ++i) {
-          const double w = top + step * static_cast<double>(i);
-          const double aw = sections.tabulated_alpha(k, i);
-          if (w <= bottom && aw > 0.0 && meridian_distance(r, a, w, aw) <= rd) {
+        const double cos_a = std::cos(a), sin_a = std::sin(a);
+        for (size_t t = t0; t <= t1; ++t) {
+          const double w = top + step * static_cast<double>(t);
+          if (w > bottom || sections.tabulated_alpha(k, t) <= 0.0) continue;
+          const double cos_gap =
+              cos_a * sections.tabulated_cos(k, t) + sin_a * sections.tabulated_sin(k, t);
+          if (r * r + w * w - 2.0 * r * w * cos_gap <= rd * rd) {
             lo = std::min(lo, w);
             hi = std::max(hi, w);
           }
