@@ -277,26 +277,29 @@ CoverageDesign design_rings(const std::vector<MeridianWall>& walls, double top, 
         if (reachable) continue;
         // Wall points (w, A_k(w)) within rd: scan w (the law of cosines with the wall's
         // tabulated cosines and sines: cos(a - aw) without a cosine per pair).
-        double lo = std::numeric_limits<double>::infinity(), hi = -lo;
         const double step = Sections::kTableStepMm;
         const auto t0 = static_cast<size_t>(std::max(0.0, std::ceil((r - rd - top) / step)));
         const size_t t1 = std::min(sections.table_size() - 1,
                                    static_cast<size_t>(std::floor((r + rd - top) / step)));
         const double cos_a = std::cos(a), sin_a = std::sin(a);
-        for (size_t t = t0; t <= t1; ++t) {
+        auto within = [&](size_t t) {
           const double w = top + step * static_cast<double>(t);
-          if (w > bottom || sections.tabulated_alpha(k, t) <= 0.0) continue;
+          if (w > bottom || sections.tabulated_alpha(k, t) <= 0.0) return false;
           const double cos_gap =
               cos_a * sections.tabulated_cos(k, t) + sin_a * sections.tabulated_sin(k, t);
-          if (r * r + w * w - 2.0 * r * w * cos_gap <= rd * rd) {
-            lo = std::min(lo, w);
-            hi = std::max(hi, w);
-          }
-        }
-        if (lo > hi) {
+          return r * r + w * w - 2.0 * r * w * cos_gap <= rd * rd;
+        };
+        // The admissible depths run from the first wall point within rd to the last.
+        size_t first = t0;
+        while (first <= t1 && !within(first)) ++first;
+        if (first > t1) {
           s.dead[idx] = 1;
           continue;
         }
+        size_t last = t1;
+        while (!within(last)) --last;
+        const double lo = top + step * static_cast<double>(first);
+        const double hi = top + step * static_cast<double>(last);
         needs.push_back({lo, hi});
       }
     }
