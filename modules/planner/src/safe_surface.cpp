@@ -284,10 +284,21 @@ const double* SafeSurface::cell_polynomials(int cell) const {
   return out;
 }
 
+const double* SafeSurface::polynomials_at(double phi, double psi, PatchLocation* at) const {
+  const SplineGrid& g = grid();
+  *at = locate(g, phi, psi);
+  return cell_polynomials(at->i_phi * g.intervals_psi + at->i_psi);
+}
+
+double SafeSurface::bound_variance(double polynomial_variance) const {
+  return std::max(std::max(polynomial_variance, 0.0) + d_->model.representation_variance_mm2(),
+                  kMinVariance);
+}
+
 BoundSample SafeSurface::bound_sample(double phi, double psi) const {
   const SplineGrid& g = grid();
-  const PatchLocation at = locate(g, phi, psi);
-  const double* poly = cell_polynomials(at.i_phi * g.intervals_psi + at.i_psi);
+  PatchLocation at;
+  const double* poly = polynomials_at(phi, psi, &at);
   const int n = d_->mean_side;
   double mean[6], var[6];
   eval_polynomial(poly, n, at.t_phi, at.t_psi, mean);
@@ -299,8 +310,7 @@ BoundSample SafeSurface::bound_sample(double phi, double psi) const {
     mean[i] *= scale[i];
     var[i] *= scale[i];
   }
-  double q = std::max(var[0], 0.0) + d_->model.representation_variance_mm2();
-  q = std::max(q, kMinVariance);
+  const double q = bound_variance(var[0]);
   const double qp = var[1], qs = var[2], qpp = var[3], qps = var[4], qss = var[5];
   const double sigma = std::sqrt(q);
   const double s_p = qp / (2.0 * sigma), s_s = qs / (2.0 * sigma);
@@ -320,15 +330,12 @@ BoundSample SafeSurface::bound_sample(double phi, double psi) const {
 
 double SafeSurface::bound_value(double phi, double psi) const {
   // bound_sample's value without its derivatives (most queries need no more).
-  const SplineGrid& g = grid();
-  const PatchLocation at = locate(g, phi, psi);
-  const double* poly = cell_polynomials(at.i_phi * g.intervals_psi + at.i_psi);
+  PatchLocation at;
+  const double* poly = polynomials_at(phi, psi, &at);
   const int n = d_->mean_side;
   const double mean = eval_polynomial_value(poly, n, at.t_phi, at.t_psi);
   const double var = eval_polynomial_value(poly + n * n, d_->var_side, at.t_phi, at.t_psi);
-  const double q =
-      std::max(std::max(var, 0.0) + d_->model.representation_variance_mm2(), kMinVariance);
-  return mean - d_->k_sigma * std::sqrt(q);
+  return mean - d_->k_sigma * std::sqrt(bound_variance(var));
 }
 
 double SafeSurface::sampled_bound_mm(double phi, double psi) const {

@@ -103,6 +103,10 @@ class SafeSurface {
   // The knot cell's mean and variance as polynomials in its (t_phi, t_psi): (d+1)^2 then
   // (2d+1)^2 monomial coefficients, built on first use (so a surface is not thread-safe).
   const double* cell_polynomials(int cell) const;
+  /// The polynomials of the cell holding (phi, psi), and where in it (phi, psi) lies.
+  const double* polynomials_at(double phi, double psi, PatchLocation* at) const;
+  /// The variance the bound uses: a polynomial's value, the representation variance added.
+  double bound_variance(double polynomial_variance) const;
   // Fan of the domain edge: dense samples of the edge curve, 4 edges in order.
   struct FanEdge {
     std::vector<Eigen::Vector3d> points;  // C(s_i)
