@@ -30,15 +30,7 @@ int main(int argc, char** argv) {
     options.channel_regex = cli.get("channels");
     options.queue_capacity = static_cast<int>(queue);
     vitreo::LogRecorder recorder(*lcm, cli.positional()[0], options);
-    // Flushed every few thousand messages, so that a full disk is found while recording (and
-    // the recording stops) rather than at the end.
-    constexpr int64_t kFlushEvery = 4096;
-    int64_t flushed_at = 0;
     const int loop_status = vitreo::run_event_loop(*lcm, 100, [&] {
-      if (recorder.recorded() - flushed_at >= kFlushEvery) {
-        flushed_at = recorder.recorded();
-        recorder.flush();
-      }
       if (recorder.failed()) vitreo::g_shutdown_requested.store(true);
     });
     // What is still queued or in the socket's buffer: until 50 ms pass without a message

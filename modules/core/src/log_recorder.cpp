@@ -55,6 +55,9 @@ void LogRecorder::record(const lcm_recv_buf_t& buffer, const char* channel) {
   }
   ++recorded_;
   ++per_channel_[channel];
+  // Flushed every few thousand messages, so that a full disk is found while recording (and
+  // the recording stops) rather than at the end.
+  if (recorded_ % kFlushEvery == 0) flush();
 }
 
 bool LogRecorder::flush() {

@@ -77,18 +77,11 @@ class Sections {
   // Samples down to the deepest cover, or to bottom without covers.
   Sections(const std::vector<MeridianWall>& walls, const std::vector<MeridianWall>* covers,
            double top, double bottom, double h, double radius)
-      : walls_(walls),
-        radius_(radius),
-        samples_(walls.size()),
-        table_(walls.size()),
-        table_cos_(walls.size()),
-        table_sin_(walls.size()) {
+      : walls_(walls), radius_(radius), samples_(walls.size()), table_(walls.size()) {
     for (size_t k = 0; k < walls.size(); ++k) {
       for (double w = top; w <= bottom + kTableStepMm; w += kTableStepMm) {
         const double alpha = walls[k].alpha_at(w);
-        table_[k].push_back(alpha);
-        table_cos_[k].push_back(std::cos(alpha));
-        table_sin_[k].push_back(std::sin(alpha));
+        table_[k].push_back({alpha, std::cos(alpha), std::sin(alpha)});
       }
     }
     const double weight_scale = 1.0 / static_cast<double>(walls.size());
@@ -119,12 +112,14 @@ class Sections {
   Samples& operator[](size_t k) { return samples_[k]; }
   const Samples& operator[](size_t k) const { return samples_[k]; }
   double alpha(size_t k, double z) const { return walls_[k].alpha_at(z); }
-  // The wall of section k at the depths top + i kTableStepMm (i < table_size()).
+  // The wall of section k at the depths top + i kTableStepMm (i < table_size()), with the
+  // cosine and sine of its angle (for the law of cosines without a cosine per pair).
   static constexpr double kTableStepMm = 0.01;
+  struct WallPoint {
+    double alpha, cos_alpha, sin_alpha;
+  };
   size_t table_size() const { return table_.front().size(); }
-  double tabulated_alpha(size_t k, size_t i) const { return table_[k][i]; }
-  double tabulated_cos(size_t k, size_t i) const { return table_cos_[k][i]; }
-  double tabulated_sin(size_t k, size_t i) const { return table_sin_[k][i]; }
+  const WallPoint& tabulated(size_t k, size_t i) const { return table_[k][i]; }
   double alpha(size_t k, const Site& site) const { return site.f * alpha(k, site.z); }
   double widest(double z) const {
     double a = 0.0;
@@ -176,7 +171,7 @@ class Sections {
   const std::vector<MeridianWall>& walls_;
   double radius_;
   std::vector<Samples> samples_;
-  std::vector<std::vector<double>> table_, table_cos_, table_sin_;
+  std::vector<std::vector<WallPoint>> table_;
 };
 
 }  // namespace
@@ -284,9 +279,9 @@ CoverageDesign design_rings(const std::vector<MeridianWall>& walls, double top, 
         const double cos_a = std::cos(a), sin_a = std::sin(a);
         auto within = [&](size_t t) {
           const double w = top + step * static_cast<double>(t);
-          if (w > bottom || sections.tabulated_alpha(k, t) <= 0.0) return false;
-          const double cos_gap =
-              cos_a * sections.tabulated_cos(k, t) + sin_a * sections.tabulated_sin(k, t);
+          const Sections::WallPoint& wall = sections.tabulated(k, t);
+          if (w > bottom || wall.alpha <= 0.0) return false;
+          const double cos_gap = cos_a * wall.cos_alpha + sin_a * wall.sin_alpha;
           return r * r + w * w - 2.0 * r * w * cos_gap <= rd * rd;
         };
         // The admissible depths run from the first wall point within rd to the last.

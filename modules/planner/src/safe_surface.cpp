@@ -339,12 +339,10 @@ double SafeSurface::bound_value(double phi, double psi) const {
 }
 
 double SafeSurface::sampled_bound_mm(double phi, double psi) const {
-  // From the model's own basis sums: one query at a point costs far less this way than
-  // building the cell's polynomials, which the seeds and the fan samples, one or a few per
-  // cell of the whole domain, would otherwise force for every cell.
-  const RetinaModel& m = d_->model;
-  return std::max(0.0, m.mean(phi, psi) -
-                           d_->k_sigma * std::sqrt(std::max(m.variance(phi, psi), kMinVariance)));
+  // The model's own basis sums: one query at a point costs far less this way than building
+  // the cell's polynomials, which the seeds and the fan samples, one or a few per cell of the
+  // whole domain, would otherwise force for every cell.
+  return std::max(0.0, d_->model.lower_bound(phi, psi, d_->k_sigma));
 }
 
 double SafeSurface::bound_radius_mm(double phi, double psi) const {

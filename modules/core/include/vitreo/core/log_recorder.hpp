@@ -31,7 +31,8 @@ class LogRecorder {
   LogRecorder& operator=(const LogRecorder&) = delete;
   ~LogRecorder();
 
-  /// Messages handed to the log file (buffered: on disk once flush() has succeeded).
+  /// Messages handed to the log file (buffered: on disk once a flush has succeeded; the
+  /// recorder flushes every 4096 messages itself).
   int64_t recorded() const { return recorded_; }
   /// A write or flush failed (disk full, I/O error): nothing more is written, and messages
   /// that arrive afterwards are counted as lost. error() says what failed.
@@ -48,6 +49,7 @@ class LogRecorder {
   static void on_message(const lcm_recv_buf_t* buffer, const char* channel, void* self);
   void record(const lcm_recv_buf_t& buffer, const char* channel);
   void fail(const char* what);
+  static constexpr int64_t kFlushEvery = 4096;  // messages between flushes
 
   lcm::LCM& lcm_;
   std::string path_;
