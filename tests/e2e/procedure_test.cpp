@@ -2,7 +2,8 @@
 // eye preset, the procedure started by an authenticated operator request, judged by the
 // simulator's ground truth: the tip never closer than the margin to the true retina, the shaft
 // never in the lens, never inside the trocar, no emergency stop, and vitreous being cleared.
-// On the default eye the whole procedure runs to DONE: layers, cleanup tour, final retreat.
+// On the default eye the whole procedure runs to DONE: layers, cleanup tour (when the layers
+// leave it checkpoints), final retreat.
 #include <gtest/gtest.h>
 
 #include <cstdio>
@@ -42,12 +43,12 @@ TEST_P(Procedure, TheFirstMinuteIsSafeOnTheGroundTruthAndClearsVitreous) {
   EXPECT_GT(world.truth().cleared_fraction, 0.003) << world.supervisor_status().reason_text;
 }
 
-TEST(FullProcedure, TheDefaultEyeIsClearedToDoneSafelyThroughTheCleanupTour) {
-  const SystemConfig config =
-      load_system_config(std::string(VITREO_SOURCE_DIR) + "/config/default.yaml");
+// Runs the whole procedure on `config` in lockstep to DONE (or an emergency stop) and checks it
+// on the ground truth. Returns whether the planner entered its cleanup tour.
+bool run_to_done(const SystemConfig& config, double min_cleared_fraction) {
   LockstepWorld world(config);
   world.run_for(0.5);
-  ASSERT_TRUE(world.operator_request(vitreo::operator_command_t::START, 2.0))
+  EXPECT_TRUE(world.operator_request(vitreo::operator_command_t::START, 2.0))
       << world.supervisor_status().reason_text;
   bool estop = false, toured = false;
   const bool done = world.run_until(
@@ -58,28 +59,43 @@ TEST(FullProcedure, TheDefaultEyeIsClearedToDoneSafelyThroughTheCleanupTour) {
         return state == vitreo::supervisor_status_t::STATE_DONE || estop;
       },
       2400.0);  // robot time; about 400 s are needed
-  ASSERT_TRUE(done) << "at t = " << world.time_s()
+  EXPECT_TRUE(done) << "at t = " << world.time_s()
                     << " s: " << world.supervisor_status().reason_text
                     << "; planner: " << world.planner()->last_message();
   EXPECT_FALSE(estop) << world.supervisor_status().reason_text;
-  EXPECT_TRUE(toured);
   EXPECT_EQ(world.planner()->phase(), PlannerNode::Phase::kComplete);
   EXPECT_GE(world.min_truth_distance_mm(), config.procedure.safety_margin_mm);
   EXPECT_GT(world.min_truth_lens_clearance_mm(), 0.0);
   EXPECT_FALSE(world.tip_entered_trocar());
-  // What the tour was for: no reachable checkpoint of the final grid is left, and the tour
-  // swept every one it was given (none counted unreachable after a failed transfer).
+  // No reachable checkpoint of the final grid is left, and the tour (if the layers left it
+  // anything) swept every one it was given (none counted unreachable after a failed transfer).
   EXPECT_EQ(world.planner()->coverage().counts().not_yet_reached, 0);
   EXPECT_EQ(world.planner()->coverage().counts().missed_by_tour, 0);
   // The walls near the entry point are never seen by the forward-looking OCT, so the model's
-  // bound there stays the prior's (k sigma ~ 3.7 mm inside the retina): 46 % of the true
-  // working volume is cleared (measured); 40 % is the floor.
-  EXPECT_GT(world.truth().cleared_fraction, 0.40);
+  // bound there stays the prior's (k sigma ~ 3.7 mm inside the retina): about 46 % of the true
+  // working volume is cleared (measured).
+  EXPECT_GT(world.truth().cleared_fraction, min_cleared_fraction);
   std::printf(
-      "DONE after %.1f s of robot time: %.2f %% of the true working volume cleared, "
+      "DONE after %.1f s of robot time%s: %.2f %% of the true working volume cleared, "
       "closest true approach %.3f mm, lens clearance %.3f mm\n",
-      world.time_s(), 100.0 * world.truth().cleared_fraction, world.min_truth_distance_mm(),
+      world.time_s(), toured ? " (with a cleanup tour)" : "",
+      100.0 * world.truth().cleared_fraction, world.min_truth_distance_mm(),
       world.min_truth_lens_clearance_mm());
+  return toured;
+}
+
+TEST(FullProcedure, TheDefaultEyeIsClearedToDoneSafely) {
+  // On the default configuration the layers leave the tour nothing on this eye (measured);
+  // the next test makes them leave gaps.
+  run_to_done(load_system_config(std::string(VITREO_SOURCE_DIR) + "/config/default.yaml"), 0.40);
+}
+
+TEST(FullProcedure, TheCleanupTourClearsWhatTheLayersLeave) {
+  // Lines designed for a cleaning radius 0.1 mm wider than the real one leave gaps between
+  // them: checkpoints that only the cleanup tour can clear.
+  SystemConfig config = load_system_config(std::string(VITREO_SOURCE_DIR) + "/config/default.yaml");
+  config.planner.design_slack_mm = -0.1;
+  EXPECT_TRUE(run_to_done(config, 0.35));
 }
 
 INSTANTIATE_TEST_SUITE_P(Eyes, Procedure,

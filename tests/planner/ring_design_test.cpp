@@ -32,7 +32,8 @@ MeridianWall sphere_wall(double radius, double margin, double top, double* botto
 double uncovered_fraction_of_section(const CoverageDesign& d,
                                      const std::vector<MeridianWall>& walls,
                                      const std::vector<MeridianWall>& covers, size_t k, double top,
-                                     double bottom, double radius) {
+                                     double bottom, double radius,
+                                     std::pair<double, double> needless = {1.0, 0.0}) {
   const size_t n = walls.size(), m = (k + n / 2) % n;
   std::vector<std::pair<double, double>> sites;  // (depth, angle), mirrored ones negative
   for (size_t j = 0; j < d.rows.size(); ++j) {
@@ -53,6 +54,7 @@ double uncovered_fraction_of_section(const CoverageDesign& d,
   for (double r = top + 0.0137; r < bottom; r += 0.071) {
     for (double u = 0.0231; u < covers[k].alpha_at(r) * r; u += 0.071) {
       const double a = u / r, w = std::sin(a);  // weight of the ring through this point
+      if (a >= needless.first && a <= needless.second) continue;
       total += w;
       bool hit = false;
       for (const auto& [z, b] : sites) hit = hit || meridian_distance(r, a, z, b) <= radius + 1e-9;
@@ -174,6 +176,45 @@ TEST(RingDesign, CoversEverySectionOfAnUnevenCap) {
                                                           o.design_radius_mm));
   }
   EXPECT_GT(worst, 5e-3);
+}
+
+TEST(RingDesign, LeavesOutWhatNeedsNoCoverAndCoversTheRest) {
+  // The lens cone cuts the sections at headings near 0 beyond 0.5 rad: the design covers the
+  // rest of every section with less ring than the design that covers everything.
+  double bottom = 0.0;
+  const double top = 3.5;
+  const MeridianWall round = sphere_wall(10.74, 0.75, top, &bottom);
+  const size_t headings = 16;
+  const std::vector<MeridianWall> walls(headings, round);
+  DesignOptions o;
+  o.design_radius_mm = 0.98;
+  const CoverageDesign all = design_rings(walls, top, bottom, o);
+  o.needless_alpha_rad.assign(headings, {1.0, 0.0});
+  for (size_t k : {headings - 2, headings - 1, size_t{0}, size_t{1}, size_t{2}})
+    o.needless_alpha_rad[k] = {0.5, M_PI};
+  const CoverageDesign cut = design_rings(walls, top, bottom, o);
+  // The share of a section's swept volume beyond 0.5 rad, integrated independently (the
+  // polar area element r dr da, swept over 2 pi r sin(a)).
+  double beyond = 0.0, whole = 0.0;
+  for (double r = top + 0.0005; r < bottom; r += 0.001) {
+    const double amax = round.alpha_at(r);
+    for (double a = 0.0005; a < amax; a += 0.001) {
+      const double w = r * r * std::sin(a);
+      whole += w;
+      if (a >= 0.5) beyond += w;
+    }
+  }
+  const double cut_share = 5.0 / 16.0 * beyond / whole;
+  EXPECT_NEAR(cut.volume_mm3, all.volume_mm3 * (1.0 - cut_share), 0.01 * all.volume_mm3);
+  EXPECT_LT(cut.uncovered_volume_mm3, 1e-3 * cut.volume_mm3);
+  // The rings' length counts only what lies outside the cut, and it shrinks with the volume.
+  EXPECT_LT(cut.ring_length_mm, (1.0 - 0.5 * cut_share) * all.ring_length_mm);
+  for (size_t k = 0; k < headings; ++k) {
+    EXPECT_LT(uncovered_fraction_of_section(cut, walls, walls, k, top, bottom, o.design_radius_mm,
+                                            o.needless_alpha_rad[k]),
+              1e-3)
+        << "section " << k;
+  }
 }
 
 }  // namespace

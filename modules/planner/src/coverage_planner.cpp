@@ -123,6 +123,48 @@ double lens_inflation_for(const LensConfig& lens, double base_mm, double distanc
   return std::max(0.0, hi - base_mm);
 }
 
+// Per heading of the design's sections (2 pi k / headings in the frame): the angles from c
+// that need no cover there, inside the lens cone (first > second: none).
+std::vector<std::pair<double, double>> lens_cut(const LensCone& cone, const PolarFrame& frame,
+                                                size_t headings) {
+  // The cone is convex: its cut of a meridian half-plane is one interval of angles (or none),
+  // found by scanning and bisecting its ends, each rounded into the cone.
+  auto cut_at = [&](double theta) -> std::pair<double, double> {
+    auto inside = [&](double a) { return cone.blocks(frame.direction(a, theta)); };
+    const double step = 0.005;
+    double a = 0.0;
+    while (a <= M_PI && !inside(a)) a += step;
+    if (a > M_PI) return {1.0, 0.0};
+    auto edge = [&](double in, double out) {
+      for (int i = 0; i < 40; ++i) {
+        const double mid = 0.5 * (in + out);
+        (inside(mid) ? in : out) = mid;
+      }
+      return in;
+    };
+    const double first = a > 0.0 ? edge(a, a - step) : 0.0;
+    while (a <= M_PI && inside(a)) a += step;
+    return {first, edge(a - step, std::min(a, M_PI))};
+  };
+  // A section proves the cover at its own heading only; between two sections, the cover rests
+  // on both. So section k may skip only what the cone holds at every heading from its
+  // neighbour on one side to its neighbour on the other: a point outside the cone between two
+  // sections is then required by both.
+  constexpr int kSubsteps = 16;
+  const double spacing = 2.0 * M_PI / static_cast<double>(headings);
+  std::vector<std::pair<double, double>> cut(headings, {1.0, 0.0});
+  for (size_t k = 0; k < headings; ++k) {
+    const double theta = spacing * static_cast<double>(k);
+    std::pair<double, double> common{0.0, M_PI};
+    for (int i = -kSubsteps; i <= kSubsteps && common.first <= common.second; ++i) {
+      const auto c = cut_at(theta + spacing * i / kSubsteps);
+      common = {std::max(common.first, c.first), std::min(common.second, c.second)};
+    }
+    if (common.first <= common.second) cut[k] = common;
+  }
+  return cut;
+}
+
 }  // namespace
 
 ModelGeometry::ModelGeometry(const RetinaModel& model, const ProcedureConfig& procedure,
@@ -182,6 +224,7 @@ void CoveragePlanner::build_geometry(const RetinaModel& model, double extra_slac
                                               config_.planner.boundary_slack_mm + extra_slack_mm);
   if (!have_frame_) {
     frame_ = choose_frame(geometry_->safe);
+    lens_cut_ = lens_cut(cone_, frame_, kProfileHeadings);
     have_frame_ = true;
   }
   BoundaryOptions bo;
@@ -263,6 +306,7 @@ void CoveragePlanner::design_layers() {
   o.sample_mm = config_.planner.design_sample_mm;
   o.layer_spacing_mm = config_.planner.layer_spacing_mm;
   o.measure_line_shares = measure_line_shares_;
+  o.needless_alpha_rad = lens_cut_;
   design_ = design_rings(site_walls, top, bottom_mm_, o, &cover_walls);
 
   layers_.clear();

@@ -76,8 +76,13 @@ class Sections {
  public:
   // Samples down to the deepest cover, or to bottom without covers.
   Sections(const std::vector<MeridianWall>& walls, const std::vector<MeridianWall>* covers,
-           double top, double bottom, double h, double radius)
-      : walls_(walls), radius_(radius), samples_(walls.size()), table_(walls.size()) {
+           double top, double bottom, double h, double radius,
+           const std::vector<std::pair<double, double>>& needless_alpha)
+      : walls_(walls),
+        radius_(radius),
+        needless_(needless_alpha),
+        samples_(walls.size()),
+        table_(walls.size()) {
     for (size_t k = 0; k < walls.size(); ++k) {
       for (double w = top; w <= bottom + kTableStepMm; w += kTableStepMm) {
         const double alpha = walls[k].alpha_at(w);
@@ -105,9 +110,19 @@ class Sections {
       }
       s.covered.assign(s.a.size(), 0);
       s.dead.assign(s.a.size(), 0);
+      for (size_t i = 0; i < s.a.size(); ++i) {
+        if (!needless(k, s.a[i])) continue;
+        s.weight[i] = 0.0;
+        s.covered[i] = kNeedless;
+      }
     }
   }
 
+  // The cover count of a sample that needs none: never uncovered, never unique.
+  static constexpr int kNeedless = 1 << 24;
+  bool needless(size_t k, double a) const {
+    return k < needless_.size() && a >= needless_[k].first && a <= needless_[k].second;
+  }
   size_t count() const { return samples_.size(); }
   Samples& operator[](size_t k) { return samples_[k]; }
   const Samples& operator[](size_t k) const { return samples_[k]; }
@@ -148,10 +163,14 @@ class Sections {
     });
     return v;
   }
-  // Ring length averaged over the sections.
+  // Ring length averaged over the sections, less its arcs in the sections' needless parts
+  // (the lens cone cuts them out of the path).
   double ring_length_mm(const Site& site) const {
     double sum = 0.0;
-    for (size_t k = 0; k < count(); ++k) sum += 2.0 * M_PI * site.z * std::sin(alpha(k, site));
+    for (size_t k = 0; k < count(); ++k) {
+      const double a = alpha(k, site);
+      if (!needless(k, a)) sum += 2.0 * M_PI * site.z * std::sin(a);
+    }
     return sum / static_cast<double>(count());
   }
 
@@ -170,6 +189,7 @@ class Sections {
 
   const std::vector<MeridianWall>& walls_;
   double radius_;
+  std::vector<std::pair<double, double>> needless_;
   std::vector<Samples> samples_;
   std::vector<std::vector<WallPoint>> table_;
 };
@@ -213,7 +233,7 @@ CoverageDesign design_rings(const std::vector<MeridianWall>& walls, double top, 
       rows.push_back(gaps > 0 ? first + (last - first) * l / gaps : first);
   }
   const double rd = options.design_radius_mm;
-  Sections sections(walls, covers, top, bottom, options.sample_mm, rd);
+  Sections sections(walls, covers, top, bottom, options.sample_mm, rd, options.needless_alpha_rad);
   const size_t n_sections = sections.count();
   CoverageDesign out;
   for (size_t k = 0; k < n_sections; ++k) {

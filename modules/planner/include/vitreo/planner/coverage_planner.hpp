@@ -117,6 +117,7 @@ class CoveragePlanner {
   ConeOutline outline_;
   bool have_frame_ = false;
   PolarFrame frame_;
+  std::vector<std::pair<double, double>> lens_cut_;  // what the design need not cover
   std::unique_ptr<ModelGeometry> geometry_;
   std::unique_ptr<BoundaryFinder> finder_, cover_finder_;
   std::function<double(const Eigen::Vector3d&)> line_check_;

@@ -34,10 +34,13 @@
 //  3. Sites whose every sample another site covers too are dropped, longest rings first.
 //  4. Wall rings that cover too little alone per mm of their length are dropped, the poorest
 //     first (the cleanup tour visits what they would have covered).
-// Samples that no site can cover are reported (their swept volume), not hidden.
+// Samples that no site can cover are reported (their swept volume), not hidden. Samples a
+// section need not cover (inside the lens cone: DesignOptions::needless_alpha_rad) weigh
+// nothing and ask for no site, and a ring's length leaves out its arcs there (the path does).
 
 #include <algorithm>
 #include <cmath>
+#include <utility>
 #include <vector>
 
 namespace vitreo::planner {
@@ -61,6 +64,10 @@ struct DesignOptions {
   // length (a line of the hexagonal pattern: 2.6 r_d^2, about 2.5 mm^2).
   double wall_ring_min_yield_mm2 = 0.05;
   bool measure_line_shares = false;  // fill CoverageDesign's *_share volumes (a diagnostic)
+  // Per section (empty: none): the angles [first, second] (rad) that need no cover there, the
+  // lens cone's cut of the section (the cone's apex is the entry point, so the cut is the same
+  // at every depth).
+  std::vector<std::pair<double, double>> needless_alpha_rad;
 };
 
 // Angles are those of the widest section at the row's depth: a site's fraction of its outer
