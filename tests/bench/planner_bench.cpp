@@ -261,11 +261,8 @@ Row run(const std::string& eye_file, const vitreo::SystemConfig& config,
   if (tour) {
     // The cleanup tour as the node plans it: the coverage grid on this model, swept along the
     // layered path, then the tour through what it left, and the true coverage of both.
-    const double reach = robot.limits(vitreo::kInsertion).upper;
-    const double side = std::min(reach, 1.3 * config.procedure.nominal_globe_radius_mm);
-    vitreo::planner::CoverageGrid coverage(config.planner.checkpoint_spacing_mm, rc,
-                                           Eigen::Vector3d(-side, -side, 0.0),
-                                           Eigen::Vector3d(side, side, reach));
+    vitreo::planner::CoverageGrid coverage =
+        vitreo::planner::CoverageGrid::for_procedure(config, robot);
     coverage.classify_all(planner);
     walk(path, 0.05, [&](const Eigen::Vector3d& x) { coverage.sweep(x); });
     std::vector<Eigen::Vector3d> points, targets;

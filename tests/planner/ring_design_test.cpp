@@ -9,6 +9,11 @@
 namespace vitreo::planner {
 namespace {
 
+// Distance between two points of the meridian plane given as (depth, angle).
+double meridian_distance(double r1, double a1, double r2, double a2) {
+  return std::sqrt(std::max(0.0, r1 * r1 + r2 * r2 - 2.0 * r1 * r2 * std::cos(a1 - a2)));
+}
+
 // The safe region of a sphere of radius R through the entry point, seen in the meridian plane:
 // the shell of depth r meets the sphere of radius R - m about the centre at
 // cos(A) = (r^2 + 2 R m - m^2) / (2 r R).

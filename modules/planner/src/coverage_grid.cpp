@@ -5,6 +5,13 @@
 
 namespace vitreo::planner {
 
+CoverageGrid CoverageGrid::for_procedure(const SystemConfig& config, const RobotModel& robot) {
+  const double reach = robot.limits(kInsertion).upper;
+  const double side = std::min(reach, 1.3 * config.procedure.nominal_globe_radius_mm);
+  return CoverageGrid(config.planner.checkpoint_spacing_mm, config.procedure.cleaning_radius_mm,
+                      Eigen::Vector3d(-side, -side, 0.0), Eigen::Vector3d(side, side, reach));
+}
+
 CoverageGrid::CoverageGrid(double spacing, double radius, const Eigen::Vector3d& lo,
                            const Eigen::Vector3d& hi)
     : spacing_(spacing), radius_(radius), lo_(lo) {

@@ -62,12 +62,8 @@ PlannerNode::PlannerNode(lcm::LCM* lcm, const SystemConfig& config, const RobotM
       check_(config.procedure, config.supervisor.check, robot),
       limits_(planner::TimingLimits::from(robot, config.procedure.tip_speed_mm_s,
                                           config.procedure.tip_acceleration_mm_s2)) {
-  // The eye fits in a box of the insertion's reach, about 1.2 nominal globe radii across.
-  const double reach = robot.limits(kInsertion).upper;
-  const double side = std::min(reach, 1.3 * config.procedure.nominal_globe_radius_mm);
-  grid_ = std::make_unique<planner::CoverageGrid>(
-      config.planner.checkpoint_spacing_mm, config.procedure.cleaning_radius_mm,
-      Eigen::Vector3d(-side, -side, 0.0), Eigen::Vector3d(side, side, reach));
+  grid_ =
+      std::make_unique<planner::CoverageGrid>(planner::CoverageGrid::for_procedure(config, robot));
   io_.subscribe<vitreo::robot_state_t>(
       channels::kRobotState, [this](const vitreo::robot_state_t& s) { return on_state(s); },
       SubscribeOptions{10, true});

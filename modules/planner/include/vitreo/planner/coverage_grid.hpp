@@ -39,6 +39,9 @@ class CoverageGrid {
   /// Lattice of `spacing_mm` over the box [lo, hi] of the RCM frame.
   CoverageGrid(double spacing_mm, double cleaning_radius_mm, const Eigen::Vector3d& lo_mm,
                const Eigen::Vector3d& hi_mm);
+  /// The grid the planner keeps: the configured spacing and cleaning radius over a box that
+  /// holds the eye (the insertion's reach deep, about 1.3 nominal globe radii to each side).
+  static CoverageGrid for_procedure(const SystemConfig& config, const RobotModel& robot);
 
   /// Classifies up to `budget` checkpoints on the planner's newest model (in turn; a full
   /// pass restarts after the last). Returns how many it classified.

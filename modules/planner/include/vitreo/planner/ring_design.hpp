@@ -38,8 +38,6 @@
 // section need not cover (inside the lens cone: DesignOptions::needless_alpha_rad) weigh
 // nothing and ask for no site, and a ring's length leaves out its arcs there (the path does).
 
-#include <algorithm>
-#include <cmath>
 #include <utility>
 #include <vector>
 
@@ -113,10 +111,5 @@ CoverageDesign design_rings(const std::vector<MeridianWall>& walls, double top_m
 /// A round cap: one section.
 CoverageDesign design_rings(const MeridianWall& wall, double top_mm, double bottom_mm,
                             const DesignOptions& options, const MeridianWall* cover = nullptr);
-
-/// Distance between two points of the meridian plane given as (depth, angle).
-inline double meridian_distance(double r1, double a1, double r2, double a2) {
-  return std::sqrt(std::max(0.0, r1 * r1 + r2 * r2 - 2.0 * r1 * r2 * std::cos(a1 - a2)));
-}
 
 }  // namespace vitreo::planner
