@@ -77,6 +77,21 @@ TEST(SystemConfig, NegativeRate) {
   EXPECT_NE(message.find("-700"), std::string::npos) << message;
 }
 
+TEST(SystemConfig, KeepAliveOfAnUnchangedModelMustBeatTheSupervisorsTimeout) {
+  // 2 Hz: a model every 0.5 s, as long as the supervisor waits for one.
+  const std::string message =
+      error_after_edit("  unchanged_model_rate_hz: 4.0", "  unchanged_model_rate_hz: 2.0");
+  EXPECT_TRUE(std::regex_search(
+      message,
+      std::regex(R"(\.yaml:\d+: mapper\.unchanged_model_rate_hz: its period must be below)")))
+      << message;
+  const std::string faster =
+      error_after_edit("  unchanged_model_rate_hz: 4.0", "  unchanged_model_rate_hz: 40.0");
+  EXPECT_NE(faster.find("mapper.unchanged_model_rate_hz: must not exceed publish_rate_hz"),
+            std::string::npos)
+      << faster;
+}
+
 TEST(SystemConfig, UnknownKey) {
   const std::string message =
       error_after_edit("  confidence: 0.9999", "  colour: blue\n  confidence: 0.9999");

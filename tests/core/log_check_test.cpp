@@ -69,5 +69,32 @@ TEST(LogCheck, SensorDropoutsReportedBySimTruthAreNotTransportGaps) {
   std::remove(path.c_str());
 }
 
+// RETINA_MODEL goes out at 20 Hz while the model changes and at 4 Hz while it does not: any
+// rate between the two is right, one outside them (by more than the tolerance) is reported.
+TEST(LogCheck, AChannelSentFasterWithNewsIsCheckedAgainstItsRange) {
+  const SystemConfig config =
+      load_system_config(std::string(VITREO_SOURCE_DIR) + "/config/default.yaml");
+  ASSERT_EQ(slowest_rates_hz(config).at(channels::kRetinaModel), 4.0);
+  ASSERT_EQ(expected_rates_hz(config).at(channels::kRetinaModel), 20.0);
+  auto problems_at = [&](const char* channel, double rate_hz, double floor_hz, double nominal_hz) {
+    ChannelLogStats s;
+    s.channel = channel;
+    s.messages = 100;
+    s.rate_hz = rate_hz;
+    s.expected_rate_hz = nominal_hz;
+    s.slowest_rate_hz = floor_hz;
+    return log_problems({s}, LogCheckOptions{});
+  };
+  for (double rate : {3.7, 4.0, 11.0, 20.0, 21.9})
+    EXPECT_TRUE(problems_at(channels::kRetinaModel, rate, 4.0, 20.0).empty()) << rate;
+  const auto slow = problems_at(channels::kRetinaModel, 3.5, 4.0, 20.0);
+  ASSERT_EQ(slow.size(), 1u);
+  EXPECT_NE(slow[0].find("expected between 4 and 20 Hz"), std::string::npos) << slow[0];
+  EXPECT_EQ(problems_at(channels::kRetinaModel, 22.5, 4.0, 20.0).size(), 1u);
+  // A fixed-rate channel keeps its narrow band.
+  EXPECT_EQ(problems_at(channels::kRobotState, 880.0, 1000.0, 1000.0).size(), 1u);
+  EXPECT_TRUE(problems_at(channels::kRobotState, 950.0, 1000.0, 1000.0).empty());
+}
+
 }  // namespace
 }  // namespace vitreo

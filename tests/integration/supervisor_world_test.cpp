@@ -57,7 +57,10 @@ TEST(SupervisorWorld, RepeatsBitForBitAndDeliversEverything) {
   EXPECT_EQ(a.commands, a.states);
   EXPECT_GT(a.scans, 0.65 * static_cast<double>(a.ticks));
   EXPECT_LE(a.scans, 0.7 * static_cast<double>(a.ticks) + 1);
-  EXPECT_GT(a.models, 5);
+  // No scan is in range this near the entry: the prior, then the unchanged model again every
+  // 0.25 s of the run's 1 s (unchanged_model_rate_hz).
+  EXPECT_GE(a.models, 4);
+  EXPECT_LE(a.models, 5);
 }
 
 }  // namespace

@@ -53,7 +53,6 @@ class MapperNodeTest : public ::testing::Test {
     const DirectionDepth at7 = free_point(7.0);
     const double depth = 7.0 + prior.lower_bound(at7.phi, at7.psi, k1) + 3.0 - at7.depth_mm;
     for (int k = 1; k <= 70; ++k) send(t0 + k * 1'000'000 / 700, 0.1, 0.0, depth, false, 0.0);
-    ASSERT_GE(models_.size(), 2u);
     const DirectionDepth free = free_point(depth);
     *bound_before = prior.lower_bound(free.phi, free.psi, k1);
     *bound_after =
@@ -92,7 +91,7 @@ class MapperNodeTest : public ::testing::Test {
   int64_t seq_ = 0;
 };
 
-TEST_F(MapperNodeTest, PublishesThePriorAtTheFirstScanThenAtTheConfiguredRate) {
+TEST_F(MapperNodeTest, PublishesThePriorAtTheFirstScanThenUnchangedModelsOnlyAsAKeepAlive) {
   const int64_t t0 = 5'000'000;
   send(t0, 0.1, 0.0, 12.0, false, 0.0);
   ASSERT_EQ(models_.size(), 1u);
@@ -101,17 +100,37 @@ TEST_F(MapperNodeTest, PublishesThePriorAtTheFirstScanThenAtTheConfiguredRate) {
   EXPECT_EQ(models_[0].last_scan_seq, -1);
   std::string error;
   EXPECT_TRUE(RetinaModel::from_message(models_[0], &error).has_value()) << error;
-  // 700 Hz for one second of robot time: 20 more models at 20 Hz.
+  // 700 Hz for one second of robot time, nothing in range: 20 more statuses at 20 Hz, but the
+  // unchanged model only every 0.25 s (unchanged_model_rate_hz 4).
+  ASSERT_EQ(config_.mapper.unchanged_model_rate_hz, 4.0);
   for (int k = 1; k <= 700; ++k) send(t0 + k * 1'000'000 / 700, 0.1, 0.0, 12.0, false, 0.0);
-  EXPECT_EQ(models_.size(), 21u);
+  EXPECT_EQ(statuses_, 21);
+  EXPECT_EQ(models_.size(), 5u);
   for (size_t i = 1; i < models_.size(); ++i) {
     EXPECT_EQ(models_[i].seq, static_cast<int64_t>(i));
-    EXPECT_GE(models_[i].utime - models_[i - 1].utime, 50'000 - 1'500);
+    EXPECT_GE(models_[i].utime - models_[i - 1].utime, 250'000 - 1'500);
+    EXPECT_LE(models_[i].utime - models_[i - 1].utime, 250'000 + 50'000);
+    EXPECT_EQ(models_[i].control_points_mm, models_[0].control_points_mm);
   }
-  EXPECT_EQ(statuses_, 21);
   EXPECT_EQ(status_.scans_out_of_range, 701);
   EXPECT_EQ(status_.model_seq, models_.back().seq);
   EXPECT_GT(status_.representation_sigma_mm, 0.0);
+}
+
+TEST_F(MapperNodeTest, PublishesEveryChangedModelAtTheConfiguredRate) {
+  // The retina 2.5 mm beyond the tip, seen at 700 Hz for one second: every model is new, so
+  // one goes out with every status, 20 Hz.
+  const double phi = 0.2, psi = -0.1, depth = 17.0, distance = 2.5;
+  const int64_t t0 = 1'000'000;
+  for (int k = 0; k <= 700; ++k) {
+    send(t0 + k * 1'000'000 / 700, phi + 1e-3 * std::sin(k * 0.01), psi, depth, true, distance);
+  }
+  EXPECT_EQ(statuses_, 21);
+  ASSERT_EQ(models_.size(), 21u);
+  for (size_t i = 1; i < models_.size(); ++i) {
+    EXPECT_GE(models_[i].utime - models_[i - 1].utime, 50'000 - 1'500);
+    EXPECT_GT(models_[i].scans_used, models_[i - 1].scans_used);
+  }
 }
 
 TEST_F(MapperNodeTest, ScansMapThroughTheKinematicsAndBadOnesAreCounted) {
@@ -162,6 +181,7 @@ TEST_F(MapperNodeTest, OutOfRangeScansAreOnlyCountedByDefault) {
   linger_out_of_range(&before, &after, &free_mm);
   EXPECT_EQ(status_.scans_out_of_range, 71);
   EXPECT_EQ(status_.scans_censored, 0);
+  EXPECT_EQ(models_.size(), 1u) << "an unchanged model is not sent again within 0.25 s";
   EXPECT_EQ(models_.back().scans_used, 0);
   EXPECT_EQ(after, before);
 }
@@ -179,6 +199,7 @@ TEST_F(MapperNodeCensorTest, OutOfRangeScansAreUsedAsFreeSpace) {
   EXPECT_EQ(status_.scans_out_of_range, 71);
   EXPECT_EQ(status_.scans_censored, 1) << "the same free ray is one fact";
   EXPECT_EQ(status_.scans_used, 0);
+  ASSERT_GE(models_.size(), 2u) << "a censored scan changes the model: it goes out at 20 Hz";
   EXPECT_EQ(models_.back().scans_used, 1);
   EXPECT_GT(after, before + 0.05);
   EXPECT_LT(after, free_mm);

@@ -27,6 +27,10 @@ std::map<std::string, double> expected_rates_hz(const SystemConfig& c) {
   };
 }
 
+std::map<std::string, double> slowest_rates_hz(const SystemConfig& c) {
+  return {{channels::kRetinaModel, c.mapper.unchanged_model_rate_hz}};
+}
+
 std::vector<ChannelLogStats> analyse_log(const std::string& path, const SystemConfig& config,
                                          const LogCheckOptions& options) {
   lcm::LogFile log(path, "r");
@@ -94,6 +98,7 @@ std::vector<ChannelLogStats> analyse_log(const std::string& path, const SystemCo
     oct.sequence_gaps -= oct.sensor_dropouts;
   }
   const std::map<std::string, double> expected = expected_rates_hz(config);
+  const std::map<std::string, double> slowest = slowest_rates_hz(config);
   const double window_start = static_cast<double>(first_us) * 1e-6 + options.skip_start_s;
   const double window_end = static_cast<double>(last_us) * 1e-6 - options.skip_end_s;
   std::vector<ChannelLogStats> result;
@@ -107,7 +112,12 @@ std::vector<ChannelLogStats> analyse_log(const std::string& path, const SystemCo
   }
   for (auto& [channel, entry] : entries) {
     auto it = expected.find(channel);
-    if (it != expected.end()) entry.stats.expected_rate_hz = it->second * options.speed_factor;
+    if (it != expected.end()) {
+      entry.stats.expected_rate_hz = it->second * options.speed_factor;
+      auto floor = slowest.find(channel);
+      entry.stats.slowest_rate_hz = floor != slowest.end() ? floor->second * options.speed_factor
+                                                           : entry.stats.expected_rate_hz;
+    }
     int64_t in_window = 0;
     for (int64_t t : entry.timestamps) {
       const double ts = static_cast<double>(t) * 1e-6;
@@ -135,10 +145,15 @@ std::vector<std::string> log_problems(const std::vector<ChannelLogStats>& stats,
       p << s.channel << ": " << s.out_of_order << " messages out of order";
     } else if (s.sequence_gaps > 0) {
       p << s.channel << ": " << s.sequence_gaps << " messages missing (sequence gaps)";
-    } else if (s.expected_rate_hz > 0.0 && std::abs(s.rate_hz - s.expected_rate_hz) >
-                                               options.rate_tolerance * s.expected_rate_hz) {
-      p << s.channel << ": " << s.rate_hz << " Hz, expected " << s.expected_rate_hz << " Hz +- "
-        << 100.0 * options.rate_tolerance << " %";
+    } else if (s.expected_rate_hz > 0.0) {
+      const double floor = s.slowest_rate_hz > 0.0 ? s.slowest_rate_hz : s.expected_rate_hz;
+      const bool varies = floor < s.expected_rate_hz;
+      if (s.rate_hz < floor * (1.0 - options.rate_tolerance) ||
+          s.rate_hz > s.expected_rate_hz * (1.0 + options.rate_tolerance)) {
+        p << s.channel << ": " << s.rate_hz << " Hz, expected ";
+        if (varies) p << "between " << floor << " and ";
+        p << s.expected_rate_hz << " Hz +- " << 100.0 * options.rate_tolerance << " %";
+      }
     }
     if (!p.str().empty()) problems.push_back(p.str());
   }

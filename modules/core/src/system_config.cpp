@@ -11,9 +11,16 @@ SystemConfig load_system_config(const std::string& path) {
   c.command_key_file = root.path("command_key_file");
   c.procedure = ProcedureConfig::from_section(root.section("procedure"));
   c.robot_sim = RobotSimConfig::from_section(root.section("robot_sim"));
-  c.mapper = MapperConfig::from_section(root.section("mapper"));
+  const config::Section mapper = root.section("mapper");
+  c.mapper = MapperConfig::from_section(mapper);
   c.planner = PlannerConfig::from_section(root.section("planner"));
   c.supervisor = SupervisorConfig::from_section(root.section("supervisor"));
+  // An unchanged model is only sent as a keep-alive: the supervisor must not find it stale.
+  if (1.0 / c.mapper.unchanged_model_rate_hz >= 0.8 * c.supervisor.model_timeout_s) {
+    mapper.fail("unchanged_model_rate_hz",
+                "its period must be below 0.8 of supervisor.model_timeout_s, or an unchanged "
+                "model looks stale to the supervisor");
+  }
   root.expect_done();
   return c;
 }

@@ -54,7 +54,9 @@ MapperNode::MapperNode(lcm::LCM* lcm, const SystemConfig& config, const RobotMod
       mapper_(std::make_unique<RetinaMapper>(config.mapper, reachable_grid(config, robot),
                                              config.procedure.confidence, config.seed)),
       confirmer_(config.mapper.confirm_distance_mm, config.mapper.confirm_window_s),
-      publish_period_us_(static_cast<int64_t>(std::llround(1e6 / config.mapper.publish_rate_hz))) {
+      publish_period_us_(static_cast<int64_t>(std::llround(1e6 / config.mapper.publish_rate_hz))),
+      unchanged_period_us_(
+          static_cast<int64_t>(std::llround(1e6 / config.mapper.unchanged_model_rate_hz))) {
   io_.subscribe<vitreo::oct_scan_t>(
       channels::kOctScan, [this](const vitreo::oct_scan_t& scan) { return on_scan(scan); },
       SubscribeOptions{1000, true});
@@ -119,18 +121,30 @@ Reason MapperNode::on_scan(const vitreo::oct_scan_t& scan) {
   return reason;
 }
 
+int64_t MapperNode::model_version() const {
+  const MapperCounters& n = mapper_->counters();
+  return n.used + n.censored + n.movement_resets;
+}
+
 void MapperNode::publish(int64_t utime) {
-  const auto start = std::chrono::steady_clock::now();
-  mapper_->flush(1e-6 * static_cast<double>(utime - first_utime_));
-  mapper_->fill_message(&model_msg_);
-  model_msg_.utime = utime;
-  model_msg_.seq = model_seq_++;
-  // Censored scans change the model too.
-  const int64_t incorporated = mapper_->counters().used + mapper_->counters().censored;
-  model_msg_.last_scan_seq = incorporated > 0 ? last_scan_seq_ : -1;
-  model_msg_.scans_used = incorporated;
-  io_.publish(channels::kRetinaModel, model_msg_);
-  last_publish_ms_ = 1e-3 * elapsed_us(start);
+  // Process noise widens the band as time passes: then every model is new.
+  const bool changed =
+      model_version() != published_version_ || config_.mapper.process_noise_mm2_per_s > 0.0;
+  if (changed || utime >= next_unchanged_us_) {
+    const auto start = std::chrono::steady_clock::now();
+    mapper_->flush(1e-6 * static_cast<double>(utime - first_utime_));
+    mapper_->fill_message(&model_msg_);
+    model_msg_.utime = utime;
+    model_msg_.seq = model_seq_++;
+    // Censored scans change the model too.
+    const int64_t incorporated = mapper_->counters().used + mapper_->counters().censored;
+    model_msg_.last_scan_seq = incorporated > 0 ? last_scan_seq_ : -1;
+    model_msg_.scans_used = incorporated;
+    io_.publish(channels::kRetinaModel, model_msg_);
+    last_publish_ms_ = 1e-3 * elapsed_us(start);
+    published_version_ = model_version();
+    next_unchanged_us_ = utime + unchanged_period_us_;
+  }
 
   const MapperCounters& n = mapper_->counters();
   status_msg_.utime = utime;

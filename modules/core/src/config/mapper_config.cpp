@@ -53,6 +53,9 @@ MapperConfig MapperConfig::from_section(const config::Section& s) {
   c.degree = static_cast<int>(s.integer("degree", 1, 3));
   c.knot_spacing_mm = s.number("knot_spacing_mm", 0.25, 20.0);
   c.publish_rate_hz = s.number("publish_rate_hz", 1.0, 100.0);
+  c.unchanged_model_rate_hz = s.number("unchanged_model_rate_hz", 1.0, 100.0);
+  if (c.unchanged_model_rate_hz > c.publish_rate_hz)
+    s.fail("unchanged_model_rate_hz", "must not exceed publish_rate_hz");
   c.measurement_sigma_mm = s.number("measurement_sigma_mm", 1e-4, 1.0);
   c.process_noise_mm2_per_s = s.number("process_noise_mm2_per_s", 0.0, 1.0);
   c.batch_capacity = static_cast<int>(s.integer("batch_capacity", 16, 512));

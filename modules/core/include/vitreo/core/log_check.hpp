@@ -20,6 +20,7 @@ struct ChannelLogStats {
   int64_t out_of_order = 0;       // sequence number not above the previous one
   double rate_hz = 0.0;           // over the log's window less the skipped ends (wall time)
   double expected_rate_hz = 0.0;  // 0: event driven, no rate to check
+  double slowest_rate_hz = 0.0;   // a channel sent faster when there is news: its floor
   std::string first_failure;
 };
 
@@ -32,6 +33,8 @@ struct LogCheckOptions {
 
 /// Rates the configuration promises for each periodic channel (robot time).
 std::map<std::string, double> expected_rates_hz(const SystemConfig& config);
+/// For the channels sent at a lower rate when nothing changes (RETINA_MODEL): that rate.
+std::map<std::string, double> slowest_rates_hz(const SystemConfig& config);
 
 /// Reads the log. Throws std::runtime_error if it cannot be read.
 std::vector<ChannelLogStats> analyse_log(const std::string& path, const SystemConfig& config,

@@ -4,8 +4,10 @@
 // Consumes OCT_SCAN. Each scan's joint pose gives the OCT frame through the robot's forward
 // kinematics; the retina point it saw is p = o + s a (origin o, axis a, distance s), which the
 // model sees as the range r = |p| along the direction angles of p. The RetinaMapper does the
-// rest. RETINA_MODEL and MAPPER_STATUS go out at publish_rate_hz on robot time, from the first
-// OCT_SCAN on (the first one carries the prior alone).
+// rest. MAPPER_STATUS goes out at publish_rate_hz on robot time from the first OCT_SCAN on,
+// and RETINA_MODEL with it whenever the model has changed since the last one (the first carries
+// the prior alone); an unchanged model goes out again at unchanged_model_rate_hz only, as a
+// keep-alive: each is ~400 kB of multicast that every process on the group receives.
 
 #include <lcm/lcm-cpp.hpp>
 
@@ -54,15 +56,19 @@ class MapperNode {
   /// The OCT frame at the scan's joint pose (forward kinematics).
   Eigen::Isometry3d oct_pose_of(const vitreo::oct_scan_t& scan) const;
   void publish(int64_t utime);
+  /// Changes whenever the model does: scans used or censored, movement resets.
+  int64_t model_version() const;
 
   NodeIo io_;
   SystemConfig config_;
   RobotModel robot_;  // a copy: callers need not keep theirs alive
   std::unique_ptr<RetinaMapper> mapper_;
   mapper::ScanConfirmer confirmer_;
-  int64_t publish_period_us_;
+  int64_t publish_period_us_, unchanged_period_us_;
   int64_t first_utime_ = -1;
   int64_t next_publish_us_ = -1;
+  int64_t next_unchanged_us_ = -1;  // when an unchanged model is due again
+  int64_t published_version_ = -1;  // model_version() of the last RETINA_MODEL
   int64_t model_seq_ = 0, status_seq_ = 0;
   int64_t last_scan_seq_ = -1;
   int64_t last_scan_utime_ = 0;

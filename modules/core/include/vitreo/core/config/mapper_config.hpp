@@ -48,9 +48,12 @@ struct RepresentationConfig {
 };
 
 struct MapperConfig {
-  int degree = 2;                        // B-spline degree: 1, 2 or 3
-  double knot_spacing_mm = 1.0;          // on the retina (delta angle = spacing / (2 R))
-  double publish_rate_hz = 20.0;         // RETINA_MODEL and MAPPER_STATUS rate, on robot time
+  int degree = 2;                 // B-spline degree: 1, 2 or 3
+  double knot_spacing_mm = 1.0;   // on the retina (delta angle = spacing / (2 R))
+  double publish_rate_hz = 20.0;  // RETINA_MODEL and MAPPER_STATUS rate, on robot time
+  // RETINA_MODEL rate while nothing changes it (no scan used, censored or reset, no process
+  // noise): a keep-alive that says the mapper is there. Each model is ~400 kB of multicast.
+  double unchanged_model_rate_hz = 4.0;
   double measurement_sigma_mm = 0.0221;  // sensor + heartbeat + breathing (R = sigma^2)
   double process_noise_mm2_per_s = 0.0;  // q of eq. 23; > 0 selects the covariance form
   int batch_capacity = 64;               // control points a batch may touch before a fold
