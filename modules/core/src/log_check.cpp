@@ -115,8 +115,8 @@ std::vector<ChannelLogStats> analyse_log(const std::string& path, const SystemCo
     if (it != expected.end()) {
       entry.stats.expected_rate_hz = it->second * options.speed_factor;
       auto floor = slowest.find(channel);
-      entry.stats.slowest_rate_hz = floor != slowest.end() ? floor->second * options.speed_factor
-                                                           : entry.stats.expected_rate_hz;
+      if (floor != slowest.end())
+        entry.stats.slowest_rate_hz = floor->second * options.speed_factor;
     }
     int64_t in_window = 0;
     for (int64_t t : entry.timestamps) {

@@ -20,7 +20,7 @@ struct ChannelLogStats {
   int64_t out_of_order = 0;       // sequence number not above the previous one
   double rate_hz = 0.0;           // over the log's window less the skipped ends (wall time)
   double expected_rate_hz = 0.0;  // 0: event driven, no rate to check
-  double slowest_rate_hz = 0.0;   // a channel sent faster when there is news: its floor
+  double slowest_rate_hz = 0.0;   // a channel sent faster when there is news: its floor (0: none)
   std::string first_failure;
 };
 
