@@ -144,6 +144,36 @@ TEST_F(SupervisorFaults, ModelTighteningWhileMovingStopsBeforeViolating) {
   EXPECT_LT(measured()[kInsertion], target[kInsertion] - 0.1);
 }
 
+TEST_F(SupervisorFaults, AStopThatATightenedModelRunsIntoWithdrawsInsteadOfAnEmergencyStop) {
+  go_to_working_pose();
+  // A fast move towards the bound (peak 3 mm/s); at its peak speed a model arrives whose
+  // margin lies 5 um ahead of the tip: the controlled stop cannot avoid running into it.
+  JointVector target = working_pose();
+  target[kInsertion] = depth_at(0.05, -0.05, 0.7);
+  send_move(target, 0.5);
+  world_->run_for(0.25);
+  ASSERT_EQ(sup().state(), State::kRunning) << sup().reason_text();
+  safety::SafetyCheck check(config_.procedure, config_.supervisor.check, world_->robot());
+  check.set_model(*model_);
+  const double margin = config_.procedure.safety_margin_mm;
+  const double shift_mm = check.tip_clearance_mm(measured()) - margin - 0.005;
+  ASSERT_GT(shift_mm, 0.0);
+  const RetinaModel tighter = sphere_model(grid_, config_.procedure.nominal_globe_radius_mm,
+                                           kSigmaMm + shift_mm / k_sigma_);
+  world_->stand_in_mapper(tighter, 20.0);
+  world_->step();
+  EXPECT_EQ(sup().state(), State::kHold);
+  EXPECT_EQ(sup().reason(), Why::kModelTightened) << sup().reason_text();
+  // The stop runs inside the new margin: the robot did not move into it, the model moved.
+  ASSERT_TRUE(world_->run_until([&] { return sup().state() != State::kHold; }, 1.0));
+  EXPECT_EQ(sup().state(), State::kRetract) << sup().reason_text();
+  EXPECT_EQ(sup().reason(), Why::kModelOvertook) << sup().reason_text();
+  ASSERT_TRUE(world_->run_until([&] { return sup().state() == State::kRunning; }, 5.0))
+      << sup().reason_text();
+  check.set_model(tighter);
+  EXPECT_GE(check.tip_clearance_mm(measured()), margin + 0.1);
+}
+
 TEST_F(SupervisorFaults, LensConeIsRejected) {
   const LensConfig& lens = config_.procedure.lens;
   const DirectionDepth at =

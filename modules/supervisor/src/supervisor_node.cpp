@@ -396,9 +396,15 @@ Reason SupervisorNode::on_state(const vitreo::robot_state_t& state) {
        state_ == SupervisorState::kPaused) &&
       check_.surface() != nullptr) {
     const double clearance = check_.tip_clearance_mm(q, check_.margin_mm() + 1.0);
-    if (clearance < check_.margin_mm() && model_changed_since_state_) {
+    // A stop that a tightened model started was checked on the model before it: what it
+    // runs into is the new model's doing too.
+    const bool model_overtook =
+        model_changed_since_state_ ||
+        (state_ == SupervisorState::kHold && reason_ == SupervisorReason::kModelTightened);
+    if (clearance < check_.margin_mm() && model_overtook) {
       // The robot did not move into it: a new model moved the bound past the tip (uncertainty
-      // grows where the OCT has not looked). Withdraw along the axis until clear.
+      // grows where the OCT has not looked, or readings pin the shape nearer). Withdraw along
+      // the axis until clear.
       std::snprintf(text_.data(), text_.size(),
                     "a new model puts the tip inside the margin (clearance %.3f mm < %.3f mm)",
                     clearance, check_.margin_mm());

@@ -147,6 +147,16 @@ int main(int argc, char** argv) {
         "vitreo-world: coverage grid %d of %d checkpoints cleared, %d reachable not yet reached, "
         "%d unreachable\n",
         grid.cleared, grid.total, grid.not_yet_reached, grid.unreachable);
+    if (world.mapper() != nullptr) {
+      // Whether the mapping loop ran: scans used are what moves the bound towards the retina.
+      const vitreo::MapperCounters& scans = world.mapper()->mapper().counters();
+      std::printf(
+          "vitreo-world: mapper: %lld A-scans used, %lld out of range, %lld gated, %lld invalid, "
+          "%lld movement resets\n",
+          static_cast<long long>(scans.used), static_cast<long long>(scans.out_of_range),
+          static_cast<long long>(scans.gated), static_cast<long long>(scans.invalid),
+          static_cast<long long>(scans.movement_resets));
+    }
     const bool safe = world.min_truth_distance_mm() >= config.procedure.safety_margin_mm;
     return safe && state_of() == vitreo::supervisor_status_t::STATE_DONE ? 0 : 1;
   });
