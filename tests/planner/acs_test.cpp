@@ -2,6 +2,7 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <limits>
 #include <numeric>
@@ -372,6 +373,50 @@ TEST(LocalSearch, NeverWorsensATour) {
       }
     }
   }
+}
+
+TEST(LocalSearch, EndsWhereRoundingOfHugeCostsExceedsTheGainThreshold) {
+  // The cleanup tour's instance: stops on a 1 mm lattice (many exactly equal costs) and pairs
+  // without a transfer at 1000 (largest + 1) n, ~1e7. A gain computed from such terms carries
+  // rounding errors of ~1e-9, and an exactly neutral move could look like a gain both ways:
+  // the search cycled for ever (ctest's timeout fails this test if it does again).
+  const int n = 401;
+  std::vector<std::array<int, 3>> lattice(static_cast<size_t>(n));
+  for (int i = 0; i < n; ++i) lattice[static_cast<size_t>(i)] = {i % 7, (i / 7) % 7, i / 49};
+  CostMatrix cost(n);
+  for (int i = 0; i < n; ++i) {
+    for (int j = i + 1; j < n; ++j) {
+      double squared = 0.0;
+      for (size_t a = 0; a < 3; ++a) {
+        const int d = lattice[static_cast<size_t>(i)][a] - lattice[static_cast<size_t>(j)][a];
+        squared += d * d;
+      }
+      cost.set(i, j, std::sqrt(squared));
+    }
+  }
+  std::mt19937 random(3);
+  std::uniform_int_distribution<int> node(0, n - 1);
+  const double no_transfer = 1000.0 * (10.0 + 1.0) * n;
+  for (int m = 0; m < n * n / 4; ++m) {
+    const int i = node(random), j = node(random);
+    if (i != j) cost.set(std::min(i, j), std::max(i, j), no_transfer);
+  }
+  for (const Variant& variant : variants()) {
+    const NeighbourLists neighbours(cost, 15);
+    LocalSearch search(cost, neighbours, variant.options);
+    std::vector<int> tour = random_tour(n, 5);
+    const double before = tour_cost(cost, tour, true);
+    search.improve(tour);
+    ASSERT_TRUE(is_permutation_of(tour, n)) << variant.name;
+    EXPECT_LE(tour_cost(cost, tour, true), before) << variant.name;
+  }
+  // And the whole colony on it, as the tour runs it.
+  AcsOptions acs;
+  acs.max_iterations = 300;
+  acs.candidates = 15;
+  const AcsResult result = solve_open_path(cost, 0, acs);
+  ASSERT_TRUE(is_permutation_of(result.tour, n));
+  EXPECT_LE(tour_cost(cost, result.tour, false), result.initial_cost);
 }
 
 TEST(LocalSearch, ResultIsTwoOptOptimal) {

@@ -100,8 +100,8 @@ bool LocalSearch::try_two_opt(int a) {
       if (d_ac >= d_ab) break;  // no gain possible from here on (lists are sorted)
       const int d = forward ? succ(c) : pred(c);
       if (c == b || d == a || fixed(c, d)) continue;
-      const double gain = d_ab + cost_(c, d) - d_ac - cost_(b, d);
-      if (gain > min_gain_) {
+      const double d_cd = cost_(c, d), d_bd = cost_(b, d);
+      if (gains(d_ab + d_cd - d_ac - d_bd, d_ab + d_cd + d_ac + d_bd)) {
         // Forward: edges a->b and c->d. Backward: b->a and d->c, the same move seen from b.
         if (forward) {
           apply_two_opt(a, c);
@@ -142,8 +142,10 @@ bool LocalSearch::try_or_opt(int a) {
       };
       const int p = pred(f), nx = succ(l);
       if (fixed(p, f) || fixed(l, nx)) continue;
-      const double removal_gain = cost_(p, f) + cost_(l, nx) - cost_(p, nx);
-      if (removal_gain <= min_gain_) continue;
+      const double d_pf = cost_(p, f), d_lnx = cost_(l, nx), d_pnx = cost_(p, nx);
+      const double removal_gain = d_pf + d_lnx - d_pnx;
+      const double removal_size = d_pf + d_lnx + d_pnx;
+      if (!gains(removal_gain, removal_size)) continue;
       // Try both ends of the segment as the one that lands next to a neighbour c.
       for (int end = 0; end < (length == 1 ? 1 : 2); ++end) {
         const int x = end == 0 ? f : l;
@@ -157,8 +159,8 @@ bool LocalSearch::try_or_opt(int a) {
           // Insert between c and succ(c): c x .. y succ(c).
           const int cs = succ(c);
           if (!in_segment(cs) && !fixed(c, cs)) {
-            const double added = d_xc + cost_(y, cs) - cost_(c, cs);
-            if (removal_gain - added > min_gain_) {
+            const double d_ycs = cost_(y, cs), d_ccs = cost_(c, cs);
+            if (gains(removal_gain - (d_xc + d_ycs - d_ccs), removal_size + d_xc + d_ycs + d_ccs)) {
               apply_or_opt(f, l, length, c, cs, /*reversed=*/x == l);
               return true;
             }
@@ -166,8 +168,8 @@ bool LocalSearch::try_or_opt(int a) {
           // Insert between pred(c) and c: pred(c) y .. x c.
           const int cp = pred(c);
           if (!in_segment(cp) && !fixed(cp, c)) {
-            const double added = d_xc + cost_(y, cp) - cost_(cp, c);
-            if (removal_gain - added > min_gain_) {
+            const double d_ycp = cost_(y, cp), d_cpc = cost_(cp, c);
+            if (gains(removal_gain - (d_xc + d_ycp - d_cpc), removal_size + d_xc + d_ycp + d_cpc)) {
               apply_or_opt(f, l, length, cp, c, /*reversed=*/x == f);
               return true;
             }

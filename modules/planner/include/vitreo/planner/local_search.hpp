@@ -23,7 +23,11 @@
 // every node closes the path into a tour, and the edge dummy-start is fixed.
 //
 // Moves are accepted only when they gain more than min_gain() (a millionth of a millionth of
-// the mean nearest-neighbour cost), so rounding can never make a tour longer.
+// the mean nearest-neighbour cost) plus a millionth of a millionth of the sum of the costs the
+// gain is computed from. The second term bounds the gain's rounding error: where costs differ
+// by millions (the cleanup tour's pairs without a transfer) and ties are common (checkpoints
+// on a lattice), rounding alone made a move and its reverse both look like gains, and the
+// search never ended. So rounding can never make a tour longer, nor the search cycle.
 
 #include <cstdint>
 #include <vector>
@@ -87,6 +91,8 @@ class LocalSearch {
   int n_ = 0;
   int fixed_a_ = -1, fixed_b_ = -1;
   double min_gain_ = 0.0;
+  /// Whether a move gains enough: `gain` computed from costs summing to `magnitude`.
+  bool gains(double gain, double magnitude) const { return gain > min_gain_ + 1e-12 * magnitude; }
   std::vector<int> tour_, pos_;
   std::vector<int> queue_;
   std::vector<char> queued_;
