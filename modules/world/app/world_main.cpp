@@ -4,6 +4,7 @@
 // LCM log (for vitreo-report, lcm-logplayer, lcm-spy), and reports against the ground truth.
 #include <lcm/lcm-cpp.hpp>
 
+#include <algorithm>
 #include <chrono>
 #include <cstdio>
 #include <iostream>
@@ -156,6 +157,18 @@ int main(int argc, char** argv) {
           static_cast<long long>(scans.used), static_cast<long long>(scans.out_of_range),
           static_cast<long long>(scans.gated), static_cast<long long>(scans.invalid),
           static_cast<long long>(scans.movement_resets));
+    }
+    if (world.planner() != nullptr && !world.planner()->replan_latencies_ms().empty()) {
+      // What the model's changes cost the planner (its CPU time per published re-plan).
+      std::vector<double> ms = world.planner()->replan_latencies_ms();
+      std::sort(ms.begin(), ms.end());
+      const auto at = [&](double q) {
+        return ms[std::min(ms.size() - 1, static_cast<size_t>(q * static_cast<double>(ms.size())))];
+      };
+      std::printf(
+          "vitreo-world: planner: first plan %.0f ms, %zu re-plans: p50 %.1f, p99 %.1f, max %.1f "
+          "ms\n",
+          world.planner()->first_plan_ms(), ms.size(), at(0.5), at(0.99), ms.back());
     }
     const bool safe = world.min_truth_distance_mm() >= config.procedure.safety_margin_mm;
     return safe && state_of() == vitreo::supervisor_status_t::STATE_DONE ? 0 : 1;
