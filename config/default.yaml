@@ -74,7 +74,7 @@ mapper:
   movement_shift_sigma_mm: 0.5        # uncertainty of the eye's rigid shift at that reset
   movement_local_sigma_mm: 0.1        # local uncertainty added at that reset
   movement_holdoff_s: 0.5             # no second reset within this long
-  censor_out_of_range: false          # use "no retina within range" as "the retina lies beyond" (off: not yet calibrated)
+  censor_out_of_range: true           # use "no retina within range" as "the retina lies beyond" (what brings the retina into the OCT's range)
   censor_min_advance_mm: 0.25         # per knot cell, only a free depth this much deeper than the last one used
   anatomical_prior:                   # population of eyes (mean, sd) the prior band covers with no data
     samples: 256                      # eyes drawn (seeded by `seed`) to find the principal modes
@@ -122,6 +122,7 @@ planner:                              # the clearing path (docs/planner.md)
   replan_interval_s: 0.5              # at most one re-plan per this; newer models wait for it
   near_layers: 2                      # layers re-planned exactly on every model
   refresh_layers_per_model: 2         # the other layers refreshed per model, in turn
+  redesign_depth_change_mm: 0.7       # ... or designed afresh once the deepest feasible depth has moved this far
   status_rate_hz: 10.0                # PLANNER_STATUS rate
   coverage_rate_hz: 2.0               # COVERAGE rate
   checkpoint_spacing_mm: 1.0          # coverage grid spacing (1 mm^3 checkpoints)

@@ -58,7 +58,7 @@ bool run_to_done(const SystemConfig& config, double min_cleared_fraction) {
         toured = toured || world.planner()->phase() == PlannerNode::Phase::kCleanup;
         return state == vitreo::supervisor_status_t::STATE_DONE || estop;
       },
-      2400.0);  // robot time; about 400 s are needed
+      2400.0);  // robot time; about 800 s are needed
   EXPECT_TRUE(done) << "at t = " << world.time_s()
                     << " s: " << world.supervisor_status().reason_text
                     << "; planner: " << world.planner()->last_message();
@@ -71,23 +71,25 @@ bool run_to_done(const SystemConfig& config, double min_cleared_fraction) {
   // anything) swept every one it was given (none counted unreachable after a failed transfer).
   EXPECT_EQ(world.planner()->coverage().counts().not_yet_reached, 0);
   EXPECT_EQ(world.planner()->coverage().counts().missed_by_tour, 0);
-  // The walls near the entry point are never seen by the forward-looking OCT, so the model's
-  // bound there stays the prior's (k sigma ~ 3.7 mm inside the retina): about 46 % of the true
-  // working volume is cleared (measured).
+  // The mapping loop closes: "nothing within range" moves the bound out until the retina comes
+  // into the OCT's range, and the readings then narrow the band (0 A-scans were used, and 46 %
+  // cleared, while the prior's bound kept the tip out of range). The walls beside the entry
+  // point, which the forward-looking OCT never faces, keep the prior's bound.
+  EXPECT_GT(world.mapper()->mapper().counters().used, 10000);
   EXPECT_GT(world.truth().cleared_fraction, min_cleared_fraction);
   std::printf(
       "DONE after %.1f s of robot time%s: %.2f %% of the true working volume cleared, "
-      "closest true approach %.3f mm, lens clearance %.3f mm\n",
+      "closest true approach %.3f mm, lens clearance %.3f mm, %lld A-scans used\n",
       world.time_s(), toured ? " (with a cleanup tour)" : "",
       100.0 * world.truth().cleared_fraction, world.min_truth_distance_mm(),
-      world.min_truth_lens_clearance_mm());
+      world.min_truth_lens_clearance_mm(),
+      static_cast<long long>(world.mapper()->mapper().counters().used));
   return toured;
 }
 
 TEST(FullProcedure, TheDefaultEyeIsClearedToDoneSafely) {
-  // On the default configuration the layers leave the tour nothing on this eye (measured);
-  // the next test makes them leave gaps.
-  run_to_done(load_system_config(std::string(VITREO_SOURCE_DIR) + "/config/default.yaml"), 0.40);
+  // 64 % cleared, with a cleanup tour of 49 stops (measured).
+  run_to_done(load_system_config(std::string(VITREO_SOURCE_DIR) + "/config/default.yaml"), 0.55);
 }
 
 TEST(FullProcedure, TheCleanupTourClearsWhatTheLayersLeave) {

@@ -134,6 +134,53 @@ TEST_F(CoveragePlannerTest, ReplanTracksANewModel) {
   }
 }
 
+TEST_F(CoveragePlannerTest, ReplanDesignsTheLaterLayersAfreshWhenTheBottomMoves) {
+  // First readings narrow a wide band: the deepest feasible point moves out by ~2 mm.
+  CoveragePlanner planner(*config_, *robot_);
+  planner.plan(fitted_model(AnalyticEye{}, 0.3), 0.05);
+  const int layers_before = planner.layer_count();
+  const double bottom_before = planner.bottom_mm();
+  const int current = 2, keep = current + config_->planner.near_layers;
+  std::vector<double> kept_depths;
+  for (int l = 0; l < keep; ++l) kept_depths.push_back(planner.layer(l).spec.outer.depth_mm);
+  planner.replan(fitted_model(AnalyticEye{}, 0.0004), current, 0.05);
+  ASSERT_GT(planner.bottom_mm(), bottom_before + 1.0);
+  EXPECT_EQ(planner.redesigns(), 1);
+  EXPECT_GT(planner.layer_count(), layers_before);
+  for (int l = 0; l < keep; ++l) EXPECT_EQ(planner.layer(l).spec.outer.depth_mm, kept_depths[l]);
+  // The new layers continue the old ones: the same spacing, alternating direction, down to
+  // the new bottom.
+  const double spacing = config_->planner.layer_spacing_mm;
+  for (int l = keep; l < planner.layer_count(); ++l) {
+    const double gap =
+        planner.layer(l).spec.outer.depth_mm - planner.layer(l - 1).spec.outer.depth_mm;
+    EXPECT_GT(gap, 0.5 * spacing) << "layer " << l;
+    EXPECT_LE(gap, spacing + 1e-9) << "layer " << l;
+    EXPECT_EQ(planner.layer(l).spec.index, l);
+    EXPECT_EQ(planner.layer(l).outward, l % 2 == 0);
+  }
+  EXPECT_GT(planner.layer(planner.layer_count() - 1).spec.outer.depth_mm,
+            planner.bottom_mm() - spacing);
+  // Oracle: below the kept layers, the working volume of the new model is covered by the path
+  // from the last kept layer on; nothing of it comes closer to the true sphere than the margin.
+  const AnalyticEye eye;
+  const LensCone cone(config_->procedure.lens, config_->procedure.instrument_radius_mm);
+  const TipPath path = planner.path_from(keep - 1);
+  for (const PathPoint& p : path.points()) {
+    ASSERT_GE(eye.distance_inside(p.p) - config_->procedure.instrument_radius_mm,
+              config_->procedure.safety_margin_mm);
+  }
+  const double below_mm = kept_depths.back() + 0.5 * config_->procedure.cleaning_radius_mm;
+  const GridCover cover =
+      grid_cover(path, config_->procedure.cleaning_radius_mm, Eigen::Vector3d(-10.3, -10.3, 0.1),
+                 Eigen::Vector3d(10.5, 10.5, 21.5), 0.53, [&](const Eigen::Vector3d& q) {
+                   return eye.distance_inside(q) >= config_->procedure.safety_margin_mm &&
+                          !cone.blocks(q) && q.norm() >= below_mm;
+                 });
+  ASSERT_GT(cover.inside, 5000);
+  EXPECT_GT(cover.fraction(), 0.995) << cover.covered << " of " << cover.inside;
+}
+
 TEST_F(CoveragePlannerTest, CoverageGridClearsWhatTheTipPasses) {
   CoverageGrid grid(1.0, 1.0, Eigen::Vector3d(-12, -12, 0), Eigen::Vector3d(12, 12, 22));
   while (!grid.classified_once()) grid.classify(*planner_, 5000);

@@ -281,8 +281,18 @@ bool CoveragePlanner::segment_clear(const Eigen::Vector3d& a, const Eigen::Vecto
   return true;
 }
 
-void CoveragePlanner::design_layers() {
-  const double top = config_.procedure.trocar_end_depth_mm;
+void CoveragePlanner::design_layers(int keep) {
+  keep = std::clamp(keep, 0, layer_count());
+  // Below kept layers the design starts where the last of them surely covers to: half a
+  // design radius below its depth (midway between two rings of a staggered pattern), with its
+  // first row one layer spacing below that layer.
+  const double rd = config_.procedure.cleaning_radius_mm - config_.planner.design_slack_mm;
+  const double kept_depth_mm =
+      keep > 0 ? layers_[static_cast<size_t>(keep - 1)].spec.outer.depth_mm : 0.0;
+  const double top = keep > 0 ? kept_depth_mm + 0.5 * rd : config_.procedure.trocar_end_depth_mm;
+  design_bottom_mm_ = bottom_mm_;
+  layers_.resize(static_cast<size_t>(keep));
+  if (keep > 0 && bottom_mm_ < top + 0.5 * rd) return;  // nothing left below the kept layers
   // Wall profiles of the safe surface (where lines go) and the margin surface (what the
   // cleaning sphere must reach).
   ProfileSlices site_slices;
@@ -302,19 +312,22 @@ void CoveragePlanner::design_layers() {
   const std::vector<MeridianWall> cover_walls =
       wall_profiles(*cover_finder_, top, lo, nullptr, &site_slices);
   DesignOptions o;
-  o.design_radius_mm = config_.procedure.cleaning_radius_mm - config_.planner.design_slack_mm;
+  o.design_radius_mm = rd;
   o.sample_mm = config_.planner.design_sample_mm;
   o.layer_spacing_mm = config_.planner.layer_spacing_mm;
+  if (keep > 0) {
+    o.first_row_below_top_mm =
+        std::max(o.first_row_below_top_mm, config_.planner.layer_spacing_mm - 0.5 * rd);
+  }
   o.measure_line_shares = measure_line_shares_;
   o.needless_alpha_rad = lens_cut_;
   design_ = design_rings(site_walls, top, bottom_mm_, o, &cover_walls);
 
-  layers_.clear();
   for (size_t j = 0; j < design_.rows.size(); ++j) {
     const RowDesign& row = design_.rows[j];
     PlannedLayer layer;
-    layer.spec.index = static_cast<int>(j);
-    layer.outward = j % 2 == 0;
+    layer.spec.index = keep + static_cast<int>(j);
+    layer.outward = layer.spec.index % 2 == 0;
     // An outward layer ends where its (inward-built) loop starts, arriving along its outer
     // line; the next, inward, layer leaves from there along the cone outline (a corner, not
     // a turn back), and complete loops keep turning the same way.
@@ -340,7 +353,7 @@ void CoveragePlanner::design_layers() {
     layers_.push_back(std::move(layer));
   }
   // Wall rings below the last layer go with it.
-  if (!layers_.empty()) {
+  if (!design_.rows.empty()) {
     for (double w : design_.wall_rings.back()) {
       ShellOutline loop;
       loop.depth_mm = w;
@@ -504,7 +517,7 @@ int CoveragePlanner::repair(TipPath* path) const {
 void CoveragePlanner::plan(const RetinaModel& model, double extra_slack_mm) {
   const auto start = std::chrono::steady_clock::now();  // for the report only
   build_geometry(model, extra_slack_mm);
-  design_layers();
+  design_layers(0);
   for (PlannedLayer& layer : layers_) build_layer(&layer, nullptr);
   refresh_cursor_ = 0;
   last_plan_ms_ =
@@ -521,6 +534,18 @@ void CoveragePlanner::replan(const RetinaModel& model, int current, double extra
     PlannedLayer& layer = layers_[static_cast<size_t>(l)];
     const LayerBoundary previous = layer.boundary;
     build_layer(&layer, &previous);
+  }
+  // Readings moved the bottom (typically out, as the band narrows from the prior's): the
+  // layers after the near ones were designed for another depth range. Design them afresh.
+  if (std::abs(bottom_mm_ - design_bottom_mm_) > config_.planner.redesign_depth_change_mm) {
+    design_layers(near_end);
+    for (size_t l = static_cast<size_t>(near_end); l < layers_.size(); ++l)
+      build_layer(&layers_[l], nullptr);
+    refresh_cursor_ = 0;
+    ++redesigns_;
+    last_plan_ms_ =
+        std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
+    return;
   }
   const int far = n - near_end;
   for (int k = 0; k < std::min(far, config_.planner.refresh_layers_per_model); ++k) {

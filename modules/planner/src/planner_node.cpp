@@ -23,6 +23,8 @@ bool watchdog_reason(int32_t code) { return code == 10 || code == 11 || code == 
 constexpr size_t kHistory = 16;              // published trajectories kept for splicing
 constexpr double kConfirmTimeoutS = 0.5;     // give up waiting for a confirmation after this
 constexpr double kRetryAfterFailureS = 1.0;  // wait this long after a trajectory failed its check
+constexpr int kFailuresBeforeSkip = 3;       // failed trajectories from rest before a skip ...
+constexpr double kSkipMm = 5.0;              // ... of this much of the plan
 // Coverage checkpoints classified per state: a pass over the grid (~19,000 points) every ~6 s
 // of robot time keeps COVERAGE's split current; classifying was a quarter of the node's CPU at
 // 12 per state. The cleanup tour classifies the whole grid afresh first.
@@ -354,6 +356,7 @@ void PlannerNode::maybe_publish() {
   const bool replanned = replan_due_;
   if (publish_from(config_.planner.splice_lead_s)) {
     failed_publish_us_ = -1;
+    failures_at_rest_ = 0;
     if (replanned) {
       replan_latencies_ms_.push_back(model_cpu_ms_ + thread_cpu_ms() - cpu0);
       if (!in_model_handler_) ++deferred_replans_;
@@ -361,6 +364,17 @@ void PlannerNode::maybe_publish() {
   } else {
     failed_publish_us_ = now_us_;
     replan_due_ = false;
+    // A robot at rest with nothing streaming gets no new readings, so the model and the plan
+    // stay as they are and every retry fails the same way: after a few, leave the stretch that
+    // fails to the cleanup tour and go on from further along the plan.
+    if (!active && ++failures_at_rest_ >= kFailuresBeforeSkip && phase_ == Phase::kLayers) {
+      failures_at_rest_ = 0;
+      plan_progress_s_ = std::min(plan_.length_mm(), plan_progress_s_ + kSkipMm);
+      restart_from_rest_ = true;
+      ++skips_;
+      message_ += "; skipped " + std::to_string(static_cast<int>(kSkipMm)) +
+                  " mm of the plan (left to the cleanup tour)";
+    }
   }
 }
 
@@ -441,22 +455,44 @@ bool PlannerNode::publish_from(double lead_s) {
     point_s.push_back(start_s);
   } else if (speed0 < 1e-6) {
     // From rest (the start at the trocar's end, or after a stop): along the axis to the plan's
-    // depth, then along its shell to the nearest point of the plan.
+    // depth, then along its shell to the nearest point of the plan; or, where that is not
+    // clear (after a withdrawal from a bound that moved in, the axis leads back to where the
+    // tip withdrew from), along the robot's own shell first, then along the plan point's ray.
     const double step = config_.planner.path_step_mm;
-    const Eigen::Vector3d in = on_plan.norm() * p0.normalized();
-    const int n_in = std::max(1, static_cast<int>(std::ceil((in - p0).norm() / step)));
-    for (int i = 1; i <= n_in; ++i) {
-      points.push_back(p0 + (in - p0) * (static_cast<double>(i) / n_in));
+    auto l_bridge = [&](bool axis_first) {
+      std::vector<Eigen::Vector3d> bridge;
+      const Eigen::Vector3d corner = axis_first ? Eigen::Vector3d(on_plan.norm() * p0.normalized())
+                                                : Eigen::Vector3d(p0.norm() * on_plan.normalized());
+      auto along = [&](const Eigen::Vector3d& a, const Eigen::Vector3d& b, bool on_shell) {
+        const int n = std::max(1, static_cast<int>(std::ceil((b - a).norm() / step)));
+        for (int i = 1; i <= n; ++i) {
+          const Eigen::Vector3d x = a + (b - a) * (static_cast<double>(i) / n);
+          bridge.push_back(on_shell ? Eigen::Vector3d(a.norm() * x.normalized()) : x);
+        }
+      };
+      along(p0, corner, !axis_first);
+      along(corner, on_plan, axis_first);
+      return bridge;
+    };
+    auto clear = [&](const std::vector<Eigen::Vector3d>& bridge) {
+      Eigen::Vector3d from = p0;
+      for (const Eigen::Vector3d& x : bridge) {
+        if (!planner_.segment_clear(from, x, step)) return false;
+        from = x;
+      }
+      return true;
+    };
+    std::vector<Eigen::Vector3d> bridge = l_bridge(true);
+    if (!clear(bridge)) {
+      std::vector<Eigen::Vector3d> shell_first = l_bridge(false);
+      if (clear(shell_first)) bridge = std::move(shell_first);
+    }
+    bridge.back() = on_plan;
+    for (const Eigen::Vector3d& x : bridge) {
+      points.push_back(x);
       point_s.push_back(-1.0);
     }
-    const int n_across = static_cast<int>(std::ceil((on_plan - in).norm() / step));
-    for (int i = 1; i < n_across; ++i) {
-      const Eigen::Vector3d x = in + (on_plan - in) * (static_cast<double>(i) / n_across);
-      points.push_back(on_plan.norm() * x.normalized());
-      point_s.push_back(-1.0);
-    }
-    points.push_back(on_plan);
-    point_s.push_back(s0);
+    point_s.back() = s0;
   } else {
     // Bridge: leave along the current velocity, join the plan a little ahead.
     const double ahead = std::max(1.0, 0.6 * speed0);
@@ -681,7 +717,7 @@ bool PlannerNode::publish_from(double lead_s) {
     } else {
       // Stop a little before the failure (if that leaves anything).
       size_t keep = 0;
-      while (keep < usable && arc[keep] < fail_s - 1.0) ++keep;
+      while (keep < usable && arc[keep] < std::max(fail_s - 1.0, 0.5 * fail_s)) ++keep;
       if (keep < 3) break;
       usable = keep;
     }

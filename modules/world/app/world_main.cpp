@@ -120,8 +120,10 @@ int main(int argc, char** argv) {
                     world.time_s(), vitreo::supervisor_state_name(state_of()), planner.layer_index,
                     planner.layer_count, 100.0 * world.truth().cleared_fraction, coverage.cleared,
                     coverage.total, world.min_truth_distance_mm());
-        // Why it is not moving, when it is not.
-        if (state_of() != vitreo::supervisor_status_t::STATE_RUNNING) {
+        // Why it is not moving, when it is not (held, or running but waiting for a trajectory).
+        if (state_of() != vitreo::supervisor_status_t::STATE_RUNNING ||
+            world.supervisor_status().reason_code ==
+                static_cast<int32_t>(vitreo::SupervisorReason::kWaitingForTrajectory)) {
           std::printf("  (%s; planner: %s)", world.supervisor_status().reason_text.c_str(),
                       planner.message.c_str());
         }
@@ -166,9 +168,10 @@ int main(int argc, char** argv) {
         return ms[std::min(ms.size() - 1, static_cast<size_t>(q * static_cast<double>(ms.size())))];
       };
       std::printf(
-          "vitreo-world: planner: first plan %.0f ms, %zu re-plans: p50 %.1f, p99 %.1f, max %.1f "
-          "ms\n",
-          world.planner()->first_plan_ms(), ms.size(), at(0.5), at(0.99), ms.back());
+          "vitreo-world: planner: first plan %.0f ms, %zu re-plans (%d designed the later layers "
+          "afresh): p50 %.1f, p99 %.1f, max %.1f ms; %d stretches skipped\n",
+          world.planner()->first_plan_ms(), ms.size(), world.planner()->planner().redesigns(),
+          at(0.5), at(0.99), ms.back(), world.planner()->skips());
     }
     const bool safe = world.min_truth_distance_mm() >= config.procedure.safety_margin_mm;
     return safe && state_of() == vitreo::supervisor_status_t::STATE_DONE ? 0 : 1;

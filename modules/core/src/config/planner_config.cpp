@@ -39,6 +39,7 @@ PlannerConfig PlannerConfig::from_section(const config::Section& s) {
   c.replan_interval_s = s.number("replan_interval_s", 0.0, 10.0);
   c.near_layers = static_cast<int>(s.integer("near_layers", 1, 100));
   c.refresh_layers_per_model = static_cast<int>(s.integer("refresh_layers_per_model", 0, 100));
+  c.redesign_depth_change_mm = s.number("redesign_depth_change_mm", 0.01, 100.0);
   c.status_rate_hz = s.number("status_rate_hz", 0.1, 100.0);
   c.coverage_rate_hz = s.number("coverage_rate_hz", 0.01, 100.0);
   c.checkpoint_spacing_mm = s.number("checkpoint_spacing_mm", 0.1, 5.0);

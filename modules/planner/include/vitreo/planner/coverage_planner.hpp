@@ -11,7 +11,9 @@
 //
 // Re-planning on a newer model recomputes, by tracking, the outer lines of the layers about to
 // be cleared (the current one and the next) and rebuilds their paths with the same ring
-// offsets; the later layers are redesigned and refreshed a few per model, in turn.
+// offsets; the later layers are refreshed a few per model, in turn, or designed afresh when
+// the deepest feasible depth has moved by more than planner.redesign_depth_change_mm (the
+// band narrowing from the prior's as readings arrive).
 
 #include <functional>
 #include <memory>
@@ -97,11 +99,14 @@ class CoveragePlanner {
   double design_volume_mm3() const { return design_.volume_mm3; }
 
   double last_plan_ms() const { return last_plan_ms_; }
+  /// Re-plans that designed the later layers afresh (the bottom had moved).
+  int redesigns() const { return redesigns_; }
 
  private:
   void build_geometry(const RetinaModel& model, double extra_slack_mm);
   PolarFrame choose_frame(const SafeSurface& surface) const;
-  void design_layers();
+  /// Designs the layers below the first `keep` (all of them for 0) on the newest model.
+  void design_layers(int keep);
   void build_layer(PlannedLayer* layer, const LayerBoundary* previous);
   LayerPathOptions path_options() const;
   /// A point through which two straight pieces join p and q clear of everything, if any.
@@ -126,6 +131,8 @@ class CoveragePlanner {
   std::vector<PlannedLayer> layers_;
   int refresh_cursor_ = 0;
   double bottom_mm_ = 0.0;
+  double design_bottom_mm_ = 0.0;  // bottom_mm_ when the layers were last designed
+  int redesigns_ = 0;
   double last_plan_ms_ = 0.0;
 };
 

@@ -63,6 +63,8 @@ class PlannerNode {
   /// awaited the supervisor's confirmation, or the republish interval had not passed).
   int deferred_replans() const { return deferred_replans_; }
   const std::string& last_message() const { return message_; }
+  /// Stretches of the plan skipped because every trajectory from rest onto them failed.
+  int skips() const { return skips_; }
 
  private:
   // One published trajectory and where on the plan each waypoint is.
@@ -141,6 +143,8 @@ class PlannerNode {
   double model_cpu_ms_ = 0.0;  // processing time of the newest model's handler
   bool in_model_handler_ = false;
   int deferred_replans_ = 0;
+  int failures_at_rest_ = 0;  // trajectories from rest that failed their check in a row
+  int skips_ = 0;
 
   // Outputs.
   int64_t trajectory_seq_ = 0, status_seq_ = 0, coverage_seq_ = 0;
