@@ -45,7 +45,8 @@ TEST_P(Procedure, TheFirstMinuteIsSafeOnTheGroundTruthAndClearsVitreous) {
 
 // Runs the whole procedure on `config` in lockstep to DONE (or an emergency stop) and checks it
 // on the ground truth. Returns whether the planner entered its cleanup tour.
-bool run_to_done(const SystemConfig& config, double min_cleared_fraction) {
+bool run_to_done(const SystemConfig& config, double min_cleared_fraction,
+                 int64_t min_scans_used = 0) {
   LockstepWorld world(config);
   world.run_for(0.5);
   EXPECT_TRUE(world.operator_request(vitreo::operator_command_t::START, 2.0))
@@ -58,7 +59,7 @@ bool run_to_done(const SystemConfig& config, double min_cleared_fraction) {
         toured = toured || world.planner()->phase() == PlannerNode::Phase::kCleanup;
         return state == vitreo::supervisor_status_t::STATE_DONE || estop;
       },
-      2400.0);  // robot time; about 800 s are needed
+      2400.0);  // robot time; 400-800 s are needed
   EXPECT_TRUE(done) << "at t = " << world.time_s()
                     << " s: " << world.supervisor_status().reason_text
                     << "; planner: " << world.planner()->last_message();
@@ -71,11 +72,7 @@ bool run_to_done(const SystemConfig& config, double min_cleared_fraction) {
   // anything) swept every one it was given (none counted unreachable after a failed transfer).
   EXPECT_EQ(world.planner()->coverage().counts().not_yet_reached, 0);
   EXPECT_EQ(world.planner()->coverage().counts().missed_by_tour, 0);
-  // The mapping loop closes: "nothing within range" moves the bound out until the retina comes
-  // into the OCT's range, and the readings then narrow the band (0 A-scans were used, and 46 %
-  // cleared, while the prior's bound kept the tip out of range). The walls beside the entry
-  // point, which the forward-looking OCT never faces, keep the prior's bound.
-  EXPECT_GT(world.mapper()->mapper().counters().used, 10000);
+  EXPECT_GE(world.mapper()->mapper().counters().used, min_scans_used);
   EXPECT_GT(world.truth().cleared_fraction, min_cleared_fraction);
   std::printf(
       "DONE after %.1f s of robot time%s: %.2f %% of the true working volume cleared, "
@@ -88,8 +85,20 @@ bool run_to_done(const SystemConfig& config, double min_cleared_fraction) {
 }
 
 TEST(FullProcedure, TheDefaultEyeIsClearedToDoneSafely) {
-  // 64 % cleared, with a cleanup tour of 49 stops (measured).
-  run_to_done(load_system_config(std::string(VITREO_SOURCE_DIR) + "/config/default.yaml"), 0.55);
+  // The prior's bound keeps the tip beyond the OCT's range, so no A-scan is used, and the walls
+  // near the entry point keep the prior's bound (k sigma ~ 3.7 mm inside the retina): about
+  // 46 % of the true working volume is cleared (measured). The layers leave the tour nothing.
+  run_to_done(load_system_config(std::string(VITREO_SOURCE_DIR) + "/config/default.yaml"), 0.40);
+}
+
+TEST(FullProcedure, CensoredScansCloseTheMappingLoop) {
+  // "Nothing within range" used as "the retina lies beyond" moves the bound out until the
+  // retina comes into range; the readings then narrow the band, the later layers are designed
+  // afresh for the deeper bottom, and the cleanup tour visits what they miss. Measured: 33,289
+  // A-scans used, 64 % cleared, DONE after 805 s, closest true approach 1.19 mm.
+  SystemConfig config = load_system_config(std::string(VITREO_SOURCE_DIR) + "/config/default.yaml");
+  config.mapper.censor_out_of_range = true;
+  EXPECT_TRUE(run_to_done(config, 0.55, 10000));
 }
 
 TEST(FullProcedure, TheCleanupTourClearsWhatTheLayersLeave) {

@@ -71,7 +71,7 @@ struct MapperConfig {
   double movement_shift_sigma_mm = 0.5;  // uncertainty of the eye's shift at a reset
   double movement_local_sigma_mm = 0.1;  // local uncertainty added at a reset
   double movement_holdoff_s = 0.5;       // no second reset within this long
-  bool censor_out_of_range = true;       // use "no retina within range" as r > free depth
+  bool censor_out_of_range = false;      // use "no retina within range" as r > free depth
   double censor_min_advance_mm = 0.25;   // per knot cell, a free depth this much deeper than
                                          // the deepest already used, or it is not used
   AnatomicalPriorConfig anatomical;
