@@ -174,6 +174,39 @@ TEST_F(SupervisorFaults, AStopThatATightenedModelRunsIntoWithdrawsInsteadOfAnEme
   EXPECT_GE(check.tip_clearance_mm(measured()), margin + 0.1);
 }
 
+TEST_F(SupervisorFaults, APendingTrajectoryANewModelForbidsIsReportedRejected) {
+  go_to_working_pose();
+  // Streaming: a 4 s hold at the working pose. Pending: from 1 s on, a move towards the bound
+  // (0.7 mm of gap). Then a model 0.6 mm tighter: the hold stays allowed, the move does not.
+  const JointVector pose = working_pose();
+  const int64_t hold_seq = world_->inject_trajectory(smooth_move(pose, pose, world_->utime(), 4.0),
+                                                     vitreo::trajectory_t::PHASE_LAYERS, false);
+  world_->step();
+  JointVector target = pose;
+  target[kInsertion] = depth_at(0.05, -0.05, 0.7);
+  const int64_t move_seq =
+      world_->inject_trajectory(smooth_move(pose, target, world_->utime() + 1000000, 2.0),
+                                vitreo::trajectory_t::PHASE_LAYERS, false);
+  world_->run_for(0.2);  // the next status (10 Hz)
+  ASSERT_EQ(world_->supervisor_status().accepted_trajectory_seq, move_seq)
+      << sup().last_rejection();
+  const int64_t rejected = sup().trajectories_rejected();
+  world_->stand_in_mapper(
+      sphere_model(grid_, config_.procedure.nominal_globe_radius_mm, kSigmaMm + 0.6 / k_sigma_),
+      20.0);
+  world_->step();
+  // Still streaming the hold, and the status says so: a planner splicing on the move would
+  // miss the setpoint.
+  EXPECT_EQ(sup().state(), State::kRunning) << sup().reason_text();
+  EXPECT_EQ(sup().trajectories_rejected(), rejected + 1);
+  EXPECT_EQ(world_->supervisor_status().accepted_trajectory_seq, hold_seq);
+  EXPECT_NE(sup().last_rejection().find("forbids it before it starts"), std::string::npos)
+      << sup().last_rejection();
+  world_->run_for(2.0);
+  for (int j = 0; j < kNumJoints; ++j)
+    EXPECT_NEAR(measured()[static_cast<size_t>(j)], pose[static_cast<size_t>(j)], 1e-3);
+}
+
 TEST_F(SupervisorFaults, LensConeIsRejected) {
   const LensConfig& lens = config_.procedure.lens;
   const DirectionDepth at =

@@ -590,8 +590,19 @@ Reason SupervisorNode::on_model(const vitreo::retina_model_t& msg) {
       enter_hold(SupervisorReason::kModelTightened, text_.data());
     }
   }
-  if (!same && have_pending_ && !check_.check_waypoints(pending_, pending_from_us_).ok())
+  if (!same && have_pending_ && !check_.check_waypoints(pending_, pending_from_us_).ok()) {
+    // Dropped before it started: say so, or the planner goes on splicing on a trajectory that
+    // never streams (over UDP with censored scans, 3 in 4 of its trajectories then missed the
+    // setpoint, by up to 0.6 rad).
     have_pending_ = false;
+    ++trajectories_rejected_;
+    std::snprintf(text_.data(), text_.size(),
+                  "trajectory %lld: the new model (seq %lld) forbids it before it starts",
+                  static_cast<long long>(pending_seq_), static_cast<long long>(msg.seq));
+    status_msg_.last_rejection.assign(text_.data());
+    status_msg_.accepted_trajectory_seq = motion_ == Motion::kTrack ? active_seq_ : -1;
+    publish_status();
+  }
   return Reason::kNone;
 }
 
