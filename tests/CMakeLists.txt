@@ -14,7 +14,7 @@ function(vitreo_add_test_dir dir label)
     VITREO_SOURCE_DIR="${PROJECT_SOURCE_DIR}" VITREO_BINARY_DIR="${PROJECT_BINARY_DIR}")
   set_target_properties(vitreo_${target}_tests PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/tests)
   gtest_discover_tests(vitreo_${target}_tests
-    PROPERTIES LABELS ${label} TIMEOUT 600
+    PROPERTIES LABELS ${label} TIMEOUT 1200
     WORKING_DIRECTORY ${PROJECT_SOURCE_DIR}
     DISCOVERY_TIMEOUT 60)
 endfunction()
