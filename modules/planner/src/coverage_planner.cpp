@@ -543,16 +543,14 @@ void CoveragePlanner::replan(const RetinaModel& model, int current, double extra
       build_layer(&layers_[l], nullptr);
     refresh_cursor_ = 0;
     ++redesigns_;
-    last_plan_ms_ =
-        std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
-    return;
-  }
-  const int far = n - near_end;
-  for (int k = 0; k < std::min(far, config_.planner.refresh_layers_per_model); ++k) {
-    const int l = near_end + (refresh_cursor_++ % far);
-    PlannedLayer& layer = layers_[static_cast<size_t>(l)];
-    const LayerBoundary previous = layer.boundary;
-    build_layer(&layer, &previous);
+  } else {
+    const int far = n - near_end;
+    for (int k = 0; k < std::min(far, config_.planner.refresh_layers_per_model); ++k) {
+      const int l = near_end + (refresh_cursor_++ % far);
+      PlannedLayer& layer = layers_[static_cast<size_t>(l)];
+      const LayerBoundary previous = layer.boundary;
+      build_layer(&layer, &previous);
+    }
   }
   last_plan_ms_ =
       std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();

@@ -595,13 +595,11 @@ Reason SupervisorNode::on_model(const vitreo::retina_model_t& msg) {
     // never streams (over UDP with censored scans, 3 in 4 of its trajectories then missed the
     // setpoint, by up to 0.6 rad).
     have_pending_ = false;
-    ++trajectories_rejected_;
-    std::snprintf(text_.data(), text_.size(),
-                  "trajectory %lld: the new model (seq %lld) forbids it before it starts",
-                  static_cast<long long>(pending_seq_), static_cast<long long>(msg.seq));
-    status_msg_.last_rejection.assign(text_.data());
     status_msg_.accepted_trajectory_seq = motion_ == Motion::kTrack ? active_seq_ : -1;
-    publish_status();
+    char what[96];
+    std::snprintf(what, sizeof(what), "the new model (seq %lld) forbids it before it starts",
+                  static_cast<long long>(msg.seq));
+    count_rejection(pending_seq_, what);
   }
   return Reason::kNone;
 }
@@ -640,13 +638,17 @@ Reason SupervisorNode::on_mapper_status(const vitreo::mapper_status_t& status) {
   return Reason::kNone;
 }
 
+void SupervisorNode::count_rejection(int64_t seq, const char* what) {
+  ++trajectories_rejected_;
+  std::snprintf(text_.data(), text_.size(), "trajectory %lld: %s", static_cast<long long>(seq),
+                what);
+  status_msg_.last_rejection.assign(text_.data());
+  publish_status();
+}
+
 Reason SupervisorNode::on_trajectory(const vitreo::trajectory_t& t) {
   auto reject = [&](Reason reason, const char* what) {
-    ++trajectories_rejected_;
-    std::snprintf(text_.data(), text_.size(), "trajectory %lld: %s", static_cast<long long>(t.seq),
-                  what);
-    status_msg_.last_rejection.assign(text_.data());
-    publish_status();
+    count_rejection(t.seq, what);
     return reason;
   };
   const bool accepting = state_ == SupervisorState::kRunning ||

@@ -156,6 +156,8 @@ class SupervisorNode {
 
   void publish_command(const vitreo::robot_state_t& state, int8_t mode, const JointSample& s);
   void publish_status();
+  /// Counts a rejected trajectory and publishes why (SUPERVISOR_STATUS.last_rejection).
+  void count_rejection(int64_t seq, const char* what);
   void reply(int64_t seq, bool accepted, const char* text);
   bool inputs_fresh(SupervisorReason* reason, const char** text) const;
 
