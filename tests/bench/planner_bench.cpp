@@ -197,6 +197,7 @@ Row run(const std::string& eye_file, const vitreo::SystemConfig& config,
   }
   const vitreo::planner::TipPath path = planner.path_from(0);
   row.length_mm = path.length_mm();
+
   // The path on the truth: the tip sphere's closest approach to the true retina.
   double closest = 1e9;
   for (size_t i = 0; i < path.size(); ++i) {
@@ -243,8 +244,10 @@ Row run(const std::string& eye_file, const vitreo::SystemConfig& config,
       double alpha = 0, theta = 0;
       planner.frame().to_polar(p.normalized(), &alpha, &theta);
       std::fprintf(stderr,
-                   "gap %.3f %.3f %.3f r %.2f alpha %.3f theta %.2f path %.3f retina %.3f\n", p.x(),
-                   p.y(), p.z(), p.norm(), alpha, theta, nearest, eye.retina_distance_mm(p));
+                   "gap %.3f %.3f %.3f r %.2f alpha %.3f theta %.2f path %.3f retina %.3f lens "
+                   "cone %.3f\n",
+                   p.x(), p.y(), p.z(), p.norm(), alpha, theta, nearest, eye.retina_distance_mm(p),
+                   cone.angular_clearance_rad(p) * p.norm());
     }
     if (eye.retina_distance_mm(p) < config.procedure.safety_margin_mm + 1.0) {
       ++gap_wall;

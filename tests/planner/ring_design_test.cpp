@@ -30,6 +30,20 @@ MeridianWall sphere_wall(double radius, double margin, double top, double* botto
   return wall;
 }
 
+// A sphere's section as the planner sees it: lines on the safe surface (margin 0.75), coverage
+// up to the margin surface (0.5).
+struct SphereSection {
+  double top = 3.5, bottom = 0.0, cover_bottom = 0.0;
+  MeridianWall wall, cover;
+  SphereSection() {
+    wall = sphere_wall(10.74, 0.75, top, &bottom);
+    cover = sphere_wall(10.74, 0.5, top, &cover_bottom);
+  }
+};
+
+// The swept volume per mm of line of the hexagonal covering (Kershner's density 1.2092).
+double hexagonal_yield_mm2(double radius) { return M_PI * radius * radius / 1.2092; }
+
 // Oracle: every point of section k (up to covers[k]) on a grid offset from the design's own
 // samples is within the design radius of a site, except a reported remainder. The section's
 // sites are the rows' fractions of walls[k] and its wall rings on walls[k], with those of its
@@ -43,7 +57,8 @@ double uncovered_fraction_of_section(const CoverageDesign& d,
   std::vector<std::pair<double, double>> sites;  // (depth, angle), mirrored ones negative
   for (size_t j = 0; j < d.rows.size(); ++j) {
     const RowDesign& row = d.rows[j];
-    std::vector<double> fractions{1.0};
+    std::vector<double> fractions;
+    if (row.outer_line) fractions.push_back(1.0);
     for (double a : row.site_alpha_rad) fractions.push_back(a / row.wall_alpha_rad);
     if (row.centre_site) fractions.push_back(0.0);
     for (double f : fractions) {
@@ -91,34 +106,62 @@ TEST(RingDesign, CoversTheSectionOfASphere) {
   }
   EXPECT_LT(d.uncovered_volume_mm3, 1e-3 * d.volume_mm3);
   EXPECT_LT(uncovered_fraction(d, wall, wall, top, bottom, o.design_radius_mm), 1e-3);
-  // The shares of the kinds of line add up to the covered volume and the rings' length; lines
-  // on the wall get less per mm than interior rings, and none more than the hexagonal limit.
+  // The shares of the kinds of line add up to the covered volume and the rings' length. Every
+  // layer has rings inside its outer line, so no outer line is run (half its sweep would fall
+  // beyond the wall); no kind gets more per mm than the hexagonal limit.
   const double shared =
       d.outer_share.volume_mm3 + d.interior_share.volume_mm3 + d.wall_ring_share.volume_mm3;
   EXPECT_NEAR(shared, d.volume_mm3 - d.uncovered_volume_mm3, 1e-9 * d.volume_mm3);
   EXPECT_NEAR(d.outer_share.length_mm + d.interior_share.length_mm + d.wall_ring_share.length_mm,
               d.ring_length_mm, 1e-9 * d.ring_length_mm);
-  const double hexagonal = M_PI * o.design_radius_mm * o.design_radius_mm / 1.2092;
-  const double outer = d.outer_share.volume_mm3 / d.outer_share.length_mm;
+  for (const RowDesign& row : d.rows) {
+    EXPECT_FALSE(row.outer_line) << row.depth_mm;
+    ASSERT_FALSE(row.site_alpha_rad.empty()) << row.depth_mm;
+    EXPECT_LT(row.site_alpha_rad.front(), row.wall_alpha_rad) << row.depth_mm;
+  }
+  EXPECT_EQ(d.outer_share.length_mm, 0.0);
+  const double hexagonal = hexagonal_yield_mm2(o.design_radius_mm);
   const double interior = d.interior_share.volume_mm3 / d.interior_share.length_mm;
-  EXPECT_LT(outer, interior);
   EXPECT_LT(interior, hexagonal);
   EXPECT_GT(interior, 0.5 * hexagonal);
 }
 
-TEST(RingDesign, CoversTheMarginBandBeyondTheLines) {
-  // Lines on the safe surface (margin 0.75), coverage up to the margin surface (0.5).
-  double bottom = 0.0, cover_bottom = 0.0;
-  const double top = 3.5;
-  const MeridianWall wall = sphere_wall(10.74, 0.75, top, &bottom);
-  const MeridianWall cover = sphere_wall(10.74, 0.5, top, &cover_bottom);
+TEST(RingDesign, LayersThatCoverTheirOwnBandNeedLessRing) {
+  // Left to the next layer, the samples just below a layer pin the next layer's sites under
+  // this one's gaps; as the fan widens with depth, sites are added between them and the
+  // density ratchets up from layer to layer. A layer that covers its own band (0.5 mm below
+  // it) leaves the next free to space its sites: on this sphere 5 % less ring (2186 against
+  // 2307 mm), interior rings 0.83 of the hexagonal limit instead of 0.78.
+  const SphereSection x;
   DesignOptions o;
   o.design_radius_mm = 0.98;
-  const CoverageDesign d = design_rings(wall, top, bottom, o, &cover);
-  for (const RowDesign& row : d.rows) {
-    EXPECT_NEAR(row.wall_alpha_rad, wall.alpha_at(row.depth_mm), 1e-12);  // lines stay inside
+  o.measure_line_shares = true;
+  const CoverageDesign own = design_rings(x.wall, x.top, x.bottom, o, &x.cover);
+  o.own_band_mm = 0.0;  // only what no deeper layer can reach
+  const CoverageDesign pinned = design_rings(x.wall, x.top, x.bottom, o, &x.cover);
+  for (const CoverageDesign* d : {&own, &pinned}) {
+    EXPECT_LT(uncovered_fraction(*d, x.wall, x.cover, x.top, x.cover_bottom, o.design_radius_mm),
+              1e-3);
   }
-  EXPECT_LT(uncovered_fraction(d, wall, cover, top, cover_bottom, o.design_radius_mm), 1e-3);
+  const double hexagonal = hexagonal_yield_mm2(o.design_radius_mm);
+  const double own_yield = own.interior_share.volume_mm3 / own.interior_share.length_mm;
+  const double pinned_yield = pinned.interior_share.volume_mm3 / pinned.interior_share.length_mm;
+  EXPECT_LT(own.ring_length_mm, 0.97 * pinned.ring_length_mm)
+      << own.ring_length_mm << " vs " << pinned.ring_length_mm;
+  EXPECT_GT(own_yield, 0.8 * hexagonal) << own_yield << " vs " << pinned_yield;
+}
+
+TEST(RingDesign, CoversTheMarginBandBeyondTheLines) {
+  // Lines on the safe surface, coverage up to the margin surface beyond them.
+  const SphereSection x;
+  DesignOptions o;
+  o.design_radius_mm = 0.98;
+  const CoverageDesign d = design_rings(x.wall, x.top, x.bottom, o, &x.cover);
+  for (const RowDesign& row : d.rows) {
+    EXPECT_NEAR(row.wall_alpha_rad, x.wall.alpha_at(row.depth_mm), 1e-12);  // lines stay inside
+  }
+  EXPECT_LT(uncovered_fraction(d, x.wall, x.cover, x.top, x.cover_bottom, o.design_radius_mm),
+            1e-3);
 }
 
 TEST(RingDesign, FarFromTheFanTheStabbingIsNearlyHexagonal) {

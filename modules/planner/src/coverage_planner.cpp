@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <cstdlib>
 #include <functional>
 #include <map>
 
@@ -340,6 +341,11 @@ void CoveragePlanner::design_layers(int keep) {
     }
     std::sort(layer.spec.ring_fractions.begin(), layer.spec.ring_fractions.end(),
               std::greater<double>());
+    // The outer loop runs the outermost ring of the design.
+    if (!row.outer_line && !layer.spec.ring_fractions.empty()) {
+      layer.spec.outer_fraction = layer.spec.ring_fractions.front();
+      layer.spec.ring_fractions.erase(layer.spec.ring_fractions.begin());
+    }
     layer.spec.centre = row.centre_site;
     layer.spec.outer.depth_mm = row.depth_mm;
     // Wall rings of the slab above this layer belong to it (see the header).

@@ -64,14 +64,16 @@ struct Ring {
   }
 };
 
-// Samples a ring from theta0 over `span` (signed) radians.
-Piece sample_ring(const Ring& ring, double theta0, double span, double step_mm) {
+// Samples a ring from theta0 over `span` (signed) radians (their headings into `thetas`).
+Piece sample_ring(const Ring& ring, double theta0, double span, double step_mm,
+                  std::vector<double>* thetas = nullptr) {
   Piece piece;
   const double z = ring.outer->depth_mm;
   double theta = theta0;
   const double end = theta0 + span;
   const double dir = span >= 0.0 ? 1.0 : -1.0;
   piece.points.push_back(ring.point(theta));
+  if (thetas) thetas->push_back(theta);
   while (dir * (end - theta) > 1e-12) {
     const double radius = std::max(z * std::sin(std::max(ring.alpha(theta), 1e-3)), 1e-3);
     // At most step_mm apart, and at most 0.05 rad to follow the outline's detail, but never
@@ -80,6 +82,28 @@ Piece sample_ring(const Ring& ring, double theta0, double span, double step_mm) 
     const double d = std::min(step_mm / radius, std::max(0.05, 0.5 * step_mm / radius));
     theta = dir > 0 ? std::min(end, theta + d) : std::max(end, theta - d);
     piece.points.push_back(ring.point(theta));
+    if (thetas) thetas->push_back(theta);
+  }
+  return piece;
+}
+
+// An arc of the outer line (from theta0 over `span`) drawn in towards c to `fraction` of it,
+// except over `blend_mm` at each end, where it returns to the outer line (a raised cosine).
+Piece sample_blended_arc(const Ring& outer_line, double theta0, double span, double fraction,
+                         double blend_mm, double step_mm) {
+  std::vector<double> thetas;
+  Piece piece = sample_ring(outer_line, theta0, span, step_mm, &thetas);
+  std::vector<double> along(piece.points.size(), 0.0);
+  for (size_t i = 1; i < piece.points.size(); ++i)
+    along[i] = along[i - 1] + (piece.points[i] - piece.points[i - 1]).norm();
+  const double total = along.back();
+  for (size_t i = 0; i < piece.points.size(); ++i) {
+    const double from_end = std::min(along[i], total - along[i]);
+    const double w =
+        from_end >= blend_mm ? 0.0 : 0.5 * (1.0 + std::cos(M_PI * from_end / blend_mm));
+    const double g = fraction + (1.0 - fraction) * w;
+    piece.points[i] = outer_line.outer->depth_mm *
+                      outer_line.frame->direction(g * outer_line.alpha(thetas[i]), thetas[i]);
   }
   return piece;
 }
@@ -250,16 +274,22 @@ double heading_of(const PolarFrame& frame, const Eigen::Vector3d& p) {
   return wrap(t);
 }
 
-// The loop around one shell's free part: the outer line (an arc where the cone cuts it) and
-// the cone outline inside it, corners rounded. Starts at the end nearest to `near`.
+// The loop around one shell's free part: the outer line scaled by `fraction` (an arc where the
+// cone cuts it) and the cone outline inside it, corners rounded. Starts at the end nearest to
+// `near`. Where the cone cuts the loop, the arc returns to the outer line itself over its last
+// lane change at each end, and the cone outline runs out to it: the cleaning sphere must reach
+// into the corner between the wall and the cone, which neither a scaled arc's end nor the next
+// ring's turn reaches (with the loop inside the outer line there, 0.04 % of the staphyloma's
+// working volume was left in those corners).
 std::vector<Piece> boundary_loop(const PolarFrame& frame, const LensCone& cone,
                                  const ConeOutline& outline, const ShellOutline& outer,
-                                 const Eigen::Vector3d& near, bool have_near, bool cone_first,
-                                 double direction, const LayerPathOptions& o) {
-  const Ring wall(&outer, &frame, 1.0);
+                                 double fraction, const Eigen::Vector3d& near, bool have_near,
+                                 bool cone_first, double direction, const LayerPathOptions& o) {
+  const ShellOutline scaled = outer.scaled(fraction);
+  const Ring wall(&scaled, &frame, 1.0);
   const auto runs = free_runs(wall, cone, 0.0, o.min_alpha_mm);
   bool cone_closed = false;
-  Piece cone_part = cone_piece(frame, outline, outer, o.step_mm, &cone_closed);
+  Piece cone_part = cone_piece(frame, outline, scaled, o.step_mm, &cone_closed);
   std::vector<Piece> loop;
   if (runs.empty()) return loop;
   if (runs.size() == 1 && runs[0].second >= kTwoPi - 1e-9) {
@@ -277,6 +307,21 @@ std::vector<Piece> boundary_loop(const PolarFrame& frame, const LensCone& cone,
   auto longest = *std::max_element(
       runs.begin(), runs.end(), [](const auto& x, const auto& y) { return x.second < y.second; });
   Piece arc = sample_ring(wall, longest.first, longest.second, o.step_mm);
+  if (fraction < 1.0) {
+    const Ring outer_line(&outer, &frame, 1.0);
+    const auto outer_runs = free_runs(outer_line, cone, 0.0, o.min_alpha_mm);
+    bool closed_in_outer = false;
+    Piece to_outer = cone_piece(frame, outline, outer, o.step_mm, &closed_in_outer);
+    if (!outer_runs.empty() && outer_runs[0].second < kTwoPi - 1e-9 && !closed_in_outer &&
+        to_outer.points.size() >= 2) {
+      const auto run =
+          *std::max_element(outer_runs.begin(), outer_runs.end(),
+                            [](const auto& x, const auto& y) { return x.second < y.second; });
+      arc = sample_blended_arc(outer_line, run.first, run.second, fraction, o.lane_change_mm,
+                               o.step_mm);
+      cone_part = std::move(to_outer);
+    }
+  }
   if (cone_part.points.size() < 2) {
     loop.push_back(arc);
     return loop;
@@ -325,6 +370,14 @@ double ShellOutline::at(double theta) const {
   return std::clamp(spline, std::min(p1, p2), std::max(p1, p2));
 }
 
+ShellOutline ShellOutline::scaled(double fraction) const {
+  ShellOutline out = *this;
+  for (double& a : out.alpha_rad) {
+    if (a > 0.0) a *= fraction;
+  }
+  return out;
+}
+
 ShellOutline ShellOutline::from_boundary(const LayerBoundary& boundary) {
   ShellOutline out;
   out.depth_mm = boundary.depth_mm;
@@ -358,7 +411,7 @@ TipPath build_layer_path(const PolarFrame& frame, const LensCone& path_cone,
   Assembler path(z, o.step_mm);
   // Wall loops first (other depths: joined off the shell), then the outer loop.
   for (const ShellOutline& loop_outline : spec.wall_loops) {
-    const auto loop = boundary_loop(frame, path_cone, outline, loop_outline,
+    const auto loop = boundary_loop(frame, path_cone, outline, loop_outline, 1.0,
                                     path.empty() ? Eigen::Vector3d::Zero() : path.last(),
                                     !path.empty(), spec.cone_first, spec.loop_direction, o);
     bool first = true;
@@ -369,7 +422,7 @@ TipPath build_layer_path(const PolarFrame& frame, const LensCone& path_cone,
   }
   {
     const bool joined = !path.empty();
-    const auto loop = boundary_loop(frame, path_cone, outline, spec.outer,
+    const auto loop = boundary_loop(frame, path_cone, outline, spec.outer, spec.outer_fraction,
                                     joined ? path.last() : Eigen::Vector3d::Zero(), joined,
                                     spec.cone_first, spec.loop_direction, o);
     bool first = true;
@@ -383,7 +436,7 @@ TipPath build_layer_path(const PolarFrame& frame, const LensCone& path_cone,
   for (double a : spec.outer.alpha_rad) widest = std::max(widest, a);
   for (size_t k = 0; k < spec.ring_fractions.size(); ++k) {
     const Ring ring(&spec.outer, &frame, spec.ring_fractions[k]);
-    const double previous = k == 0 ? 1.0 : spec.ring_fractions[k - 1];
+    const double previous = k == 0 ? spec.outer_fraction : spec.ring_fractions[k - 1];
     const double gap = (previous - spec.ring_fractions[k]) * widest * z;
     const double clearance = std::max(o.turn_clearance_mm, 0.55 * gap);
     const auto runs = free_runs(ring, path_cone, clearance, o.min_alpha_mm);

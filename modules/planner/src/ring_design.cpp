@@ -246,7 +246,6 @@ CoverageDesign design_rings(const std::vector<MeridianWall>& walls, double top, 
   for (size_t j = 0; j < n_rows; ++j) {
     out.rows[j].depth_mm = rows[j];
     out.rows[j].wall_alpha_rad = sections.widest(rows[j]);
-    if (out.rows[j].wall_alpha_rad > 0.0) sections.mark({rows[j], 1.0});
   }
   // Rows that can reach a sample of section k within their free part there.
   std::vector<std::vector<double>> row_alpha(n_sections, std::vector<double>(n_rows));
@@ -357,9 +356,12 @@ CoverageDesign design_rings(const std::vector<MeridianWall>& walls, double top, 
             const size_t idx = static_cast<size_t>(s.row_first[static_cast<size_t>(i)] + q);
             if (s.covered[idx] || s.dead[idx]) continue;
             const double a = s.a[idx];
+            // Below the layer's own band, what a deeper layer can reach is left to it.
             bool later = false;
-            for (size_t m = j + 1; m < n_rows && !later && rows[m] - rd <= r; ++m) {
-              later = row_can_cover(k, i, a, m);
+            if (r > z + options.own_band_mm) {
+              for (size_t m = j + 1; m < n_rows && !later && rows[m] - rd <= r; ++m) {
+                later = row_can_cover(k, i, a, m);
+              }
             }
             if (later) continue;
             const auto iv = admissible(delta_of(i, j), a, a_wall);
@@ -413,10 +415,14 @@ CoverageDesign design_rings(const std::vector<MeridianWall>& walls, double top, 
         place(tiny(0.5 * (g.lo + g.hi)) ? g.hi : 0.5 * (g.lo + g.hi));
     }
     std::sort(row.site_alpha_rad.begin(), row.site_alpha_rad.end(), std::greater<double>());
+    if (row.site_alpha_rad.empty() && row.wall_alpha_rad > 0.0) {
+      sections.mark({z, 1.0});
+      row.outer_line = true;
+    }
   }
 
-  // 3. Drop sites whose every sample another site covers too, longest rings first (wall
-  // sites of the rows stay: they are the outer lines).
+  // 3. Drop sites whose every sample another site covers too, longest rings first (every
+  // layer keeps one ring: the layer's path runs its outermost).
   {
     struct Candidate {
       double length;
@@ -441,9 +447,10 @@ CoverageDesign design_rings(const std::vector<MeridianWall>& walls, double top, 
     std::stable_sort(candidates.begin(), candidates.end(),
                      [](const Candidate& x, const Candidate& y) { return x.length > y.length; });
     for (const Candidate& c : candidates) {
+      RowDesign& row = out.rows[c.row];
+      if (c.kind == 0 && !row.outer_line && row.site_alpha_rad.size() == 1) continue;
       if (!sections.redundant(c.site)) continue;
       sections.unmark(c.site);
-      RowDesign& row = out.rows[c.row];
       if (c.kind == 0) {
         row.site_alpha_rad.erase(
             std::find(row.site_alpha_rad.begin(), row.site_alpha_rad.end(), c.alpha));
@@ -502,7 +509,7 @@ CoverageDesign design_rings(const std::vector<MeridianWall>& walls, double top, 
   for (size_t j = 0; j < n_rows; ++j) {
     const RowDesign& row = out.rows[j];
     if (row.wall_alpha_rad > 0.0) {
-      add(&out.outer_share, {rows[j], 1.0});
+      if (row.outer_line) add(&out.outer_share, {rows[j], 1.0});
       for (double a : row.site_alpha_rad)
         add(&out.interior_share, {rows[j], a / row.wall_alpha_rad});
       if (row.centre_site) add(&out.interior_share, {rows[j], 0.0});

@@ -13,8 +13,9 @@
 //  - Complete rings are joined by lane changes: over the last `lane_change_mm` of a ring the
 //    path blends into the next ring (a short S-curve), so the layer spirals inwards without
 //    stopping.
-//  - The outer loop is the whole boundary of the layer's free part: the outer line and, where
-//    the cone cuts it, the part of the cone's outline inside the cap, with rounded corners.
+//  - The outer loop goes round the layer's free part: the outer line scaled by the design's
+//    outermost fraction (1 where the design runs the outer line itself) and, where the cone
+//    cuts it, the part of the cone's outline inside that, with rounded corners.
 //  - Extra loops at other depths (wall rings of the layer design) are traversed next to the
 //    outer loop.
 // Joins are cubic Hermite curves with the tangents of the pieces they join: the path's tangent
@@ -35,6 +36,8 @@ struct ShellOutline {
   std::vector<double> alpha_rad;  // at theta_j = 2 pi j / n; < 0 where c is not feasible
   /// Periodic Catmull-Rom interpolation, kept between the two samples it lies between.
   double at(double theta) const;
+  /// The outline scaled towards c by `fraction` (where c is feasible).
+  ShellOutline scaled(double fraction) const;
   static ShellOutline from_boundary(const LayerBoundary& boundary);
 };
 
@@ -51,9 +54,10 @@ class ConeOutline {
 
 struct LayerSpec {
   int index = 0;
-  ShellOutline outer;  // the layer's outer line
+  ShellOutline outer;           // the layer's outer line
+  double outer_fraction = 1.0;  // the outer loop's fraction of it
   /// Interior rings as fractions lambda of the outer line (alpha = lambda rho(theta)), from the
-  /// wall inwards (decreasing).
+  /// wall inwards (decreasing, below outer_fraction).
   std::vector<double> ring_fractions;
   bool centre = false;  // the layer ends (or starts) at the centre direction
   // Orientation of the loops (so that consecutive layers join at the wall without turning

@@ -25,12 +25,15 @@
 //     covered by an extra ring on the wall at an intermediate depth w (the outer line of the
 //     shell w); their depths are a minimum stabbing of the samples' admissible w-intervals.
 //  2. Layers top to bottom: layer j must cover every still-uncovered sample that no deeper
-//     layer can reach (r <= r_{j+1} - r_d), each giving an interval of admissible site
+//     layer can reach (r <= r_{j+1} - r_d) or that lies less than own_band_mm below it, each
+//     giving an interval of admissible site
 //     fractions [a - delta, a + delta] / A_k(r_j) clipped to [0, 1], with cos(delta) =
 //     (r^2 + r_j^2 - r_d^2) / (2 r r_j). The fewest sites stabbing all intervals (sweep from
 //     the wall inwards) are placed; that is optimal per layer and reproduces the staggered
 //     hexagonal pattern (layer spacing 1.5 r_d, line spacing sqrt(3) r_d) where the geometry
-//     allows, bending it where the fan of the shells or the wall does not.
+//     allows, bending it where the fan of the shells or the wall does not. The outer line
+//     itself is a site only where a layer needs no other ring: the outermost ring of the
+//     stabbing lies inside it, where less of its sweep falls beyond the cover.
 //  3. Sites whose every sample another site covers too are dropped, longest rings first.
 //  4. Wall rings that cover too little alone per mm of their length are dropped, the poorest
 //     first (the cleanup tour visits what they would have covered).
@@ -58,6 +61,12 @@ struct DesignOptions {
   double first_row_below_top_mm = 0.1;  // first layer this far below the top (trocar end)
   double last_row_above_bottom_mm = 0.55;  // last layer this far above the deepest point
   double layer_spacing_mm = 1.4;           // uniform layers at most this far apart
+  // A layer covers what is left down to this far below itself, even where the next layer could
+  // reach it. Left to the next layer, the samples just below this one pin its sites under this
+  // layer's gaps; as the fan of the shells widens with depth the next layer must then add sites
+  // between them, and the density only grows from layer to layer (interior rings swept 1.79
+  // mm^2 per mm on the emmetropic eye instead of 1.9).
+  double own_band_mm = 0.5;
   // A wall ring must cover at least this much volume that nothing else covers per mm of its
   // length (a line of the hexagonal pattern: 2.6 r_d^2, about 2.5 mm^2).
   double wall_ring_min_yield_mm2 = 0.05;
@@ -72,8 +81,9 @@ struct DesignOptions {
 // line is site_alpha_rad / wall_alpha_rad.
 struct RowDesign {
   double depth_mm = 0.0;
-  double wall_alpha_rad = 0.0;         // the outer line (a site)
-  std::vector<double> site_alpha_rad;  // interior sites, from the wall inwards
+  double wall_alpha_rad = 0.0;         // the outer line
+  bool outer_line = false;             // the outer line is a site (the layer needs no other ring)
+  std::vector<double> site_alpha_rad;  // the other sites, from the wall inwards
   bool centre_site = false;            // a site on the axis (the layer visits c)
 };
 
