@@ -71,7 +71,8 @@ bool run_to_done(const SystemConfig& config, double min_cleared_fraction,
   // No reachable checkpoint of the final grid is left, and the tour (if the layers left it
   // anything) swept every one it was given (none counted unreachable after a failed transfer).
   EXPECT_EQ(world.planner()->coverage().counts().not_yet_reached, 0);
-  EXPECT_EQ(world.planner()->coverage().counts().missed_by_tour, 0);
+  EXPECT_EQ(world.planner()->coverage().counts().missed_by_tour, 0)
+      << world.planner()->last_message();
   EXPECT_GE(world.mapper()->mapper().counters().used, min_scans_used);
   EXPECT_GT(world.truth().cleared_fraction, min_cleared_fraction);
   std::printf(

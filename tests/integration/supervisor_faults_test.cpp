@@ -86,6 +86,7 @@ class SupervisorFaults : public ::testing::Test {
   // The pose the tests work around: 1.5 mm of axial gap near the axis.
   JointVector working_pose() const { return {0.05, -0.05, 0.0, depth_at(0.05, -0.05, 1.5)}; }
   void go_to_working_pose() { move_and_settle(working_pose()); }
+  void expect_withdrawal_from_a_tightened_bound(double move_s, double after_s, double ahead_mm);
   void expect_rejected_without_motion(const JointVector& to, const char* why) {
     const JointVector before = measured();
     const int64_t rejected = sup().trajectories_rejected();
@@ -144,19 +145,21 @@ TEST_F(SupervisorFaults, ModelTighteningWhileMovingStopsBeforeViolating) {
   EXPECT_LT(measured()[kInsertion], target[kInsertion] - 0.1);
 }
 
-TEST_F(SupervisorFaults, AStopThatATightenedModelRunsIntoWithdrawsInsteadOfAnEmergencyStop) {
+// A move towards the bound (0.7 mm of gap in `move_s`); `after_s` into it a model arrives whose
+// margin lies `ahead_mm` ahead of the tip. The supervisor stops (HOLD), then withdraws from the
+// new bound (RETRACT, kModelOvertook) and runs again with room beyond its margin.
+void SupervisorFaults::expect_withdrawal_from_a_tightened_bound(double move_s, double after_s,
+                                                                double ahead_mm) {
   go_to_working_pose();
-  // A fast move towards the bound (peak 3 mm/s); at its peak speed a model arrives whose
-  // margin lies 5 um ahead of the tip: the controlled stop cannot avoid running into it.
   JointVector target = working_pose();
   target[kInsertion] = depth_at(0.05, -0.05, 0.7);
-  send_move(target, 0.5);
-  world_->run_for(0.25);
+  send_move(target, move_s);
+  world_->run_for(after_s);
   ASSERT_EQ(sup().state(), State::kRunning) << sup().reason_text();
   safety::SafetyCheck check(config_.procedure, config_.supervisor.check, world_->robot());
   check.set_model(*model_);
   const double margin = config_.procedure.safety_margin_mm;
-  const double shift_mm = check.tip_clearance_mm(measured()) - margin - 0.005;
+  const double shift_mm = check.tip_clearance_mm(measured()) - margin - ahead_mm;
   ASSERT_GT(shift_mm, 0.0);
   const RetinaModel tighter = sphere_model(grid_, config_.procedure.nominal_globe_radius_mm,
                                            kSigmaMm + shift_mm / k_sigma_);
@@ -164,7 +167,6 @@ TEST_F(SupervisorFaults, AStopThatATightenedModelRunsIntoWithdrawsInsteadOfAnEme
   world_->step();
   EXPECT_EQ(sup().state(), State::kHold);
   EXPECT_EQ(sup().reason(), Why::kModelTightened) << sup().reason_text();
-  // The stop runs inside the new margin: the robot did not move into it, the model moved.
   ASSERT_TRUE(world_->run_until([&] { return sup().state() != State::kHold; }, 1.0));
   EXPECT_EQ(sup().state(), State::kRetract) << sup().reason_text();
   EXPECT_EQ(sup().reason(), Why::kModelOvertook) << sup().reason_text();
@@ -172,6 +174,19 @@ TEST_F(SupervisorFaults, AStopThatATightenedModelRunsIntoWithdrawsInsteadOfAnEme
       << sup().reason_text();
   check.set_model(tighter);
   EXPECT_GE(check.tip_clearance_mm(measured()), margin + 0.1);
+}
+
+TEST_F(SupervisorFaults, AStopThatATightenedModelRunsIntoWithdrawsInsteadOfAnEmergencyStop) {
+  // At the move's peak speed (3 mm/s) a margin 5 um ahead: the controlled stop cannot avoid
+  // running into it. The robot did not move into it, the model moved.
+  expect_withdrawal_from_a_tightened_bound(0.5, 0.25, 0.005);
+}
+
+TEST_F(SupervisorFaults, AStopThatEndsTooCloseToATightenedBoundToStartAgainWithdraws) {
+  // At the peak speed of a slow move (0.3 mm/s) a margin 50 um ahead: the stop (a few um) ends
+  // outside the margin, but too close to it for any trajectory to start from there. Before,
+  // the robot waited there for ever.
+  expect_withdrawal_from_a_tightened_bound(5.0, 2.5, 0.05);
 }
 
 TEST_F(SupervisorFaults, APendingTrajectoryANewModelForbidsIsReportedRejected) {

@@ -106,5 +106,26 @@ TEST(Timing, StopsAtCorners) {
   for (double v : slow.v_mm_s) EXPECT_LE(v, 1.5 + 1e-12);
 }
 
+TEST(Timing, ASlowStartIntoACornerAcceleratesAndBrakesWithinTheStep) {
+  // 0.115 mm at 1 um/s into a right-angle corner (speed nil there): at constant acceleration
+  // between the two speeds that step took 243 s. Accelerating and braking within it takes
+  // 2 sqrt(ds / a), well under a second, and the sampled waypoints follow that profile.
+  const TimingLimits limits = TimingLimits::from(robot(), 5.0, 20.0);
+  std::vector<Eigen::Vector3d> path = {Eigen::Vector3d(0.0, 0.0, 10.0),
+                                       Eigen::Vector3d(0.115, 0.0, 10.0)};
+  for (int i = 1; i <= 20; ++i) path.push_back(Eigen::Vector3d(0.115, 0.1 * i, 10.0));
+  const TimedPath timed = time_parameterize(path, 0.001, 0.0, 0.0, limits);
+  ASSERT_NEAR(timed.v_mm_s[1], 0.0, 1e-12);
+  const double step_s = timed.t_s[1] - timed.t_s[0];
+  EXPECT_LT(step_s, 1.0);
+  EXPECT_GT(step_s, 2.0 * std::sqrt(0.115 / 20.0) - 1e-9);  // never faster than a_tip allows
+  std::vector<double> s;
+  const std::vector<Waypoint> w = sample_timed_path(timed, 0, 0.01, 1e9, 0.0, &s);
+  ASSERT_GT(w.size(), 3u);
+  for (size_t k = 1; k < s.size(); ++k) EXPECT_GE(s[k], s[k - 1] - 1e-12);
+  EXPECT_NEAR(s.back(), timed.s_mm.back(), 1e-9);
+  EXPECT_LT(timed.duration_s(), 5.0);
+}
+
 }  // namespace
 }  // namespace vitreo::planner

@@ -114,7 +114,19 @@ std::vector<Eigen::Vector3d> straight(const Eigen::Vector3d& a, const Eigen::Vec
   return out;
 }
 
+// The pose check (margin, cone, trocar, limits) and the shaft's distance to the lens, as the
+// motion check tests it.
+bool joints_valid(const safety::SafetyCheck& check, const JointVector& q) {
+  const double shaft_limit =
+      check.procedure().lens.margin_mm + 0.5 * check.config().path_step_mm + 0.005;
+  return check.check_pose(q).ok() && check.shaft_lens_distance_mm(q) >= shaft_limit;
+}
+
 }  // namespace
+
+bool tour_tip_valid(const safety::SafetyCheck& check, const Eigen::Vector3d& tip_mm) {
+  return joints_valid(check, joints_of(tip_mm, 0.0));
+}
 
 TourOptions TourOptions::from(const SystemConfig& c) {
   TourOptions o;
@@ -153,14 +165,8 @@ std::vector<Eigen::Vector3d> plan_transfer(const safety::SafetyCheck& check,
   space->setStateSamplerAllocator(
       [seed](const ob::StateSpace* s) { return std::make_shared<SeededSampler>(s, seed); });
   auto si = std::make_shared<ob::SpaceInformation>(space);
-  // The pose check (margin, cone, trocar, limits) and the shaft's distance to the lens, as the
-  // motion check tests it.
-  const double shaft_limit =
-      check.procedure().lens.margin_mm + 0.5 * check.config().path_step_mm + 0.005;
-  si->setStateValidityChecker([&check, shaft_limit](const ob::State* s) {
-    const JointVector q = joints(s);
-    return check.check_pose(q).ok() && check.shaft_lens_distance_mm(q) >= shaft_limit;
-  });
+  si->setStateValidityChecker(
+      [&check](const ob::State* s) { return joints_valid(check, joints(s)); });
   si->setMotionValidator(std::make_shared<CheckMotionValidator>(si, &check));
   si->setup();
   ob::ScopedState<> start(space), goal(space);

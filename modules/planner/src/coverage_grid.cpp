@@ -31,7 +31,7 @@ CoverageGrid::CoverageGrid(double spacing, double radius, const Eigen::Vector3d&
   }
 }
 
-int CoverageGrid::classify(const CoveragePlanner& planner, int budget) {
+int CoverageGrid::classify(const CoveragePlanner& planner, int budget, const TargetCheck& confirm) {
   const ModelGeometry* g = planner.geometry();
   if (!g) return 0;
   const Eigen::Vector3d c = planner.frame().centre;
@@ -65,7 +65,7 @@ int CoverageGrid::classify(const CoveragePlanner& planner, int budget) {
           p - reach * Eigen::Vector3d::UnitY(),
       };
       for (const Eigen::Vector3d& q : probes) {
-        if (planner.tip_allowed(q)) {
+        if (planner.tip_allowed(q) && (!confirm || confirm(q))) {
           f |= kReachable;
           targets_[i] = q;
           break;

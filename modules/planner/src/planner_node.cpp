@@ -24,11 +24,17 @@ constexpr size_t kHistory = 16;              // published trajectories kept for 
 constexpr double kConfirmTimeoutS = 0.5;     // give up waiting for a confirmation after this
 constexpr double kRetryAfterFailureS = 1.0;  // wait this long after a trajectory failed its check
 constexpr int kFailuresBeforeSkip = 3;       // failed trajectories from rest before a skip ...
-constexpr double kSkipMm = 5.0;              // ... of this much of the plan
+constexpr double kSkipMm = 5.0;              // ... of this much of the plan (doubling in a row)
 // Coverage checkpoints classified per state: a pass over the grid (~19,000 points) every ~6 s
 // of robot time keeps COVERAGE's split current; classifying was a quarter of the node's CPU at
-// 12 per state. The cleanup tour classifies the whole grid afresh first.
+// 12 per state. The cleanup tour classifies the whole grid afresh first, every tip target
+// confirmed by the tour's own test.
 constexpr int kClassifyPerState = 3;
+// Next to the bound, where even the slowest stop considered runs into the margin, the path is
+// capped to this speed.
+constexpr double kFloorSpeedMmS = 0.05;
+// A trajectory slower than this on average is a crawl, not progress: it is not published.
+constexpr double kCrawlSpeedMmS = 0.2 * kFloorSpeedMmS;
 // A trajectory that grazes the margin is pushed off this many times, this far either side.
 constexpr int kMarginRepairs = 4;
 constexpr double kRepairHalfWidthMm = 1.5;
@@ -173,7 +179,9 @@ Reason PlannerNode::on_state(const vitreo::robot_state_t& state) {
                                state.tip_position_mm[2]));
   track_progress();
   maybe_publish();
-  if (planner_.has_plan()) grid_->classify(planner_, kClassifyPerState);
+  // From the cleanup tour on, the split stays the one the tour was planned on: its stops passed
+  // the shared check, which this cheaper classification does not ask.
+  if (planner_.has_plan() && phase_ == Phase::kLayers) grid_->classify(planner_, kClassifyPerState);
   if (next_status_us_ < 0 || now_us_ >= next_status_us_) {
     next_status_us_ = now_us_ + to_us(1.0 / config_.planner.status_rate_hz);
     publish_status();
@@ -357,6 +365,7 @@ void PlannerNode::maybe_publish() {
   if (publish_from(config_.planner.splice_lead_s)) {
     failed_publish_us_ = -1;
     failures_at_rest_ = 0;
+    skips_in_a_row_ = 0;
     if (replanned) {
       replan_latencies_ms_.push_back(model_cpu_ms_ + thread_cpu_ms() - cpu0);
       if (!in_model_handler_) ++deferred_replans_;
@@ -365,15 +374,21 @@ void PlannerNode::maybe_publish() {
     failed_publish_us_ = now_us_;
     replan_due_ = false;
     // A robot at rest with nothing streaming gets no new readings, so the model and the plan
-    // stay as they are and every retry fails the same way: after a few, leave the stretch that
-    // fails to the cleanup tour and go on from further along the plan.
-    if (!active && ++failures_at_rest_ >= kFailuresBeforeSkip && phase_ == Phase::kLayers) {
+    // stay as they are and every retry fails the same way: after a few, go on from further
+    // along the plan. What the layers skip is left to the cleanup tour; what the tour skips
+    // is counted as missed by it (a whole run once waited 1300 s on a tour leg's failure).
+    const bool can_skip = phase_ == Phase::kLayers || phase_ == Phase::kCleanup;
+    // Each skip in a row goes twice as far: a whole run once failed the same way, a few mm
+    // from the robot, after every skip of 5 mm.
+    if (!active && ++failures_at_rest_ >= kFailuresBeforeSkip && can_skip) {
       failures_at_rest_ = 0;
-      plan_progress_s_ = std::min(plan_.length_mm(), plan_progress_s_ + kSkipMm);
+      const double skip_mm = kSkipMm * static_cast<double>(1 << std::min(skips_in_a_row_, 6));
+      ++skips_in_a_row_;
+      plan_progress_s_ = std::min(plan_.length_mm(), plan_progress_s_ + skip_mm);
       restart_from_rest_ = true;
       ++skips_;
-      message_ += "; skipped " + std::to_string(static_cast<int>(kSkipMm)) +
-                  " mm of the plan (left to the cleanup tour)";
+      message_ += "; skipped " + std::to_string(static_cast<int>(skip_mm)) + " mm of the plan" +
+                  (phase_ == Phase::kLayers ? " (left to the cleanup tour)" : "");
     }
   }
 }
@@ -586,7 +601,7 @@ bool PlannerNode::publish_from(double lead_s) {
       sample_to(0);
       known = c[0] - margin;
       known_arc = arc[j];
-      cap[j] = 0.05;
+      cap[j] = kFloorSpeedMmS;
       double whole = c[0];  // bound over the whole pieces folded in so far
       int pieces = 0;
       for (const double share : kSpeedSteps) {
@@ -635,6 +650,19 @@ bool PlannerNode::publish_from(double lead_s) {
       s_scale.resize(shorter.size(), 1.0);
       s_cap.resize(shorter.size(), std::numeric_limits<double>::infinity());
       timed = planner::time_parameterize(shorter, speed0, 0.0, roll, limits_, &s_scale, &s_cap);
+      const double length_mm = timed.s_mm.empty() ? 0.0 : timed.s_mm.back();
+      if (timed.duration_s() > config_.planner.horizon_s + 2.0 &&
+          length_mm < kCrawlSpeedMmS * timed.duration_s()) {
+        // Its first steps alone take longer than a whole trajectory, far below the floor
+        // speed: a crawl (one took 347 s for 0.1 mm and held a whole run there, before the
+        // time profile could accelerate within a step from rest). A failure instead: the
+        // node retries, and from rest skips the stretch.
+        char text[160];
+        std::snprintf(text, sizeof(text), "trajectory crawls (%.2f mm in %.0f s)", length_mm,
+                      timed.duration_s());
+        message_ = text;
+        break;
+      }
     }
     std::vector<double> local_s;
     std::vector<Waypoint> fresh = planner::sample_timed_path(
@@ -756,7 +784,9 @@ bool PlannerNode::publish_from(double lead_s) {
 
 void PlannerNode::start_cleanup() {
   std::vector<Eigen::Vector3d> points, targets;
-  grid_->classify_all(planner_);
+  grid_->classify_all(planner_, [this](const Eigen::Vector3d& tip) {
+    return planner::tour_tip_valid(check_, tip);
+  });
   grid_->remaining(&points, &targets);
   const Eigen::Vector3d here(state_.tip_position_mm[0], state_.tip_position_mm[1],
                              state_.tip_position_mm[2]);

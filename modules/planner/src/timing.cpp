@@ -9,6 +9,17 @@ namespace {
 
 constexpr double kSplit = 0.70710678118654752;  // 1/sqrt(2): normal vs tangential share
 constexpr double kCornerCos = 0.94;             // turns sharper than ~20 degrees at one point
+constexpr double kRestMmS = 1e-4;               // a profile speed this low counts as rest
+
+// Whether a step of the profile runs from rest to rest (accelerate over half of it, brake over
+// the other half) rather than at constant acceleration between its two speeds: where both are
+// nil, or where one is and that is faster. A slow start into a corner (speed nil there) took
+// 243 s for 0.115 mm at 1 um/s at constant acceleration, and held a whole run.
+bool rest_to_rest(double vi, double vj, double ds, double a) {
+  const double mean = 0.5 * (vi + vj);
+  if (mean <= 1e-6) return true;
+  return std::min(vi, vj) < kRestMmS && 2.0 * std::sqrt(ds / a) < ds / mean;
+}
 
 }  // namespace
 
@@ -116,10 +127,10 @@ TimedPath time_parameterize(const std::vector<Eigen::Vector3d>& input, double v_
   }
   for (size_t i = 0; i + 1 < n; ++i) {
     const double ds = out.s_mm[i + 1] - out.s_mm[i];
-    const double mean = 0.5 * (v[i] + v[i + 1]);
-    // Between two stops: accelerate over half the step and brake over the other half.
     const double a = std::max(1e-9, std::min(accel[i], accel[i + 1]));
-    out.t_s[i + 1] = out.t_s[i] + (mean > 1e-6 ? ds / mean : 2.0 * std::sqrt(ds / a));
+    out.t_s[i + 1] =
+        out.t_s[i] + (rest_to_rest(v[i], v[i + 1], ds, a) ? 2.0 * std::sqrt(ds / a)
+                                                          : ds / (0.5 * (v[i] + v[i + 1])));
   }
   return out;
 }
@@ -170,7 +181,12 @@ std::vector<Waypoint> sample_timed_path(const TimedPath& path, int64_t t0_utime,
     const double tau = std::clamp(t - path.t_s[i], 0.0, dt);
     const double vi = path.v_mm_s[i], vj = path.v_mm_s[i + 1];
     double s = 0.0, v = 0.0;
-    if (vi + vj > 2e-6 || dt <= 0.0) {
+    // Rest to rest where time_parameterize made it so: shorter than at constant acceleration.
+    const double mean = 0.5 * (vi + vj);
+    const bool from_rest =
+        dt > 0.0 &&
+        (mean <= 1e-6 || (std::min(vi, vj) < kRestMmS && dt < (1.0 - 1e-9) * ds / mean));
+    if (!from_rest) {
       const double a = ds > 0.0 ? (vj * vj - vi * vi) / (2.0 * ds) : 0.0;
       s = std::min(ds, vi * tau + 0.5 * a * tau * tau);
       v = std::max(0.0, vi + a * tau);

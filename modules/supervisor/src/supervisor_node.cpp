@@ -409,6 +409,16 @@ Reason SupervisorNode::on_state(const vitreo::robot_state_t& state) {
                     "a new model puts the tip inside the margin (clearance %.3f mm < %.3f mm)",
                     clearance, check_.margin_mm());
       enter_retract(SupervisorReason::kModelOvertook, text_.data());
+    } else if (state_ == SupervisorState::kHold && reason_ == SupervisorReason::kModelTightened &&
+               motion_ == Motion::kHold && clearance < check_.margin_mm() + kOvertookClearanceMm) {
+      // The stop ended just outside the tightened bound's margin: no trajectory can start
+      // from there (its first samples need room beyond the margin), and a resting robot gets
+      // no readings that could move the bound back, so it would wait for ever. Withdraw, as
+      // from a bound that overtook the tip.
+      std::snprintf(text_.data(), text_.size(),
+                    "stopped %.3f mm beyond the tightened margin, too close to start again",
+                    clearance - check_.margin_mm());
+      enter_retract(SupervisorReason::kModelOvertook, text_.data());
     } else if (clearance < check_.margin_mm()) {
       std::snprintf(text_.data(), text_.size(), "measured tip clearance %.3f mm < margin %.3f mm",
                     clearance, check_.margin_mm());

@@ -49,6 +49,11 @@ struct TourResult {
   double nearest_neighbour_cost_mm = 0.0;
 };
 
+/// Whether a tour may stop at or pass through this tip position: the shared safety check's pose
+/// check and the shaft's distance to the lens, as its motion check tests them (OMPL's state
+/// validity).
+bool tour_tip_valid(const safety::SafetyCheck& check, const Eigen::Vector3d& tip_mm);
+
 /// One OMPL transfer between two tip positions; empty if none was found within the budget.
 std::vector<Eigen::Vector3d> plan_transfer(const safety::SafetyCheck& check,
                                            const RobotModel& robot, const Eigen::Vector3d& from,

@@ -15,6 +15,7 @@
 
 #include <Eigen/Core>
 #include <cstdint>
+#include <functional>
 #include <vector>
 
 #include "vitreo/planner/coverage_planner.hpp"
@@ -43,13 +44,18 @@ class CoverageGrid {
   /// holds the eye (the insertion's reach deep, about 1.3 nominal globe radii to each side).
   static CoverageGrid for_procedure(const SystemConfig& config, const RobotModel& robot);
 
+  /// Tells whether a tip target the planner allows passes a stricter test as well.
+  using TargetCheck = std::function<bool(const Eigen::Vector3d&)>;
   /// Classifies up to `budget` checkpoints on the planner's newest model (in turn; a full
-  /// pass restarts after the last). Returns how many it classified.
-  int classify(const CoveragePlanner& planner, int budget);
-  /// One whole pass over the grid on the planner's newest model.
-  void classify_all(const CoveragePlanner& planner) {
+  /// pass restarts after the last). Returns how many it classified. A target must also pass
+  /// `confirm` if one is given.
+  int classify(const CoveragePlanner& planner, int budget, const TargetCheck& confirm = nullptr);
+  /// One whole pass over the grid on the planner's newest model (before a cleanup tour,
+  /// `confirm` is the tour's own test of a stop: the planner's spline bound and the shared
+  /// check's mesh differ by up to ~0.15 mm where sigma changes fast).
+  void classify_all(const CoveragePlanner& planner, const TargetCheck& confirm = nullptr) {
     cursor_ = 0;
-    classify(planner, static_cast<int>(points_.size()));
+    classify(planner, static_cast<int>(points_.size()), confirm);
   }
   /// Restarts the classification from the first checkpoint (a new model).
   void restart_classification() { cursor_ = 0; }

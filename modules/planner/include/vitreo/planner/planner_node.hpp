@@ -144,6 +144,7 @@ class PlannerNode {
   bool in_model_handler_ = false;
   int deferred_replans_ = 0;
   int failures_at_rest_ = 0;  // trajectories from rest that failed their check in a row
+  int skips_in_a_row_ = 0;    // skips without a trajectory published in between
   int skips_ = 0;
 
   // Outputs.
