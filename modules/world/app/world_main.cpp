@@ -58,6 +58,7 @@ int main(int argc, char** argv) {
     cli.option("max-time", "give up after this much robot time [s]", "3600");
     cli.option("progress", "robot time between progress lines [s]", "10");
     cli.flag("quiet", "no progress lines");
+    cli.flag("verbose", "every progress line says what the supervisor and the planner last did");
     if (!cli.parse(argc, argv)) return cli.exit_code();
     vitreo::SystemConfig config = vitreo::load_system_config(cli.get("config"));
     if (!cli.get("eye").empty()) config.robot_sim.eye_file = cli.get("eye");
@@ -120,8 +121,9 @@ int main(int argc, char** argv) {
                     world.time_s(), vitreo::supervisor_state_name(state_of()), planner.layer_index,
                     planner.layer_count, 100.0 * world.truth().cleared_fraction, coverage.cleared,
                     coverage.total, world.min_truth_distance_mm());
-        // Why it is not moving, when it is not (held, or running but waiting for a trajectory).
-        if (state_of() != vitreo::supervisor_status_t::STATE_RUNNING ||
+        // Why it is not moving, when it is not (held, or running but waiting for a trajectory),
+        // or always if asked.
+        if (cli.is_set("verbose") || state_of() != vitreo::supervisor_status_t::STATE_RUNNING ||
             world.supervisor_status().reason_code ==
                 static_cast<int32_t>(vitreo::SupervisorReason::kWaitingForTrajectory)) {
           std::printf("  (%s; planner: %s)", world.supervisor_status().reason_text.c_str(),
