@@ -167,6 +167,12 @@ std::vector<std::pair<double, double>> free_runs(const Ring& ring, const LensCon
   return runs;
 }
 
+// The longest of a ring's free runs (start, span); runs must not be empty.
+std::pair<double, double> longest_run(const std::vector<std::pair<double, double>>& runs) {
+  return *std::max_element(runs.begin(), runs.end(),
+                           [](const auto& x, const auto& y) { return x.second < y.second; });
+}
+
 // The part of the cone outline inside the shell's outer line, as a piece on the shell (one
 // contiguous run; the longest if the outline wanders in and out).
 Piece cone_piece(const PolarFrame& frame, const ConeOutline& outline, const ShellOutline& outer,
@@ -304,8 +310,7 @@ std::vector<Piece> boundary_loop(const PolarFrame& frame, const LensCone& cone,
   }
   // The longest free run of the outer line (from its first end E1 to E2), then the cone outline
   // back to E1; cone first: the same loop the other way round.
-  auto longest = *std::max_element(
-      runs.begin(), runs.end(), [](const auto& x, const auto& y) { return x.second < y.second; });
+  const auto longest = longest_run(runs);
   Piece arc = sample_ring(wall, longest.first, longest.second, o.step_mm);
   if (fraction < 1.0) {
     const Ring outer_line(&outer, &frame, 1.0);
@@ -314,9 +319,7 @@ std::vector<Piece> boundary_loop(const PolarFrame& frame, const LensCone& cone,
     Piece to_outer = cone_piece(frame, outline, outer, o.step_mm, &closed_in_outer);
     if (!outer_runs.empty() && outer_runs[0].second < kTwoPi - 1e-9 && !closed_in_outer &&
         to_outer.points.size() >= 2) {
-      const auto run =
-          *std::max_element(outer_runs.begin(), outer_runs.end(),
-                            [](const auto& x, const auto& y) { return x.second < y.second; });
+      const auto run = longest_run(outer_runs);
       arc = sample_blended_arc(outer_line, run.first, run.second, fraction, o.lane_change_mm,
                                o.step_mm);
       cone_part = std::move(to_outer);

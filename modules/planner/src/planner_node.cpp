@@ -33,8 +33,6 @@ constexpr int kClassifyPerState = 3;
 // Next to the bound, where even the slowest stop considered runs into the margin, the path is
 // capped to this speed.
 constexpr double kFloorSpeedMmS = 0.05;
-// A trajectory slower than this on average is a crawl, not progress: it is not published.
-constexpr double kCrawlSpeedMmS = 0.2 * kFloorSpeedMmS;
 // A trajectory that grazes the margin is pushed off this many times, this far either side.
 constexpr int kMarginRepairs = 4;
 constexpr double kRepairHalfWidthMm = 1.5;
@@ -650,19 +648,6 @@ bool PlannerNode::publish_from(double lead_s) {
       s_scale.resize(shorter.size(), 1.0);
       s_cap.resize(shorter.size(), std::numeric_limits<double>::infinity());
       timed = planner::time_parameterize(shorter, speed0, 0.0, roll, limits_, &s_scale, &s_cap);
-      const double length_mm = timed.s_mm.empty() ? 0.0 : timed.s_mm.back();
-      if (timed.duration_s() > config_.planner.horizon_s + 2.0 &&
-          length_mm < kCrawlSpeedMmS * timed.duration_s()) {
-        // Its first steps alone take longer than a whole trajectory, far below the floor
-        // speed: a crawl (one took 347 s for 0.1 mm and held a whole run there, before the
-        // time profile could accelerate within a step from rest). A failure instead: the
-        // node retries, and from rest skips the stretch.
-        char text[160];
-        std::snprintf(text, sizeof(text), "trajectory crawls (%.2f mm in %.0f s)", length_mm,
-                      timed.duration_s());
-        message_ = text;
-        break;
-      }
     }
     std::vector<double> local_s;
     std::vector<Waypoint> fresh = planner::sample_timed_path(
