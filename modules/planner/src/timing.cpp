@@ -59,6 +59,7 @@ TimedPath time_parameterize(const std::vector<Eigen::Vector3d>& input, double v_
   out.s_mm.assign(n, 0.0);
   out.v_mm_s.assign(n, 0.0);
   out.t_s.assign(n, 0.0);
+  out.rest_to_rest.assign(n > 0 ? n - 1 : 0, 0);
   if (n < 2) return out;
   for (size_t i = 1; i < n; ++i)
     out.s_mm[i] = out.s_mm[i - 1] + (out.points[i] - out.points[i - 1]).norm();
@@ -128,9 +129,9 @@ TimedPath time_parameterize(const std::vector<Eigen::Vector3d>& input, double v_
   for (size_t i = 0; i + 1 < n; ++i) {
     const double ds = out.s_mm[i + 1] - out.s_mm[i];
     const double a = std::max(1e-9, std::min(accel[i], accel[i + 1]));
-    out.t_s[i + 1] =
-        out.t_s[i] + (rest_to_rest(v[i], v[i + 1], ds, a) ? 2.0 * std::sqrt(ds / a)
-                                                          : ds / (0.5 * (v[i] + v[i + 1])));
+    out.rest_to_rest[i] = rest_to_rest(v[i], v[i + 1], ds, a);
+    out.t_s[i + 1] = out.t_s[i] + (out.rest_to_rest[i] ? 2.0 * std::sqrt(ds / a)
+                                                       : ds / (0.5 * (v[i] + v[i + 1])));
   }
   return out;
 }
@@ -181,12 +182,7 @@ std::vector<Waypoint> sample_timed_path(const TimedPath& path, int64_t t0_utime,
     const double tau = std::clamp(t - path.t_s[i], 0.0, dt);
     const double vi = path.v_mm_s[i], vj = path.v_mm_s[i + 1];
     double s = 0.0, v = 0.0;
-    // Rest to rest where time_parameterize made it so: shorter than at constant acceleration.
-    const double mean = 0.5 * (vi + vj);
-    const bool from_rest =
-        dt > 0.0 &&
-        (mean <= 1e-6 || (std::min(vi, vj) < kRestMmS && dt < (1.0 - 1e-9) * ds / mean));
-    if (!from_rest) {
+    if (!path.rest_to_rest[i] || dt <= 0.0) {
       const double a = ds > 0.0 ? (vj * vj - vi * vi) / (2.0 * ds) : 0.0;
       s = std::min(ds, vi * tau + 0.5 * a * tau * tau);
       v = std::max(0.0, vi + a * tau);

@@ -398,9 +398,9 @@ Reason SupervisorNode::on_state(const vitreo::robot_state_t& state) {
     const double clearance = check_.tip_clearance_mm(q, check_.margin_mm() + 1.0);
     // A stop that a tightened model started was checked on the model before it: what it
     // runs into is the new model's doing too.
-    const bool model_overtook =
-        model_changed_since_state_ ||
-        (state_ == SupervisorState::kHold && reason_ == SupervisorReason::kModelTightened);
+    const bool tightened_stop =
+        state_ == SupervisorState::kHold && reason_ == SupervisorReason::kModelTightened;
+    const bool model_overtook = model_changed_since_state_ || tightened_stop;
     if (clearance < check_.margin_mm() && model_overtook) {
       // The robot did not move into it: a new model moved the bound past the tip (uncertainty
       // grows where the OCT has not looked, or readings pin the shape nearer). Withdraw along
@@ -409,8 +409,8 @@ Reason SupervisorNode::on_state(const vitreo::robot_state_t& state) {
                     "a new model puts the tip inside the margin (clearance %.3f mm < %.3f mm)",
                     clearance, check_.margin_mm());
       enter_retract(SupervisorReason::kModelOvertook, text_.data());
-    } else if (state_ == SupervisorState::kHold && reason_ == SupervisorReason::kModelTightened &&
-               motion_ == Motion::kHold && clearance < check_.margin_mm() + kOvertookClearanceMm) {
+    } else if (tightened_stop && motion_ == Motion::kHold &&
+               clearance < check_.margin_mm() + kOvertookClearanceMm) {
       // The stop ended just outside the tightened bound's margin: no trajectory can start
       // from there (its first samples need room beyond the margin), and a resting robot gets
       // no readings that could move the bound back, so it would wait for ever. Withdraw, as

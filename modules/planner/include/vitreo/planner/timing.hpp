@@ -40,6 +40,9 @@ JointVector joints_of(const Eigen::Vector3d& tip_mm, double roll_rad);
 struct TimedPath {
   std::vector<Eigen::Vector3d> points;
   std::vector<double> s_mm, v_mm_s, t_s;
+  // Per step (points i to i + 1): run from rest to rest (accelerate over half of it, brake
+  // over the other half) rather than at constant acceleration between its two speeds.
+  std::vector<char> rest_to_rest;
   double duration_s() const { return t_s.empty() ? 0.0 : t_s.back(); }
 };
 
