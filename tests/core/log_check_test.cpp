@@ -69,6 +69,33 @@ TEST(LogCheck, SensorDropoutsReportedBySimTruthAreNotTransportGaps) {
   std::remove(path.c_str());
 }
 
+// A 4 Hz channel in a 5.1 s log: the window without the skipped ends (3.6 s) holds 14 or 15
+// of its messages by phase, 3.9 or 4.2 Hz counted; its intervals give the rate itself.
+TEST(LogCheck, ASlowChannelsRateIsItsIntervalsNotACountInTheWindow) {
+  const SystemConfig config =
+      load_system_config(std::string(VITREO_SOURCE_DIR) + "/config/default.yaml");
+  for (int64_t phase_us : {0, 80'000, 170'000, 240'000}) {
+    const std::string path = testing::TempDir() + "log_check_slow.lcmlog";
+    {
+      lcm::LogFile log(path, "w");
+      ASSERT_TRUE(log.good());
+      vitreo::sim_truth_t truth{};  // marks the log's ends
+      write_event(&log, channels::kSimTruth, 0, truth);
+      for (int64_t k = 0; k < 20; ++k) {
+        vitreo::sim_truth_t model_tick{};
+        model_tick.seq = k;
+        const int64_t utime = phase_us + k * 250'000;
+        if (utime < 5'100'000) write_event(&log, "VITREO_LOG_CHECK_TEST", utime, model_tick);
+      }
+      truth.seq = 1;
+      write_event(&log, channels::kSimTruth, 5'100'000, truth);
+    }
+    const auto stats = analyse_log(path, config, LogCheckOptions{});
+    EXPECT_NEAR(stats_of(stats, "VITREO_LOG_CHECK_TEST").rate_hz, 4.0, 1e-6) << phase_us;
+    std::remove(path.c_str());
+  }
+}
+
 // RETINA_MODEL goes out at 20 Hz while the model changes and at 4 Hz while it does not: any
 // rate between the two is right, one outside them (by more than the tolerance) is reported.
 TEST(LogCheck, AChannelSentFasterWithNewsIsCheckedAgainstItsRange) {

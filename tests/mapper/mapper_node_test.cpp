@@ -5,7 +5,9 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
+#include <random>
 
 #include "vitreo/core/channels.hpp"
 #include "vitreo/core/geometry.hpp"
@@ -115,6 +117,32 @@ TEST_F(MapperNodeTest, PublishesThePriorAtTheFirstScanThenUnchangedModelsOnlyAsA
   EXPECT_EQ(status_.scans_out_of_range, 701);
   EXPECT_EQ(status_.model_seq, models_.back().seq);
   EXPECT_GT(status_.representation_sigma_mm, 0.0);
+}
+
+// The keep-alive must hold its rate however late after their ticks the scans come: here a
+// fifth of them are lost at random, as in the sensor's dropouts, so the scan that triggers a
+// tick arrives 0 to several scan periods after it.
+TEST_F(MapperNodeTest, TheKeepAliveHoldsItsRateThroughScanDropouts) {
+  std::mt19937 random(7);
+  std::bernoulli_distribution lost(0.2);
+  const int64_t t0 = 2'000'000, scan_period_us = 1'000'000 / 700;
+  int64_t longest_gap_us = 0, last_sent_us = t0;
+  send(t0, 0.1, 0.0, 12.0, false, 0.0);
+  for (int k = 1; k <= 3 * 700; ++k) {
+    const int64_t t = t0 + k * 1'000'000 / 700;
+    if (k < 3 * 700 && lost(random)) continue;
+    longest_gap_us = std::max(longest_gap_us, t - last_sent_us);
+    last_sent_us = t;
+    send(t, 0.1, 0.0, 12.0, false, 0.0);
+  }
+  ASSERT_GE(longest_gap_us, 3 * scan_period_us) << "the dropouts must delay some ticks' scans";
+  // 3 s at 4 Hz: the prior and 12 keep-alives, each due 0.25 s after the last one's tick.
+  ASSERT_EQ(models_.size(), 13u);
+  for (size_t i = 1; i < models_.size(); ++i) {
+    const int64_t interval_us = models_[i].utime - models_[i - 1].utime;
+    EXPECT_LE(interval_us, 250'000 + longest_gap_us) << "keep-alive " << i;
+    EXPECT_GE(interval_us, 250'000 - longest_gap_us) << "keep-alive " << i;
+  }
 }
 
 TEST_F(MapperNodeTest, PublishesEveryChangedModelAtTheConfiguredRate) {

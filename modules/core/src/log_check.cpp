@@ -118,13 +118,18 @@ std::vector<ChannelLogStats> analyse_log(const std::string& path, const SystemCo
       if (floor != slowest.end())
         entry.stats.slowest_rate_hz = floor->second * options.speed_factor;
     }
+    // Intervals over their span, not messages over the window: a count in a fixed window is
+    // off by up to one message, 7 % of a 4 Hz channel in a few seconds' log.
     int64_t in_window = 0;
+    double first_s = 0.0, last_s = 0.0;
     for (int64_t t : entry.timestamps) {
       const double ts = static_cast<double>(t) * 1e-6;
-      if (ts >= window_start && ts <= window_end) ++in_window;
+      if (ts < window_start || ts > window_end) continue;
+      if (in_window++ == 0) first_s = ts;
+      last_s = ts;
     }
-    if (window_end > window_start) {
-      entry.stats.rate_hz = static_cast<double>(in_window) / (window_end - window_start);
+    if (in_window >= 2 && last_s > first_s) {
+      entry.stats.rate_hz = static_cast<double>(in_window - 1) / (last_s - first_s);
     }
     result.push_back(entry.stats);
   }

@@ -72,7 +72,7 @@ Reason MapperNode::on_scan(const vitreo::oct_scan_t& scan) {
   if (first_utime_ < 0) {
     first_utime_ = scan.utime;
     next_publish_us_ = scan.utime;
-    publish(scan.utime);  // the prior, before any data
+    publish(scan.utime, next_publish_us_);  // the prior, before any data
     next_publish_us_ += publish_period_us_;
   }
   const double t_s = 1e-6 * static_cast<double>(scan.utime - first_utime_);
@@ -114,7 +114,7 @@ Reason MapperNode::on_scan(const vitreo::oct_scan_t& scan) {
     update_times_.add(elapsed_us(start));
   }
   if (scan.utime >= next_publish_us_) {
-    publish(scan.utime);
+    publish(scan.utime, next_publish_us_);
     next_publish_us_ += publish_period_us_;
     if (next_publish_us_ <= scan.utime) next_publish_us_ = scan.utime + publish_period_us_;
   }
@@ -126,11 +126,16 @@ int64_t MapperNode::model_version() const {
   return n.used + n.censored + n.movement_resets;
 }
 
-void MapperNode::publish(int64_t utime) {
+void MapperNode::publish(int64_t utime, int64_t tick_us) {
   // Process noise widens the band as time passes: then every model is new.
   const bool changed =
       model_version() != published_version_ || config_.mapper.process_noise_mm2_per_s > 0.0;
-  if (changed || utime >= next_unchanged_us_) {
+  // The keep-alive is timed on the ticks, not on the scans that trigger them: a scan arrives
+  // up to a scan period (more after a dropout) after its tick, and timing from it would let
+  // the keep-alive slip a whole tick late. It goes out at the last tick before it is due, so
+  // it is never slower than unchanged_model_rate_hz.
+  const bool keep_alive_due = tick_us + publish_period_us_ > next_unchanged_us_;
+  if (changed || keep_alive_due) {
     const auto start = std::chrono::steady_clock::now();
     mapper_->flush(1e-6 * static_cast<double>(utime - first_utime_));
     mapper_->fill_message(&model_msg_);
@@ -143,7 +148,7 @@ void MapperNode::publish(int64_t utime) {
     io_.publish(channels::kRetinaModel, model_msg_);
     last_publish_ms_ = 1e-3 * elapsed_us(start);
     published_version_ = model_version();
-    next_unchanged_us_ = utime + unchanged_period_us_;
+    next_unchanged_us_ = tick_us + unchanged_period_us_;
   }
 
   const MapperCounters& n = mapper_->counters();

@@ -18,7 +18,7 @@ struct ChannelLogStats {
   int64_t sequence_gaps = 0;      // messages missing between consecutive ones
   int64_t sensor_dropouts = 0;    // OCT_SCAN seqs the simulator reports lost by the sensor
   int64_t out_of_order = 0;       // sequence number not above the previous one
-  double rate_hz = 0.0;           // over the log's window less the skipped ends (wall time)
+  double rate_hz = 0.0;           // intervals in the log less its skipped ends (wall time)
   double expected_rate_hz = 0.0;  // 0: event driven, no rate to check
   double slowest_rate_hz = 0.0;   // a channel sent faster when there is news: its floor (0: none)
   std::string first_failure;

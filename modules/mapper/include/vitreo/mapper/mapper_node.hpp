@@ -7,7 +7,8 @@
 // rest. MAPPER_STATUS goes out at publish_rate_hz on robot time from the first OCT_SCAN on,
 // and RETINA_MODEL with it whenever the model has changed since the last one (the first carries
 // the prior alone); an unchanged model goes out again at unchanged_model_rate_hz only, as a
-// keep-alive: each is ~400 kB of multicast that every process on the group receives.
+// keep-alive (never less often): each is ~400 kB of multicast that every process on the group
+// receives.
 
 #include <lcm/lcm-cpp.hpp>
 
@@ -55,7 +56,8 @@ class MapperNode {
   Reason on_scan(const vitreo::oct_scan_t& scan);
   /// The OCT frame at the scan's joint pose (forward kinematics).
   Eigen::Isometry3d oct_pose_of(const vitreo::oct_scan_t& scan) const;
-  void publish(int64_t utime);
+  /// Publishes at the scan time utime for the publication tick tick_us (<= utime).
+  void publish(int64_t utime, int64_t tick_us);
   /// Changes whenever the model does: scans used or censored, movement resets.
   int64_t model_version() const;
 
