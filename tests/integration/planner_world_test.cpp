@@ -6,6 +6,7 @@
 // the simulator's ground truth judges safety.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <string>
 
@@ -14,6 +15,7 @@
 #include "vitreo/coverage_t.hpp"
 #include "vitreo/planner_status_t.hpp"
 #include "vitreo/robot_sim/eye_model.hpp"
+#include "vitreo/supervisor_status_t.hpp"
 #include "vitreo/trajectory_t.hpp"
 #include "vitreo/world/lockstep_world.hpp"
 #include "vitreo/world/scenario.hpp"
@@ -80,6 +82,74 @@ TEST(PlannerWorld, StreamsSplicesAndClearsSafely) {
   EXPECT_EQ(coverage.total, coverage.cleared + coverage.not_yet_reached + coverage.unreachable);
   EXPECT_GT(trajectories, 10);
   // Ground truth: the tip sphere never came closer than the margin, nor into the trocar.
+  EXPECT_GE(world.min_truth_distance_mm(), config.procedure.safety_margin_mm);
+  EXPECT_FALSE(world.tip_entered_trocar());
+}
+
+// With the planner on its own thread (as the process runs it), the world goes on while a plan
+// is made: the planner keeps taking states and publishing its status, and each trajectory goes
+// out from the state current when its plan is done, which the supervisor accepts.
+TEST(PlannerWorld, PlansOnItsOwnThreadWhileTheWorldGoesOn) {
+  const SystemConfig config =
+      load_system_config(std::string(VITREO_SOURCE_DIR) + "/config/default.yaml");
+  WorldOptions options;
+  options.run_mapper = false;
+  options.planning = PlannerNode::Planning::kBackground;
+  LockstepWorld world(config, options);
+  const SplineGrid grid = model_grid(config, world.robot());
+  const robot_sim::EyeModel eye = robot_sim::EyeModel::load(config.robot_sim.eye_file);
+  const Eigen::VectorXd points = planner::testing::fit_control_points(
+      grid, [&](double phi, double psi) { return eye.retina_range_mm(phi, psi).value_or(0.0); });
+  auto model = [&](double sigma) {
+    const CovarianceBand layout(grid);
+    std::vector<double> band(static_cast<size_t>(grid.size() * layout.width()), sigma * sigma);
+    return RetinaModel(BsplineSurface(grid, points), std::move(band), 0.0);
+  };
+  world.stand_in_mapper(model(0.03), 20.0);
+  ASSERT_TRUE(start_procedure(world)) << world.supervisor().reason_text();
+
+  PlannerNode& planner = *world.planner();
+  int statuses_while_planning = 0, trajectories = 0;
+  double worst_age_s = 0.0;
+  world.on_channel(channels::kPlannerStatus, [&](const std::string&, const std::vector<uint8_t>&) {
+    if (planner.plan_running()) ++statuses_while_planning;
+  });
+  // Rejections of what the thread changes: stale or misspliced trajectories (the supervisor's
+  // acceleration check may refuse a first cubic at the splice, as with inline plans).
+  int64_t rejections_seen = 0;
+  int stale_or_misspliced = 0;
+  world.on_channel(channels::kSupervisorStatus,
+                   [&](const std::string&, const std::vector<uint8_t>& b) {
+                     vitreo::supervisor_status_t st{};
+                     st.decode(b.data(), 0, static_cast<int>(b.size()));
+                     if (st.trajectories_rejected <= rejections_seen) return;
+                     rejections_seen = st.trajectories_rejected;
+                     if (st.last_rejection.find("too long ago") != std::string::npos ||
+                         st.last_rejection.find("does not continue") != std::string::npos) {
+                       ++stale_or_misspliced;
+                     }
+                   });
+  world.on_channel(channels::kTrajectory, [&](const std::string&, const std::vector<uint8_t>& b) {
+    vitreo::trajectory_t t{};
+    t.decode(b.data(), 0, static_cast<int>(b.size()));
+    worst_age_s = std::max(worst_age_s, world.time_s() - 1e-6 * static_cast<double>(t.utime));
+    ++trajectories;
+  });
+  // Robot time runs as fast as the world can step it, several seconds during the first plan;
+  // models change every second (re-plans on the thread).
+  for (int k = 0; k < 20; ++k) {
+    world.stand_in_mapper(model(k % 2 ? 0.03 : 0.025), 20.0);
+    for (int i = 0; i < 100; ++i) world.run_for(0.01);
+  }
+  const auto& s = world.supervisor_status();
+  EXPECT_GT(statuses_while_planning, 5) << "the node's status stopped while it planned";
+  EXPECT_GT(trajectories, 5);
+  EXPECT_LE(worst_age_s, 0.002) << "a trajectory went out from an old state";
+  EXPECT_GE(s.trajectories_accepted, 5);
+  EXPECT_EQ(stale_or_misspliced, 0) << s.last_rejection;
+  EXPECT_LE(s.trajectories_rejected, 2) << s.last_rejection;
+  EXPECT_EQ(s.state, static_cast<int8_t>(vitreo::supervisor_status_t::STATE_RUNNING))
+      << s.reason_text;
   EXPECT_GE(world.min_truth_distance_mm(), config.procedure.safety_margin_mm);
   EXPECT_FALSE(world.tip_entered_trocar());
 }

@@ -17,7 +17,9 @@ int main(int argc, char** argv) {
     auto lcm = vitreo::open_lcm(cli.get("lcm-url"), "vitreo-planner");
     if (!lcm) return 1;
     vitreo::install_shutdown_handlers();
-    vitreo::PlannerNode planner(lcm.get(), config, robot);
+    // Plans on a thread of their own: the LCM thread keeps taking states meanwhile.
+    vitreo::PlannerNode planner(lcm.get(), config, robot,
+                                vitreo::PlannerNode::Planning::kBackground);
     std::cout << "vitreo-planner: waiting for the robot and the model" << std::endl;
     const int status = vitreo::run_event_loop(*lcm, 100, [] {});
     std::cout << "vitreo-planner: stopped after " << planner.trajectories_published()

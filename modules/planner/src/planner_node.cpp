@@ -60,14 +60,16 @@ Eigen::Vector3d tip_velocity(const JointVector& q, const JointVector& qd) {
 
 }  // namespace
 
-PlannerNode::PlannerNode(lcm::LCM* lcm, const SystemConfig& config, const RobotModel& robot)
+PlannerNode::PlannerNode(lcm::LCM* lcm, const SystemConfig& config, const RobotModel& robot,
+                         Planning planning)
     : io_(lcm),
       config_(config),
       robot_(robot),
       planner_(config, robot),
       check_(config.procedure, config.supervisor.check, robot),
       limits_(planner::TimingLimits::from(robot, config.procedure.tip_speed_mm_s,
-                                          config.procedure.tip_acceleration_mm_s2)) {
+                                          config.procedure.tip_acceleration_mm_s2)),
+      planning_(planning) {
   grid_ =
       std::make_unique<planner::CoverageGrid>(planner::CoverageGrid::for_procedure(config, robot));
   io_.subscribe<vitreo::robot_state_t>(
@@ -82,15 +84,23 @@ PlannerNode::PlannerNode(lcm::LCM* lcm, const SystemConfig& config, const RobotM
       SubscribeOptions{10, true});
   status_msg_.model_seq = -1;
   status_msg_.trajectory_seq = -1;
-  // Lines keep what the supervisor's check needs on its own mesh, not only on the spline.
-  planner_.set_line_check([this](const Eigen::Vector3d& tip) {
-    return check_.tip_clearance_mm(planner::joints_of(tip, 0.0), 2.0) -
+  // Lines keep what the supervisor's check needs on its own mesh, not only on the spline. On a
+  // planning thread, with a check of their own: check_ takes each new model as it comes.
+  if (planning_ == Planning::kBackground) {
+    line_check_ =
+        std::make_unique<safety::SafetyCheck>(config.procedure, config.supervisor.check, robot);
+  }
+  const safety::SafetyCheck* line_check = line_check_ ? line_check_.get() : &check_;
+  planner_.set_line_check([this, line_check](const Eigen::Vector3d& tip) {
+    return line_check->tip_clearance_mm(planner::joints_of(tip, 0.0), 2.0) -
            config_.procedure.safety_margin_mm - 0.5 * config_.supervisor.check.path_step_mm -
            config_.planner.boundary_slack_mm;
   });
 }
 
-PlannerNode::~PlannerNode() = default;
+PlannerNode::~PlannerNode() {
+  if (plan_thread_.joinable()) plan_thread_.join();
+}
 
 // ---------------------------------------------------------------------------------------------
 // Inputs.
@@ -113,7 +123,7 @@ Reason PlannerNode::on_model(const vitreo::retina_model_t& msg) {
   std::string error;
   std::optional<RetinaModel> model = RetinaModel::from_message(msg, &error);
   if (!model) return Reason::kInvalid;
-  model_ = std::make_unique<RetinaModel>(std::move(*model));
+  model_ = std::make_shared<const RetinaModel>(std::move(*model));
   model_seq_ = msg.seq;
   have_model_ = true;
   check_.set_model(*model_);
@@ -179,14 +189,16 @@ Reason PlannerNode::on_state(const vitreo::robot_state_t& state) {
   maybe_publish();
   // From the cleanup tour on, the split stays the one the tour was planned on: its stops passed
   // the shared check, which this cheaper classification does not ask.
-  if (planner_.has_plan() && phase_ == Phase::kLayers) grid_->classify(planner_, kClassifyPerState);
+  if (has_plan_ && !plan_in_flight_ && phase_ == Phase::kLayers) {
+    grid_->classify(planner_, kClassifyPerState);
+  }
   if (next_status_us_ < 0 || now_us_ >= next_status_us_) {
     next_status_us_ = now_us_ + to_us(1.0 / config_.planner.status_rate_hz);
     publish_status();
   }
   if (next_coverage_us_ < 0 || now_us_ >= next_coverage_us_) {
     next_coverage_us_ = now_us_ + to_us(1.0 / config_.planner.coverage_rate_hz);
-    if (planner_.has_plan()) publish_coverage();
+    if (has_plan_) publish_coverage();
   }
   return Reason::kNone;
 }
@@ -303,15 +315,69 @@ double PlannerNode::check_extra_mm() const {
 }
 
 bool PlannerNode::planning_allowed() const {
-  if (!have_model_ || !have_state_ || !supervisor_accepting()) return false;
+  if (plan_in_flight_ || !have_model_ || !have_state_ || !supervisor_accepting()) return false;
   return last_plan_us_ < 0 || now_us_ - last_plan_us_ >= to_us(config_.planner.replan_interval_s);
 }
 
 void PlannerNode::plan_on_newest_model(double cpu_start_ms) {
   plan_pending_ = false;
   last_plan_us_ = now_us_;
-  if (!planner_.has_plan()) {
-    planner_.plan(*model_, check_extra_mm());
+  job_.model = model_;
+  job_.first = !has_plan_;
+  job_.layer = job_.first ? 0 : current_layer();
+  job_.extra_mm = check_extra_mm();
+  job_.error.clear();
+  if (planning_ == Planning::kInline) {
+    run_plan_job();
+    finish_plan(thread_cpu_ms() - cpu_start_ms);
+    return;
+  }
+  job_.handler_cpu_ms = thread_cpu_ms() - cpu_start_ms;
+  plan_in_flight_ = true;
+  plan_done_.store(false, std::memory_order_relaxed);
+  plan_thread_ = std::thread([this] {
+    const double cpu0 = thread_cpu_ms();
+    try {
+      run_plan_job();
+    } catch (const std::exception& error) {
+      job_.error = error.what();
+    } catch (...) {
+      job_.error = "an unknown exception";
+    }
+    job_.cpu_ms = thread_cpu_ms() - cpu0;
+    plan_done_.store(true, std::memory_order_release);
+  });
+}
+
+void PlannerNode::run_plan_job() {
+  if (line_check_) line_check_->set_model(*job_.model);
+  if (job_.first) {
+    planner_.plan(*job_.model, job_.extra_mm);
+  } else {
+    planner_.replan(*job_.model, job_.layer, job_.extra_mm);
+  }
+}
+
+bool PlannerNode::collect_plan(bool wait) {
+  if (!plan_in_flight_) return true;
+  if (!wait && !plan_done_.load(std::memory_order_acquire)) return false;
+  plan_thread_.join();
+  plan_in_flight_ = false;
+  if (!job_.error.empty()) {
+    // As a throw in the model's handler would be (kInline): the model is counted rejected.
+    io_.health().reject(Reason::kInvalid, channels::kRetinaModel, "planning failed: " + job_.error);
+    message_ = "planning failed: " + job_.error;
+    has_plan_ = planner_.has_plan();
+    return true;
+  }
+  finish_plan(job_.handler_cpu_ms + job_.cpu_ms);
+  return true;
+}
+
+void PlannerNode::finish_plan(double cpu_ms) {
+  has_plan_ = planner_.has_plan();
+  layer_count_ = planner_.layer_count();
+  if (job_.first) {
     first_plan_ms_ = planner_.last_plan_ms();
     phase_ = Phase::kLayers;
     rebuild_plan_path();
@@ -320,18 +386,22 @@ void PlannerNode::plan_on_newest_model(double cpu_start_ms) {
     restart_from_rest_ = true;
     message_ = "planned " + std::to_string(planner_.layer_count()) + " layers";
   } else {
-    planner_.replan(*model_, current_layer(), check_extra_mm());
     rebuild_plan_path();
     replan_due_ = true;
   }
   last_plan_ms_ = planner_.last_plan_ms();
-  model_cpu_ms_ = thread_cpu_ms() - cpu_start_ms;
+  model_cpu_ms_ = cpu_ms;
 }
 
 void PlannerNode::maybe_publish() {
+  // While a plan runs, the trajectory streaming goes on (it reaches horizon_s ahead); the
+  // planner is the planning thread's.
+  if (!collect_plan(false)) return;
+  // A finished plan goes out before the next one starts (which would hold it up).
   if (plan_pending_ && (phase_ == Phase::kWaiting || phase_ == Phase::kLayers) &&
-      planning_allowed()) {
+      planning_allowed() && !(planning_ == Planning::kBackground && replan_due_)) {
     plan_on_newest_model(thread_cpu_ms());
+    if (plan_in_flight_) return;
   }
   if (phase_ != Phase::kLayers && phase_ != Phase::kCleanup && phase_ != Phase::kRetreat) return;
   if (!have_state_ || !have_model_ || !supervisor_accepting() || plan_.size() < 2) return;
@@ -768,6 +838,7 @@ bool PlannerNode::publish_from(double lead_s) {
 // Phases.
 
 void PlannerNode::start_cleanup() {
+  collect_plan(true);  // the tour needs the planner (a re-plan of the layers is moot now)
   std::vector<Eigen::Vector3d> points, targets;
   grid_->classify_all(planner_, [this](const Eigen::Vector3d& tip) {
     return planner::tour_tip_valid(check_, tip);
@@ -838,7 +909,7 @@ void PlannerNode::publish_status() {
   status_msg_.complete = phase_ == Phase::kComplete;
   const int layer = current_layer();
   status_msg_.layer_index = phase_ == Phase::kLayers ? layer + 1 : 0;
-  status_msg_.layer_count = planner_.layer_count();
+  status_msg_.layer_count = layer_count_;
   double begin = plan_.length_mm(), end = 0.0;
   for (size_t i = 0; i < plan_.size(); ++i) {
     if (plan_[i].layer == layer) {

@@ -68,7 +68,8 @@ LockstepWorld::LockstepWorld(const SystemConfig& config, const WorldOptions& opt
     endpoints_[static_cast<size_t>(NodeId::kMapper)]->present = true;
   }
   if (options.run_planner) {
-    planner_ = std::make_unique<PlannerNode>(lcm_of(NodeId::kPlanner), config_, robot_);
+    planner_ =
+        std::make_unique<PlannerNode>(lcm_of(NodeId::kPlanner), config_, robot_, options.planning);
     endpoints_[static_cast<size_t>(NodeId::kPlanner)]->present = true;
   }
   supervisor_ =

@@ -1,8 +1,13 @@
 #pragma once
 // planner: the clearing path on the live retina model (SYSTEM.md sections 1 and 4).
 //
-// Event driven, on robot time; all work happens in the handlers (nothing blocks), so the node
-// runs unchanged in the lockstep world.
+// Event driven, on robot time. Plans run either in the handler that needs them (Planning::kInline:
+// deterministic, as the lockstep world runs it) or on a planning thread of the node's own
+// (Planning::kBackground: the process). A plan from scratch takes about a second on an uncertain
+// model; on the LCM thread it held up the node's states for as long, LCM dropped the newer ones
+// from the full queue, and the trajectory went out from a state older than the supervisor
+// accepts. On its own thread, the LCM thread goes on taking states and publishing its status,
+// and the plan goes out from the state that is current when it is done.
 //  - RETINA_MODEL: plans from scratch on the first model, then re-plans on every new one
 //    (CoveragePlanner::replan) and marks the trajectory for a splice.
 //  - ROBOT_STATE: sweeps the coverage grid with the actual tip; when the supervisor accepts
@@ -17,10 +22,12 @@
 
 #include <lcm/lcm-cpp.hpp>
 
+#include <atomic>
 #include <cstdint>
 #include <deque>
 #include <memory>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include "vitreo/core/lcm_io.hpp"
@@ -43,14 +50,20 @@ namespace vitreo {
 class PlannerNode {
  public:
   enum class Phase { kWaiting, kLayers, kCleanup, kRetreat, kComplete };
+  enum class Planning { kInline, kBackground };
 
-  PlannerNode(lcm::LCM* lcm, const SystemConfig& config, const RobotModel& robot);
+  PlannerNode(lcm::LCM* lcm, const SystemConfig& config, const RobotModel& robot,
+              Planning planning = Planning::kInline);
   ~PlannerNode();
+  PlannerNode(const PlannerNode&) = delete;
+  PlannerNode& operator=(const PlannerNode&) = delete;
 
   const NodeIo& io() const { return io_; }
   int64_t trajectories_published() const { return trajectory_seq_; }
   Phase phase() const { return phase_; }
+  /// The planner (kBackground: the planning thread's while a plan runs, see plan_running()).
   const planner::CoveragePlanner& planner() const { return planner_; }
+  bool plan_running() const { return plan_in_flight_; }
   const planner::CoverageGrid& coverage() const { return *grid_; }
   /// The whole layered path of the first plan (for reports).
   double first_plan_length_mm() const { return first_plan_length_mm_; }
@@ -91,9 +104,17 @@ class PlannerNode {
   /// Whether a (re-)plan could go out now and the re-plan interval has passed.
   bool planning_allowed() const;
   /// Plans the layers on the newest model, or re-plans those left (the current one from the
-  /// robot's position). cpu_start_ms: this thread's CPU time when the work for it began (the
-  /// latency report).
+  /// robot's position): at once (kInline) or on the planning thread (kBackground).
+  /// cpu_start_ms: this thread's CPU time when the work for it began (the latency report).
   void plan_on_newest_model(double cpu_start_ms);
+  /// The plan itself, on the planning thread in kBackground: only it uses planner_ and
+  /// line_check_ meanwhile.
+  void run_plan_job();
+  /// kBackground: takes a finished plan over; true if no plan is running (any more). wait: until
+  /// the running one is done.
+  bool collect_plan(bool wait);
+  /// Takes the planner's new layers into the plan being executed (on the LCM thread).
+  void finish_plan(double cpu_ms);
   /// What the shared check needs beyond the margin: its mesh's chord bound and sampling slack.
   double check_extra_mm() const;
   void rebuild_plan_path();
@@ -109,6 +130,8 @@ class PlannerNode {
   RobotModel robot_;
   planner::CoveragePlanner planner_;
   safety::SafetyCheck check_;
+  // The lines' check on the planning thread's model (kBackground; kInline uses check_).
+  std::unique_ptr<safety::SafetyCheck> line_check_;
   planner::TimingLimits limits_;
   std::unique_ptr<planner::CoverageGrid> grid_;
 
@@ -118,7 +141,7 @@ class PlannerNode {
   vitreo::supervisor_status_t supervisor_{};
   int64_t model_seq_ = -1;
   int64_t now_us_ = 0;
-  std::unique_ptr<RetinaModel> model_;
+  std::shared_ptr<const RetinaModel> model_;
   vitreo::retina_model_t last_model_{};
 
   // The plan being executed: the remaining path of the current phase.
@@ -146,6 +169,24 @@ class PlannerNode {
   int failures_at_rest_ = 0;  // trajectories from rest that failed their check in a row
   int skips_in_a_row_ = 0;    // skips without a trajectory published in between
   int skips_ = 0;
+
+  // The plan being made: its inputs (set on the LCM thread before it starts) and outputs.
+  Planning planning_;
+  struct PlanJob {
+    std::shared_ptr<const RetinaModel> model;
+    bool first = false;  // from scratch (else a re-plan from `layer` on)
+    int layer = 0;
+    double extra_mm = 0.0;
+    double handler_cpu_ms = 0.0;  // the LCM thread's share of the latency
+    double cpu_ms = 0.0;          // the planning thread's
+    std::string error;            // what the plan threw (kBackground)
+  } job_;
+  std::thread plan_thread_;
+  std::atomic<bool> plan_done_{false};
+  bool plan_in_flight_ = false;
+  // What the LCM thread needs of the planner while a plan runs, as of the last one.
+  bool has_plan_ = false;
+  int layer_count_ = 0;
 
   // Outputs.
   int64_t trajectory_seq_ = 0, status_seq_ = 0, coverage_seq_ = 0;

@@ -44,6 +44,9 @@ const char* node_name(NodeId node);
 struct WorldOptions {
   bool run_mapper = true;   // false: the test stands in for it (inject_model, inject_mapper_status)
   bool run_planner = true;  // false: the test stands in for it (inject_trajectory)
+  // kBackground: the planner plans on its own thread while the world runs on (as in the
+  // process; the world is then no longer deterministic).
+  PlannerNode::Planning planning = PlannerNode::Planning::kInline;
 };
 
 /// A message on the bus, as a fault hook sees it.
