@@ -13,6 +13,7 @@ if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
 endif()
 
 option(VITREO_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
+option(VITREO_TSAN "Build with ThreadSanitizer (the planner's planning thread)" OFF)
 option(VITREO_BUILD_TESTS "Build tests and benchmarks" ON)
 
 set(CMAKE_RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
@@ -37,6 +38,14 @@ if(VITREO_SANITIZE)
   add_compile_options(-fsanitize=address,undefined -fno-sanitize=vptr -fno-omit-frame-pointer
                       -fno-sanitize-recover=all -O1 -g -Wno-error=maybe-uninitialized)
   add_link_options(-fsanitize=address,undefined -fno-sanitize=vptr)
+endif()
+if(VITREO_TSAN)
+  if(VITREO_SANITIZE)
+    message(FATAL_ERROR "VITREO_TSAN and VITREO_SANITIZE cannot be combined")
+  endif()
+  add_compile_options(-fsanitize=thread -fno-omit-frame-pointer -O1 -g
+                      -Wno-error=maybe-uninitialized)
+  add_link_options(-fsanitize=thread)
 endif()
 
 add_subdirectory(lcmtypes)

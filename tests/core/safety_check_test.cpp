@@ -212,9 +212,13 @@ TEST_F(SafetyCheckTest, StopIsCheckedAlongItsJointLineNotAsABall) {
   EXPECT_LT(report.tip_clearance_mm, dut_.margin_mm());
 }
 
-TEST_F(SafetyCheckTest, AcceptedStopsHoldTheMarginWhenResampledDensely) {
+class SafetyCheckStops : public SafetyCheckTest, public ::testing::WithParamInterface<double> {};
+
+TEST_P(SafetyCheckStops, AcceptedStopsHoldTheMarginWhenResampledDensely) {
   // Random stops near the bound at up to ~6 mm/s in random directions: whenever check_stop
-  // accepts one, 2000 poses along its joint line all keep the margin.
+  // accepts one, 2000 poses along its joint line all keep the margin, and the path clearance
+  // asked for beyond it.
+  const double path_mm = GetParam();
   std::mt19937 rng(5);
   std::uniform_real_distribution<double> angle(-0.6, 0.3), unit(-1.0, 1.0), gap(0.5, 1.2);
   int accepted = 0, rejected = 0;
@@ -223,7 +227,7 @@ TEST_F(SafetyCheckTest, AcceptedStopsHoldTheMarginWhenResampledDensely) {
     const JointVector q{phi, psi, 0.0, depth_for_axial_gap(phi, psi, gap(rng))};
     const JointVector v{0.3 * unit(rng), 0.3 * unit(rng), 0.0, 6.0 * unit(rng)};
     const JointVector end = dut_.stop_end(q, v, 0.5);
-    if (!dut_.check_stop(q, end).ok()) {
+    if (!dut_.check_stop(q, end, 0.0, path_mm).ok()) {
       ++rejected;
       continue;
     }
@@ -234,11 +238,13 @@ TEST_F(SafetyCheckTest, AcceptedStopsHoldTheMarginWhenResampledDensely) {
       for (size_t u = 0; u < at.size(); ++u) at[u] = q[u] + (end[u] - q[u]) * k / 2000.0;
       dense_min = std::min(dense_min, dut_.tip_clearance_mm(at));
     }
-    EXPECT_GE(dense_min, dut_.margin_mm()) << "trial " << trial;
+    EXPECT_GE(dense_min, dut_.margin_mm() + path_mm) << "trial " << trial;
   }
   EXPECT_GT(accepted, 40);
   EXPECT_GT(rejected, 20);
 }
+
+INSTANTIATE_TEST_SUITE_P(PathClearance, SafetyCheckStops, ::testing::Values(0.0, 0.01, 0.1));
 
 TEST_F(SafetyCheckTest, FromUtimeSkipsThePastPart) {
   // The first segment goes through the trocar zone; checked from after it, the rest is fine.

@@ -388,6 +388,32 @@ TEST_F(SupervisorFaults, StateStreamStopsThenHoldWithinTheTimeout) {
   EXPECT_EQ(sup().reason(), Why::kWaitingForTrajectory);
 }
 
+// A supervisor that misses the states for longer than their timeout (descheduled, its queue
+// full) holds the robot where it is when they come again, and says so in its status: a
+// planner that splices on the trajectory the status names would miss the resting robot.
+TEST_F(SupervisorFaults, AfterAPauseInItsStatesItHoldsAndNoLongerNamesATrajectoryStreaming) {
+  const JointVector far{0.15, 0.1, 0.0, working_pose()[kInsertion]};
+  send_move(far, 3.0);
+  world_->run_for(0.5);
+  ASSERT_EQ(sup().reason(), Why::kTrajectoryRunning) << sup().reason_text();
+  world_->stop_node(NodeId::kSupervisor);
+  world_->run_for(0.03);  // longer than state_timeout_s (0.02)
+  world_->resume_node(NodeId::kSupervisor);
+  world_->run_for(0.05);
+  EXPECT_EQ(sup().state(), State::kRunning) << sup().reason_text();
+  EXPECT_EQ(sup().reason(), Why::kWaitingForTrajectory) << sup().reason_text();
+  EXPECT_EQ(world_->supervisor_status().reason_code,
+            static_cast<int8_t>(Why::kWaitingForTrajectory));
+  // The robot comes to rest (it was moving: its controller brakes), and a trajectory from
+  // there is accepted.
+  world_->run_for(0.5);
+  const JointVector resting = measured();
+  world_->run_for(0.2);
+  for (int j = 0; j < kNumJoints; ++j)
+    EXPECT_NEAR(measured()[static_cast<size_t>(j)], resting[static_cast<size_t>(j)], 1e-6);
+  move_and_settle(working_pose());
+}
+
 TEST_F(SupervisorFaults, LateStatesAreNotAnsweredThenHold) {
   send_move(working_pose());
   world_->run_for(0.5);

@@ -18,6 +18,11 @@ constexpr int kResetTicks = 50;               // MODE_RESET commands sent after 
 constexpr int kLateStatesForHold = 5;         // consecutive late states before HOLD
 constexpr double kNoClearance = 1e9;          // "none" in SUPERVISOR_STATUS (fields must be finite)
 constexpr double kOvertookClearanceMm = 0.1;  // withdraw until this much beyond the margin
+// Setpoints and their stops keep this much beyond the margin, which the measured tip must keep:
+// the robot follows its setpoints within a few um, and a path that a tightened model left on
+// the margin itself had the measured tip 1 um inside it (an emergency stop in a whole lockstep
+// run with censored scans).
+constexpr double kTrackingAllowanceMm = 0.01;
 
 bool is_watchdog(SupervisorReason reason) {
   switch (reason) {
@@ -229,6 +234,7 @@ void SupervisorNode::begin_stop(const JointSample& from, int64_t from_utime) {
     stop_decel_[u] = stop_duration_s_ > 0.0 ? from.velocity[u] / stop_duration_s_ : 0.0;
   }
   motion_ = Motion::kStop;
+  stop_model_version_ = model_version_;
 }
 
 JointSample SupervisorNode::stop_sample(int64_t utime) const {
@@ -329,7 +335,7 @@ bool SupervisorNode::check_setpoint(const JointSample& next, const JointSample& 
       (robot_.tip_position(next.position) - robot_.tip_position(previous.position)).norm();
   // The setpoint and every pose of the stop that would follow it (the stop runs on a straight
   // joint line, so it is checked along that line, not as a ball of its length).
-  *report = check_.check_stop(next.position, stop_at, 0.5 * travel);
+  *report = check_.check_stop(next.position, stop_at, 0.5 * travel, kTrackingAllowanceMm);
   if (std::isfinite(report->tip_clearance_mm)) {
     last_clearance_mm_ = report->tip_clearance_mm;
     min_clearance_mm_ = std::min(min_clearance_mm_, report->tip_clearance_mm);
@@ -382,7 +388,17 @@ Reason SupervisorNode::on_state(const vitreo::robot_state_t& state) {
     setpoint_ = at_rest(q);
     setpoint_utime_ = state.utime;
     have_setpoint_ = true;
-    if (resumed && motion_ != Motion::kHold) motion_ = Motion::kHold;
+    if (resumed && motion_ != Motion::kHold) {
+      motion_ = Motion::kHold;
+      have_pending_ = false;
+      // Say so: a status that still named the trajectory as streaming had the planner splice on
+      // it, and miss by as far as the robot would have gone (over UDP with censored scans, a
+      // descheduled supervisor then rejected hundreds of trajectories in a row).
+      if (state_ == SupervisorState::kRunning) {
+        enter(SupervisorState::kRunning, SupervisorReason::kWaitingForTrajectory,
+              "the robot's states paused: holding where it is; waiting for a trajectory");
+      }
+    }
   }
 
   if (state.mode == vitreo::robot_state_t::MODE_ESTOP && state_ != SupervisorState::kEstop &&
@@ -400,7 +416,14 @@ Reason SupervisorNode::on_state(const vitreo::robot_state_t& state) {
     // runs into is the new model's doing too.
     const bool tightened_stop =
         state_ == SupervisorState::kHold && reason_ == SupervisorReason::kModelTightened;
-    const bool model_overtook = model_changed_since_state_ || tightened_stop;
+    // Likewise a stop (or the rest after it) that was checked on an older surface, whatever
+    // started it: a setpoint blocked on a new model stops from the previous setpoint, which
+    // only the old model had cleared (a whole lockstep run with censored scans once latched an
+    // emergency stop there, the tip 2 um off its setpoint at 0.4999 mm).
+    const bool stopped_on_older_model = (motion_ == Motion::kStop || motion_ == Motion::kHold) &&
+                                        stop_model_version_ != model_version_;
+    const bool model_overtook =
+        model_changed_since_state_ || tightened_stop || stopped_on_older_model;
     if (clearance < check_.margin_mm() && model_overtook) {
       // The robot did not move into it: a new model moved the bound past the tip (uncertainty
       // grows where the OCT has not looked, or readings pin the shape nearer). Withdraw along
@@ -420,8 +443,14 @@ Reason SupervisorNode::on_state(const vitreo::robot_state_t& state) {
                     clearance - check_.margin_mm());
       enter_retract(SupervisorReason::kModelOvertook, text_.data());
     } else if (clearance < check_.margin_mm()) {
-      std::snprintf(text_.data(), text_.size(), "measured tip clearance %.3f mm < margin %.3f mm",
-                    clearance, check_.margin_mm());
+      // Where the robot was told to be: a tracking error shows as a distance to the setpoint.
+      const double off_mm =
+          (robot_.tip_position(q) - robot_.tip_position(setpoint_.position)).norm();
+      std::snprintf(text_.data(), text_.size(),
+                    "measured tip clearance %.4f mm < margin %.3f mm (%.4f mm from the setpoint, "
+                    "whose clearance is %.4f mm)",
+                    clearance, check_.margin_mm(), off_mm,
+                    check_.tip_clearance_mm(setpoint_.position, check_.margin_mm() + 1.0));
       enter_estop(SupervisorReason::kMarginViolated, text_.data());
     }
   }
@@ -580,6 +609,7 @@ Reason SupervisorNode::on_model(const vitreo::retina_model_t& msg) {
     check_.set_model(*model);
     last_model_ = msg;
     model_changed_since_state_ = true;
+    ++model_version_;
   }
   have_model_ = true;
   last_model_us_ = now_us_;
@@ -705,10 +735,20 @@ Reason SupervisorNode::on_trajectory(const vitreo::trajectory_t& t) {
     const double dv = std::abs(got.velocity[u] - expected.velocity[u]);
     if (dp > config_.supervisor.splice_position_tolerance ||
         dv > config_.supervisor.splice_velocity_tolerance) {
-      char what[160];
+      // Name what it was compared with: the planner must splice on what actually streams.
+      char against[64];
+      if (motion_ == Motion::kTrack && !active_.empty()) {
+        std::snprintf(against, sizeof(against), "trajectory %lld",
+                      static_cast<long long>(active_seq_));
+      } else {
+        std::snprintf(against, sizeof(against), "the robot at rest");
+      }
+      char what[224];
       std::snprintf(what, sizeof(what),
-                    "does not continue the current setpoint: joint %d off by %.4g (velocity %.4g)",
-                    j, dp, dv);
+                    "does not continue the current setpoint (%s, %.3f s from its first point): "
+                    "joint %d off by %.4g (velocity %.4g)",
+                    against, 1e-6 * static_cast<double>(splice - incoming_.front().utime), j, dp,
+                    dv);
       return reject(Reason::kInvalid, what);
     }
   }
@@ -719,7 +759,8 @@ Reason SupervisorNode::on_trajectory(const vitreo::trajectory_t& t) {
   end.position = incoming_.back().position;
   end.velocity = incoming_.back().velocity;
   if (moving(end)) {
-    const safety::PoseReport stop = check_.check_stop(end.position, stop_pose(end));
+    const safety::PoseReport stop =
+        check_.check_stop(end.position, stop_pose(end), 0.0, kTrackingAllowanceMm);
     if (!stop.ok()) return reject(Reason::kInvalid, "no safe stop after its last point");
   }
 

@@ -215,11 +215,11 @@ JointVector SafetyCheck::stop_end(const JointVector& q, const JointVector& v,
 }
 
 PoseReport SafetyCheck::check_stop(const JointVector& q, const JointVector& q_stop,
-                                   double extra_clearance_mm) const {
-  const PoseReport start = check_pose(q, extra_clearance_mm);
+                                   double extra_clearance_mm, double path_clearance_mm) const {
+  const PoseReport start = check_pose(q, extra_clearance_mm + path_clearance_mm);
   if (!start.ok()) return start;
   if (!(tip_travel_bound_mm(q, q_stop) > 1e-9)) return start;
-  const PoseReport end = check_pose(q_stop);
+  const PoseReport end = check_pose(q_stop, path_clearance_mm);
   if (!end.ok()) return end;
   auto at = [&](double f) {
     JointVector x;
@@ -235,14 +235,14 @@ PoseReport SafetyCheck::check_stop(const JointVector& q, const JointVector& q_st
   std::array<Piece, kStopDepth + 2> stack;
   size_t size = 0;
   stack[size++] = {0.0, 1.0, start.tip_clearance_mm, end.tip_clearance_mm, 0};
-  const double margin = procedure_.safety_margin_mm;
+  const double margin = procedure_.safety_margin_mm + path_clearance_mm;
   while (size > 0) {
     const Piece p = stack[--size];
     const double travel = tip_travel_bound_mm(at(p.from), at(p.to));
     const double between = clearance_between_mm(p.c_from, p.c_to, travel);
     if (between >= margin) continue;
     const double mid = 0.5 * (p.from + p.to);
-    PoseReport r = check_pose(at(mid));
+    PoseReport r = check_pose(at(mid), path_clearance_mm);
     if (!r.ok()) return r;
     if (p.depth == kStopDepth) {
       r.fault = Fault::kMargin;

@@ -142,14 +142,16 @@ class SafetyCheck {
   /// of the stop. So a stop that keeps margin + 2^-(kStopDepth+1) of its length passes: far
   /// less conservative than a ball of the stopping distance where the stop runs along the wall.
   /// The report is q's, or the failing pose's (for a bound between poses: kMargin with that
-  /// bound as the clearance). Real-time safe.
+  /// bound as the clearance). path_clearance_mm: every pose of the stop keeps this much beyond
+  /// the margin too (what a robot that follows its setpoints only closely needs). Real-time
+  /// safe.
   /// Clearance a stop of stop_mm (tip travel bound) must keep along its line to be sure to pass
   /// check_stop: the margin plus the halving's resolution.
   double stop_clearance_needed_mm(double stop_mm) const {
     return procedure_.safety_margin_mm + std::ldexp(stop_mm, -(kStopDepth + 1));
   }
   PoseReport check_stop(const JointVector& q, const JointVector& q_stop,
-                        double extra_clearance_mm = 0.0) const;
+                        double extra_clearance_mm = 0.0, double path_clearance_mm = 0.0) const;
 
   /// Conservative clearance of the tip sphere at q from the bound surface (< 0 beyond it),
   /// saturating at cap_mm (a small cap keeps it fast far from the retina). Real-time safe.
