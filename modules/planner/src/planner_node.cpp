@@ -25,6 +25,10 @@ constexpr double kConfirmTimeoutS = 0.5;     // give up waiting for a confirmati
 constexpr double kRetryAfterFailureS = 1.0;  // wait this long after a trajectory failed its check
 constexpr int kFailuresBeforeSkip = 3;       // failed trajectories from rest before a skip ...
 constexpr double kSkipMm = 5.0;              // ... of this much of the plan (doubling in a row)
+// Trajectories that go out but take the robot less than kStallProgressMm farther along the same
+// plan in kStallS are a stall (at the floor speed the robot covers 1.5 mm in that time).
+constexpr double kStallS = 30.0;
+constexpr double kStallProgressMm = 0.5;
 // Coverage checkpoints classified per state: a pass over the grid (~19,000 points) every ~6 s
 // of robot time keeps COVERAGE's split current; classifying was a quarter of the node's CPU at
 // 12 per state. The cleanup tour classifies the whole grid afresh first, every tip target
@@ -234,7 +238,9 @@ void PlannerNode::track_progress() {
                                    [](int64_t t, const Waypoint& x) { return t < x.utime; });
   if (it == w.begin()) return;
   const size_t k = static_cast<size_t>(it - w.begin()) - 1;
-  if (active->plan_s[k] >= 0.0) plan_progress_s_ = active->plan_s[k];
+  // Never back along the same plan: a skip past a stall must outlast the trajectory that
+  // streams up to it.
+  if (active->plan_s[k] >= 0.0) plan_progress_s_ = std::max(plan_progress_s_, active->plan_s[k]);
 }
 
 int PlannerNode::current_layer() const {
@@ -434,6 +440,7 @@ void PlannerNode::maybe_publish() {
     failed_publish_us_ = -1;
     failures_at_rest_ = 0;
     skips_in_a_row_ = 0;
+    skip_a_stall();
     if (replanned) {
       replan_latencies_ms_.push_back(model_cpu_ms_ + thread_cpu_ms() - cpu0);
       if (!in_model_handler_) ++deferred_replans_;
@@ -836,6 +843,30 @@ bool PlannerNode::publish_from(double lead_s) {
 
 // ---------------------------------------------------------------------------------------------
 // Phases.
+
+void PlannerNode::skip_a_stall() {
+  const bool same_plan = progress_version_ == plan_version_;
+  if (!same_plan || plan_progress_s_ >= progress_mark_s_ + kStallProgressMm) {
+    if (same_plan) stall_skips_in_a_row_ = 0;
+    progress_version_ = plan_version_;
+    progress_mark_s_ = plan_progress_s_;
+    progress_mark_us_ = now_us_;
+    return;
+  }
+  const bool can_skip = phase_ == Phase::kLayers || phase_ == Phase::kCleanup;
+  if (!can_skip || now_us_ - progress_mark_us_ < to_us(kStallS)) return;
+  // A whole lockstep run with censored scans once streamed 1 s trajectories for 450 s in its
+  // cleanup tour, each repaired to end at rest before the same failing stretch.
+  const double skip_mm = kSkipMm * static_cast<double>(1 << std::min(stall_skips_in_a_row_, 6));
+  ++stall_skips_in_a_row_;
+  ++skips_;
+  plan_progress_s_ = std::min(plan_.length_mm(), plan_progress_s_ + skip_mm);
+  progress_mark_s_ = plan_progress_s_;
+  progress_mark_us_ = now_us_;
+  message_ = "no progress along the plan for " + std::to_string(static_cast<int>(kStallS)) +
+             " s: skipped " + std::to_string(static_cast<int>(skip_mm)) + " mm of it" +
+             (phase_ == Phase::kLayers ? " (left to the cleanup tour)" : "");
+}
 
 void PlannerNode::start_cleanup() {
   collect_plan(true);  // the tour needs the planner (a re-plan of the layers is moot now)

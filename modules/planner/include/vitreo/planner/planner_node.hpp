@@ -119,6 +119,9 @@ class PlannerNode {
   double check_extra_mm() const;
   void rebuild_plan_path();
   double locate_on_plan(const Eigen::Vector3d& p, double expected_s) const;
+  /// After a published trajectory: skips ahead if the robot has got no farther along the
+  /// same plan for kStallS.
+  void skip_a_stall();
   void start_cleanup();
   void start_retreat();
   void publish_status();
@@ -169,6 +172,12 @@ class PlannerNode {
   int failures_at_rest_ = 0;  // trajectories from rest that failed their check in a row
   int skips_in_a_row_ = 0;    // skips without a trajectory published in between
   int skips_ = 0;
+  // Progress along an unchanged plan while trajectories go out (a stall: each one cut short
+  // before the same failing point).
+  int64_t progress_version_ = -1;
+  double progress_mark_s_ = 0.0;
+  int64_t progress_mark_us_ = 0;
+  int stall_skips_in_a_row_ = 0;
 
   // The plan being made: its inputs (set on the LCM thread before it starts) and outputs.
   Planning planning_;
