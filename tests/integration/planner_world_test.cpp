@@ -23,22 +23,36 @@
 namespace vitreo::world {
 namespace {
 
+// The fit of the simulated eye's true retina (a converged map, so that its bound is a true
+// bound) with a uniform sigma.
+class TrueRetina {
+ public:
+  TrueRetina(const SystemConfig& config, const LockstepWorld& world)
+      : grid_(model_grid(config, world.robot())) {
+    const robot_sim::EyeModel eye = robot_sim::EyeModel::load(config.robot_sim.eye_file);
+    points_ = planner::testing::fit_control_points(
+        grid_, [&](double phi, double psi) { return eye.retina_range_mm(phi, psi).value_or(0.0); });
+  }
+  RetinaModel model(double sigma) const {
+    // Fully correlated control points: sigma(phi, psi) = sigma exactly.
+    const CovarianceBand layout(grid_);
+    std::vector<double> band(static_cast<size_t>(grid_.size() * layout.width()), sigma * sigma);
+    return RetinaModel(BsplineSurface(grid_, points_), std::move(band), 0.0);
+  }
+
+ private:
+  SplineGrid grid_;
+  Eigen::VectorXd points_;
+};
+
 TEST(PlannerWorld, StreamsSplicesAndClearsSafely) {
   const SystemConfig config =
       load_system_config(std::string(VITREO_SOURCE_DIR) + "/config/default.yaml");
   WorldOptions options;
   options.run_mapper = false;
   LockstepWorld world(config, options);
-  const SplineGrid grid = model_grid(config, world.robot());
-  const robot_sim::EyeModel eye = robot_sim::EyeModel::load(config.robot_sim.eye_file);
-  const Eigen::VectorXd points = planner::testing::fit_control_points(
-      grid, [&](double phi, double psi) { return eye.retina_range_mm(phi, psi).value_or(0.0); });
-  auto model = [&](double sigma) {
-    // Fully correlated control points: sigma(phi, psi) = sigma exactly.
-    const CovarianceBand layout(grid);
-    std::vector<double> band(static_cast<size_t>(grid.size() * layout.width()), sigma * sigma);
-    return RetinaModel(BsplineSurface(grid, points), std::move(band), 0.0);
-  };
+  const TrueRetina retina(config, world);
+  auto model = [&](double sigma) { return retina.model(sigma); };
   world.stand_in_mapper(model(0.03), 20.0);
   ASSERT_TRUE(start_procedure(world)) << world.supervisor().reason_text();
 
@@ -96,15 +110,8 @@ TEST(PlannerWorld, PlansOnItsOwnThreadWhileTheWorldGoesOn) {
   options.run_mapper = false;
   options.planning = PlannerNode::Planning::kBackground;
   LockstepWorld world(config, options);
-  const SplineGrid grid = model_grid(config, world.robot());
-  const robot_sim::EyeModel eye = robot_sim::EyeModel::load(config.robot_sim.eye_file);
-  const Eigen::VectorXd points = planner::testing::fit_control_points(
-      grid, [&](double phi, double psi) { return eye.retina_range_mm(phi, psi).value_or(0.0); });
-  auto model = [&](double sigma) {
-    const CovarianceBand layout(grid);
-    std::vector<double> band(static_cast<size_t>(grid.size() * layout.width()), sigma * sigma);
-    return RetinaModel(BsplineSurface(grid, points), std::move(band), 0.0);
-  };
+  const TrueRetina retina(config, world);
+  auto model = [&](double sigma) { return retina.model(sigma); };
   world.stand_in_mapper(model(0.03), 20.0);
   ASSERT_TRUE(start_procedure(world)) << world.supervisor().reason_text();
 
