@@ -416,10 +416,10 @@ Reason SupervisorNode::on_state(const vitreo::robot_state_t& state) {
     // runs into is the new model's doing too.
     const bool tightened_stop =
         state_ == SupervisorState::kHold && reason_ == SupervisorReason::kModelTightened;
-    // Likewise a stop (or the rest after it) that was checked on an older surface, whatever
-    // started it: a setpoint blocked on a new model stops from the previous setpoint, which
-    // only the old model had cleared (a whole lockstep run with censored scans once latched an
-    // emergency stop there, the tip 2 um off its setpoint at 0.4999 mm).
+    // Likewise a stop (or the rest after it) during which a newer surface came, whatever
+    // started it: its path was checked before that surface existed (a whole lockstep run with
+    // censored scans, models at 20 Hz, once latched an emergency stop in a stop that a blocked
+    // setpoint began, the tip 2 um off its setpoint at 0.4999 mm).
     const bool stopped_on_older_model = (motion_ == Motion::kStop || motion_ == Motion::kHold) &&
                                         stop_model_version_ != model_version_;
     const bool model_overtook =
