@@ -452,18 +452,10 @@ void PlannerNode::maybe_publish() {
     // stay as they are and every retry fails the same way: after a few, go on from further
     // along the plan. What the layers skip is left to the cleanup tour; what the tour skips
     // is counted as missed by it (a whole run once waited 1300 s on a tour leg's failure).
-    const bool can_skip = phase_ == Phase::kLayers || phase_ == Phase::kCleanup;
-    // Each skip in a row goes twice as far: a whole run once failed the same way, a few mm
-    // from the robot, after every skip of 5 mm.
-    if (!active && ++failures_at_rest_ >= kFailuresBeforeSkip && can_skip) {
+    if (!active && ++failures_at_rest_ >= kFailuresBeforeSkip && can_skip()) {
       failures_at_rest_ = 0;
-      const double skip_mm = kSkipMm * static_cast<double>(1 << std::min(skips_in_a_row_, 6));
-      ++skips_in_a_row_;
-      plan_progress_s_ = std::min(plan_.length_mm(), plan_progress_s_ + skip_mm);
       restart_from_rest_ = true;
-      ++skips_;
-      message_ += "; skipped " + std::to_string(static_cast<int>(skip_mm)) + " mm of the plan" +
-                  (phase_ == Phase::kLayers ? " (left to the cleanup tour)" : "");
+      message_ += "; " + skip_ahead(&skips_in_a_row_);
     }
   }
 }
@@ -853,19 +845,26 @@ void PlannerNode::skip_a_stall() {
     progress_mark_us_ = now_us_;
     return;
   }
-  const bool can_skip = phase_ == Phase::kLayers || phase_ == Phase::kCleanup;
-  if (!can_skip || now_us_ - progress_mark_us_ < to_us(kStallS)) return;
+  if (!can_skip() || now_us_ - progress_mark_us_ < to_us(kStallS)) return;
   // A whole lockstep run with censored scans once streamed 1 s trajectories for 450 s in its
   // cleanup tour, each repaired to end at rest before the same failing stretch.
-  const double skip_mm = kSkipMm * static_cast<double>(1 << std::min(stall_skips_in_a_row_, 6));
-  ++stall_skips_in_a_row_;
-  ++skips_;
-  plan_progress_s_ = std::min(plan_.length_mm(), plan_progress_s_ + skip_mm);
+  message_ = "no progress along the plan for " + std::to_string(static_cast<int>(kStallS)) +
+             " s: " + skip_ahead(&stall_skips_in_a_row_);
   progress_mark_s_ = plan_progress_s_;
   progress_mark_us_ = now_us_;
-  message_ = "no progress along the plan for " + std::to_string(static_cast<int>(kStallS)) +
-             " s: skipped " + std::to_string(static_cast<int>(skip_mm)) + " mm of it" +
-             (phase_ == Phase::kLayers ? " (left to the cleanup tour)" : "");
+}
+
+bool PlannerNode::can_skip() const { return phase_ == Phase::kLayers || phase_ == Phase::kCleanup; }
+
+std::string PlannerNode::skip_ahead(int* skips_in_a_row) {
+  // Each skip in a row goes twice as far: a whole run once failed the same way, a few mm from
+  // the robot, after every skip of 5 mm.
+  const double skip_mm = kSkipMm * static_cast<double>(1 << std::min(*skips_in_a_row, 6));
+  ++*skips_in_a_row;
+  ++skips_;
+  plan_progress_s_ = std::min(plan_.length_mm(), plan_progress_s_ + skip_mm);
+  return "skipped " + std::to_string(static_cast<int>(skip_mm)) + " mm of the plan" +
+         (phase_ == Phase::kLayers ? " (left to the cleanup tour)" : "");
 }
 
 void PlannerNode::start_cleanup() {

@@ -19,9 +19,8 @@ constexpr int kLateStatesForHold = 5;         // consecutive late states before 
 constexpr double kNoClearance = 1e9;          // "none" in SUPERVISOR_STATUS (fields must be finite)
 constexpr double kOvertookClearanceMm = 0.1;  // withdraw until this much beyond the margin
 // Setpoints and their stops keep this much beyond the margin, which the measured tip must keep:
-// the robot follows its setpoints within a few um, and a path that a tightened model left on
-// the margin itself had the measured tip 1 um inside it (an emergency stop in a whole lockstep
-// run with censored scans).
+// the robot follows its setpoints within a few um (2 um measured in a stop), so a path on the
+// margin itself would put the measured tip inside it.
 constexpr double kTrackingAllowanceMm = 0.01;
 
 bool is_watchdog(SupervisorReason reason) {
@@ -422,8 +421,9 @@ Reason SupervisorNode::on_state(const vitreo::robot_state_t& state) {
     // setpoint began, the tip 2 um off its setpoint at 0.4999 mm).
     const bool stopped_on_older_model = (motion_ == Motion::kStop || motion_ == Motion::kHold) &&
                                         stop_model_version_ != model_version_;
+    const bool model_changed_since_state = model_version_ != state_model_version_;
     const bool model_overtook =
-        model_changed_since_state_ || tightened_stop || stopped_on_older_model;
+        model_changed_since_state || tightened_stop || stopped_on_older_model;
     if (clearance < check_.margin_mm() && model_overtook) {
       // The robot did not move into it: a new model moved the bound past the tip (uncertainty
       // grows where the OCT has not looked, or readings pin the shape nearer). Withdraw along
@@ -454,7 +454,7 @@ Reason SupervisorNode::on_state(const vitreo::robot_state_t& state) {
       enter_estop(SupervisorReason::kMarginViolated, text_.data());
     }
   }
-  model_changed_since_state_ = false;
+  state_model_version_ = model_version_;
 
   const int64_t t_next = state.utime + period_us_;
   const double dt = static_cast<double>(t_next - setpoint_utime_) * 1e-6;
@@ -608,7 +608,6 @@ Reason SupervisorNode::on_model(const vitreo::retina_model_t& msg) {
     if (!model) return Reason::kInvalid;
     check_.set_model(*model);
     last_model_ = msg;
-    model_changed_since_state_ = true;
     ++model_version_;
   }
   have_model_ = true;

@@ -122,6 +122,11 @@ class PlannerNode {
   /// After a published trajectory: skips ahead if the robot has got no farther along the
   /// same plan for kStallS.
   void skip_a_stall();
+  /// Only the layers and the tour skip what fails (what the layers skip is left to the tour).
+  bool can_skip() const;
+  /// Moves progress kSkipMm ahead, doubled for each skip in a row (*skips_in_a_row counts
+  /// them); returns what it did, for the message.
+  std::string skip_ahead(int* skips_in_a_row);
   void start_cleanup();
   void start_retreat();
   void publish_status();

@@ -201,11 +201,11 @@ class SupervisorNode {
 
   // Motion.
   Motion motion_ = Motion::kHold;
-  bool model_changed_since_state_ = false;  // a new bound surface since the last state's check
-  int64_t model_version_ = 0;               // counts the bound surfaces taken
-  int64_t stop_model_version_ = 0;          // the surface when the current stop began
-  JointSample setpoint_{};                  // the newest setpoint sent
-  int64_t setpoint_utime_ = 0;              // the robot time it is for
+  int64_t model_version_ = 0;        // counts the bound surfaces taken
+  int64_t state_model_version_ = 0;  // the surface at the last state's check
+  int64_t stop_model_version_ = 0;   // the surface when the current stop began
+  JointSample setpoint_{};           // the newest setpoint sent
+  int64_t setpoint_utime_ = 0;       // the robot time it is for
   bool have_setpoint_ = false;
   bool retract_after_stop_ = false;
   bool done_when_at_rest_ = false;
