@@ -13,13 +13,21 @@ SystemConfig load_system_config(const std::string& path) {
   c.robot_sim = RobotSimConfig::from_section(root.section("robot_sim"));
   const config::Section mapper = root.section("mapper");
   c.mapper = MapperConfig::from_section(mapper);
-  c.planner = PlannerConfig::from_section(root.section("planner"));
+  const config::Section planner = root.section("planner");
+  c.planner = PlannerConfig::from_section(planner);
   c.supervisor = SupervisorConfig::from_section(root.section("supervisor"));
   // An unchanged model is only sent as a keep-alive: the supervisor must not find it stale.
   if (1.0 / c.mapper.unchanged_model_rate_hz >= 0.8 * c.supervisor.model_timeout_s) {
     mapper.fail("unchanged_model_rate_hz",
                 "its period must be below 0.8 of supervisor.model_timeout_s, or an unchanged "
                 "model looks stale to the supervisor");
+  }
+  // A trajectory takes over splice_lead_s after the state it was planned from; one that reaches
+  // the supervisor later than trajectory_max_age_s is rejected however far ahead it splices.
+  if (c.planner.splice_lead_s >= c.supervisor.trajectory_max_age_s) {
+    planner.fail("splice_lead_s",
+                 "must be below supervisor.trajectory_max_age_s: a longer lead delays every "
+                 "re-plan and saves no trajectory the supervisor would not reject as too old");
   }
   root.expect_done();
   return c;
