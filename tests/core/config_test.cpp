@@ -95,9 +95,9 @@ TEST(SystemConfig, KeepAliveOfAnUnchangedModelMustBeatTheSupervisorsTimeout) {
 TEST(SystemConfig, TheSpliceLeadMustBeShorterThanTheSupervisorsTrajectoryAge) {
   // 0.5 s: as old as the supervisor lets a trajectory be.
   const std::string message = error_after_edit("  splice_lead_s: 0.3", "  splice_lead_s: 0.5");
-  EXPECT_TRUE(std::regex_search(
-      message, std::regex(R"(\.yaml:\d+: planner\.splice_lead_s: must be below )"
-                          R"(supervisor\.trajectory_max_age_s)")))
+  EXPECT_TRUE(
+      std::regex_search(message, std::regex(R"(\.yaml:\d+: planner\.splice_lead_s: must be below )"
+                                            R"(supervisor\.trajectory_max_age_s)")))
       << message;
   EXPECT_EQ(error_after_edit("  splice_lead_s: 0.3", "  splice_lead_s: 0.49"), "");
 }

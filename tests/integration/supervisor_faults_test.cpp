@@ -356,6 +356,46 @@ TEST_F(SupervisorFaults, OctDropoutOf20msChangesNothing) {
   EXPECT_EQ(sup().setpoints_blocked(), 0);
 }
 
+// A supervisor whose state queue is full loses the newest states, while the OCT scans of those
+// ticks still come (their queue is longer): they are readings like any other, not scans from
+// the future. One stamped further ahead than the states may pause (state_timeout_s) is.
+TEST_F(SupervisorFaults, ScansAheadOfLostStatesAreUsedButNotScansFromTheFuture) {
+  go_to_working_pose();
+  const InputHealth& health = sup().io().health();
+  const int64_t invalid = health.rejected(Reason::kInvalid);
+  // 15 ms without states or clock (the timeout is 20 ms); the scans of that time come after.
+  ASSERT_LT(0.015, config_.supervisor.state_timeout_s);
+  std::vector<std::vector<uint8_t>> scans;
+  const int capture = world_->add_fault(channels::kOctScan, [&](Packet* p, int64_t*) {
+    scans.push_back(p->bytes);
+    return Verdict::kDeliver;
+  });
+  world_->stop_node(NodeId::kSupervisor);
+  world_->run_for(0.015);
+  world_->remove_fault(capture);
+  world_->resume_node(NodeId::kSupervisor);
+  const int64_t accepted = health.accepted();
+  for (const auto& bytes : scans) world_->inject(channels::kOctScan, bytes);
+  world_->step();
+  EXPECT_GE(scans.size(), 10u);  // 700 Hz
+  EXPECT_EQ(health.rejected(Reason::kInvalid), invalid) << health.last_reject();
+  EXPECT_GE(health.accepted() - accepted, static_cast<int64_t>(scans.size()));
+  world_->run_for(0.1);
+  EXPECT_EQ(sup().state(), State::kRunning) << sup().reason_text();
+  EXPECT_EQ(health.rejected(Reason::kInvalid), invalid) << health.last_reject();
+  // A scan stamped 1 s ahead of the states.
+  vitreo::oct_scan_t scan{};
+  scan.utime = world_->utime() + 1000000;
+  scan.seq = 1 << 30;
+  scan.range_mm = 10.0;
+  scan.distance_mm = 5.0;
+  world_->inject_message(channels::kOctScan, scan);
+  world_->step();
+  EXPECT_EQ(health.rejected(Reason::kInvalid), invalid + 1);
+  EXPECT_NE(health.last_reject().find(channels::kOctScan), std::string::npos)
+      << health.last_reject();
+}
+
 TEST_F(SupervisorFaults, OctDropoutOf2sHoldsWithinTheTimeoutAndResumes) {
   send_move(working_pose());
   world_->run_for(1.0);

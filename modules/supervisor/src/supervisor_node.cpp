@@ -83,7 +83,8 @@ SupervisorNode::SupervisorNode(lcm::LCM* lcm, const SystemConfig& config, const 
       robot_(robot),
       signer_(std::move(key)),
       check_(config.procedure, config.supervisor.check, robot),
-      period_us_(static_cast<int64_t>(std::llround(1e6 / config.robot_sim.control_rate_hz))) {
+      period_us_(static_cast<int64_t>(std::llround(1e6 / config.robot_sim.control_rate_hz))),
+      max_lead_us_(static_cast<int64_t>(std::llround(1e6 * config.supervisor.state_timeout_s))) {
   std::random_device entropy;
   session_id_ =
       static_cast<int64_t>((static_cast<uint64_t>(entropy()) << 31) ^ entropy()) & INT64_MAX;
@@ -645,7 +646,7 @@ Reason SupervisorNode::on_model(const vitreo::retina_model_t& msg) {
 
 Reason SupervisorNode::on_scan(const vitreo::oct_scan_t& scan) {
   if (!(scan.range_mm > 0.0) || scan.distance_mm < 0.0) return Reason::kInvalid;
-  if (have_state_ && scan.utime > now_us_ + period_us_) return Reason::kInvalid;  // from the future
+  if (have_state_ && scan.utime > now_us_ + max_lead_us_) return Reason::kInvalid;  // the future
   scan_ = scan;
   have_scan_ = true;
   last_scan_us_ = now_us_;
@@ -704,7 +705,7 @@ Reason SupervisorNode::on_trajectory(const vitreo::trajectory_t& t) {
   if (static_cast<double>(now_us_ - t.utime) * 1e-6 > config_.supervisor.trajectory_max_age_s) {
     return reject(Reason::kStale, "planned too long ago");
   }
-  if (t.utime > now_us_ + period_us_) return reject(Reason::kInvalid, "planned in the future");
+  if (t.utime > now_us_ + max_lead_us_) return reject(Reason::kInvalid, "planned in the future");
   incoming_.resize(t.points.size());
   for (size_t i = 0; i < t.points.size(); ++i) {
     incoming_[i].utime = t.points[i].utime;

@@ -167,6 +167,10 @@ class SupervisorNode {
   MessageSigner signer_;
   safety::SafetyCheck check_;
   int64_t period_us_;
+  // How far a scan or a trajectory may be stamped ahead of the newest state handled: a full
+  // state queue drops the newest states, so the other inputs run ahead of them. Up to
+  // state_timeout_s that is no fault (beyond it, the next state holds the robot anyway).
+  int64_t max_lead_us_;
   int64_t session_id_;
 
   SupervisorState state_ = SupervisorState::kIdle;
