@@ -7,9 +7,12 @@
 #include <gtest/gtest.h>
 
 #include <cstdio>
+#include <functional>
 #include <string>
 
+#include "vitreo/core/channels.hpp"
 #include "vitreo/planner/planner_node.hpp"
+#include "vitreo/planner_status_t.hpp"
 #include "vitreo/world/lockstep_world.hpp"
 
 namespace vitreo::world {
@@ -45,9 +48,13 @@ TEST_P(Procedure, TheFirstMinuteIsSafeOnTheGroundTruthAndClearsVitreous) {
 
 // Runs the whole procedure on `config` in lockstep to DONE (or an emergency stop) and checks it
 // on the ground truth. Returns whether the planner entered its cleanup tour.
+// watch: installs the caller's own observers on the world before the start.
 bool run_to_done(const SystemConfig& config, double min_cleared_fraction,
-                 int64_t min_scans_used = 0, int64_t max_missed_by_tour = 0) {
-  LockstepWorld world(config);
+                 int64_t min_scans_used = 0, int64_t max_missed_by_tour = 0,
+                 const WorldOptions& options = {},
+                 const std::function<void(LockstepWorld&)>& watch = {}) {
+  LockstepWorld world(config, options);
+  if (watch) watch(world);
   world.run_for(0.5);
   EXPECT_TRUE(world.operator_request(vitreo::operator_command_t::START, 2.0))
       << world.supervisor_status().reason_text;
@@ -111,6 +118,29 @@ TEST(FullProcedure, TheCleanupTourClearsWhatTheLayersLeave) {
   SystemConfig config = load_system_config(std::string(VITREO_SOURCE_DIR) + "/config/default.yaml");
   config.planner.design_slack_mm = -0.1;
   EXPECT_TRUE(run_to_done(config, 0.35));
+}
+
+TEST(FullProcedure, PlanningOnItsOwnThreadTheWorldGoesOnWhileTheTourIsPlanned) {
+  // As the process runs it: layers, re-plans and the cleanup tour on the planning thread, while
+  // the world steps as fast as it can. The node keeps publishing its status while the tour is
+  // planned (on the LCM thread, as before, it published none until the tour was done).
+  SystemConfig config = load_system_config(std::string(VITREO_SOURCE_DIR) + "/config/default.yaml");
+  config.planner.design_slack_mm = -0.1;  // leaves the tour checkpoints (as above)
+  WorldOptions options;
+  options.planning = PlannerNode::Planning::kBackground;
+  int statuses_while_touring = 0;
+  bool toured = run_to_done(config, 0.35, 0, 0, options, [&](LockstepWorld& world) {
+    world.on_channel(channels::kPlannerStatus,
+                     [&](const std::string&, const std::vector<uint8_t>& bytes) {
+                       vitreo::planner_status_t status{};
+                       status.decode(bytes.data(), 0, static_cast<int>(bytes.size()));
+                       if (status.message.rfind("planning the cleanup tour", 0) == 0)
+                         ++statuses_while_touring;
+                     });
+  });
+  EXPECT_TRUE(toured);
+  EXPECT_GE(statuses_while_touring, 1);
+  std::printf("%d planner statuses while the tour was planned\n", statuses_while_touring);
 }
 
 INSTANTIATE_TEST_SUITE_P(Eyes, Procedure,

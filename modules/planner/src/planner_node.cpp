@@ -328,10 +328,15 @@ bool PlannerNode::planning_allowed() const {
 void PlannerNode::plan_on_newest_model(double cpu_start_ms) {
   plan_pending_ = false;
   last_plan_us_ = now_us_;
+  job_.kind = PlanJob::Kind::kLayers;
   job_.model = model_;
   job_.first = !has_plan_;
   job_.layer = job_.first ? 0 : current_layer();
   job_.extra_mm = check_extra_mm();
+  start_job(cpu_start_ms);
+}
+
+void PlannerNode::start_job(double cpu_start_ms) {
   job_.error.clear();
   if (planning_ == Planning::kInline) {
     run_plan_job();
@@ -357,7 +362,11 @@ void PlannerNode::plan_on_newest_model(double cpu_start_ms) {
 
 void PlannerNode::run_plan_job() {
   if (line_check_) line_check_->set_model(*job_.model);
-  if (job_.first) {
+  if (job_.kind == PlanJob::Kind::kTour) {
+    const safety::SafetyCheck& check = line_check_ ? *line_check_ : check_;
+    job_.tour = planner::plan_cleanup_tour(planner_, check, robot_, job_.start, job_.points,
+                                           job_.targets, planner::TourOptions::from(config_));
+  } else if (job_.first) {
     planner_.plan(*job_.model, job_.extra_mm);
   } else {
     planner_.replan(*job_.model, job_.layer, job_.extra_mm);
@@ -369,6 +378,12 @@ bool PlannerNode::collect_plan(bool wait) {
   if (!wait && !plan_done_.load(std::memory_order_acquire)) return false;
   plan_thread_.join();
   plan_in_flight_ = false;
+  if (!job_.error.empty() && job_.kind == PlanJob::Kind::kTour) {
+    // No tour: what the layers left is counted as missed by it, and the retreat follows.
+    message_ = "planning the cleanup tour failed: " + job_.error;
+    start_retreat();
+    return true;
+  }
   if (!job_.error.empty()) {
     // As a throw in the model's handler would be (kInline): the model is counted rejected.
     io_.health().reject(Reason::kInvalid, channels::kRetinaModel, "planning failed: " + job_.error);
@@ -381,6 +396,10 @@ bool PlannerNode::collect_plan(bool wait) {
 }
 
 void PlannerNode::finish_plan(double cpu_ms) {
+  if (job_.kind == PlanJob::Kind::kTour) {
+    finish_cleanup(cpu_ms);
+    return;
+  }
   has_plan_ = planner_.has_plan();
   layer_count_ = planner_.layer_count();
   if (job_.first) {
@@ -868,23 +887,33 @@ std::string PlannerNode::skip_ahead(int* skips_in_a_row) {
 }
 
 void PlannerNode::start_cleanup() {
+  const double cpu0 = thread_cpu_ms();
   collect_plan(true);  // the tour needs the planner (a re-plan of the layers is moot now)
-  std::vector<Eigen::Vector3d> points, targets;
   grid_->classify_all(planner_, [this](const Eigen::Vector3d& tip) {
     return planner::tour_tip_valid(check_, tip);
   });
-  grid_->remaining(&points, &targets);
-  const Eigen::Vector3d here(state_.tip_position_mm[0], state_.tip_position_mm[1],
-                             state_.tip_position_mm[2]);
-  planner::TourOptions options = planner::TourOptions::from(config_);
-  planner::TourResult tour =
-      planner::plan_cleanup_tour(planner_, check_, robot_, here, points, targets, options);
+  job_.kind = PlanJob::Kind::kTour;
+  job_.model = model_;
+  grid_->remaining(&job_.points, &job_.targets);
+  job_.start = Eigen::Vector3d(state_.tip_position_mm[0], state_.tip_position_mm[1],
+                               state_.tip_position_mm[2]);
+  // On the planning thread (kBackground): OMPL's transfers between up to max_stops stops take
+  // seconds, while the states, the models and the status go on.
+  message_ = "planning the cleanup tour for " + std::to_string(job_.points.size()) +
+             " checkpoints left";
+  start_job(cpu0);
+}
+
+void PlannerNode::finish_cleanup(double cpu_ms) {
+  const planner::TourResult& tour = job_.tour;
   plan_ = tour.path;
   ++plan_version_;
   plan_progress_s_ = 0.0;
   phase_length_mm_ = plan_.length_mm();
+  char took[48];
+  std::snprintf(took, sizeof(took), ", planned in %.1f s of CPU", cpu_ms * 1e-3);
   message_ = "cleanup tour: " + std::to_string(tour.visited) + " stops for " +
-             std::to_string(points.size()) + " checkpoints left";
+             std::to_string(job_.points.size()) + " checkpoints left" + took;
   if (tour.failed_legs > 0) {
     message_ += " (" + std::to_string(tour.failed_legs) + " transfers not found)";
   }

@@ -36,6 +36,7 @@
 #include "vitreo/core/system_config.hpp"
 #include "vitreo/core/trajectory.hpp"
 #include "vitreo/coverage_t.hpp"
+#include "vitreo/planner/cleanup_tour.hpp"
 #include "vitreo/planner/coverage_grid.hpp"
 #include "vitreo/planner/coverage_planner.hpp"
 #include "vitreo/planner/timing.hpp"
@@ -107,13 +108,16 @@ class PlannerNode {
   /// robot's position): at once (kInline) or on the planning thread (kBackground).
   /// cpu_start_ms: this thread's CPU time when the work for it began (the latency report).
   void plan_on_newest_model(double cpu_start_ms);
+  /// Runs job_ at once (kInline) or starts it on the planning thread (kBackground).
+  void start_job(double cpu_start_ms);
   /// The plan itself, on the planning thread in kBackground: only it uses planner_ and
   /// line_check_ meanwhile.
   void run_plan_job();
   /// kBackground: takes a finished plan over; true if no plan is running (any more). wait: until
   /// the running one is done.
   bool collect_plan(bool wait);
-  /// Takes the planner's new layers into the plan being executed (on the LCM thread).
+  /// Takes the planner's new layers (or the tour) into the plan being executed (on the LCM
+  /// thread).
   void finish_plan(double cpu_ms);
   /// What the shared check needs beyond the margin: its mesh's chord bound and sampling slack.
   double check_extra_mm() const;
@@ -127,7 +131,9 @@ class PlannerNode {
   /// Moves progress kSkipMm ahead, doubled for each skip in a row (*skips_in_a_row counts
   /// them); returns what it did, for the message.
   std::string skip_ahead(int* skips_in_a_row);
+  /// Classifies the coverage grid and plans the tour through what is left (a job).
   void start_cleanup();
+  void finish_cleanup(double cpu_ms);
   void start_retreat();
   void publish_status();
   void publish_coverage();
@@ -187,10 +193,15 @@ class PlannerNode {
   // The plan being made: its inputs (set on the LCM thread before it starts) and outputs.
   Planning planning_;
   struct PlanJob {
+    enum class Kind { kLayers, kTour } kind = Kind::kLayers;
     std::shared_ptr<const RetinaModel> model;
     bool first = false;  // from scratch (else a re-plan from `layer` on)
     int layer = 0;
     double extra_mm = 0.0;
+    // The tour: from start through the checkpoints left (and their tip targets).
+    Eigen::Vector3d start = Eigen::Vector3d::Zero();
+    std::vector<Eigen::Vector3d> points, targets;
+    planner::TourResult tour;
     double handler_cpu_ms = 0.0;  // the LCM thread's share of the latency
     double cpu_ms = 0.0;          // the planning thread's
     std::string error;            // what the plan threw (kBackground)
