@@ -189,6 +189,44 @@ TEST_F(SupervisorFaults, AStopThatEndsTooCloseToATightenedBoundToStartAgainWithd
   expect_withdrawal_from_a_tightened_bound(5.0, 2.5, 0.05);
 }
 
+// A stop that something else began (here the OCT's silence) and during which a newer model came:
+// the stop's path was checked on the model before it. Running into the new margin, it withdraws
+// (RETRACT) instead of latching an emergency stop: the robot did not move into the margin, the
+// model moved.
+TEST_F(SupervisorFaults, AStopDuringWhichANewModelComesWithdrawsInsteadOfAnEmergencyStop) {
+  go_to_working_pose();
+  JointVector target = working_pose();
+  target[kInsertion] = depth_at(0.05, -0.05, 0.7);
+  send_move(target, 0.5);
+  const double t0 = world_->time_s();
+  world_->drop_between(channels::kOctScan, t0 + 0.15, t0 + 5.0);  // held near the peak speed
+  ASSERT_TRUE(world_->run_until([&] { return sup().state() == State::kHold; }, 0.5));
+  EXPECT_TRUE(sup().reason() == Why::kOctStale || sup().reason() == Why::kOctGuard)
+      << sup().reason_text();
+  ASSERT_GT(std::abs(world_->robot_state().joint_velocity[kInsertion]), 0.0);
+  // A model whose margin lies 30 um ahead of the stopping tip (the stop needs ~0.1 mm).
+  safety::SafetyCheck check(config_.procedure, config_.supervisor.check, world_->robot());
+  check.set_model(*model_);
+  const double margin = config_.procedure.safety_margin_mm;
+  const double shift_mm = check.tip_clearance_mm(measured()) - margin - 0.03;
+  ASSERT_GT(shift_mm, 0.0);
+  const RetinaModel tighter = sphere_model(grid_, config_.procedure.nominal_globe_radius_mm,
+                                           kSigmaMm + shift_mm / k_sigma_);
+  world_->stand_in_mapper(tighter, 20.0);
+  world_->step();
+  world_->step();
+  // Not inside the new margin yet: what follows is the stop's doing, not the model's arrival.
+  check.set_model(tighter);
+  ASSERT_GT(check.tip_clearance_mm(measured()), margin);
+  ASSERT_EQ(sup().state(), State::kHold) << sup().reason_text();
+  ASSERT_TRUE(world_->run_until([&] { return sup().state() != State::kHold; }, 1.0));
+  EXPECT_EQ(sup().state(), State::kRetract) << sup().reason_text();
+  EXPECT_EQ(sup().reason(), Why::kModelOvertook) << sup().reason_text();
+  world_->run_for(2.0);
+  EXPECT_NE(sup().state(), State::kEstop) << sup().reason_text();
+  EXPECT_GE(check.tip_clearance_mm(measured()), margin);
+}
+
 TEST_F(SupervisorFaults, APendingTrajectoryANewModelForbidsIsReportedRejected) {
   go_to_working_pose();
   // Streaming: a 4 s hold at the working pose. Pending: from 1 s on, a move towards the bound

@@ -92,6 +92,29 @@ class SupervisorRealtime : public ::testing::Test {
     }
     dut_->on_clock(utime_);
   }
+  // A scan with a negative range and a state repeated with an old seq, as a faulty or replaying
+  // sender would put them on the bus; encoded into buffers kept between calls.
+  void publish_bad_scan() {
+    bad_scan_ = scan_;
+    bad_scan_.seq = scan_seq_++;
+    bad_scan_.range_mm = -1.0;
+    bad_scan_.encode(scan_buffer_.data(), 0, static_cast<int>(scan_buffer_.size()));
+    lcm_.publish(channels::kOctScan, scan_buffer_.data(),
+                 static_cast<unsigned>(scan_buffer_.size()));
+    while (lcm_.handleTimeout(0) > 0) {
+    }
+  }
+  void publish_replayed_state() {
+    state_.encode(state_buffer_.data(), 0, static_cast<int>(state_buffer_.size()));
+    lcm_.publish(channels::kRobotState, state_buffer_.data(),
+                 static_cast<unsigned>(state_buffer_.size()));
+    while (lcm_.handleTimeout(0) > 0) {
+    }
+  }
+  void publish_bad_inputs() {
+    publish_bad_scan();
+    publish_replayed_state();
+  }
   void run(int ticks) {
     for (int k = 0; k < ticks; ++k) {
       if (k % 100 == 0) publish_model();
@@ -107,7 +130,7 @@ class SupervisorRealtime : public ::testing::Test {
   std::unique_ptr<RetinaModel> model_;
   vitreo::retina_model_t model_msg_{};
   vitreo::robot_state_t state_{};
-  vitreo::oct_scan_t scan_{};
+  vitreo::oct_scan_t scan_{}, bad_scan_{};
   std::vector<uint8_t> state_buffer_, scan_buffer_;
   int64_t utime_ = 0, state_seq_ = 0, scan_seq_ = 0, model_seq_ = 0;
 };
@@ -156,6 +179,37 @@ TEST_F(SupervisorRealtime, StreamingDoesNotAllocate) {
   EXPECT_EQ(dut_->state(), SupervisorState::kRunning) << dut_->reason_text();
   EXPECT_EQ(dut_->setpoints_blocked(), 0);
   EXPECT_LT(dut_->setpoint().position[kPhi], from[kPhi]);
+}
+
+// Rejecting bad input on the per-state path does not allocate either, and the health names
+// what was wrong.
+TEST_F(SupervisorRealtime, RejectingBadScansAndReplayedStatesDoesNotAllocate) {
+  run(500);
+  const InputHealth& health = dut_->io().health();
+  const int64_t invalid = health.rejected(Reason::kInvalid);
+  const int64_t out_of_order = health.rejected(Reason::kOutOfOrder);
+  // Warm up: a status with the longest rejection text grows the encoding buffer once.
+  for (int k = 0; k < 200; ++k) {
+    tick(true);
+    publish_bad_inputs();
+  }
+  long allocations = 0;
+  for (int k = 0; k < 1000; ++k) {
+    g_allocations = 0;
+    g_counting = true;
+    tick(true);
+    publish_bad_inputs();
+    g_counting = false;
+    allocations += g_allocations.load();
+  }
+  EXPECT_EQ(allocations, 0);
+  EXPECT_EQ(health.rejected(Reason::kInvalid) - invalid, 1200) << health.last_reject();
+  EXPECT_EQ(health.rejected(Reason::kOutOfOrder) - out_of_order, 1200);
+  EXPECT_EQ(health.last_reject().rfind("ROBOT_STATE: out of order (seq ", 0), 0)
+      << health.last_reject();
+  publish_bad_scan();
+  EXPECT_NE(health.last_reject().find("range_mm not positive"), std::string::npos)
+      << health.last_reject();
 }
 
 }  // namespace

@@ -1,5 +1,8 @@
 #include "vitreo/core/lcm_io.hpp"
 
+#include <algorithm>
+#include <cstdio>
+
 namespace vitreo {
 
 namespace lcm_checks {
@@ -26,10 +29,14 @@ const char* reason_name(Reason reason) {
 }
 }  // namespace lcm_checks
 
-void InputHealth::reject(Reason reason, const std::string& channel, const std::string& detail) {
+void InputHealth::reject(Reason reason, const std::string& channel, const char* detail) {
   ++rejected_[static_cast<size_t>(reason)];
-  last_reject_ = channel + ": " + lcm_checks::reason_name(reason);
-  if (!detail.empty()) last_reject_ += " (" + detail + ")";
+  char text[kLastRejectCapacity + 1];
+  const bool with_detail = detail != nullptr && detail[0] != '\0';
+  const int n =
+      std::snprintf(text, sizeof(text), with_detail ? "%s: %s (%s)" : "%s: %s", channel.c_str(),
+                    lcm_checks::reason_name(reason), with_detail ? detail : "");
+  last_reject_.assign(text, std::min(static_cast<size_t>(std::max(n, 0)), kLastRejectCapacity));
 }
 
 int64_t InputHealth::rejected_total() const {

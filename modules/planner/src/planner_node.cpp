@@ -124,9 +124,11 @@ Reason PlannerNode::on_model(const vitreo::retina_model_t& msg) {
     return Reason::kNone;
   }
   last_model_ = msg;
-  std::string error;
-  std::optional<RetinaModel> model = RetinaModel::from_message(msg, &error);
-  if (!model) return Reason::kInvalid;
+  std::optional<RetinaModel> model = RetinaModel::from_message(msg, &model_error_);
+  if (!model) {
+    io_.reject_because(model_error_.c_str());
+    return Reason::kInvalid;
+  }
   model_ = std::make_shared<const RetinaModel>(std::move(*model));
   model_seq_ = msg.seq;
   have_model_ = true;
@@ -386,7 +388,8 @@ bool PlannerNode::collect_plan(bool wait) {
   }
   if (!job_.error.empty()) {
     // As a throw in the model's handler would be (kInline): the model is counted rejected.
-    io_.health().reject(Reason::kInvalid, channels::kRetinaModel, "planning failed: " + job_.error);
+    io_.health().reject(Reason::kInvalid, channels::kRetinaModel,
+                        ("planning failed: " + job_.error).c_str());
     message_ = "planning failed: " + job_.error;
     has_plan_ = planner_.has_plan();
     return true;
@@ -899,8 +902,8 @@ void PlannerNode::start_cleanup() {
                                state_.tip_position_mm[2]);
   // On the planning thread (kBackground): OMPL's transfers between up to max_stops stops take
   // seconds, while the states, the models and the status go on.
-  message_ = "planning the cleanup tour for " + std::to_string(job_.points.size()) +
-             " checkpoints left";
+  message_ =
+      "planning the cleanup tour for " + std::to_string(job_.points.size()) + " checkpoints left";
   start_job(cpu0);
 }
 

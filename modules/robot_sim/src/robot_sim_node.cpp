@@ -61,9 +61,13 @@ Reason RobotSimNode::on_command(const vitreo::robot_command_t& cmd) {
   if (!signer_.verify(cmd)) {
     // Someone other than the supervisor is commanding the robot: stop and stay stopped.
     latch_estop("forged ROBOT_COMMAND (bad tag)");
+    io_.reject_because("bad authentication tag: ESTOP latched");
     return Reason::kAuth;
   }
-  if (cmd.utime > utime_ || utime_ - cmd.utime > timeout_us_) return Reason::kStale;
+  if (cmd.utime > utime_ || utime_ - cmd.utime > timeout_us_) {
+    io_.reject_because("stamped after the robot's time, or older than command_timeout_s");
+    return Reason::kStale;
+  }
   switch (cmd.mode) {
     case vitreo::robot_command_t::MODE_ESTOP:
       latch_estop("commanded");
@@ -87,9 +91,15 @@ Reason RobotSimNode::on_command(const vitreo::robot_command_t& cmd) {
         const auto u = static_cast<size_t>(j);
         q[u] = cmd.joint_position[j];
         v[u] = cmd.joint_velocity[j];
-        if (std::abs(v[u]) > robot_.limits(j).velocity) return Reason::kInvalid;
+        if (std::abs(v[u]) > robot_.limits(j).velocity) {
+          io_.reject_because("joint_velocity beyond the URDF limit");
+          return Reason::kInvalid;
+        }
       }
-      if (!robot_.within_limits(q)) return Reason::kInvalid;
+      if (!robot_.within_limits(q)) {
+        io_.reject_because("joint_position outside the URDF limits");
+        return Reason::kInvalid;
+      }
       if (mode_ == vitreo::robot_state_t::MODE_ESTOP) break;  // latched: not executed
       arm_.track(q, v, static_cast<double>(cmd.utime) * 1e-6);
       mode_ = vitreo::robot_state_t::MODE_TRACKING;
@@ -97,6 +107,7 @@ Reason RobotSimNode::on_command(const vitreo::robot_command_t& cmd) {
       break;
     }
     default:
+      io_.reject_because("unknown mode");
       return Reason::kInvalid;
   }
   last_command_seq_ = cmd.seq;

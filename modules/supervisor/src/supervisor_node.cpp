@@ -233,8 +233,14 @@ void SupervisorNode::begin_stop(const JointSample& from, int64_t from_utime) {
     const auto u = static_cast<size_t>(j);
     stop_decel_[u] = stop_duration_s_ > 0.0 ? from.velocity[u] / stop_duration_s_ : 0.0;
   }
+  // The surface the stop's path was verified on: a tracked setpoint's own stop was checked with
+  // it, and a stop begun again from one of its samples goes on along the same path.
+  if (motion_ == Motion::kTrack) {
+    stop_model_version_ = setpoint_model_version_;
+  } else if (motion_ != Motion::kStop) {
+    stop_model_version_ = model_version_;
+  }
   motion_ = Motion::kStop;
-  stop_model_version_ = model_version_;
 }
 
 JointSample SupervisorNode::stop_sample(int64_t utime) const {
@@ -370,6 +376,7 @@ Reason SupervisorNode::on_state(const vitreo::robot_state_t& state) {
   if (static_cast<double>(now_us_ - state.utime) * 1e-6 > c.state_max_latency_s) {
     ++late_states_;  // answering it would command the robot for a moment already past
     run_watchdogs();
+    io_.reject_because("older than state_max_latency_s when handled: not answered");
     return Reason::kStale;
   }
   late_states_ = 0;
@@ -412,19 +419,17 @@ Reason SupervisorNode::on_state(const vitreo::robot_state_t& state) {
        state_ == SupervisorState::kPaused) &&
       check_.surface() != nullptr) {
     const double clearance = check_.tip_clearance_mm(q, check_.margin_mm() + 1.0);
-    // A stop that a tightened model started was checked on the model before it: what it
-    // runs into is the new model's doing too.
-    const bool tightened_stop =
-        state_ == SupervisorState::kHold && reason_ == SupervisorReason::kModelTightened;
-    // Likewise a stop (or the rest after it) during which a newer surface came, whatever
-    // started it: its path was checked before that surface existed (a whole lockstep run with
-    // censored scans, models at 20 Hz, once latched an emergency stop in a stop that a blocked
-    // setpoint began, the tip 2 um off its setpoint at 0.4999 mm).
+    // A stop (or the rest after it) whose path was verified on an older surface than the
+    // newest, whatever started it (a tightened model, a blocked setpoint, a watchdog): what it
+    // runs into is the new surface's doing. A whole lockstep run with censored scans, models at
+    // 20 Hz, once latched an emergency stop in a stop that a blocked setpoint began, the tip
+    // 2 um off its setpoint at 0.4999 mm.
     const bool stopped_on_older_model = (motion_ == Motion::kStop || motion_ == Motion::kHold) &&
                                         stop_model_version_ != model_version_;
     const bool model_changed_since_state = model_version_ != state_model_version_;
-    const bool model_overtook =
-        model_changed_since_state || tightened_stop || stopped_on_older_model;
+    const bool model_overtook = model_changed_since_state || stopped_on_older_model;
+    const bool tightened_stop =
+        state_ == SupervisorState::kHold && reason_ == SupervisorReason::kModelTightened;
     if (clearance < check_.margin_mm() && model_overtook) {
       // The robot did not move into it: a new model moved the bound past the tip (uncertainty
       // grows where the OCT has not looked, or readings pin the shape nearer). Withdraw along
@@ -518,6 +523,8 @@ Reason SupervisorNode::on_state(const vitreo::robot_state_t& state) {
             next = stop_sample(t_next);
             have_pending_ = false;
             enter(SupervisorState::kHold, why, text_.data());
+          } else {
+            setpoint_model_version_ = model_version_;  // next, and its own stop, verified on it
           }
           break;
         }
@@ -604,9 +611,11 @@ Reason SupervisorNode::on_model(const vitreo::retina_model_t& msg) {
                     msg.control_points_mm == last_model_.control_points_mm &&
                     msg.covariance_band_mm2 == last_model_.covariance_band_mm2;
   if (!same) {
-    std::string error;
-    const std::optional<RetinaModel> model = RetinaModel::from_message(msg, &error);
-    if (!model) return Reason::kInvalid;
+    const std::optional<RetinaModel> model = RetinaModel::from_message(msg, &model_error_);
+    if (!model) {
+      io_.reject_because(model_error_.c_str());
+      return Reason::kInvalid;
+    }
     check_.set_model(*model);
     last_model_ = msg;
     ++model_version_;
@@ -645,8 +654,14 @@ Reason SupervisorNode::on_model(const vitreo::retina_model_t& msg) {
 }
 
 Reason SupervisorNode::on_scan(const vitreo::oct_scan_t& scan) {
-  if (!(scan.range_mm > 0.0) || scan.distance_mm < 0.0) return Reason::kInvalid;
-  if (have_state_ && scan.utime > now_us_ + max_lead_us_) return Reason::kInvalid;  // the future
+  if (!(scan.range_mm > 0.0) || scan.distance_mm < 0.0) {
+    io_.reject_because("range_mm not positive or distance_mm negative");
+    return Reason::kInvalid;
+  }
+  if (have_state_ && scan.utime > now_us_ + max_lead_us_) {
+    io_.reject_because("stamped more than state_timeout_s after the newest ROBOT_STATE");
+    return Reason::kInvalid;
+  }
   scan_ = scan;
   have_scan_ = true;
   last_scan_us_ = now_us_;
@@ -689,6 +704,7 @@ void SupervisorNode::count_rejection(int64_t seq, const char* what) {
 Reason SupervisorNode::on_trajectory(const vitreo::trajectory_t& t) {
   auto reject = [&](Reason reason, const char* what) {
     count_rejection(t.seq, what);
+    io_.reject_because(status_msg_.last_rejection.c_str());  // kept until the next rejection
     return reason;
   };
   const bool accepting = state_ == SupervisorState::kRunning ||
@@ -800,20 +816,24 @@ void SupervisorNode::reply(int64_t seq, bool accepted, const char* text) {
 Reason SupervisorNode::on_operator(const vitreo::operator_command_t& r) {
   if (!signer_.verify(r)) {
     reply(r.seq, false, "rejected: bad authentication tag");
+    io_.reject_because("bad authentication tag");
     return Reason::kAuth;
   }
   if (r.session_id != session_id_) {
     reply(r.seq, false, "rejected: wrong session id");
+    io_.reject_because("wrong session id");
     return Reason::kInvalid;
   }
   const double age_s = static_cast<double>(now_us_ - r.status_utime) * 1e-6;
   if (first_status_us_ < 0 || r.status_utime < first_status_us_ || r.status_utime > now_us_ ||
       age_s > config_.supervisor.operator_max_age_s) {
     reply(r.seq, false, "rejected: stale request (it must answer a recent status)");
+    io_.reject_because("stale request (it must answer a recent status)");
     return Reason::kStale;
   }
   auto refuse = [&](const char* why) {
     reply(r.seq, false, why);
+    io_.reject_because(status_msg_.operator_reply.c_str());  // kept until the next reply
     return Reason::kInvalid;
   };
   SupervisorReason fresh_reason = SupervisorReason::kNone;
@@ -906,9 +926,11 @@ Reason SupervisorNode::on_command_seen(const vitreo::robot_command_t& command) {
       enter_estop(SupervisorReason::kForgedCommand,
                   "a ROBOT_COMMAND with a bad tag was seen on the bus");
     }
+    io_.reject_because("bad authentication tag: a forged command");
     return Reason::kAuth;
   }
-  return Reason::kOutOfOrder;  // a valid tag we did not just send: a replay
+  io_.reject_because("a valid tag this supervisor did not just send: a replay");
+  return Reason::kOutOfOrder;
 }
 
 // ---------------------------------------------------------------------------------------------

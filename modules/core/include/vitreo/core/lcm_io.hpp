@@ -11,6 +11,7 @@
 
 #include <array>
 #include <cstdint>
+#include <cstdio>
 #include <functional>
 #include <memory>
 #include <string>
@@ -63,8 +64,11 @@ Reason decode_checked(const void* data, size_t size, T* out, const char** field 
 /// Counts accepted and rejected input messages of one node, by reason.
 class InputHealth {
  public:
+  InputHealth() { last_reject_.reserve(kLastRejectCapacity); }
   void accept() { ++accepted_; }
-  void reject(Reason reason, const std::string& channel, const std::string& detail);
+  /// Counts a rejection and keeps "CHANNEL: reason (detail)", truncated to the reserved
+  /// capacity: rejecting does not allocate (a real-time loop may meet bad input).
+  void reject(Reason reason, const std::string& channel, const char* detail);
   void add_gap(int64_t missing) { sequence_gaps_ += missing; }
   int64_t accepted() const { return accepted_; }
   int64_t rejected(Reason reason) const { return rejected_[static_cast<size_t>(reason)]; }
@@ -79,6 +83,7 @@ class InputHealth {
   int64_t accepted_ = 0;
   std::array<int64_t, lcm_checks::kReasonCount> rejected_{};
   int64_t sequence_gaps_ = 0;
+  static constexpr size_t kLastRejectCapacity = 255;
   std::string last_reject_;
 };
 
@@ -149,6 +154,9 @@ class NodeIo {
 
   InputHealth& health() { return health_; }
   const InputHealth& health() const { return health_; }
+  /// Called by a handler before it returns a rejection: what was wrong, for the health's last
+  /// rejection (text with static storage; without it, "rejected by its handler").
+  void reject_because(const char* static_text) { reject_detail_ = static_text; }
   lcm::LCM& lcm() { return *lcm_; }
 
  private:
@@ -160,8 +168,9 @@ class NodeIo {
       try {
         deliver(buffer->data, buffer->data_size);
       } catch (const std::exception& error) {
-        io->health_.reject(Reason::kInvalid, channel,
-                           std::string("handler threw: ") + error.what());
+        char what[160];
+        std::snprintf(what, sizeof(what), "handler threw: %s", error.what());
+        io->health_.reject(Reason::kInvalid, channel, what);
       } catch (...) {
         io->health_.reject(Reason::kInvalid, channel, "handler threw");
       }
@@ -188,13 +197,19 @@ class NodeIo {
       }
       if (options.check_sequence) {
         if (sequence.has_last() && message.seq <= sequence.last()) {
-          io->health_.reject(Reason::kOutOfOrder, channel, "seq " + std::to_string(message.seq));
+          char what[64];
+          std::snprintf(what, sizeof(what), "seq %lld not above %lld",
+                        static_cast<long long>(message.seq),
+                        static_cast<long long>(sequence.last()));
+          io->health_.reject(Reason::kOutOfOrder, channel, what);
           return;
         }
       }
+      io->reject_detail_ = nullptr;
       reason = handler(message);
       if (reason != Reason::kNone) {
-        io->health_.reject(reason, channel, "rejected by handler");
+        io->health_.reject(reason, channel,
+                           io->reject_detail_ ? io->reject_detail_ : "rejected by its handler");
         return;
       }
       if (options.check_sequence) {
@@ -210,6 +225,7 @@ class NodeIo {
 
   lcm::LCM* lcm_;
   InputHealth health_;
+  const char* reject_detail_ = nullptr;
   std::vector<std::unique_ptr<InputBase>> inputs_;
   std::vector<uint8_t> buffer_;
 };

@@ -157,6 +157,7 @@ class PlannerNode {
   int64_t now_us_ = 0;
   std::shared_ptr<const RetinaModel> model_;
   vitreo::retina_model_t last_model_{};
+  std::string model_error_;  // why the last model was rejected
 
   // The plan being executed: the remaining path of the current phase.
   Phase phase_ = Phase::kWaiting;

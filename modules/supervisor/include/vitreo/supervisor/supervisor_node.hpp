@@ -167,6 +167,7 @@ class SupervisorNode {
   MessageSigner signer_;
   safety::SafetyCheck check_;
   int64_t period_us_;
+  std::string model_error_;  // why the last model was rejected
   // How far a scan or a trajectory may be stamped ahead of the newest state handled: a full
   // state queue drops the newest states, so the other inputs run ahead of them. Up to
   // state_timeout_s that is no fault (beyond it, the next state holds the robot anyway).
@@ -205,11 +206,12 @@ class SupervisorNode {
 
   // Motion.
   Motion motion_ = Motion::kHold;
-  int64_t model_version_ = 0;        // counts the bound surfaces taken
-  int64_t state_model_version_ = 0;  // the surface at the last state's check
-  int64_t stop_model_version_ = 0;   // the surface when the current stop began
-  JointSample setpoint_{};           // the newest setpoint sent
-  int64_t setpoint_utime_ = 0;       // the robot time it is for
+  int64_t model_version_ = 0;           // counts the bound surfaces taken
+  int64_t state_model_version_ = 0;     // the surface at the last state's check
+  int64_t setpoint_model_version_ = 0;  // the surface the tracked setpoint's stop passed on
+  int64_t stop_model_version_ = 0;      // the surface the current stop's path was verified on
+  JointSample setpoint_{};              // the newest setpoint sent
+  int64_t setpoint_utime_ = 0;          // the robot time it is for
   bool have_setpoint_ = false;
   bool retract_after_stop_ = false;
   bool done_when_at_rest_ = false;
