@@ -212,5 +212,29 @@ TEST_F(SupervisorRealtime, RejectingBadScansAndReplayedStatesDoesNotAllocate) {
       << health.last_reject();
 }
 
+// After a pause the supervisor answers the queued states at once; the echoes of those commands
+// come back behind them and are still its own, not replays.
+TEST_F(SupervisorRealtime, ItsOwnCommandsComingBackAfterABurstAreNotForeign) {
+  run(500);
+  const int64_t foreign = dut_->foreign_commands();
+  const int64_t sent = dut_->commands_sent();
+  for (int burst = 0; burst < 5; ++burst) {
+    // 20 states (the state queue's depth) before the supervisor runs.
+    for (int k = 0; k < 20; ++k) {
+      utime_ += 1000;
+      state_.utime = utime_;
+      state_.seq = state_seq_++;
+      state_.encode(state_buffer_.data(), 0, static_cast<int>(state_buffer_.size()));
+      lcm_.publish(channels::kRobotState, state_buffer_.data(),
+                   static_cast<unsigned>(state_buffer_.size()));
+    }
+    while (lcm_.handleTimeout(0) > 0) {
+    }
+    run(50);
+  }
+  EXPECT_GE(dut_->commands_sent() - sent, 5 * (20 + 50) - 20);
+  EXPECT_EQ(dut_->foreign_commands(), foreign);
+}
+
 }  // namespace
 }  // namespace vitreo

@@ -914,11 +914,10 @@ Reason SupervisorNode::on_operator(const vitreo::operator_command_t& r) {
 }
 
 Reason SupervisorNode::on_command_seen(const vitreo::robot_command_t& command) {
-  for (const SentCommand& sent : sent_) {
-    if (sent.seq == command.seq &&
-        std::equal(sent.tag.begin(), sent.tag.end(), std::begin(command.tag))) {
-      return Reason::kNone;  // our own
-    }
+  const SentCommand& sent = sent_[static_cast<size_t>(command.seq) % sent_.size()];
+  if (sent.seq == command.seq &&
+      std::equal(sent.tag.begin(), sent.tag.end(), std::begin(command.tag))) {
+    return Reason::kNone;  // our own
   }
   ++foreign_commands_;
   if (!signer_.verify(command)) {

@@ -244,7 +244,10 @@ class SupervisorNode {
     int64_t seq = -1;
     std::array<int8_t, 32> tag{};
   };
-  std::array<SentCommand, 16> sent_{};  // the newest commands, to recognise our own on the bus
+  // The newest commands, by seq modulo their number, to recognise our own on the bus. After a
+  // pause the supervisor answers a queue of states at once and their echoes queue behind them:
+  // with 16, a whole run over UDP counted 18,400 of its own commands as replays.
+  std::array<SentCommand, 256> sent_{};
   vitreo::robot_command_t command_msg_{};
   vitreo::supervisor_status_t status_msg_{};
   std::array<char, 256> text_{};  // formatting buffer
