@@ -132,7 +132,9 @@ Reason PlannerNode::on_model(const vitreo::retina_model_t& msg) {
   model_ = std::make_shared<const RetinaModel>(std::move(*model));
   model_seq_ = msg.seq;
   have_model_ = true;
-  check_.set_model(*model_);
+  // The check's mesh (~8 ms of CPU) is built when something is checked, not for every model
+  // (20 Hz): under load the LCM thread otherwise fell behind its states.
+  check_model_current_ = false;
   // Layers are (re-)planned on the newest model, but only when the plan can go out and at most
   // once per replan_interval_s: an idle or holding robot costs no planning, and models that
   // arrive in between are folded into the next re-plan.
@@ -211,6 +213,14 @@ Reason PlannerNode::on_state(const vitreo::robot_state_t& state) {
 
 // ---------------------------------------------------------------------------------------------
 // Trajectories.
+
+bool PlannerNode::robot_moving() const {
+  const double still = 0.1 * config_.supervisor.splice_velocity_tolerance;
+  for (int j = 0; j < kNumJoints; ++j) {
+    if (std::abs(state_.joint_velocity[j]) > still) return true;
+  }
+  return false;
+}
 
 bool PlannerNode::supervisor_accepting() const {
   if (!have_supervisor_) return false;
@@ -327,7 +337,14 @@ bool PlannerNode::planning_allowed() const {
   return last_plan_us_ < 0 || now_us_ - last_plan_us_ >= to_us(config_.planner.replan_interval_s);
 }
 
+void PlannerNode::update_check() {
+  if (check_model_current_ || !model_) return;
+  check_.set_model(*model_);
+  check_model_current_ = true;
+}
+
 void PlannerNode::plan_on_newest_model(double cpu_start_ms) {
+  update_check();  // kInline: the lines are checked with it
   plan_pending_ = false;
   last_plan_us_ = now_us_;
   job_.kind = PlanJob::Kind::kLayers;
@@ -439,6 +456,9 @@ void PlannerNode::maybe_publish() {
   }
   if (awaiting_seq_ >= 0 && now_us_ - last_publish_us_ < to_us(kConfirmTimeoutS)) return;
   const Published* active = streaming();
+  // From rest only once the robot rests: one planned from a robot still in its controlled stop
+  // is rejected ("a controlled stop is in progress") or misses where the stop ends.
+  if ((restart_from_rest_ || !active) && robot_moving()) return;
   if (active && active->final_segment && active->seq == phase_final_seq_ && !replan_due_) return;
   bool due = replan_due_ || restart_from_rest_;
   if (!due && active) {
@@ -483,6 +503,7 @@ void PlannerNode::maybe_publish() {
 }
 
 bool PlannerNode::publish_from(double lead_s) {
+  update_check();
   const double period = config_.planner.waypoint_period_s;
   const Published* active = restart_from_rest_ ? nullptr : streaming();
   std::vector<Waypoint> prefix;
@@ -891,6 +912,7 @@ std::string PlannerNode::skip_ahead(int* skips_in_a_row) {
 
 void PlannerNode::start_cleanup() {
   const double cpu0 = thread_cpu_ms();
+  update_check();
   collect_plan(true);  // the tour needs the planner (a re-plan of the layers is moot now)
   grid_->classify_all(planner_, [this](const Eigen::Vector3d& tip) {
     return planner::tour_tip_valid(check_, tip);

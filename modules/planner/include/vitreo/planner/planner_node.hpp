@@ -99,6 +99,9 @@ class PlannerNode {
   const Published* streaming() const;
   void track_progress();
   void maybe_publish();
+  /// Whether the measured robot still moves (faster than a tenth of the supervisor's splice
+  /// velocity tolerance in any joint).
+  bool robot_moving() const;
   bool publish_from(double lead_s);
   /// Unit direction in which the tip's clearance to the bound surface grows fastest.
   Eigen::Vector3d clearance_gradient(const Eigen::Vector3d& tip, double roll) const;
@@ -119,6 +122,8 @@ class PlannerNode {
   /// Takes the planner's new layers (or the tour) into the plan being executed (on the LCM
   /// thread).
   void finish_plan(double cpu_ms);
+  /// Gives check_ the newest model, if it has not got it yet.
+  void update_check();
   /// What the shared check needs beyond the margin: its mesh's chord bound and sampling slack.
   double check_extra_mm() const;
   void rebuild_plan_path();
@@ -144,6 +149,7 @@ class PlannerNode {
   RobotModel robot_;
   planner::CoveragePlanner planner_;
   safety::SafetyCheck check_;
+  bool check_model_current_ = false;  // check_ has the newest model (update_check())
   // The lines' check on the planning thread's model (kBackground; kInline uses check_).
   std::unique_ptr<safety::SafetyCheck> line_check_;
   planner::TimingLimits limits_;
