@@ -155,8 +155,9 @@ class NodeIo {
   InputHealth& health() { return health_; }
   const InputHealth& health() const { return health_; }
   /// Called by a handler before it returns a rejection: what was wrong, for the health's last
-  /// rejection (text with static storage; without it, "rejected by its handler").
-  void reject_because(const char* static_text) { reject_detail_ = static_text; }
+  /// rejection (without it, "rejected by its handler"). The text must outlive the handler's
+  /// return: a literal, or a string the node keeps.
+  void reject_because(const char* text) { reject_detail_ = text; }
   lcm::LCM& lcm() { return *lcm_; }
 
  private:
