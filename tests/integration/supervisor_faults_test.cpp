@@ -492,6 +492,38 @@ TEST_F(SupervisorFaults, AfterAPauseInItsStatesItHoldsAndNoLongerNamesATrajector
   move_and_settle(working_pose());
 }
 
+// A pause in the states while the trajectory still holds still at its start (as every
+// trajectory from rest begins) and the robot rests where it asks changes nothing: the
+// trajectory goes on. (Over UDP with censored scans, such pauses every half second dropped
+// every trajectory from rest within its hold, and the robot stood still for 370 s.)
+TEST_F(SupervisorFaults, APauseWhileTheTrajectoryHoldsStillAtItsStartChangesNothing) {
+  go_to_working_pose();
+  const JointVector pose = here();
+  const JointVector far{0.15, 0.1, 0.0, pose[kInsertion]};
+  const int64_t t0 = world_->utime();
+  std::vector<Waypoint> w;
+  for (int k = 0; k <= 10; ++k) {
+    Waypoint hold;
+    hold.utime = t0 + 50000 * k;  // 0.5 s at rest
+    hold.position = pose;
+    w.push_back(hold);
+  }
+  const std::vector<Waypoint> move = smooth_move(pose, far, t0 + 500000, 3.0);
+  w.insert(w.end(), move.begin() + 1, move.end());
+  world_->inject_trajectory(w, vitreo::trajectory_t::PHASE_LAYERS, true);
+  world_->run_for(0.1);
+  ASSERT_EQ(sup().reason(), Why::kTrajectoryRunning) << sup().reason_text();
+  world_->stop_node(NodeId::kSupervisor);
+  world_->run_for(0.03);  // longer than state_timeout_s (0.02), within the hold
+  world_->resume_node(NodeId::kSupervisor);
+  world_->run_for(0.02);
+  EXPECT_EQ(sup().state(), State::kRunning) << sup().reason_text();
+  EXPECT_EQ(sup().reason(), Why::kTrajectoryRunning) << sup().reason_text();
+  world_->run_for(3.6);
+  for (int j = 0; j < kNumJoints; ++j)
+    EXPECT_NEAR(measured()[static_cast<size_t>(j)], far[static_cast<size_t>(j)], 1e-3);
+}
+
 TEST_F(SupervisorFaults, LateStatesAreNotAnsweredThenHold) {
   send_move(working_pose());
   world_->run_for(0.5);

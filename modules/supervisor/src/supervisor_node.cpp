@@ -390,7 +390,19 @@ Reason SupervisorNode::on_state(const vitreo::robot_state_t& state) {
   const JointVector q = measured(state);
   const bool passive = state_ == SupervisorState::kIdle || state_ == SupervisorState::kDone ||
                        state_ == SupervisorState::kEstop;
-  if (!have_setpoint_ || resumed || passive) {
+  // A pause while the trajectory asks for no motion, the robot resting where it asks (the hold
+  // that begins every trajectory from rest), changes nothing: it goes on. Over UDP with
+  // censored scans, pauses every half second dropped each such trajectory within 0.1 s of its
+  // 0.3 s hold, and the robot stood still for 370 s.
+  bool harmless_pause = false;
+  if (resumed && !passive && motion_ == Motion::kTrack && !active_.empty()) {
+    const JointSample asked = sample_waypoints(active_, state.utime);
+    harmless_pause = !moving(asked);
+    for (size_t u = 0; u < q.size(); ++u) {
+      if (std::abs(q[u] - asked.position[u]) > c.splice_position_tolerance) harmless_pause = false;
+    }
+  }
+  if (!have_setpoint_ || (resumed && !harmless_pause) || passive) {
     // The robot holds where it is: take the setpoint from it.
     setpoint_ = at_rest(q);
     setpoint_utime_ = state.utime;
