@@ -54,6 +54,19 @@ bool moving(const JointSample& s) {
   return false;
 }
 
+// The first joint where `got` does not continue `expected` within the splice tolerances, or -1.
+int first_joint_off(const JointSample& got, const JointSample& expected,
+                    const SupervisorConfig& c) {
+  for (int j = 0; j < kNumJoints; ++j) {
+    const auto u = static_cast<size_t>(j);
+    if (std::abs(got.position[u] - expected.position[u]) > c.splice_position_tolerance ||
+        std::abs(got.velocity[u] - expected.velocity[u]) > c.splice_velocity_tolerance) {
+      return j;
+    }
+  }
+  return -1;
+}
+
 }  // namespace
 
 const char* state_name(SupervisorState state) {
@@ -397,10 +410,7 @@ Reason SupervisorNode::on_state(const vitreo::robot_state_t& state) {
   bool harmless_pause = false;
   if (resumed && !passive && motion_ == Motion::kTrack && !active_.empty()) {
     const JointSample asked = sample_waypoints(active_, state.utime);
-    harmless_pause = !moving(asked);
-    for (size_t u = 0; u < q.size(); ++u) {
-      if (std::abs(q[u] - asked.position[u]) > c.splice_position_tolerance) harmless_pause = false;
-    }
+    harmless_pause = !moving(asked) && first_joint_off(at_rest(q), asked, c) < 0;
   }
   if (!have_setpoint_ || (resumed && !harmless_pause) || passive) {
     // The robot holds where it is: take the setpoint from it.
@@ -757,28 +767,24 @@ Reason SupervisorNode::on_trajectory(const vitreo::trajectory_t& t) {
   }
   const JointSample expected = expected_setpoint(splice);
   const JointSample got = sample_waypoints(incoming_, splice);
-  for (int j = 0; j < kNumJoints; ++j) {
+  if (const int j = first_joint_off(got, expected, config_.supervisor); j >= 0) {
     const auto u = static_cast<size_t>(j);
     const double dp = std::abs(got.position[u] - expected.position[u]);
     const double dv = std::abs(got.velocity[u] - expected.velocity[u]);
-    if (dp > config_.supervisor.splice_position_tolerance ||
-        dv > config_.supervisor.splice_velocity_tolerance) {
-      // Name what it was compared with: the planner must splice on what actually streams.
-      char against[64];
-      if (motion_ == Motion::kTrack && !active_.empty()) {
-        std::snprintf(against, sizeof(against), "trajectory %lld",
-                      static_cast<long long>(active_seq_));
-      } else {
-        std::snprintf(against, sizeof(against), "the robot at rest");
-      }
-      char what[224];
-      std::snprintf(what, sizeof(what),
-                    "does not continue the current setpoint (%s, %.3f s from its first point): "
-                    "joint %d off by %.4g (velocity %.4g)",
-                    against, 1e-6 * static_cast<double>(splice - incoming_.front().utime), j, dp,
-                    dv);
-      return reject(Reason::kInvalid, what);
+    // Name what it was compared with: the planner must splice on what actually streams.
+    char against[64];
+    if (motion_ == Motion::kTrack && !active_.empty()) {
+      std::snprintf(against, sizeof(against), "trajectory %lld",
+                    static_cast<long long>(active_seq_));
+    } else {
+      std::snprintf(against, sizeof(against), "the robot at rest");
     }
+    char what[224];
+    std::snprintf(what, sizeof(what),
+                  "does not continue the current setpoint (%s, %.3f s from its first point): "
+                  "joint %d off by %.4g (velocity %.4g)",
+                  against, 1e-6 * static_cast<double>(splice - incoming_.front().utime), j, dp, dv);
+    return reject(Reason::kInvalid, what);
   }
   const safety::PathReport report = check_.check_waypoints(incoming_, splice);
   if (!report.ok()) return reject(Reason::kInvalid, report.describe(now_us_).c_str());
@@ -826,28 +832,19 @@ void SupervisorNode::reply(int64_t seq, bool accepted, const char* text) {
 }
 
 Reason SupervisorNode::on_operator(const vitreo::operator_command_t& r) {
-  if (!signer_.verify(r)) {
-    reply(r.seq, false, "rejected: bad authentication tag");
-    io_.reject_because("bad authentication tag");
-    return Reason::kAuth;
-  }
-  if (r.session_id != session_id_) {
-    reply(r.seq, false, "rejected: wrong session id");
-    io_.reject_because("wrong session id");
-    return Reason::kInvalid;
-  }
+  // Every refusal is answered, and named in the health (the reply is kept until the next one).
+  auto refuse = [&](const char* why, Reason reason = Reason::kInvalid) {
+    reply(r.seq, false, why);
+    io_.reject_because(status_msg_.operator_reply.c_str());
+    return reason;
+  };
+  if (!signer_.verify(r)) return refuse("rejected: bad authentication tag", Reason::kAuth);
+  if (r.session_id != session_id_) return refuse("rejected: wrong session id");
   const double age_s = static_cast<double>(now_us_ - r.status_utime) * 1e-6;
   if (first_status_us_ < 0 || r.status_utime < first_status_us_ || r.status_utime > now_us_ ||
       age_s > config_.supervisor.operator_max_age_s) {
-    reply(r.seq, false, "rejected: stale request (it must answer a recent status)");
-    io_.reject_because("stale request (it must answer a recent status)");
-    return Reason::kStale;
+    return refuse("rejected: stale request (it must answer a recent status)", Reason::kStale);
   }
-  auto refuse = [&](const char* why) {
-    reply(r.seq, false, why);
-    io_.reject_because(status_msg_.operator_reply.c_str());  // kept until the next reply
-    return Reason::kInvalid;
-  };
   SupervisorReason fresh_reason = SupervisorReason::kNone;
   const char* fresh_text = "";
   switch (r.command) {
