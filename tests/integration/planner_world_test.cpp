@@ -13,6 +13,7 @@
 #include "../planner/planner_test_support.hpp"
 #include "vitreo/core/channels.hpp"
 #include "vitreo/coverage_t.hpp"
+#include "vitreo/operator_command_t.hpp"
 #include "vitreo/planner_status_t.hpp"
 #include "vitreo/robot_sim/eye_model.hpp"
 #include "vitreo/supervisor_status_t.hpp"
@@ -142,8 +143,12 @@ TEST(PlannerWorld, PlansOnItsOwnThreadWhileTheWorldGoesOn) {
     worst_age_s = std::max(worst_age_s, world.time_s() - 1e-6 * static_cast<double>(t.utime));
     ++trajectories;
   });
-  // Robot time runs as fast as the world can step it, several seconds during the first plan;
-  // models change every second (re-plans on the thread).
+  // Robot time runs as fast as the world can step it, several seconds during the first plan
+  // (more on a loaded machine: the counts below start once it is done); models change every
+  // second (re-plans on the thread).
+  ASSERT_TRUE(
+      world.run_until([&] { return world.supervisor_status().trajectories_accepted > 0; }, 60.0))
+      << world.supervisor_status().reason_text;
   for (int k = 0; k < 20; ++k) {
     world.stand_in_mapper(model(k % 2 ? 0.03 : 0.025), 20.0);
     for (int i = 0; i < 100; ++i) world.run_for(0.01);
@@ -157,6 +162,71 @@ TEST(PlannerWorld, PlansOnItsOwnThreadWhileTheWorldGoesOn) {
   EXPECT_LE(s.trajectories_rejected, 2) << s.last_rejection;
   EXPECT_EQ(s.state, static_cast<int8_t>(vitreo::supervisor_status_t::STATE_RUNNING))
       << s.reason_text;
+  EXPECT_GE(world.min_truth_distance_mm(), config.procedure.safety_margin_mm);
+  EXPECT_FALSE(world.tip_entered_trocar());
+}
+
+// A stall (trajectories go out, the robot gets no farther along the plan) is skipped after 30 s
+// of the supervisor taking trajectories, however often the plan is re-made meanwhile; a pause of
+// the same length is no stall. Here the supervisor rejects every trajectory: a fault moves each
+// one's first point 0.5 mm deeper, so it no longer continues the setpoint. Before the progress was
+// summed over plan versions, the re-plan every second reset the stall's clock, and the planner
+// retried for ever.
+TEST(PlannerWorld, AStallIsSkippedThoughEveryModelMakesANewPlanButAPauseIsNoStall) {
+  const SystemConfig config =
+      load_system_config(std::string(VITREO_SOURCE_DIR) + "/config/default.yaml");
+  WorldOptions options;
+  options.run_mapper = false;
+  LockstepWorld world(config, options);
+  const TrueRetina retina(config, world);
+  auto model = [&](double sigma) { return retina.model(sigma); };
+  world.stand_in_mapper(model(0.03), 20.0);
+  ASSERT_TRUE(start_procedure(world)) << world.supervisor().reason_text();
+  // Skips of the plan are the planner's own count (a status message naming one is soon
+  // overwritten by the next rejection).
+  const PlannerNode& planner = *world.planner();
+  double first_stall_s = -1.0;
+  int k = 0;
+  auto run_with_new_models = [&](double seconds) {
+    for (int i = 0; i < static_cast<int>(seconds); ++i, ++k) {
+      world.stand_in_mapper(model(k % 2 ? 0.03 : 0.025), 20.0);
+      world.run_for(1.0);
+      if (first_stall_s < 0.0 && planner.skips() > 0) first_stall_s = world.time_s();
+    }
+  };
+  run_with_new_models(10.0);
+  const int64_t accepted_before_pause = world.supervisor_status().trajectories_accepted;
+  ASSERT_GE(accepted_before_pause, 2);
+  // A pause longer than the stall's 30 s, with re-plans going on.
+  ASSERT_TRUE(world.operator_request(vitreo::operator_command_t::PAUSE));
+  run_with_new_models(40.0);
+  ASSERT_TRUE(world.operator_request(vitreo::operator_command_t::RESUME));
+  run_with_new_models(5.0);
+  EXPECT_GT(world.supervisor_status().trajectories_accepted, accepted_before_pause);
+  EXPECT_LT(first_stall_s, 0.0) << "a pause was taken for a stall";
+
+  // Every trajectory from now on is rejected.
+  const int64_t rejected_before = world.supervisor_status().trajectories_rejected;
+  const double fault_s = world.time_s();
+  world.add_fault(channels::kTrajectory, [](Packet* packet, int64_t*) {
+    vitreo::trajectory_t t{};
+    t.decode(packet->bytes.data(), 0, static_cast<int>(packet->bytes.size()));
+    if (t.num_points > 0) t.points[0].joint_position[kInsertion] += 0.5;
+    packet->bytes.resize(static_cast<size_t>(t.getEncodedSize()));
+    t.encode(packet->bytes.data(), 0, static_cast<int>(packet->bytes.size()));
+    return Verdict::kDeliver;
+  });
+  run_with_new_models(45.0);
+  const auto& s = world.supervisor_status();
+  EXPECT_GE(s.trajectories_rejected, rejected_before + 10) << s.last_rejection;
+  // It holds where the last accepted trajectory ended, waiting for the next.
+  EXPECT_EQ(s.state, static_cast<int8_t>(vitreo::supervisor_status_t::STATE_HOLD)) << s.reason_text;
+  // The trajectory running when the fault began takes the robot on for up to its horizon; the
+  // stall's clock starts from the last progress.
+  ASSERT_GE(first_stall_s, 0.0) << "no stall skip in 45 s of rejected trajectories";
+  EXPECT_GE(first_stall_s - fault_s, 30.0);
+  EXPECT_LE(first_stall_s - fault_s, 40.0);
+  EXPECT_EQ(planner.skips(), 1) << "the next skip comes 30 s after the first";
   EXPECT_GE(world.min_truth_distance_mm(), config.procedure.safety_margin_mm);
   EXPECT_FALSE(world.tip_entered_trocar());
 }

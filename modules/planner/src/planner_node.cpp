@@ -25,8 +25,9 @@ constexpr double kConfirmTimeoutS = 0.5;     // give up waiting for a confirmati
 constexpr double kRetryAfterFailureS = 1.0;  // wait this long after a trajectory failed its check
 constexpr int kFailuresBeforeSkip = 3;       // failed trajectories from rest before a skip ...
 constexpr double kSkipMm = 5.0;              // ... of this much of the plan (doubling in a row)
-// Trajectories that go out but take the robot less than kStallProgressMm farther along the same
-// plan in kStallS are a stall (at the floor speed the robot covers 1.5 mm in that time).
+// Trajectories that go out but take the robot less than kStallProgressMm farther along the plan
+// in kStallS of the supervisor taking trajectories are a stall (at the floor speed the robot
+// covers 1.5 mm in that time).
 constexpr double kStallS = 30.0;
 constexpr double kStallProgressMm = 0.5;
 // Coverage checkpoints classified per state: a pass over the grid (~19,000 points) every ~6 s
@@ -194,6 +195,7 @@ Reason PlannerNode::on_state(const vitreo::robot_state_t& state) {
   grid_->sweep(Eigen::Vector3d(state.tip_position_mm[0], state.tip_position_mm[1],
                                state.tip_position_mm[2]));
   track_progress();
+  run_stall_clock();
   maybe_publish();
   // From the cleanup tour on, the split stays the one the tour was planned on: its stops passed
   // the shared check, which this cheaper classification does not ask.
@@ -252,7 +254,27 @@ void PlannerNode::track_progress() {
   const size_t k = static_cast<size_t>(it - w.begin()) - 1;
   // Never back along the same plan: a skip past a stall must outlast the trajectory that
   // streams up to it.
-  if (active->plan_s[k] >= 0.0) plan_progress_s_ = std::max(plan_progress_s_, active->plan_s[k]);
+  if (active->plan_s[k] > plan_progress_s_) {
+    stall_progress_mm_ += active->plan_s[k] - plan_progress_s_;
+    plan_progress_s_ = active->plan_s[k];
+  }
+}
+
+void PlannerNode::run_stall_clock() {
+  // Running: the supervisor takes trajectories (not paused by the operator, nor held by its
+  // watchdog for what it does not hear).
+  const bool running = supervisor_accepting() && can_skip();
+  if (running && stall_clock_last_us_ >= 0 && now_us_ > stall_clock_last_us_) {
+    stall_clock_us_ += now_us_ - stall_clock_last_us_;
+  }
+  stall_clock_last_us_ = now_us_;
+  if (stall_progress_mm_ >= kStallProgressMm) reset_stall_clock();
+}
+
+void PlannerNode::reset_stall_clock() {
+  stall_progress_mm_ = 0.0;
+  stall_clock_us_ = 0;
+  stall_skips_in_a_row_ = 0;
 }
 
 int PlannerNode::current_layer() const {
@@ -880,21 +902,14 @@ bool PlannerNode::publish_from(double lead_s) {
 // Phases.
 
 void PlannerNode::skip_a_stall() {
-  const bool same_plan = progress_version_ == plan_version_;
-  if (!same_plan || plan_progress_s_ >= progress_mark_s_ + kStallProgressMm) {
-    if (same_plan) stall_skips_in_a_row_ = 0;
-    progress_version_ = plan_version_;
-    progress_mark_s_ = plan_progress_s_;
-    progress_mark_us_ = now_us_;
-    return;
-  }
-  if (!can_skip() || now_us_ - progress_mark_us_ < to_us(kStallS)) return;
+  if (!can_skip() || stall_clock_us_ < to_us(kStallS)) return;
   // A whole lockstep run with censored scans once streamed 1 s trajectories for 450 s in its
-  // cleanup tour, each repaired to end at rest before the same failing stretch.
+  // cleanup tour, each repaired to end at rest before the same failing stretch; over UDP, the
+  // robot once stood 370 s at rest while every trajectory was dropped in its first hold and
+  // each re-plan made a new plan version.
   message_ = "no progress along the plan for " + std::to_string(static_cast<int>(kStallS)) +
              " s: " + skip_ahead(&stall_skips_in_a_row_);
-  progress_mark_s_ = plan_progress_s_;
-  progress_mark_us_ = now_us_;
+  stall_clock_us_ = 0;
 }
 
 bool PlannerNode::can_skip() const { return phase_ == Phase::kLayers || phase_ == Phase::kCleanup; }
@@ -934,6 +949,7 @@ void PlannerNode::finish_cleanup(double cpu_ms) {
   plan_ = tour.path;
   ++plan_version_;
   plan_progress_s_ = 0.0;
+  reset_stall_clock();  // the tour's planning (seconds, on the planning thread) is no stall
   phase_length_mm_ = plan_.length_mm();
   char took[48];
   std::snprintf(took, sizeof(took), ", planned in %.1f s of CPU", cpu_ms * 1e-3);

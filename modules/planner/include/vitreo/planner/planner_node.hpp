@@ -98,6 +98,8 @@ class PlannerNode {
   bool supervisor_accepting() const;
   const Published* streaming() const;
   void track_progress();
+  void run_stall_clock();  // counts the time the supervisor takes trajectories towards a stall
+  void reset_stall_clock();
   void maybe_publish();
   /// Whether the measured robot still moves (faster than a tenth of the supervisor's splice
   /// velocity tolerance in any joint).
@@ -129,7 +131,7 @@ class PlannerNode {
   void rebuild_plan_path();
   double locate_on_plan(const Eigen::Vector3d& p, double expected_s) const;
   /// After a published trajectory: skips ahead if the robot has got no farther along the
-  /// same plan for kStallS.
+  /// plan for kStallS of the supervisor taking trajectories.
   void skip_a_stall();
   /// Only the layers and the tour skip what fails (what the layers skip is left to the tour).
   bool can_skip() const;
@@ -190,11 +192,13 @@ class PlannerNode {
   int failures_at_rest_ = 0;  // trajectories from rest that failed their check in a row
   int skips_in_a_row_ = 0;    // skips without a trajectory published in between
   int skips_ = 0;
-  // Progress along an unchanged plan while trajectories go out (a stall: each one cut short
-  // before the same failing point).
-  int64_t progress_version_ = -1;
-  double progress_mark_s_ = 0.0;
-  int64_t progress_mark_us_ = 0;
+  // A stall: trajectories go out while the supervisor runs, and the robot gets no farther along
+  // the plan (each one cut short before the same failing point). Progress is summed over plan
+  // versions, since every re-plan makes a new one; the clock runs only while the supervisor
+  // takes trajectories, so that a pause is no stall.
+  double stall_progress_mm_ = 0.0;  // along the plan since the clock was last reset
+  int64_t stall_clock_us_ = 0;      // robot time the supervisor took trajectories since then
+  int64_t stall_clock_last_us_ = -1;
   int stall_skips_in_a_row_ = 0;
 
   // The plan being made: its inputs (set on the LCM thread before it starts) and outputs.
