@@ -909,7 +909,6 @@ void PlannerNode::skip_a_stall() {
   // each re-plan made a new plan version.
   message_ = "no progress along the plan for " + std::to_string(static_cast<int>(kStallS)) +
              " s: " + skip_ahead(&stall_skips_in_a_row_);
-  stall_clock_us_ = 0;
 }
 
 bool PlannerNode::can_skip() const { return phase_ == Phase::kLayers || phase_ == Phase::kCleanup; }
@@ -921,6 +920,10 @@ std::string PlannerNode::skip_ahead(int* skips_in_a_row) {
   ++*skips_in_a_row;
   ++skips_;
   plan_progress_s_ = std::min(plan_.length_mm(), plan_progress_s_ + skip_mm);
+  // Where the plan goes on from here gets the stall's whole time again (a skip after failures
+  // at rest was followed by a stall skip at once, for the time those failures had taken).
+  stall_progress_mm_ = 0.0;
+  stall_clock_us_ = 0;
   return "skipped " + std::to_string(static_cast<int>(skip_mm)) + " mm of the plan" +
          (phase_ == Phase::kLayers ? " (left to the cleanup tour)" : "");
 }
