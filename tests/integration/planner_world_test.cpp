@@ -46,15 +46,31 @@ class TrueRetina {
   Eigen::VectorXd points_;
 };
 
+// The planner in the lockstep world with the fit of the true retina standing in for the mapper
+// (sigma 0.03 mm, a new model at 20 Hz), the procedure started.
+struct StandInWorld {
+  explicit StandInWorld(PlannerNode::Planning planning = PlannerNode::Planning::kInline)
+      : config(load_system_config(std::string(VITREO_SOURCE_DIR) + "/config/default.yaml")),
+        world(config, options(planning)),
+        retina(config, world) {
+    world.stand_in_mapper(retina.model(0.03), 20.0);
+  }
+  static WorldOptions options(PlannerNode::Planning planning) {
+    WorldOptions o;
+    o.run_mapper = false;
+    o.planning = planning;
+    return o;
+  }
+  const SystemConfig config;
+  LockstepWorld world;
+  const TrueRetina retina;
+};
+
 TEST(PlannerWorld, StreamsSplicesAndClearsSafely) {
-  const SystemConfig config =
-      load_system_config(std::string(VITREO_SOURCE_DIR) + "/config/default.yaml");
-  WorldOptions options;
-  options.run_mapper = false;
-  LockstepWorld world(config, options);
-  const TrueRetina retina(config, world);
-  auto model = [&](double sigma) { return retina.model(sigma); };
-  world.stand_in_mapper(model(0.03), 20.0);
+  StandInWorld stand_in;
+  const SystemConfig& config = stand_in.config;
+  LockstepWorld& world = stand_in.world;
+  auto model = [&](double sigma) { return stand_in.retina.model(sigma); };
   ASSERT_TRUE(start_procedure(world)) << world.supervisor().reason_text();
 
   int64_t trajectories = 0, splice_rejections = 0;
@@ -105,15 +121,10 @@ TEST(PlannerWorld, StreamsSplicesAndClearsSafely) {
 // is made: the planner keeps taking states and publishing its status, and each trajectory goes
 // out from the state current when its plan is done, which the supervisor accepts.
 TEST(PlannerWorld, PlansOnItsOwnThreadWhileTheWorldGoesOn) {
-  const SystemConfig config =
-      load_system_config(std::string(VITREO_SOURCE_DIR) + "/config/default.yaml");
-  WorldOptions options;
-  options.run_mapper = false;
-  options.planning = PlannerNode::Planning::kBackground;
-  LockstepWorld world(config, options);
-  const TrueRetina retina(config, world);
-  auto model = [&](double sigma) { return retina.model(sigma); };
-  world.stand_in_mapper(model(0.03), 20.0);
+  StandInWorld stand_in(PlannerNode::Planning::kBackground);
+  const SystemConfig& config = stand_in.config;
+  LockstepWorld& world = stand_in.world;
+  auto model = [&](double sigma) { return stand_in.retina.model(sigma); };
   ASSERT_TRUE(start_procedure(world)) << world.supervisor().reason_text();
 
   PlannerNode& planner = *world.planner();
@@ -173,14 +184,10 @@ TEST(PlannerWorld, PlansOnItsOwnThreadWhileTheWorldGoesOn) {
 // summed over plan versions, the re-plan every second reset the stall's clock, and the planner
 // retried for ever.
 TEST(PlannerWorld, AStallIsSkippedThoughEveryModelMakesANewPlanButAPauseIsNoStall) {
-  const SystemConfig config =
-      load_system_config(std::string(VITREO_SOURCE_DIR) + "/config/default.yaml");
-  WorldOptions options;
-  options.run_mapper = false;
-  LockstepWorld world(config, options);
-  const TrueRetina retina(config, world);
-  auto model = [&](double sigma) { return retina.model(sigma); };
-  world.stand_in_mapper(model(0.03), 20.0);
+  StandInWorld stand_in;
+  const SystemConfig& config = stand_in.config;
+  LockstepWorld& world = stand_in.world;
+  auto model = [&](double sigma) { return stand_in.retina.model(sigma); };
   ASSERT_TRUE(start_procedure(world)) << world.supervisor().reason_text();
   // Skips of the plan are the planner's own count (a status message naming one is soon
   // overwritten by the next rejection).
