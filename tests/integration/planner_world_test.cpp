@@ -12,6 +12,7 @@
 
 #include "../planner/planner_test_support.hpp"
 #include "vitreo/core/channels.hpp"
+#include "vitreo/core/geometry.hpp"
 #include "vitreo/coverage_t.hpp"
 #include "vitreo/operator_command_t.hpp"
 #include "vitreo/planner_status_t.hpp"
@@ -182,7 +183,10 @@ TEST(PlannerWorld, PlansOnItsOwnThreadWhileTheWorldGoesOn) {
 // the same length is no stall. Here the supervisor rejects every trajectory: a fault moves each
 // one's first point 0.5 mm deeper, so it no longer continues the setpoint. Before the progress was
 // summed over plan versions, the re-plan every second reset the stall's clock, and the planner
-// retried for ever.
+// retried for ever. The skip then takes the next trajectory from rest onto the plan past it: it
+// once joined where the robot rested, skipping nothing, because the robot's nearest point of the
+// plan is where it rests, and the progress had been left behind the robot while a trajectory of
+// an older plan streamed.
 TEST(PlannerWorld, AStallIsSkippedThoughEveryModelMakesANewPlanButAPauseIsNoStall) {
   StandInWorld stand_in;
   const SystemConfig& config = stand_in.config;
@@ -192,13 +196,18 @@ TEST(PlannerWorld, AStallIsSkippedThoughEveryModelMakesANewPlanButAPauseIsNoStal
   // Skips of the plan are the planner's own count (a status message naming one is soon
   // overwritten by the next rejection).
   const PlannerNode& planner = *world.planner();
-  double first_stall_s = -1.0;
+  double first_stall_s = -1.0, last_moving_s = 0.0;
   int k = 0;
   auto run_with_new_models = [&](double seconds) {
     for (int i = 0; i < static_cast<int>(seconds); ++i, ++k) {
       world.stand_in_mapper(model(k % 2 ? 0.03 : 0.025), 20.0);
       world.run_for(1.0);
       if (first_stall_s < 0.0 && planner.skips() > 0) first_stall_s = world.time_s();
+      const double* v = world.robot_state().joint_velocity;
+      if (first_stall_s < 0.0 &&
+          std::abs(v[kPhi]) + std::abs(v[kPsi]) + std::abs(v[kInsertion]) > 1e-4) {
+        last_moving_s = world.time_s();
+      }
     }
   };
   run_with_new_models(10.0);
@@ -212,6 +221,51 @@ TEST(PlannerWorld, AStallIsSkippedThoughEveryModelMakesANewPlanButAPauseIsNoStal
   EXPECT_GT(world.supervisor_status().trajectories_accepted, accepted_before_pause);
   EXPECT_LT(first_stall_s, 0.0) << "a pause was taken for a stall";
 
+  // After the skip, the next trajectory from rest joins the plan past the skipped 5 mm, not at
+  // the robot's own point of it (which the nearest point of the plan is: it rests on it).
+  vitreo::planner_status_t status{};
+  world.on_channel(channels::kPlannerStatus,
+                   [&](const std::string&, const std::vector<uint8_t>& b) {
+                     status.decode(b.data(), 0, static_cast<int>(b.size()));
+                   });
+  int after_skip = 0;  // trajectories seen once the skip was made
+  double rest_s = -1.0, join_s = -1.0;
+  world.on_channel(channels::kTrajectory, [&](const std::string&, const std::vector<uint8_t>& b) {
+    // The first one seen after the skip went out before it (the skip follows a publication).
+    vitreo::trajectory_t t{};
+    t.decode(b.data(), 0, static_cast<int>(b.size()));
+    if (planner.skips() != 1 || ++after_skip != 2 || status.layer_index < 1) return;
+    const planner::TipPath plan = planner.planner().path_from(status.layer_index - 1);
+    auto tip = [](const double* q) -> Eigen::Vector3d {
+      return q[kInsertion] * direction(q[kPhi], q[kPsi]);
+    };
+    // Arc length and distance of p's nearest point on the plan (brute force).
+    auto on_plan = [&](const Eigen::Vector3d& p, double* distance) {
+      double best = 1e18, best_s = 0.0;
+      for (size_t i = 0; i + 1 < plan.size(); ++i) {
+        const Eigen::Vector3d a = plan[i].p, ab = plan[i + 1].p - a;
+        const double u = std::clamp((p - a).dot(ab) / std::max(ab.squaredNorm(), 1e-18), 0.0, 1.0);
+        const double d = (a + u * ab - p).norm();
+        if (d < best) {
+          best = d;
+          best_s = plan.arc_mm(i) + u * (plan.arc_mm(i + 1) - plan.arc_mm(i));
+        }
+      }
+      *distance = best;
+      return best_s;
+    };
+    const Eigen::Vector3d rest = tip(t.points[1].joint_position);
+    double d = 0.0;
+    rest_s = on_plan(rest, &d);
+    ASSERT_LT(d, 0.05) << "the robot rests off the plan (each model moves it a little)";
+    for (int i = 2; i < t.num_points && join_s < 0.0; ++i) {
+      const Eigen::Vector3d p = tip(t.points[static_cast<size_t>(i)].joint_position);
+      if ((p - rest).norm() < 0.01) continue;  // still holding
+      const double s_here = on_plan(p, &d);
+      if (d < 1e-4) join_s = s_here;
+    }
+  });
+
   // Every trajectory from now on is rejected.
   const int64_t rejected_before = world.supervisor_status().trajectories_rejected;
   const double fault_s = world.time_s();
@@ -223,17 +277,24 @@ TEST(PlannerWorld, AStallIsSkippedThoughEveryModelMakesANewPlanButAPauseIsNoStal
     t.encode(packet->bytes.data(), 0, static_cast<int>(packet->bytes.size()));
     return Verdict::kDeliver;
   });
-  run_with_new_models(45.0);
+  run_with_new_models(55.0);
   const auto& s = world.supervisor_status();
   EXPECT_GE(s.trajectories_rejected, rejected_before + 10) << s.last_rejection;
   // It holds where the last accepted trajectory ended, waiting for the next.
   EXPECT_EQ(s.state, static_cast<int8_t>(vitreo::supervisor_status_t::STATE_HOLD)) << s.reason_text;
   // The trajectory running when the fault began takes the robot on for up to its horizon; the
-  // stall's clock starts from the last progress.
-  ASSERT_GE(first_stall_s, 0.0) << "no stall skip in 45 s of rejected trajectories";
+  // stall's clock starts from the last 0.5 mm of progress. The robot ends that trajectory
+  // crawling along the wall at the floor speed (0.05 mm/s), so the last 0.5 mm began up to
+  // 10 s before it stopped (states are looked at once a second here).
+  ASSERT_GE(first_stall_s, 0.0) << "no stall skip in 55 s of rejected trajectories";
   EXPECT_GE(first_stall_s - fault_s, 30.0);
-  EXPECT_LE(first_stall_s - fault_s, 40.0);
+  EXPECT_GT(last_moving_s, fault_s);
+  EXPECT_GE(first_stall_s - last_moving_s, 19.0);
+  EXPECT_LE(first_stall_s - last_moving_s, 32.0);
   EXPECT_EQ(planner.skips(), 1) << "the next skip comes 30 s after the first";
+  ASSERT_GE(rest_s, 0.0) << "no trajectory after the skip";
+  ASSERT_GE(join_s, 0.0) << "the trajectory after the skip never reaches the plan";
+  EXPECT_GE(join_s - rest_s, 4.9) << "joined at " << join_s << " mm, resting at " << rest_s;
   EXPECT_GE(world.min_truth_distance_mm(), config.procedure.safety_margin_mm);
   EXPECT_FALSE(world.tip_entered_trocar());
 }

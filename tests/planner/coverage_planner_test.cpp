@@ -181,6 +181,46 @@ TEST_F(CoveragePlannerTest, ReplanDesignsTheLaterLayersAfreshWhenTheBottomMoves)
   EXPECT_GT(cover.fraction(), 0.995) << cover.covered << " of " << cover.inside;
 }
 
+TEST_F(CoveragePlannerTest, ABridgeFromRestByTheWallGoesAlongTheShellNotThroughTheWall) {
+  // The robot rests within the planner's slack of the wall (where a bound that moved in leaves
+  // it: the shared check lets it be there, segment_clear does not), below a plan point 2 mm
+  // deeper and nearer the centre. Neither L-shaped bridge is clear from its first point on.
+  // Along the robot's own axis the bridge leaves the eye; along its shell it keeps the margin.
+  const AnalyticEye eye;
+  auto at = [](double angle_rad, double depth_mm) {  // in the meridian plane away from the lens
+    return Eigen::Vector3d(-depth_mm * std::sin(angle_rad), 0.0, depth_mm * std::cos(angle_rad));
+  };
+  // The angle from c at which a point 12 mm deep lies 0.05 mm inside the safe surface.
+  double lo = 0.0, hi = 1.2;
+  for (int i = 0; i < 60; ++i) {
+    const double mid = 0.5 * (lo + hi);
+    (planner_->wall_feasibility_mm(at(mid, 12.0)) > 0.05 ? lo : hi) = mid;
+  }
+  const Eigen::Vector3d from = at(lo, 12.0), to = at(0.6 * lo, 14.0);
+  const double step = config_->planner.path_step_mm;
+  ASSERT_NEAR(planner_->wall_feasibility_mm(from), 0.05, 1e-6);
+  ASSERT_GT(planner_->wall_feasibility_mm(to), 0.5);
+  ASSERT_FALSE(planner_->segment_clear(from, from, step)) << "the robot is not within the slack";
+  double axis_closest_mm = 1e9;
+  for (const Eigen::Vector3d& x : CoveragePlanner::l_bridge(from, to, true, step))
+    axis_closest_mm = std::min(axis_closest_mm, eye.distance_inside(x));
+  EXPECT_LT(axis_closest_mm, 0.0) << "the axis-first bridge was to leave the eye";
+
+  const std::vector<Eigen::Vector3d> bridge = planner_->bridge_from_rest(from, to, step);
+  ASSERT_FALSE(bridge.empty());
+  EXPECT_LT((bridge.back() - to).norm(), 1e-12);
+  Eigen::Vector3d previous = from;
+  double closest_mm = 1e9;
+  for (const Eigen::Vector3d& x : bridge) {
+    EXPECT_LE((x - previous).norm(), 1.02 * step);  // chords projected onto a shell stretch
+    // On the truth: the tip sphere keeps the margin from the true sphere all the way.
+    closest_mm =
+        std::min(closest_mm, eye.distance_inside(x) - config_->procedure.instrument_radius_mm);
+    previous = x;
+  }
+  EXPECT_GE(closest_mm, config_->procedure.safety_margin_mm);
+}
+
 TEST_F(CoveragePlannerTest, CoverageGridClearsWhatTheTipPasses) {
   CoverageGrid grid(1.0, 1.0, Eigen::Vector3d(-12, -12, 0), Eigen::Vector3d(12, 12, 22));
   while (!grid.classified_once()) grid.classify(*planner_, 5000);

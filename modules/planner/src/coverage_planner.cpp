@@ -5,6 +5,7 @@
 #include <cmath>
 #include <cstdlib>
 #include <functional>
+#include <limits>
 #include <map>
 
 #include "vitreo/core/geometry.hpp"
@@ -280,6 +281,58 @@ bool CoveragePlanner::segment_clear(const Eigen::Vector3d& a, const Eigen::Vecto
     }
   }
   return true;
+}
+
+std::vector<Eigen::Vector3d> CoveragePlanner::l_bridge(const Eigen::Vector3d& from,
+                                                       const Eigen::Vector3d& to, bool axis_first,
+                                                       double step) {
+  std::vector<Eigen::Vector3d> bridge;
+  const Eigen::Vector3d corner = axis_first ? Eigen::Vector3d(to.norm() * from.normalized())
+                                            : Eigen::Vector3d(from.norm() * to.normalized());
+  auto along = [&](const Eigen::Vector3d& a, const Eigen::Vector3d& b, bool on_shell) {
+    const int n = std::max(1, static_cast<int>(std::ceil((b - a).norm() / step)));
+    for (int i = 1; i <= n; ++i) {
+      const Eigen::Vector3d x = a + (b - a) * (static_cast<double>(i) / n);
+      bridge.push_back(on_shell ? Eigen::Vector3d(a.norm() * x.normalized()) : x);
+    }
+  };
+  along(from, corner, !axis_first);
+  along(corner, to, axis_first);
+  bridge.back() = to;
+  return bridge;
+}
+
+std::vector<Eigen::Vector3d> CoveragePlanner::bridge_from_rest(const Eigen::Vector3d& from,
+                                                               const Eigen::Vector3d& to,
+                                                               double step) const {
+  auto clear = [&](const std::vector<Eigen::Vector3d>& bridge) {
+    Eigen::Vector3d a = from;
+    for (const Eigen::Vector3d& x : bridge) {
+      if (!segment_clear(a, x, step)) return false;
+      a = x;
+    }
+    return true;
+  };
+  // The least wall feasibility along a bridge (the lens cone and the trocar rule it out).
+  auto closest_to_wall_mm = [&](const std::vector<Eigen::Vector3d>& bridge) {
+    double least = std::numeric_limits<double>::infinity();
+    for (const Eigen::Vector3d& x : bridge) {
+      least = std::min(least, lens_or_trocar(x) ? -std::numeric_limits<double>::infinity()
+                                                : wall_feasibility_mm(x));
+    }
+    return least;
+  };
+  std::vector<Eigen::Vector3d> axis_first = l_bridge(from, to, true, step);
+  if (clear(axis_first)) return axis_first;
+  std::vector<Eigen::Vector3d> shell_first = l_bridge(from, to, false, step);
+  // A whole run with censored scans once rested 0.16 mm beyond the margin of a bound that had
+  // moved in (within the planner's slack), below a plan point 2 mm deeper: the axis led through
+  // the bound itself, and every retry failed the check, where the shell kept 0.15 mm beyond
+  // the margin.
+  if (clear(shell_first) || closest_to_wall_mm(shell_first) > closest_to_wall_mm(axis_first)) {
+    return shell_first;
+  }
+  return axis_first;
 }
 
 void CoveragePlanner::design_layers(int keep) {

@@ -30,6 +30,12 @@ constexpr double kSkipMm = 5.0;              // ... of this much of the plan (do
 // covers 1.5 mm in that time).
 constexpr double kStallS = 30.0;
 constexpr double kStallProgressMm = 0.5;
+// Progress is located from the measured tip every this many states while a trajectory of an
+// older plan streams, where the tip lies this close to the plan.
+constexpr int kLocateEveryStates = 10;
+constexpr double kOnPlanMm = 0.1;
+// A skip goes on from the robot's own point of the plan if it rests this close to the plan.
+constexpr double kSkipFromRobotMm = 0.5;
 // Coverage checkpoints classified per state: a pass over the grid (~19,000 points) every ~6 s
 // of robot time keeps COVERAGE's split current; classifying was a quarter of the node's CPU at
 // 12 per state. The cleanup tour classifies the whole grid afresh first, every tip target
@@ -246,17 +252,30 @@ void PlannerNode::track_progress() {
   // Where the robot is on the plan: the waypoint of the streaming trajectory it is at, if that
   // waypoint lies on the current plan.
   const Published* active = streaming();
-  if (!active || active->plan_version != plan_version_) return;
-  const auto& w = active->waypoints;
-  const auto it = std::upper_bound(w.begin(), w.end(), now_us_,
-                                   [](int64_t t, const Waypoint& x) { return t < x.utime; });
-  if (it == w.begin()) return;
-  const size_t k = static_cast<size_t>(it - w.begin()) - 1;
+  if (!active) return;
+  double s = -1.0;
+  if (active->plan_version == plan_version_) {
+    const auto& w = active->waypoints;
+    const auto it = std::upper_bound(w.begin(), w.end(), now_us_,
+                                     [](int64_t t, const Waypoint& x) { return t < x.utime; });
+    if (it == w.begin()) return;
+    s = active->plan_s[static_cast<size_t>(it - w.begin()) - 1];
+  } else if (plan_.size() >= 2 && ++locate_ticks_ % kLocateEveryStates == 0) {
+    // A trajectory of an older plan streams (the one spliced onto the newest was not taken
+    // yet, or was rejected): the measured tip, where it lies on the plan. Every re-plan
+    // rejected in a row had left the progress 45 mm behind the robot, and a skip from there
+    // skipped nothing.
+    const Eigen::Vector3d tip(state_.tip_position_mm[0], state_.tip_position_mm[1],
+                              state_.tip_position_mm[2]);
+    s = locate_on_plan(tip, plan_progress_s_, true);
+    if ((plan_.at(s) - tip).norm() > kOnPlanMm) return;
+  }
   // Never back along the same plan: a skip past a stall must outlast the trajectory that
   // streams up to it.
-  if (active->plan_s[k] > plan_progress_s_) {
-    stall_progress_mm_ += active->plan_s[k] - plan_progress_s_;
-    plan_progress_s_ = active->plan_s[k];
+  if (s > plan_progress_s_) {
+    stall_progress_mm_ += s - plan_progress_s_;
+    plan_progress_s_ = s;
+    join_past_skip_ = false;  // on the plan past the skip
   }
 }
 
@@ -314,12 +333,13 @@ void PlannerNode::rebuild_plan_path() {
   }
 }
 
-double PlannerNode::locate_on_plan(const Eigen::Vector3d& p, double expected_s) const {
+double PlannerNode::locate_on_plan(const Eigen::Vector3d& p, double expected_s,
+                                   bool not_behind) const {
   // Nearest point of the plan within a window about the expected arc length (the plan's
   // neighbouring rings are near too: the window keeps us on the right one).
   if (plan_.size() < 2) return 0.0;
   const double window = 0.1 * plan_.length_mm() + 5.0;
-  const double lo = expected_s - window, hi = expected_s + window;
+  const double lo = not_behind ? expected_s : expected_s - window, hi = expected_s + window;
   double best = 1e18, best_s = std::clamp(expected_s, 0.0, plan_.length_mm());
   for (size_t i = 0; i + 1 < plan_.size(); ++i) {
     if (plan_.arc_mm(i + 1) < lo || plan_.arc_mm(i) > hi) continue;
@@ -335,7 +355,7 @@ double PlannerNode::locate_on_plan(const Eigen::Vector3d& p, double expected_s) 
       best_s = s;
     }
   }
-  return best_s;
+  return not_behind ? std::max(best_s, std::min(expected_s, plan_.length_mm())) : best_s;
 }
 
 Eigen::Vector3d PlannerNode::clearance_gradient(const Eigen::Vector3d& tip, double roll) const {
@@ -565,7 +585,10 @@ bool PlannerNode::publish_from(double lead_s) {
   const Eigen::Vector3d p0 = tip_of(q0);
   const Eigen::Vector3d v0 = tip_velocity(q0, qd0);
   const double speed0 = v0.norm();
-  if (s0 < 0.0) s0 = locate_on_plan(p0, plan_progress_s_);
+  // After a skip, onto the plan past what was skipped: the robot rests on the plan where it
+  // stopped, its nearest point, and that stretch is what failed (skips of 5 and 10 mm once left
+  // the join where it was).
+  if (s0 < 0.0) s0 = locate_on_plan(p0, plan_progress_s_, join_past_skip_);
   // The geometric continuation: straight on along the plan, or a bridge onto it.
   std::vector<Eigen::Vector3d> points;
   std::vector<double> point_s;  // plan arc length of each point, -1 on the bridge
@@ -604,37 +627,10 @@ bool PlannerNode::publish_from(double lead_s) {
     // From rest (the start at the trocar's end, or after a stop): along the axis to the plan's
     // depth, then along its shell to the nearest point of the plan; or, where that is not
     // clear (after a withdrawal from a bound that moved in, the axis leads back to where the
-    // tip withdrew from), along the robot's own shell first, then along the plan point's ray.
-    const double step = config_.planner.path_step_mm;
-    auto l_bridge = [&](bool axis_first) {
-      std::vector<Eigen::Vector3d> bridge;
-      const Eigen::Vector3d corner = axis_first ? Eigen::Vector3d(on_plan.norm() * p0.normalized())
-                                                : Eigen::Vector3d(p0.norm() * on_plan.normalized());
-      auto along = [&](const Eigen::Vector3d& a, const Eigen::Vector3d& b, bool on_shell) {
-        const int n = std::max(1, static_cast<int>(std::ceil((b - a).norm() / step)));
-        for (int i = 1; i <= n; ++i) {
-          const Eigen::Vector3d x = a + (b - a) * (static_cast<double>(i) / n);
-          bridge.push_back(on_shell ? Eigen::Vector3d(a.norm() * x.normalized()) : x);
-        }
-      };
-      along(p0, corner, !axis_first);
-      along(corner, on_plan, axis_first);
-      return bridge;
-    };
-    auto clear = [&](const std::vector<Eigen::Vector3d>& bridge) {
-      Eigen::Vector3d from = p0;
-      for (const Eigen::Vector3d& x : bridge) {
-        if (!planner_.segment_clear(from, x, step)) return false;
-        from = x;
-      }
-      return true;
-    };
-    std::vector<Eigen::Vector3d> bridge = l_bridge(true);
-    if (!clear(bridge)) {
-      std::vector<Eigen::Vector3d> shell_first = l_bridge(false);
-      if (clear(shell_first)) bridge = std::move(shell_first);
-    }
-    bridge.back() = on_plan;
+    // tip withdrew from), along the robot's own shell first, then along the plan point's ray;
+    // where neither is clear, the one that keeps farther from the wall.
+    const std::vector<Eigen::Vector3d> bridge =
+        planner_.bridge_from_rest(p0, on_plan, config_.planner.path_step_mm);
     for (const Eigen::Vector3d& x : bridge) {
       points.push_back(x);
       point_s.push_back(-1.0);
@@ -919,7 +915,16 @@ std::string PlannerNode::skip_ahead(int* skips_in_a_row) {
   const double skip_mm = kSkipMm * static_cast<double>(1 << std::min(*skips_in_a_row, 6));
   ++*skips_in_a_row;
   ++skips_;
-  plan_progress_s_ = std::min(plan_.length_mm(), plan_progress_s_ + skip_mm);
+  // From where the robot rests on the plan, if it is ahead of the progress (a stall where the
+  // progress lagged the robot by 9 mm once skipped nothing).
+  const Eigen::Vector3d tip(state_.tip_position_mm[0], state_.tip_position_mm[1],
+                            state_.tip_position_mm[2]);
+  const double s_robot = locate_on_plan(tip, plan_progress_s_);
+  const double from = (plan_.at(s_robot) - tip).norm() <= kSkipFromRobotMm
+                          ? std::max(plan_progress_s_, s_robot)
+                          : plan_progress_s_;
+  plan_progress_s_ = std::min(plan_.length_mm(), from + skip_mm);
+  join_past_skip_ = true;
   // Where the plan goes on from here gets the stall's whole time again (a skip after failures
   // at rest was followed by a stall skip at once, for the time those failures had taken).
   stall_progress_mm_ = 0.0;

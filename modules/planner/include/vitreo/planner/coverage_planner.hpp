@@ -92,6 +92,17 @@ class CoveragePlanner {
   bool tip_allowed(const Eigen::Vector3d& p) const;
   /// A straight tip segment that stays feasible (samples every step_mm).
   bool segment_clear(const Eigen::Vector3d& a, const Eigen::Vector3d& b, double step_mm) const;
+  /// From a robot at rest at `from` onto the plan at `to` (the points after `from`, ending at
+  /// `to`, step_mm apart): the axis-first bridge if it is clear, else the shell-first one if it
+  /// is clear or keeps farther from the wall. Where the robot rests within the planner's slack
+  /// of the wall (a bound that moved in), neither is clear from its first point on.
+  std::vector<Eigen::Vector3d> bridge_from_rest(const Eigen::Vector3d& from,
+                                                const Eigen::Vector3d& to, double step_mm) const;
+  /// An L-shaped bridge: along from's ray to to's depth, then along that shell (axis first), or
+  /// along from's shell to to's ray, then along it (shell first).
+  static std::vector<Eigen::Vector3d> l_bridge(const Eigen::Vector3d& from,
+                                               const Eigen::Vector3d& to, bool axis_first,
+                                               double step_mm);
 
   /// Deepest feasible depth along c on the newest model.
   double bottom_mm() const { return bottom_mm_; }

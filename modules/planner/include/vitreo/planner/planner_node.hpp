@@ -129,7 +129,9 @@ class PlannerNode {
   /// What the shared check needs beyond the margin: its mesh's chord bound and sampling slack.
   double check_extra_mm() const;
   void rebuild_plan_path();
-  double locate_on_plan(const Eigen::Vector3d& p, double expected_s) const;
+  /// The plan's arc length nearest p, within a window about expected_s (not before it if
+  /// not_behind).
+  double locate_on_plan(const Eigen::Vector3d& p, double expected_s, bool not_behind = false) const;
   /// After a published trajectory: skips ahead if the robot has got no farther along the
   /// plan for kStallS of the supervisor taking trajectories.
   void skip_a_stall();
@@ -192,6 +194,9 @@ class PlannerNode {
   int failures_at_rest_ = 0;  // trajectories from rest that failed their check in a row
   int skips_in_a_row_ = 0;    // skips without a trajectory published in between
   int skips_ = 0;
+  // Trajectories from rest join the plan past the last skip until the robot gets there.
+  bool join_past_skip_ = false;
+  int64_t locate_ticks_ = 0;  // states while a trajectory of an older plan streams
   // A stall: trajectories go out while the supervisor runs, and the robot gets no farther along
   // the plan (each one cut short before the same failing point). Progress is summed over plan
   // versions, since every re-plan makes a new one; the clock runs only while the supervisor
