@@ -77,7 +77,8 @@ class PlannerNode {
   /// awaited the supervisor's confirmation, or the republish interval had not passed).
   int deferred_replans() const { return deferred_replans_; }
   const std::string& last_message() const { return message_; }
-  /// Stretches of the plan skipped because every trajectory from rest onto them failed.
+  /// Stretches of the plan skipped: every trajectory from rest onto them failed its check, or
+  /// the robot got no farther along the plan for 30 s (a stall).
   int skips() const { return skips_; }
 
  private:
