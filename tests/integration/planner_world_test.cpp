@@ -62,6 +62,9 @@ struct StandInWorld {
     o.planning = planning;
     return o;
   }
+  // The k-th of a series of new models, sigma alternating between 0.03 and 0.025 mm: each one
+  // is a re-plan.
+  void new_model(int k) { world.stand_in_mapper(retina.model(k % 2 ? 0.03 : 0.025), 20.0); }
   const SystemConfig config;
   LockstepWorld world;
   const TrueRetina retina;
@@ -71,7 +74,6 @@ TEST(PlannerWorld, StreamsSplicesAndClearsSafely) {
   StandInWorld stand_in;
   const SystemConfig& config = stand_in.config;
   LockstepWorld& world = stand_in.world;
-  auto model = [&](double sigma) { return stand_in.retina.model(sigma); };
   ASSERT_TRUE(start_procedure(world)) << world.supervisor().reason_text();
 
   int64_t trajectories = 0, splice_rejections = 0;
@@ -89,7 +91,7 @@ TEST(PlannerWorld, StreamsSplicesAndClearsSafely) {
   int64_t rejected_seen = 0;
   for (int k = 0; k < 25; ++k) {
     // A new model every second (alternating sigma): the planner re-plans and splices.
-    world.stand_in_mapper(model(k % 2 ? 0.03 : 0.025), 20.0);
+    stand_in.new_model(k);
     world.run_for(1.0);
     const auto& s = world.supervisor_status();
     if (s.trajectories_rejected > rejected_seen) {
@@ -125,7 +127,6 @@ TEST(PlannerWorld, PlansOnItsOwnThreadWhileTheWorldGoesOn) {
   StandInWorld stand_in(PlannerNode::Planning::kBackground);
   const SystemConfig& config = stand_in.config;
   LockstepWorld& world = stand_in.world;
-  auto model = [&](double sigma) { return stand_in.retina.model(sigma); };
   ASSERT_TRUE(start_procedure(world)) << world.supervisor().reason_text();
 
   PlannerNode& planner = *world.planner();
@@ -162,7 +163,7 @@ TEST(PlannerWorld, PlansOnItsOwnThreadWhileTheWorldGoesOn) {
       world.run_until([&] { return world.supervisor_status().trajectories_accepted > 0; }, 60.0))
       << world.supervisor_status().reason_text;
   for (int k = 0; k < 20; ++k) {
-    world.stand_in_mapper(model(k % 2 ? 0.03 : 0.025), 20.0);
+    stand_in.new_model(k);
     for (int i = 0; i < 100; ++i) world.run_for(0.01);
   }
   const auto& s = world.supervisor_status();
@@ -191,7 +192,6 @@ TEST(PlannerWorld, AStallIsSkippedThoughEveryModelMakesANewPlanButAPauseIsNoStal
   StandInWorld stand_in;
   const SystemConfig& config = stand_in.config;
   LockstepWorld& world = stand_in.world;
-  auto model = [&](double sigma) { return stand_in.retina.model(sigma); };
   ASSERT_TRUE(start_procedure(world)) << world.supervisor().reason_text();
   // Skips of the plan are the planner's own count (a status message naming one is soon
   // overwritten by the next rejection).
@@ -200,7 +200,7 @@ TEST(PlannerWorld, AStallIsSkippedThoughEveryModelMakesANewPlanButAPauseIsNoStal
   int k = 0;
   auto run_with_new_models = [&](double seconds) {
     for (int i = 0; i < static_cast<int>(seconds); ++i, ++k) {
-      world.stand_in_mapper(model(k % 2 ? 0.03 : 0.025), 20.0);
+      stand_in.new_model(k);
       world.run_for(1.0);
       if (first_stall_s < 0.0 && planner.skips() > 0) first_stall_s = world.time_s();
       const double* v = world.robot_state().joint_velocity;

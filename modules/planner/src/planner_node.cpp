@@ -198,8 +198,7 @@ Reason PlannerNode::on_state(const vitreo::robot_state_t& state) {
   state_ = state;
   have_state_ = true;
   now_us_ = state.utime;
-  grid_->sweep(Eigen::Vector3d(state.tip_position_mm[0], state.tip_position_mm[1],
-                               state.tip_position_mm[2]));
+  grid_->sweep(measured_tip());
   track_progress();
   run_stall_clock();
   maybe_publish();
@@ -221,6 +220,11 @@ Reason PlannerNode::on_state(const vitreo::robot_state_t& state) {
 
 // ---------------------------------------------------------------------------------------------
 // Trajectories.
+
+Eigen::Vector3d PlannerNode::measured_tip() const {
+  return Eigen::Vector3d(state_.tip_position_mm[0], state_.tip_position_mm[1],
+                         state_.tip_position_mm[2]);
+}
 
 bool PlannerNode::robot_moving() const {
   const double still = 0.1 * config_.supervisor.splice_velocity_tolerance;
@@ -265,8 +269,7 @@ void PlannerNode::track_progress() {
     // yet, or was rejected): the measured tip, where it lies on the plan. Every re-plan
     // rejected in a row had left the progress 45 mm behind the robot, and a skip from there
     // skipped nothing.
-    const Eigen::Vector3d tip(state_.tip_position_mm[0], state_.tip_position_mm[1],
-                              state_.tip_position_mm[2]);
+    const Eigen::Vector3d tip = measured_tip();
     s = locate_on_plan(tip, plan_progress_s_, true);
     if ((plan_.at(s) - tip).norm() > kOnPlanMm) return;
   }
@@ -917,8 +920,7 @@ std::string PlannerNode::skip_ahead(int* skips_in_a_row) {
   ++skips_;
   // From where the robot rests on the plan, if it is ahead of the progress (a stall where the
   // progress lagged the robot by 9 mm once skipped nothing).
-  const Eigen::Vector3d tip(state_.tip_position_mm[0], state_.tip_position_mm[1],
-                            state_.tip_position_mm[2]);
+  const Eigen::Vector3d tip = measured_tip();
   const double s_robot = locate_on_plan(tip, plan_progress_s_);
   const double from = (plan_.at(s_robot) - tip).norm() <= kSkipFromRobotMm
                           ? std::max(plan_progress_s_, s_robot)
@@ -943,8 +945,7 @@ void PlannerNode::start_cleanup() {
   job_.kind = PlanJob::Kind::kTour;
   job_.model = model_;
   grid_->remaining(&job_.points, &job_.targets);
-  job_.start = Eigen::Vector3d(state_.tip_position_mm[0], state_.tip_position_mm[1],
-                               state_.tip_position_mm[2]);
+  job_.start = measured_tip();
   // On the planning thread (kBackground): OMPL's transfers between up to max_stops stops take
   // seconds, while the states, the models and the status go on.
   message_ =
@@ -982,8 +983,7 @@ void PlannerNode::start_retreat() {
                " checkpoints unswept (now counted unreachable); " + message_;
   }
   // Straight out along the instrument axis to just below the trocar's end.
-  const Eigen::Vector3d here(state_.tip_position_mm[0], state_.tip_position_mm[1],
-                             state_.tip_position_mm[2]);
+  const Eigen::Vector3d here = measured_tip();
   const double depth = here.norm();
   // Just below the trocar's end, or (the tour may end there already) a little out from here:
   // the supervisor finishes the procedure on a completed retreat, so there always is one.

@@ -105,6 +105,7 @@ class PlannerNode {
   /// Whether the measured robot still moves (faster than a tenth of the supervisor's splice
   /// velocity tolerance in any joint).
   bool robot_moving() const;
+  Eigen::Vector3d measured_tip() const;  // of the newest state handled
   bool publish_from(double lead_s);
   /// Unit direction in which the tip's clearance to the bound surface grows fastest.
   Eigen::Vector3d clearance_gradient(const Eigen::Vector3d& tip, double roll) const;
