@@ -292,6 +292,9 @@ TEST(PlannerWorld, AStallIsSkippedThoughEveryModelMakesANewPlanButAPauseIsNoStal
   EXPECT_GE(first_stall_s - last_moving_s, 19.0);
   EXPECT_LE(first_stall_s - last_moving_s, 32.0);
   EXPECT_EQ(planner.skips(), 1) << "the next skip comes 30 s after the first";
+  // The status keeps the count and the length, long after the message naming the skip is gone.
+  EXPECT_EQ(status.stretches_skipped, 1) << status.message;
+  EXPECT_NEAR(status.skipped_length_mm, 5.0, 1e-9);
   ASSERT_GE(rest_s, 0.0) << "no trajectory after the skip";
   ASSERT_GE(join_s, 0.0) << "the trajectory after the skip never reaches the plan";
   EXPECT_GE(join_s - rest_s, 4.9) << "joined at " << join_s << " mm, resting at " << rest_s;

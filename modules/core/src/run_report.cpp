@@ -88,6 +88,8 @@ RunReport report_from_log(const std::string& path) {
       if (bad(decode_checked(e->data, size, &planner))) continue;
       r.planner_complete = planner.complete;
       r.path_length_mm = planner.path_length_mm;
+      r.stretches_skipped = planner.stretches_skipped;
+      r.skipped_length_mm = planner.skipped_length_mm;
       planner_rejects = rejected_in(planner.health);
     } else if (channel == channels::kCoverage) {
       if (bad(decode_checked(e->data, size, &coverage))) continue;
@@ -134,7 +136,8 @@ std::string format_report(const RunReport& r, double margin_mm) {
         << " checkpoints cleared (" << r.coverage_unreachable << " unreachable)\n";
   }
   out << "planned path          " << r.path_length_mm << " mm"
-      << (r.planner_complete ? ", complete" : ", not complete") << "\n";
+      << (r.planner_complete ? ", complete" : ", not complete") << "; " << r.stretches_skipped
+      << " stretches skipped (" << r.skipped_length_mm << " mm)\n";
   out << "supervisor            "
       << (r.final_supervisor_state.empty() ? "no status" : r.final_supervisor_state)
       << "; trajectories accepted " << r.trajectories_accepted << ", rejected "
@@ -161,6 +164,8 @@ std::string report_json(const RunReport& r) {
       << r.final_supervisor_state
       << "\", \"planner_complete\": " << (r.planner_complete ? "true" : "false")
       << ", \"path_length_mm\": " << r.path_length_mm
+      << ", \"stretches_skipped\": " << r.stretches_skipped
+      << ", \"skipped_length_mm\": " << r.skipped_length_mm
       << ", \"coverage_total\": " << r.coverage_total
       << ", \"coverage_cleared\": " << r.coverage_cleared
       << ", \"rejected_inputs\": " << r.rejected_inputs << ", \"undecodable\": " << r.undecodable

@@ -926,6 +926,7 @@ std::string PlannerNode::skip_ahead(int* skips_in_a_row) {
                           ? std::max(plan_progress_s_, s_robot)
                           : plan_progress_s_;
   plan_progress_s_ = std::min(plan_.length_mm(), from + skip_mm);
+  skipped_mm_ += plan_progress_s_ - from;
   join_past_skip_ = true;
   // Where the plan goes on from here gets the stall's whole time again (a skip after failures
   // at rest was followed by a stall skip at once, for the time those failures had taken).
@@ -1038,6 +1039,8 @@ void PlannerNode::publish_status() {
   status_msg_.model_seq = model_seq_;
   status_msg_.trajectory_seq = trajectory_seq_ - 1;
   status_msg_.last_plan_time_ms = last_plan_ms_;
+  status_msg_.stretches_skipped = skips_;
+  status_msg_.skipped_length_mm = skipped_mm_;
   status_msg_.message = message_;
   io_.publish(channels::kPlannerStatus, status_msg_);
 }

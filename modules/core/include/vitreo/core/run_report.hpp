@@ -25,6 +25,8 @@ struct RunReport {
   int64_t trajectories_accepted = 0, trajectories_rejected = 0, setpoints_blocked = 0;
   bool planner_complete = false;
   double path_length_mm = 0.0;
+  int32_t stretches_skipped = 0;  // of the plan (left to the cleanup tour)
+  double skipped_length_mm = 0.0;
   int32_t coverage_total = 0, coverage_cleared = 0, coverage_unreachable = 0;
   int64_t scans_used = 0, scans_out_of_range = 0, scans_censored = 0, scans_gated = 0;
   int64_t rejected_inputs = 0;  // over every node's status

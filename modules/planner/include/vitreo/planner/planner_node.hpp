@@ -80,6 +80,8 @@ class PlannerNode {
   /// Stretches of the plan skipped: every trajectory from rest onto them failed its check, or
   /// the robot got no farther along the plan for 30 s (a stall).
   int skips() const { return skips_; }
+  /// The plan length those skips passed over [mm].
+  double skipped_mm() const { return skipped_mm_; }
 
  private:
   // One published trajectory and where on the plan each waypoint is.
@@ -196,6 +198,7 @@ class PlannerNode {
   int failures_at_rest_ = 0;  // trajectories from rest that failed their check in a row
   int skips_in_a_row_ = 0;    // skips without a trajectory published in between
   int skips_ = 0;
+  double skipped_mm_ = 0.0;  // plan length the skips passed over, in all
   // Trajectories from rest join the plan past the last skip until the robot gets there.
   bool join_past_skip_ = false;
   int64_t locate_ticks_ = 0;  // states while a trajectory of an older plan streams
