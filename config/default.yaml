@@ -118,6 +118,7 @@ planner:                              # the clearing path (docs/planner.md)
   waypoint_period_s: 0.05             # time between its waypoints
   refresh_s: 5.0                      # the continuation is published when less than this is left
   splice_lead_s: 0.3                  # a new trajectory takes over this far ahead of now
+                                      # (one from rest holds for supervisor.trajectory_max_age_s)
   republish_interval_s: 0.1           # at most one trajectory per this (and per confirmation)
   replan_interval_s: 0.5              # at most one re-plan per this; newer models wait for it
   near_layers: 2                      # layers re-planned exactly on every model

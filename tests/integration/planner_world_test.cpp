@@ -179,6 +179,47 @@ TEST(PlannerWorld, PlansOnItsOwnThreadWhileTheWorldGoesOn) {
   EXPECT_FALSE(world.tip_entered_trocar());
 }
 
+// A trajectory from rest holds still at its start for as long as the supervisor would take it
+// at all (trajectory_max_age_s): one that reaches the supervisor late, but not too late, still
+// continues the resting setpoint. Over UDP with censored scans, trajectories from rest reached
+// it 0.33-0.46 s after their first point; with a hold of splice_lead_s (0.3 s) each was rejected.
+TEST(PlannerWorld, ATrajectoryFromRestThatArrivesLateStillContinuesTheRestingRobot) {
+  StandInWorld stand_in;
+  const SystemConfig& config = stand_in.config;
+  LockstepWorld& world = stand_in.world;
+  ASSERT_TRUE(start_procedure(world)) << world.supervisor().reason_text();
+  // Past the slow bridge down the axis from the trocar's end, onto the first layer.
+  world.run_for(20.0);
+  const double delay_s = 0.9 * config.supervisor.trajectory_max_age_s;
+  ASSERT_GT(delay_s, config.planner.splice_lead_s);
+  world.add_fault(channels::kTrajectory, [&](Packet*, int64_t* delay_us) {
+    *delay_us = static_cast<int64_t>(delay_s * 1e6);
+    return Verdict::kDelay;
+  });
+  // Each pause ends in a trajectory from rest along the plan.
+  int64_t rejected_seen = world.supervisor_status().trajectories_rejected, rest_rejections = 0;
+  int restarts = 0;
+  for (int k = 0; k < 4; ++k) {
+    ASSERT_TRUE(world.operator_request(vitreo::operator_command_t::PAUSE));
+    world.run_for(1.0);
+    ASSERT_TRUE(world.operator_request(vitreo::operator_command_t::RESUME));
+    const int64_t accepted = world.supervisor_status().trajectories_accepted;
+    for (int i = 0; i < 50; ++i) {
+      world.run_for(0.1);
+      const auto& s = world.supervisor_status();
+      if (s.trajectories_rejected > rejected_seen) {
+        rejected_seen = s.trajectories_rejected;
+        if (s.last_rejection.find("the robot at rest") != std::string::npos) ++rest_rejections;
+      }
+    }
+    if (world.supervisor_status().trajectories_accepted > accepted) ++restarts;
+  }
+  EXPECT_EQ(rest_rejections, 0) << world.supervisor_status().last_rejection;
+  EXPECT_EQ(restarts, 4) << "no trajectory accepted after a pause";
+  EXPECT_GE(world.min_truth_distance_mm(), config.procedure.safety_margin_mm);
+  EXPECT_FALSE(world.tip_entered_trocar());
+}
+
 // A stall (trajectories go out, the robot gets no farther along the plan) is skipped after 30 s
 // of the supervisor taking trajectories, however often the plan is re-made meanwhile; a pause of
 // the same length is no stall. Here the supervisor rejects every trajectory: a fault moves each

@@ -574,16 +574,18 @@ bool PlannerNode::publish_from(double lead_s) {
     if (active->plan_version == plan_version_) s0 = active->plan_s[k0];
     if (active->plan_version == previous_version_) s_previous = active->plan_s[k0];
   } else {
-    // From rest: hold still for the lead first. The trajectory reaches the supervisor some
-    // time after now (transport, and this node's own processing in real time); it must still
-    // be at rest there to continue the held setpoint.
+    // From rest: hold still first. The trajectory reaches the supervisor some time after now
+    // (transport, and this node's own processing in real time); it must still be at rest there
+    // to continue the held setpoint. So the hold lasts as long as the supervisor would take the
+    // trajectory at all: over UDP with censored scans, trajectories from rest reached it
+    // 0.33-0.46 s after their first point, past a hold of splice_lead_s, and were rejected.
     for (int j = 0; j < kNumJoints; ++j) q0[static_cast<size_t>(j)] = state_.joint_position[j];
     Waypoint hold;
     hold.utime = now_us_;
     hold.position = q0;
     prefix.push_back(hold);
     prefix_s.push_back(-1.0);
-    t0 = now_us_ + to_us(lead_s);
+    t0 = now_us_ + to_us(std::max(lead_s, config_.supervisor.trajectory_max_age_s + period));
   }
   const Eigen::Vector3d p0 = tip_of(q0);
   const Eigen::Vector3d v0 = tip_velocity(q0, qd0);
