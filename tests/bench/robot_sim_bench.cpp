@@ -24,6 +24,7 @@
 #include "vitreo/core/channels.hpp"
 #include "vitreo/core/geometry.hpp"
 #include "vitreo/core/lens_cone.hpp"
+#include "vitreo/core/node_runtime.hpp"
 #include "vitreo/core/system_config.hpp"
 #include "vitreo/robot_sim/robot_sim_node.hpp"
 
@@ -152,7 +153,7 @@ double brute_force_distance(const vitreo::robot_sim::RetinaShape& retina, const 
 
 }  // namespace
 
-int main(int argc, char** argv) {
+int bench_main(int argc, char** argv) {
   int64_t ticks = 200000, check_deep = 0;
   std::string eye_file;
   for (int i = 1; i + 1 < argc; i += 2) {
@@ -364,4 +365,9 @@ int main(int argc, char** argv) {
     }
   }
   return 0;
+}
+
+// A bad configuration or eye file is an error that names it, not an abort.
+int main(int argc, char** argv) {
+  return vitreo::guarded_main("vitreo-bench-robot-sim", [&] { return bench_main(argc, argv); });
 }

@@ -27,6 +27,7 @@
 
 #include "vitreo/core/channels.hpp"
 #include "vitreo/core/geometry.hpp"
+#include "vitreo/core/node_runtime.hpp"
 #include "vitreo/core/safety/safety_check.hpp"
 #include "vitreo/core/system_config.hpp"
 #include "vitreo/supervisor/supervisor_node.hpp"
@@ -156,7 +157,7 @@ void stock_fcl(const char* name, const vitreo::safety::BoundSurface& a,
 
 }  // namespace
 
-int main(int argc, char** argv) {
+int bench_main(int argc, char** argv) {
   const int repetitions = argc > 1 ? std::max(3, std::atoi(argv[1])) : 30;
   const std::string root = VITREO_SOURCE_DIR;
   const vitreo::SystemConfig config = vitreo::load_system_config(root + "/config/default.yaml");
@@ -359,4 +360,9 @@ int main(int argc, char** argv) {
     stock_fcl<fcl::kIOSd>("kIOS", *sa, *sb, tips, repetitions, false);
   }
   return 0;
+}
+
+// A bad configuration or eye file is an error that names it, not an abort.
+int main(int argc, char** argv) {
+  return vitreo::guarded_main("vitreo-bench-safety", [&] { return bench_main(argc, argv); });
 }
