@@ -22,7 +22,8 @@
 // model, swept along the layered path), and the true coverage of the layers and the tour.
 //
 //   build/bin/vitreo-bench-planner [--config FILE] [--eye FILE] [--sigma MM] [--prior] [--tour]
-//                                  [--plans N] [--replans N] [--world S]
+//                                  [--plans N] [--replans N] [--world S] [--design-slack MM]
+// --design-slack -0.1 leaves the cleanup tour a few hundred checkpoints (its cost figures).
 #include <time.h>
 
 #include <algorithm>
@@ -31,12 +32,14 @@
 #include <cstdlib>
 #include <cstring>
 #include <filesystem>
+#include <limits>
 #include <memory>
 #include <string>
 #include <unordered_map>
 #include <vector>
 
 #include "../planner/planner_test_support.hpp"
+#include "vitreo/core/node_runtime.hpp"
 #include "vitreo/core/safety/safety_check.hpp"
 #include "vitreo/core/system_config.hpp"
 #include "vitreo/mapper/retina_mapper.hpp"
@@ -287,12 +290,14 @@ Row run(const std::string& eye_file, const vitreo::SystemConfig& config,
         checked ? static_cast<double>(covered_after) / static_cast<double>(checked) : 0.0;
     const vitreo::planner::CoverageCounts counts = coverage.counts();
     std::fprintf(stderr,
-                 "%s: cleanup tour: %zu checkpoints left by the layers, %d stops, %.0f mm, %d "
-                 "transfers planned with OMPL (%d not found), %.1f s; afterwards %lld reachable "
-                 "checkpoints not yet reached; true volume within r_c %.2f %%\n",
+                 "%s: cleanup tour: %zu checkpoints left by the layers, %d stops, %.0f mm; %d "
+                 "pairs costed (%d by OMPL, %d not found), %d orderings; %.2f s of CPU; "
+                 "afterwards %lld reachable checkpoints not yet reached; true volume within r_c "
+                 "%.2f %%\n",
                  row.eye.c_str(), points.size(), result.visited, result.path.length_mm(),
-                 result.planned_legs, result.failed_legs, tour_s,
-                 static_cast<long long>(counts.not_yet_reached), 100.0 * row.covered_after_tour);
+                 result.evaluated_legs, result.planned_legs, result.failed_legs, result.orderings,
+                 tour_s, static_cast<long long>(counts.not_yet_reached),
+                 100.0 * row.covered_after_tour);
   }
   // Re-plans on a tightening sequence of models, the robot moving through the layers.
   std::vector<double> times;
@@ -358,7 +363,7 @@ void run_world(const vitreo::SystemConfig& config, double seconds, double sigma)
       w.min_truth_distance_mm());
 }
 
-int main(int argc, char** argv) {
+int bench_main(int argc, char** argv) {
   std::string only;
   std::string config_file = std::string(VITREO_SOURCE_DIR) + "/config/default.yaml";
   double sigma = 0.03;
@@ -367,6 +372,7 @@ int main(int argc, char** argv) {
   double world_s = 0.0;
   bool prior = false;
   bool tour = false;
+  double design_slack_mm = std::numeric_limits<double>::quiet_NaN();
   for (int i = 1; i < argc; ++i) {
     if (!std::strcmp(argv[i], "--eye") && i + 1 < argc)
       only = argv[++i];
@@ -384,15 +390,20 @@ int main(int argc, char** argv) {
       tour = true;
     else if (!std::strcmp(argv[i], "--config") && i + 1 < argc)
       config_file = argv[++i];
+    else if (!std::strcmp(argv[i], "--design-slack") && i + 1 < argc)
+      design_slack_mm = std::atof(argv[++i]);
     else {
       std::fprintf(stderr,
                    "usage: %s [--config FILE] [--eye FILE] [--sigma MM] [--prior] [--tour] "
-                   "[--plans N] [--replans N] [--world S]\n",
+                   "[--plans N] [--replans N] [--world S] [--design-slack MM]\n",
                    argv[0]);
       return 2;
     }
   }
-  const vitreo::SystemConfig config = vitreo::load_system_config(config_file);
+  vitreo::SystemConfig config = vitreo::load_system_config(config_file);
+  // Negative (outside the configuration's range): lines designed for a wider cleaning radius
+  // than the real one leave gaps between them for the cleanup tour, as in the tour's tests.
+  if (!std::isnan(design_slack_mm)) config.planner.design_slack_mm = design_slack_mm;
   const vitreo::RobotModel robot = vitreo::RobotModel::load(config.robot_urdf);
   if (world_s > 0.0) {
     run_world(config, world_s, sigma);
@@ -423,4 +434,9 @@ int main(int argc, char** argv) {
     std::fflush(stdout);
   }
   return 0;
+}
+
+// A bad configuration or eye file is an error that names it, not an abort.
+int main(int argc, char** argv) {
+  return vitreo::guarded_main("vitreo-bench-planner", [&] { return bench_main(argc, argv); });
 }

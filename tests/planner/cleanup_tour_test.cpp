@@ -5,10 +5,13 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <cstdio>
 
 #include "planner_test_support.hpp"
 #include "vitreo/core/system_config.hpp"
+#include "vitreo/planner/acs.hpp"
 #include "vitreo/planner/timing.hpp"
+#include "vitreo/planner/tour_cost.hpp"
 
 namespace vitreo::planner {
 namespace {
@@ -111,6 +114,73 @@ TEST_F(CleanupTour, VisitsEveryStopInAnAntColonyOrder) {
       plan_cleanup_tour(*planner_, *check_, *robot_, start, points, points, options);
   EXPECT_EQ(again.path.points().size(), tour.path.points().size());
   EXPECT_DOUBLE_EQ(again.cost_mm, tour.cost_mm);
+}
+
+// The travel costs are evaluated lazily (each stop's candidate list, then what the order uses,
+// until the order uses only real costs). The oracle: the same ant colony on every pair's real
+// cost, each pair's leg the straight one where it is clear and an OMPL transfer elsewhere.
+TEST_F(CleanupTour, LazyCostsFindAnOrderAsShortAsEveryPairCosted) {
+  // Stops on both sides of the lens cone, at five depths and three angles from c each: the
+  // straight legs between the two sides cross it.
+  const PolarFrame& frame = planner_->frame();  // e1 points to the lens
+  std::vector<Eigen::Vector3d> points;
+  for (const double side : {1.0, -1.0}) {
+    for (const double depth : {7.0, 8.0, 9.0, 10.0, 11.0}) {
+      for (const double angle : {0.5, 0.7, 0.9}) {
+        for (double theta = 0.0; theta < M_PI; theta += 0.02) {
+          const Eigen::Vector3d p = depth * frame.direction(angle, side * theta);
+          if (planner_->tip_allowed(p) && check_->check_pose(joints_of(p, 0.0), 0.1).ok()) {
+            points.push_back(p);
+            break;
+          }
+        }
+      }
+    }
+  }
+  ASSERT_GE(points.size(), 30u);
+  const Eigen::Vector3d start = 6.0 * Eigen::Vector3d(-0.2, 0.0, 1.0).normalized();
+  const TourOptions options = TourOptions::from(*config_);
+  const TourResult tour =
+      plan_cleanup_tour(*planner_, *check_, *robot_, start, points, points, options);
+  ASSERT_EQ(tour.visited, static_cast<int>(points.size())) << "each point is its own stop";
+  EXPECT_EQ(tour.failed_legs, 0);
+
+  std::vector<Eigen::Vector3d> nodes = {start};
+  nodes.insert(nodes.end(), points.begin(), points.end());
+  const int n = static_cast<int>(nodes.size());
+  tsp::CostMatrix every_pair(n);
+  int around = 0;
+  for (int i = 0; i < n; ++i) {
+    for (int j = i + 1; j < n; ++j) {
+      const Eigen::Vector3d &a = nodes[static_cast<size_t>(i)], &b = nodes[static_cast<size_t>(j)];
+      double length = (b - a).norm();
+      if (!planner_->segment_clear(a, b, options.step_mm)) {
+        ++around;
+        const std::vector<Eigen::Vector3d> leg =
+            plan_transfer(*check_, *robot_, a, b, options, static_cast<uint32_t>(i * n + j));
+        ASSERT_FALSE(leg.empty()) << i << "-" << j;
+        length = 0.0;
+        for (size_t m = 1; m < leg.size(); ++m) length += (leg[m] - leg[m - 1]).norm();
+      }
+      every_pair.set(i, j, length);
+    }
+  }
+  ASSERT_GT(around, n) << "too few pairs blocked for the test to mean anything";
+  tsp::AcsOptions acs;
+  acs.seed = options.seed;
+  acs.max_iterations = options.acs_iterations;
+  acs.ants = options.acs_ants;
+  acs.candidates = std::min(options.acs_candidates, n - 1);
+  const tsp::AcsResult oracle = tsp::solve_open_path(every_pair, 0, acs);
+  // OMPL's transfers differ by seed: 2 % of the tour for those.
+  EXPECT_LE(tour.cost_mm, 1.02 * oracle.cost) << "oracle " << oracle.cost;
+  // Each stop's 15 candidates alone are half the pairs of so few stops; OMPL is what costs.
+  EXPECT_LT(tour.evaluated_legs, 0.6 * n * (n - 1) / 2) << "of " << n * (n - 1) / 2 << " pairs";
+  EXPECT_LT(tour.planned_legs, around / 3) << "OMPL for most of the pairs across the cone";
+  std::printf(
+      "lazy tour %.1f mm (%d pairs costed, %d by OMPL, %d orderings), every pair %.1f mm "
+      "(%d by OMPL)\n",
+      tour.cost_mm, tour.evaluated_legs, tour.planned_legs, tour.orderings, oracle.cost, around);
 }
 
 }  // namespace

@@ -256,43 +256,66 @@ TourResult plan_cleanup_tour(const CoveragePlanner& planner, const safety::Safet
     }
   }
   if (stops.empty()) return result;
-  // 2. Travel costs.
+  // 2. Travel costs, evaluated lazily. Every pair starts at the straight distance, a lower
+  // bound of any transfer; the pairs of each stop's candidate list, and then every pair the
+  // best order uses, get their real cost (the straight leg if it is clear, else an OMPL
+  // transfer), and the order is found again until it uses only real costs. All pairs up front
+  // cost 13 s of CPU for 276 stops, nearly all of it checking straight legs no order would use.
   const int n = static_cast<int>(stops.size()) + 1;
   std::vector<Eigen::Vector3d> nodes = {start};
   nodes.insert(nodes.end(), stops.begin(), stops.end());
   tsp::CostMatrix cost(n);
-  std::vector<std::vector<std::vector<Eigen::Vector3d>>> legs(
-      static_cast<size_t>(n), std::vector<std::vector<Eigen::Vector3d>>(static_cast<size_t>(n)));
   double largest = 0.0;
-  std::vector<std::pair<int, int>> failed;
   for (int i = 0; i < n; ++i) {
     for (int j = i + 1; j < n; ++j) {
-      const Eigen::Vector3d& a = nodes[static_cast<size_t>(i)];
-      const Eigen::Vector3d& b = nodes[static_cast<size_t>(j)];
-      std::vector<Eigen::Vector3d> leg;
-      if (planner.segment_clear(a, b, o.step_mm)) {
-        leg = straight(a, b, o.step_mm);
-      } else {
-        ++result.planned_legs;
-        const uint32_t seed = static_cast<uint32_t>(
-            o.seed * 1000003u + static_cast<uint64_t>(i) * 4099u + static_cast<uint64_t>(j));
-        leg = plan_transfer(check, robot, a, b, o, seed);
-      }
-      if (leg.empty()) {
-        ++result.failed_legs;
-        failed.emplace_back(i, j);
-        continue;
-      }
-      const double len = path_length(leg);
-      largest = std::max(largest, len);
-      cost.set(i, j, len);
+      const double d = (nodes[static_cast<size_t>(i)] - nodes[static_cast<size_t>(j)]).norm();
+      cost.set(i, j, d);
+      largest = std::max(largest, d);
+    }
+  }
+  // Pairs without a transfer get a cost no order would choose while another exists.
+  const double no_transfer = 1000.0 * (largest + 1.0) * n;
+  std::vector<std::vector<std::vector<Eigen::Vector3d>>> legs(
+      static_cast<size_t>(n), std::vector<std::vector<Eigen::Vector3d>>(static_cast<size_t>(n)));
+  std::vector<char> known(static_cast<size_t>(n) * static_cast<size_t>(n), 0);
+  // Gives (i, j) its real cost; true if that is more than the bound it had.
+  auto evaluate = [&](int i, int j) {
+    if (i > j) std::swap(i, j);
+    char& done = known[static_cast<size_t>(i) * static_cast<size_t>(n) + static_cast<size_t>(j)];
+    if (done) return false;
+    done = 1;
+    ++result.evaluated_legs;
+    const Eigen::Vector3d& a = nodes[static_cast<size_t>(i)];
+    const Eigen::Vector3d& b = nodes[static_cast<size_t>(j)];
+    if (planner.segment_clear(a, b, o.step_mm)) {
+      std::vector<Eigen::Vector3d> leg = straight(a, b, o.step_mm);
       legs[static_cast<size_t>(i)][static_cast<size_t>(j)] = leg;
       std::reverse(leg.begin(), leg.end());
       legs[static_cast<size_t>(j)][static_cast<size_t>(i)] = std::move(leg);
+      return false;  // the bound itself
+    }
+    ++result.planned_legs;
+    const uint32_t seed = static_cast<uint32_t>(
+        o.seed * 1000003u + static_cast<uint64_t>(i) * 4099u + static_cast<uint64_t>(j));
+    std::vector<Eigen::Vector3d> leg = plan_transfer(check, robot, a, b, o, seed);
+    if (leg.empty()) {
+      ++result.failed_legs;
+      cost.set(i, j, no_transfer);
+      return true;
+    }
+    cost.set(i, j, path_length(leg));
+    legs[static_cast<size_t>(i)][static_cast<size_t>(j)] = leg;
+    std::reverse(leg.begin(), leg.end());
+    legs[static_cast<size_t>(j)][static_cast<size_t>(i)] = std::move(leg);
+    return true;
+  };
+  const int candidates = std::min(o.acs_candidates, n - 1);
+  {
+    const tsp::NeighbourLists nearest(cost, candidates);
+    for (int i = 0; i < n; ++i) {
+      for (int k = 0; k < candidates; ++k) evaluate(i, nearest.of(i)[k]);
     }
   }
-  // Pairs without a transfer get a cost no tour would choose while another exists.
-  for (const auto& [i, j] : failed) cost.set(i, j, 1000.0 * (largest + 1.0) * n);
   // 3. Order.
   std::vector<int> order;
   if (n == 2) {
@@ -306,16 +329,26 @@ TourResult plan_cleanup_tour(const CoveragePlanner& planner, const safety::Safet
     acs.beta = o.acs_beta;
     acs.rho = o.acs_rho;
     acs.xi = o.acs_xi;
-    acs.candidates = std::min(o.acs_candidates, n - 1);
-    const tsp::AcsResult r = tsp::solve_open_path(cost, 0, acs);
-    order = r.tour;
-    result.nearest_neighbour_cost_mm = r.initial_cost;
+    acs.candidates = candidates;
+    // Each round gives at least one more pair its real cost, so this ends; the cap only bounds
+    // the time (the order then keeps what it found, its legs all real below).
+    constexpr int kMaxRounds = 50;
+    for (int round = 0;; ++round) {
+      const tsp::AcsResult r = tsp::solve_open_path(cost, 0, acs);
+      order = r.tour;
+      result.nearest_neighbour_cost_mm = r.initial_cost;
+      ++result.orderings;
+      bool raised = false;
+      for (size_t k = 1; k < order.size(); ++k) raised = evaluate(order[k - 1], order[k]) || raised;
+      if (!raised || round + 1 == kMaxRounds) break;
+    }
   }
   // 4. The path (legs that have no transfer are skipped, with their stop).
   int at = 0;
   result.path.append(start, -1, PathKind::kTour);
   for (size_t k = 1; k < order.size(); ++k) {
     const int next = order[k];
+    evaluate(at, next);  // after a stop without a transfer, a pair the order did not use
     const auto& leg = legs[static_cast<size_t>(at)][static_cast<size_t>(next)];
     if (leg.empty()) continue;
     for (size_t m = 1; m < leg.size(); ++m) result.path.append(leg[m], -1, PathKind::kTour);

@@ -41,11 +41,13 @@ struct TourOptions {
 };
 
 struct TourResult {
-  TipPath path;          // from the robot's position through every stop
-  int visited = 0;       // stops on it
-  int planned_legs = 0;  // pairs that needed OMPL
-  int failed_legs = 0;   // pairs OMPL found no path for (given a large cost)
-  double cost_mm = 0.0;  // of the chosen order
+  TipPath path;            // from the robot's position through every stop
+  int visited = 0;         // stops on it
+  int evaluated_legs = 0;  // pairs given their real cost (the others keep the straight bound)
+  int planned_legs = 0;    // of those, the pairs that needed OMPL
+  int failed_legs = 0;     // pairs OMPL found no path for (given a large cost)
+  int orderings = 0;       // ACS runs: again until the order uses only real costs
+  double cost_mm = 0.0;    // of the chosen order
   double nearest_neighbour_cost_mm = 0.0;
 };
 
