@@ -7,6 +7,7 @@
 #include <string>
 #include <vector>
 
+#include "log_test_support.hpp"
 #include "vitreo/core/channels.hpp"
 #include "vitreo/oct_scan_t.hpp"
 #include "vitreo/sim_truth_t.hpp"
@@ -14,17 +15,7 @@
 namespace vitreo {
 namespace {
 
-template <typename T>
-void write_event(lcm::LogFile* log, const char* channel, int64_t utime, const T& msg) {
-  std::vector<uint8_t> bytes(static_cast<size_t>(msg.getEncodedSize()));
-  msg.encode(bytes.data(), 0, static_cast<int>(bytes.size()));
-  lcm::LogEvent event{};
-  event.timestamp = utime;
-  event.channel = channel;
-  event.datalen = static_cast<int32_t>(bytes.size());
-  event.data = bytes.data();
-  ASSERT_EQ(log->writeEvent(&event), 0);
-}
+using testing::write_event;
 
 const ChannelLogStats& stats_of(const std::vector<ChannelLogStats>& all, const char* channel) {
   for (const auto& s : all) {
@@ -36,7 +27,7 @@ const ChannelLogStats& stats_of(const std::vector<ChannelLogStats>& all, const c
 // Scans 0..9, of which the simulator reports 3 and 4 lost in a dropout and 7 vanishes without
 // a report (a transport loss): only 7 is a gap.
 TEST(LogCheck, SensorDropoutsReportedBySimTruthAreNotTransportGaps) {
-  const std::string path = testing::TempDir() + "log_check_dropouts.lcmlog";
+  const std::string path = ::testing::TempDir() + "log_check_dropouts.lcmlog";
   {
     lcm::LogFile log(path, "w");
     ASSERT_TRUE(log.good());
@@ -75,7 +66,7 @@ TEST(LogCheck, ASlowChannelsRateIsItsIntervalsNotACountInTheWindow) {
   const SystemConfig config =
       load_system_config(std::string(VITREO_SOURCE_DIR) + "/config/default.yaml");
   for (int64_t phase_us : {0, 80'000, 170'000, 240'000}) {
-    const std::string path = testing::TempDir() + "log_check_slow.lcmlog";
+    const std::string path = ::testing::TempDir() + "log_check_slow.lcmlog";
     {
       lcm::LogFile log(path, "w");
       ASSERT_TRUE(log.good());

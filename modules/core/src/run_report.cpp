@@ -8,6 +8,7 @@
 
 #include "vitreo/core/channel_registry.hpp"
 #include "vitreo/core/channels.hpp"
+#include "vitreo/trajectory_t.hpp"
 
 namespace vitreo {
 namespace {
@@ -87,7 +88,11 @@ RunReport report_from_log(const std::string& path) {
     } else if (channel == channels::kPlannerStatus) {
       if (bad(decode_checked(e->data, size, &planner))) continue;
       r.planner_complete = planner.complete;
-      r.path_length_mm = planner.path_length_mm;
+      // The status names the current phase's path: the layers' is the one worth reporting.
+      if (planner.phase == vitreo::trajectory_t::PHASE_LAYERS)
+        r.path_length_mm = planner.path_length_mm;
+      if (planner.phase == vitreo::trajectory_t::PHASE_CLEANUP)
+        r.tour_length_mm = planner.path_length_mm;
       r.stretches_skipped = planner.stretches_skipped;
       r.skipped_length_mm = planner.skipped_length_mm;
       planner_rejects = rejected_in(planner.health);
@@ -135,9 +140,9 @@ std::string format_report(const RunReport& r, double margin_mm) {
     out << "coverage grid         " << r.coverage_cleared << " of " << r.coverage_total
         << " checkpoints cleared (" << r.coverage_unreachable << " unreachable)\n";
   }
-  out << "planned path          " << r.path_length_mm << " mm"
-      << (r.planner_complete ? ", complete" : ", not complete") << "; " << r.stretches_skipped
-      << " stretches skipped (" << r.skipped_length_mm << " mm)\n";
+  out << "planned path          layers " << r.path_length_mm << " mm, cleanup tour "
+      << r.tour_length_mm << " mm" << (r.planner_complete ? ", complete" : ", not complete") << "; "
+      << r.stretches_skipped << " stretches skipped (" << r.skipped_length_mm << " mm)\n";
   out << "supervisor            "
       << (r.final_supervisor_state.empty() ? "no status" : r.final_supervisor_state)
       << "; trajectories accepted " << r.trajectories_accepted << ", rejected "
@@ -164,6 +169,7 @@ std::string report_json(const RunReport& r) {
       << r.final_supervisor_state
       << "\", \"planner_complete\": " << (r.planner_complete ? "true" : "false")
       << ", \"path_length_mm\": " << r.path_length_mm
+      << ", \"tour_length_mm\": " << r.tour_length_mm
       << ", \"stretches_skipped\": " << r.stretches_skipped
       << ", \"skipped_length_mm\": " << r.skipped_length_mm
       << ", \"coverage_total\": " << r.coverage_total

@@ -24,7 +24,8 @@ struct RunReport {
   std::vector<StateChange> supervisor_changes;
   int64_t trajectories_accepted = 0, trajectories_rejected = 0, setpoints_blocked = 0;
   bool planner_complete = false;
-  double path_length_mm = 0.0;
+  double path_length_mm = 0.0;    // the layered path, as last planned
+  double tour_length_mm = 0.0;    // the cleanup tour's path (0: none)
   int32_t stretches_skipped = 0;  // of the plan (left to the cleanup tour)
   double skipped_length_mm = 0.0;
   int32_t coverage_total = 0, coverage_cleared = 0, coverage_unreachable = 0;

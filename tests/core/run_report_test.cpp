@@ -1,0 +1,64 @@
+// The run's evaluation from its log: what the planner reports is taken from the right phase.
+#include "vitreo/core/run_report.hpp"
+
+#include <gtest/gtest.h>
+
+#include <cstdio>
+#include <string>
+
+#include "log_test_support.hpp"
+#include "vitreo/core/channels.hpp"
+#include "vitreo/planner_status_t.hpp"
+#include "vitreo/trajectory_t.hpp"
+
+namespace vitreo {
+namespace {
+
+// The planner's status names the current phase's path. The last status of a run is the final
+// retreat's (a few mm), which the report once printed as the planned path.
+TEST(RunReport, TakesThePathOfTheLayersAndOfTheTourAndKeepsTheSkips) {
+  const std::string path = ::testing::TempDir() + "run_report_phases.lcmlog";
+  {
+    lcm::LogFile log(path, "w");
+    ASSERT_TRUE(log.good());
+    struct Status {
+      int8_t phase;
+      double length_mm;
+      int32_t skips;
+      double skipped_mm;
+    };
+    const Status statuses[] = {{vitreo::trajectory_t::PHASE_LAYERS, 2011.0, 0, 0.0},
+                               {vitreo::trajectory_t::PHASE_LAYERS, 1987.5, 1, 5.0},
+                               {vitreo::trajectory_t::PHASE_CLEANUP, 121.25, 3, 20.0},
+                               {vitreo::trajectory_t::PHASE_RETREAT, 5.189, 3, 20.0}};
+    int64_t utime = 1000000;
+    for (const Status& s : statuses) {
+      vitreo::planner_status_t status{};
+      status.utime = utime;
+      status.phase = s.phase;
+      status.path_length_mm = s.length_mm;
+      status.stretches_skipped = s.skips;
+      status.skipped_length_mm = s.skipped_mm;
+      status.complete = s.phase == vitreo::trajectory_t::PHASE_RETREAT;
+      testing::write_event(&log, channels::kPlannerStatus, utime, status);
+      utime += 100000;
+    }
+  }
+  const RunReport report = report_from_log(path);
+  std::remove(path.c_str());
+  EXPECT_EQ(report.undecodable, 0);
+  EXPECT_DOUBLE_EQ(report.path_length_mm, 1987.5);
+  EXPECT_DOUBLE_EQ(report.tour_length_mm, 121.25);
+  EXPECT_EQ(report.stretches_skipped, 3);
+  EXPECT_DOUBLE_EQ(report.skipped_length_mm, 20.0);
+  EXPECT_TRUE(report.planner_complete);
+  const std::string text = format_report(report, 0.5);
+  EXPECT_NE(text.find("layers 1987.500 mm, cleanup tour 121.250 mm, complete; 3 stretches "
+                      "skipped (20.000 mm)"),
+            std::string::npos)
+      << text;
+  EXPECT_NE(report_json(report).find("\"tour_length_mm\": 121.25"), std::string::npos);
+}
+
+}  // namespace
+}  // namespace vitreo
