@@ -192,6 +192,42 @@ TEST_F(SafetyCheckTest, AcceptedPathsHoldTheMarginWhenResampledDensely) {
   EXPECT_GT(rejected, 2);
 }
 
+// A motion from a pose 4 um beyond the margin: its first sample is clear of the margin but
+// not of the margin plus the sampling slack (half the travel to the next sample, 45 um here).
+// That part of the segment is sampled again, finer. Away from the bound the motion is
+// accepted, and a dense resampling keeps the margin; towards it, it is still rejected. Before,
+// both were rejected, and a robot resting 10 um beyond a bound that moved in could not leave.
+TEST_F(SafetyCheckTest, AMotionFromAPoseJustBeyondTheMarginIsSampledFinerNotRejected) {
+  // The depth on the axis that leaves the tip 4 um beyond the margin, by bisection.
+  const double target_mm = dut_.margin_mm() + 0.004;
+  double lo = depth_for_axial_gap(0.0, 0.0, 1.0), hi = depth_for_axial_gap(0.0, 0.0, 0.0);
+  for (int i = 0; i < 60; ++i) {
+    const double mid = 0.5 * (lo + hi);
+    (dut_.tip_clearance_mm({0.0, 0.0, 0.0, mid}) > target_mm ? lo : hi) = mid;
+  }
+  const double z = lo;
+  auto motion = [&](double dz_mm) {
+    std::vector<Waypoint> w(2);
+    w[0].utime = 0;
+    w[1].utime = 300000;  // at rest at both ends: peak speed 1.5 * 0.06 / 0.3 = 0.3 mm/s
+    w[0].position = {0.0, 0.0, 0.0, z};
+    w[1].position = {0.0, 0.0, 0.0, z + dz_mm};
+    return w;
+  };
+  const std::vector<Waypoint> away = motion(-0.06), towards = motion(0.06);
+  ASSERT_NEAR(dut_.tip_clearance_mm(away[0].position), target_mm, 1e-6);
+  const PathReport leaving = dut_.check_waypoints(away);
+  EXPECT_TRUE(leaving.ok()) << leaving.describe();
+  double dense_min = std::numeric_limits<double>::infinity();
+  size_t hint = 0;
+  for (int64_t t = 0; t <= away.back().utime; t += 100)
+    dense_min =
+        std::min(dense_min, dut_.tip_clearance_mm(sample_waypoints(away, t, &hint).position));
+  EXPECT_GE(dense_min, dut_.margin_mm());
+  EXPECT_GE(dense_min + 1e-9, leaving.min_tip_clearance_mm);
+  EXPECT_EQ(dut_.check_waypoints(towards).fault, Fault::kMargin);
+}
+
 TEST_F(SafetyCheckTest, StopIsCheckedAlongItsJointLineNotAsABall) {
   // At 0.15 mm beyond the margin, near the axis where the wall faces the ray: a stop of 0.3 mm
   // along the shell stays clear (a ball of its length would not), one into the wall does not.

@@ -17,6 +17,7 @@ namespace vitreo::safety {
 
 namespace {
 constexpr double kClearanceCapMm = 2.0;  // check_pose's clearance saturates this far above the need
+constexpr int kMaxRefinement = 64;       // samples that may replace one that only its slack failed
 }  // namespace
 
 const char* fault_name(Fault fault) {
@@ -420,13 +421,31 @@ PathReport SafetyCheck::check_waypoints(const std::vector<Waypoint>& w, int64_t 
     const double length = tip_speed * h * (1.0 - s0);
     const int count = std::max(1, static_cast<int>(std::ceil(length / step)));
     const double slack = 0.5 * length / count;
-    for (int k = first_sample ? 0 : 1; k <= count; ++k) {
-      const double s = s0 + (1.0 - s0) * k / count;
+    auto sample = [&](double s, double slack_mm) {
       JointVector q;
       for (int j = 0; j < kNumJoints; ++j) q[static_cast<size_t>(j)] = cubic[j].at(s);
       const int64_t t =
           p.utime + static_cast<int64_t>(std::llround(s * static_cast<double>(n.utime - p.utime)));
-      if (!check_sample(q, slack, seg, t, &report)) return report;
+      return check_sample(q, slack_mm, seg, t, &report);
+    };
+    const double ds = (1.0 - s0) / count;
+    for (int k = first_sample ? 0 : 1; k <= count; ++k) {
+      const double s = s0 + ds * k;
+      if (sample(s, slack)) continue;
+      // A sample clear of the margin itself but not of the margin plus its slack (half the
+      // travel to its neighbours): check its part of the segment again, m samples finer. A robot
+      // resting 10 um beyond a bound that moved in could otherwise not leave it at all: the
+      // first segment of every motion from there needed 16 um.
+      const double gap_mm = report.value - procedure_.safety_margin_mm;
+      if (report.fault != Fault::kMargin || !(gap_mm > 0.0)) return report;
+      const double a = std::max(s0, s - 0.5 * ds), b = std::min(1.0, s + 0.5 * ds);
+      const double width_mm = length * (b - a) / (1.0 - s0);  // tip travel over [a, b]
+      const int m = static_cast<int>(std::ceil(width_mm / gap_mm));
+      if (m > kMaxRefinement) return report;
+      for (int i = 0; i < m; ++i) {
+        if (!sample(a + (b - a) * (i + 0.5) / m, 0.5 * width_mm / m)) return report;
+      }
+      report.fault = Fault::kNone;
     }
     first_sample = false;
   }
