@@ -220,6 +220,43 @@ TEST(PlannerWorld, ATrajectoryFromRestThatArrivesLateStillContinuesTheRestingRob
   EXPECT_FALSE(world.tip_entered_trocar());
 }
 
+// After a pause in the supervisor's states it holds where the robot was when they came again;
+// the robot, moving then, brakes past that point and comes back. It passes through zero velocity
+// at the turn, away from the held setpoint: a trajectory from rest planned from that state does
+// not continue the setpoint. Over UDP with censored scans such trajectories were rejected
+// ("does not continue the current setpoint (the robot at rest ...)"), each costing a retry. The
+// planner plans from rest only once the robot has rested for a while.
+TEST(PlannerWorld, AfterAPauseInTheSupervisorsStatesTheNextTrajectoryStartsWhereTheRobotRests) {
+  StandInWorld stand_in;
+  const SystemConfig& config = stand_in.config;
+  LockstepWorld& world = stand_in.world;
+  ASSERT_TRUE(start_procedure(world)) << world.supervisor().reason_text();
+  world.run_for(20.0);  // onto the first layer, past the bridge down the axis
+  int64_t rejected_seen = world.supervisor_status().trajectories_rejected, rest_rejections = 0;
+  int pauses = 0;
+  for (int k = 0; k < 8; ++k) {
+    world.run_for(2.0 + 0.37 * k);
+    const double* v = world.robot_state().joint_velocity;
+    if (std::abs(v[kPhi]) + std::abs(v[kPsi]) < 0.05) continue;  // not moving: no overshoot
+    ++pauses;
+    world.stop_node(NodeId::kSupervisor);
+    world.run_for(0.03);  // longer than state_timeout_s (0.02)
+    world.resume_node(NodeId::kSupervisor);
+    for (int i = 0; i < 20; ++i) {
+      world.run_for(0.1);
+      const auto& s = world.supervisor_status();
+      if (s.trajectories_rejected > rejected_seen) {
+        rejected_seen = s.trajectories_rejected;
+        if (s.last_rejection.find("the robot at rest") != std::string::npos) ++rest_rejections;
+      }
+    }
+  }
+  ASSERT_GE(pauses, 4) << "the robot was not moving";
+  EXPECT_EQ(rest_rejections, 0) << world.supervisor_status().last_rejection;
+  EXPECT_GE(world.min_truth_distance_mm(), config.procedure.safety_margin_mm);
+  EXPECT_FALSE(world.tip_entered_trocar());
+}
+
 // A stall (trajectories go out, the robot gets no farther along the plan) is skipped after 30 s
 // of the supervisor taking trajectories, however often the plan is re-made meanwhile; a pause of
 // the same length is no stall. Here the supervisor rejects every trajectory: a fault moves each

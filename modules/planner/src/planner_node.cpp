@@ -36,6 +36,11 @@ constexpr int kLocateEveryStates = 10;
 constexpr double kOnPlanMm = 0.1;
 // A skip goes on from the robot's own point of the plan if it rests this close to the plan.
 constexpr double kSkipFromRobotMm = 0.5;
+// The robot rests once it has not moved for this long. After a pause in the supervisor's states
+// it holds where the robot was when they came again, and the robot, moving then, brakes past
+// that point and back: at the turn it is still for a few ms, off the held setpoint by up to
+// 0.04 rad (over UDP with censored scans).
+constexpr double kRestS = 0.05;
 // Coverage checkpoints classified per state: a pass over the grid (~19,000 points) every ~6 s
 // of robot time keeps COVERAGE's split current; classifying was a quarter of the node's CPU at
 // 12 per state. The cleanup tour classifies the whole grid afresh first, every tip target
@@ -198,6 +203,11 @@ Reason PlannerNode::on_state(const vitreo::robot_state_t& state) {
   state_ = state;
   have_state_ = true;
   now_us_ = state.utime;
+  if (robot_moving()) {
+    resting_since_us_ = -1;
+  } else if (resting_since_us_ < 0) {
+    resting_since_us_ = state.utime;
+  }
   grid_->sweep(measured_tip());
   track_progress();
   run_stall_clock();
@@ -232,6 +242,10 @@ bool PlannerNode::robot_moving() const {
     if (std::abs(state_.joint_velocity[j]) > still) return true;
   }
   return false;
+}
+
+bool PlannerNode::robot_resting() const {
+  return resting_since_us_ >= 0 && now_us_ - resting_since_us_ >= to_us(kRestS);
 }
 
 bool PlannerNode::supervisor_accepting() const {
@@ -502,8 +516,9 @@ void PlannerNode::maybe_publish() {
   if (awaiting_seq_ >= 0 && now_us_ - last_publish_us_ < to_us(kConfirmTimeoutS)) return;
   const Published* active = streaming();
   // From rest only once the robot rests: one planned from a robot still in its controlled stop
-  // is rejected ("a controlled stop is in progress") or misses where the stop ends.
-  if ((restart_from_rest_ || !active) && robot_moving()) return;
+  // is rejected ("a controlled stop is in progress") or misses where the stop ends, and one
+  // planned at the turn of a robot braking past its held setpoint misses that setpoint.
+  if ((restart_from_rest_ || !active) && !robot_resting()) return;
   if (active && active->final_segment && active->seq == phase_final_seq_ && !replan_due_) return;
   bool due = replan_due_ || restart_from_rest_;
   if (!due && active) {

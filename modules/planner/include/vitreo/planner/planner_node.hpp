@@ -107,6 +107,9 @@ class PlannerNode {
   /// Whether the measured robot still moves (faster than a tenth of the supervisor's splice
   /// velocity tolerance in any joint).
   bool robot_moving() const;
+  /// Whether it has not moved for kRestS: a robot braking past its setpoint passes through rest
+  /// at the turn.
+  bool robot_resting() const;
   Eigen::Vector3d measured_tip() const;  // of the newest state handled
   bool publish_from(double lead_s);
   /// Unit direction in which the tip's clearance to the bound surface grows fastest.
@@ -185,6 +188,7 @@ class PlannerNode {
   bool plan_pending_ = false;  // a newer model than the plan's, planned on when it can go out
   int64_t last_plan_us_ = -1;  // robot time of the newest (re-)plan
   bool restart_from_rest_ = true;
+  int64_t resting_since_us_ = -1;  // utime of the first state of the robot's rest, -1 moving
   std::deque<Published> published_;
   int64_t last_publish_us_ = -1;
   int64_t failed_publish_us_ = -1;  // robot time of the last trajectory that failed its check
