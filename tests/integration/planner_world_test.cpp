@@ -65,10 +65,38 @@ struct StandInWorld {
   // The k-th of a series of new models, sigma alternating between 0.03 and 0.025 mm: each one
   // is a re-plan.
   void new_model(int k) { world.stand_in_mapper(retina.model(k % 2 ? 0.03 : 0.025), 20.0); }
+  // Starts the procedure and runs onto the first layer, past the slow bridge down the axis from
+  // the trocar's end.
+  bool start_onto_the_first_layer() {
+    if (!start_procedure(world)) return false;
+    world.run_for(20.0);
+    return true;
+  }
+  // Ground truth: the tip sphere never came closer than the margin, nor into the trocar.
+  void expect_safe() const {
+    EXPECT_GE(world.min_truth_distance_mm(), config.procedure.safety_margin_mm);
+    EXPECT_FALSE(world.tip_entered_trocar());
+  }
   const SystemConfig config;
   LockstepWorld world;
   const TrueRetina retina;
 };
+
+// Runs the world for `seconds` in steps of 0.1 s and returns how many trajectories the
+// supervisor rejected meanwhile as not continuing the robot at rest (the newest rejection is
+// looked at whenever the count grows; *seen is the count so far).
+int run_counting_rest_rejections(LockstepWorld& world, double seconds, int64_t* seen) {
+  int rest_rejections = 0;
+  for (int i = 0; i < static_cast<int>(std::lround(seconds / 0.1)); ++i) {
+    world.run_for(0.1);
+    const auto& s = world.supervisor_status();
+    if (s.trajectories_rejected > *seen) {
+      *seen = s.trajectories_rejected;
+      if (s.last_rejection.find("the robot at rest") != std::string::npos) ++rest_rejections;
+    }
+  }
+  return rest_rejections;
+}
 
 TEST(PlannerWorld, StreamsSplicesAndClearsSafely) {
   StandInWorld stand_in;
@@ -187,9 +215,7 @@ TEST(PlannerWorld, ATrajectoryFromRestThatArrivesLateStillContinuesTheRestingRob
   StandInWorld stand_in;
   const SystemConfig& config = stand_in.config;
   LockstepWorld& world = stand_in.world;
-  ASSERT_TRUE(start_procedure(world)) << world.supervisor().reason_text();
-  // Past the slow bridge down the axis from the trocar's end, onto the first layer.
-  world.run_for(20.0);
+  ASSERT_TRUE(stand_in.start_onto_the_first_layer()) << world.supervisor().reason_text();
   const double delay_s = 0.9 * config.supervisor.trajectory_max_age_s;
   ASSERT_GT(delay_s, config.planner.splice_lead_s);
   world.add_fault(channels::kTrajectory, [&](Packet*, int64_t* delay_us) {
@@ -204,20 +230,12 @@ TEST(PlannerWorld, ATrajectoryFromRestThatArrivesLateStillContinuesTheRestingRob
     world.run_for(1.0);
     ASSERT_TRUE(world.operator_request(vitreo::operator_command_t::RESUME));
     const int64_t accepted = world.supervisor_status().trajectories_accepted;
-    for (int i = 0; i < 50; ++i) {
-      world.run_for(0.1);
-      const auto& s = world.supervisor_status();
-      if (s.trajectories_rejected > rejected_seen) {
-        rejected_seen = s.trajectories_rejected;
-        if (s.last_rejection.find("the robot at rest") != std::string::npos) ++rest_rejections;
-      }
-    }
+    rest_rejections += run_counting_rest_rejections(world, 5.0, &rejected_seen);
     if (world.supervisor_status().trajectories_accepted > accepted) ++restarts;
   }
   EXPECT_EQ(rest_rejections, 0) << world.supervisor_status().last_rejection;
   EXPECT_EQ(restarts, 4) << "no trajectory accepted after a pause";
-  EXPECT_GE(world.min_truth_distance_mm(), config.procedure.safety_margin_mm);
-  EXPECT_FALSE(world.tip_entered_trocar());
+  stand_in.expect_safe();
 }
 
 // After a pause in the supervisor's states it holds where the robot was when they came again;
@@ -228,10 +246,8 @@ TEST(PlannerWorld, ATrajectoryFromRestThatArrivesLateStillContinuesTheRestingRob
 // planner plans from rest only once the robot has rested for a while.
 TEST(PlannerWorld, AfterAPauseInTheSupervisorsStatesTheNextTrajectoryStartsWhereTheRobotRests) {
   StandInWorld stand_in;
-  const SystemConfig& config = stand_in.config;
   LockstepWorld& world = stand_in.world;
-  ASSERT_TRUE(start_procedure(world)) << world.supervisor().reason_text();
-  world.run_for(20.0);  // onto the first layer, past the bridge down the axis
+  ASSERT_TRUE(stand_in.start_onto_the_first_layer()) << world.supervisor().reason_text();
   int64_t rejected_seen = world.supervisor_status().trajectories_rejected, rest_rejections = 0;
   int pauses = 0;
   for (int k = 0; k < 8; ++k) {
@@ -242,19 +258,11 @@ TEST(PlannerWorld, AfterAPauseInTheSupervisorsStatesTheNextTrajectoryStartsWhere
     world.stop_node(NodeId::kSupervisor);
     world.run_for(0.03);  // longer than state_timeout_s (0.02)
     world.resume_node(NodeId::kSupervisor);
-    for (int i = 0; i < 20; ++i) {
-      world.run_for(0.1);
-      const auto& s = world.supervisor_status();
-      if (s.trajectories_rejected > rejected_seen) {
-        rejected_seen = s.trajectories_rejected;
-        if (s.last_rejection.find("the robot at rest") != std::string::npos) ++rest_rejections;
-      }
-    }
+    rest_rejections += run_counting_rest_rejections(world, 2.0, &rejected_seen);
   }
   ASSERT_GE(pauses, 4) << "the robot was not moving";
   EXPECT_EQ(rest_rejections, 0) << world.supervisor_status().last_rejection;
-  EXPECT_GE(world.min_truth_distance_mm(), config.procedure.safety_margin_mm);
-  EXPECT_FALSE(world.tip_entered_trocar());
+  stand_in.expect_safe();
 }
 
 // A stall (trajectories go out, the robot gets no farther along the plan) is skipped after 30 s
