@@ -24,7 +24,7 @@ struct RunReport {
   std::vector<StateChange> supervisor_changes;
   int64_t trajectories_accepted = 0, trajectories_rejected = 0, setpoints_blocked = 0;
   bool planner_complete = false;
-  double path_length_mm = 0.0;    // the layered path, as last planned
+  double path_length_mm = 0.0;    // the layered path, as planned when the layers began
   double tour_length_mm = 0.0;    // the cleanup tour's path (0: none)
   int32_t stretches_skipped = 0;  // of the plan (left to the cleanup tour)
   double skipped_length_mm = 0.0;
