@@ -9,7 +9,6 @@
 
 #include "planner_test_support.hpp"
 #include "vitreo/core/system_config.hpp"
-#include "vitreo/planner/acs.hpp"
 #include "vitreo/planner/timing.hpp"
 #include "vitreo/planner/tour_cost.hpp"
 
@@ -166,12 +165,7 @@ TEST_F(CleanupTour, LazyCostsFindAnOrderAsShortAsEveryPairCosted) {
     }
   }
   ASSERT_GT(around, n) << "too few pairs blocked for the test to mean anything";
-  tsp::AcsOptions acs;
-  acs.seed = options.seed;
-  acs.max_iterations = options.acs_iterations;
-  acs.ants = options.acs_ants;
-  acs.candidates = std::min(options.acs_candidates, n - 1);
-  const tsp::AcsResult oracle = tsp::solve_open_path(every_pair, 0, acs);
+  const tsp::AcsResult oracle = tsp::solve_open_path(every_pair, 0, options.acs(n));
   // OMPL's transfers differ by seed: 2 % of the tour for those.
   EXPECT_LE(tour.cost_mm, 1.02 * oracle.cost) << "oracle " << oracle.cost;
   // Each stop's 15 candidates alone are half the pairs of so few stops; OMPL is what costs.

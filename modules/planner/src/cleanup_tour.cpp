@@ -224,6 +224,19 @@ std::vector<Eigen::Vector3d> plan_transfer(const safety::SafetyCheck& check,
   return out;
 }
 
+tsp::AcsOptions TourOptions::acs(int n) const {
+  tsp::AcsOptions a;
+  a.seed = seed;
+  a.max_iterations = acs_iterations;
+  a.ants = acs_ants;
+  a.q0 = acs_q0;
+  a.beta = acs_beta;
+  a.rho = acs_rho;
+  a.xi = acs_xi;
+  a.candidates = std::min(acs_candidates, n - 1);
+  return a;
+}
+
 TourResult plan_cleanup_tour(const CoveragePlanner& planner, const safety::SafetyCheck& check,
                              const RobotModel& robot, const Eigen::Vector3d& start,
                              const std::vector<Eigen::Vector3d>& checkpoints,
@@ -278,6 +291,11 @@ TourResult plan_cleanup_tour(const CoveragePlanner& planner, const safety::Safet
   std::vector<std::vector<std::vector<Eigen::Vector3d>>> legs(
       static_cast<size_t>(n), std::vector<std::vector<Eigen::Vector3d>>(static_cast<size_t>(n)));
   std::vector<char> known(static_cast<size_t>(n) * static_cast<size_t>(n), 0);
+  auto store = [&](int i, int j, std::vector<Eigen::Vector3d> leg) {
+    legs[static_cast<size_t>(i)][static_cast<size_t>(j)] = leg;
+    std::reverse(leg.begin(), leg.end());
+    legs[static_cast<size_t>(j)][static_cast<size_t>(i)] = std::move(leg);
+  };
   // Gives (i, j) its real cost; true if that is more than the bound it had.
   auto evaluate = [&](int i, int j) {
     if (i > j) std::swap(i, j);
@@ -288,10 +306,7 @@ TourResult plan_cleanup_tour(const CoveragePlanner& planner, const safety::Safet
     const Eigen::Vector3d& a = nodes[static_cast<size_t>(i)];
     const Eigen::Vector3d& b = nodes[static_cast<size_t>(j)];
     if (planner.segment_clear(a, b, o.step_mm)) {
-      std::vector<Eigen::Vector3d> leg = straight(a, b, o.step_mm);
-      legs[static_cast<size_t>(i)][static_cast<size_t>(j)] = leg;
-      std::reverse(leg.begin(), leg.end());
-      legs[static_cast<size_t>(j)][static_cast<size_t>(i)] = std::move(leg);
+      store(i, j, straight(a, b, o.step_mm));
       return false;  // the bound itself
     }
     ++result.planned_legs;
@@ -304,16 +319,14 @@ TourResult plan_cleanup_tour(const CoveragePlanner& planner, const safety::Safet
       return true;
     }
     cost.set(i, j, path_length(leg));
-    legs[static_cast<size_t>(i)][static_cast<size_t>(j)] = leg;
-    std::reverse(leg.begin(), leg.end());
-    legs[static_cast<size_t>(j)][static_cast<size_t>(i)] = std::move(leg);
+    store(i, j, std::move(leg));
     return true;
   };
-  const int candidates = std::min(o.acs_candidates, n - 1);
+  const tsp::AcsOptions acs = o.acs(n);
   {
-    const tsp::NeighbourLists nearest(cost, candidates);
+    const tsp::NeighbourLists nearest(cost, acs.candidates);
     for (int i = 0; i < n; ++i) {
-      for (int k = 0; k < candidates; ++k) evaluate(i, nearest.of(i)[k]);
+      for (int k = 0; k < acs.candidates; ++k) evaluate(i, nearest.of(i)[k]);
     }
   }
   // 3. Order.
@@ -321,15 +334,6 @@ TourResult plan_cleanup_tour(const CoveragePlanner& planner, const safety::Safet
   if (n == 2) {
     order = {0, 1};
   } else {
-    tsp::AcsOptions acs;
-    acs.seed = o.seed;
-    acs.max_iterations = o.acs_iterations;
-    acs.ants = o.acs_ants;
-    acs.q0 = o.acs_q0;
-    acs.beta = o.acs_beta;
-    acs.rho = o.acs_rho;
-    acs.xi = o.acs_xi;
-    acs.candidates = candidates;
     // Each round gives at least one more pair its real cost, so this ends; the cap only bounds
     // the time (the order then keeps what it found, its legs all real below).
     constexpr int kMaxRounds = 50;

@@ -283,9 +283,8 @@ void PlannerNode::track_progress() {
     // yet, or was rejected): the measured tip, where it lies on the plan. Every re-plan
     // rejected in a row had left the progress 45 mm behind the robot, and a skip from there
     // skipped nothing.
-    const Eigen::Vector3d tip = measured_tip();
-    s = locate_on_plan(tip, plan_progress_s_, true);
-    if ((plan_.at(s) - tip).norm() > kOnPlanMm) return;
+    s = tip_on_plan_s(true, kOnPlanMm);
+    if (s < 0.0) return;
   }
   // Never back along the same plan: a skip past a stall must outlast the trajectory that
   // streams up to it.
@@ -373,6 +372,12 @@ double PlannerNode::locate_on_plan(const Eigen::Vector3d& p, double expected_s,
     }
   }
   return not_behind ? std::max(best_s, std::min(expected_s, plan_.length_mm())) : best_s;
+}
+
+double PlannerNode::tip_on_plan_s(bool not_behind, double within_mm) const {
+  const Eigen::Vector3d tip = measured_tip();
+  const double s = locate_on_plan(tip, plan_progress_s_, not_behind);
+  return (plan_.at(s) - tip).norm() <= within_mm ? s : -1.0;
 }
 
 Eigen::Vector3d PlannerNode::clearance_gradient(const Eigen::Vector3d& tip, double roll) const {
@@ -937,11 +942,7 @@ std::string PlannerNode::skip_ahead(int* skips_in_a_row) {
   ++skips_;
   // From where the robot rests on the plan, if it is ahead of the progress (a stall where the
   // progress lagged the robot by 9 mm once skipped nothing).
-  const Eigen::Vector3d tip = measured_tip();
-  const double s_robot = locate_on_plan(tip, plan_progress_s_);
-  const double from = (plan_.at(s_robot) - tip).norm() <= kSkipFromRobotMm
-                          ? std::max(plan_progress_s_, s_robot)
-                          : plan_progress_s_;
+  const double from = std::max(plan_progress_s_, tip_on_plan_s(false, kSkipFromRobotMm));
   plan_progress_s_ = std::min(plan_.length_mm(), from + skip_mm);
   skipped_mm_ += plan_progress_s_ - from;
   join_past_skip_ = true;

@@ -22,6 +22,7 @@
 #include "vitreo/core/robot_model.hpp"
 #include "vitreo/core/safety/safety_check.hpp"
 #include "vitreo/core/system_config.hpp"
+#include "vitreo/planner/acs.hpp"
 #include "vitreo/planner/coverage_planner.hpp"
 #include "vitreo/planner/tip_path.hpp"
 
@@ -38,6 +39,8 @@ struct TourOptions {
   int acs_ants = 10, acs_iterations = 300, acs_candidates = 15;
   double acs_q0 = 0.9, acs_beta = 2.0, acs_rho = 0.1, acs_xi = 0.1;
   static TourOptions from(const SystemConfig& config);
+  /// The ant colony's options for an order through n nodes.
+  tsp::AcsOptions acs(int n) const;
 };
 
 struct TourResult {

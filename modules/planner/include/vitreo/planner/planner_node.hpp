@@ -139,6 +139,9 @@ class PlannerNode {
   /// The plan's arc length nearest p, within a window about expected_s (not before it if
   /// not_behind).
   double locate_on_plan(const Eigen::Vector3d& p, double expected_s, bool not_behind = false) const;
+  /// The measured tip's point of the plan about the progress, if it lies within within_mm of
+  /// the plan; -1 otherwise.
+  double tip_on_plan_s(bool not_behind, double within_mm) const;
   /// After a published trajectory: skips ahead if the robot has got no farther along the
   /// plan for kStallS of the supervisor taking trajectories.
   void skip_a_stall();
