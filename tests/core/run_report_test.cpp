@@ -16,7 +16,7 @@ namespace {
 
 // The planner's status names the current phase's path. The last status of a run is the final
 // retreat's (a few mm), which the report once printed as the planned path.
-TEST(RunReport, TakesThePathOfTheLayersAndOfTheTourAndKeepsTheSkips) {
+TEST(RunReport, TakesThePathOfTheLayersAndOfTheTourAndKeepsTheSkipsAndFailures) {
   const std::string path = ::testing::TempDir() + "run_report_phases.lcmlog";
   {
     lcm::LogFile log(path, "w");
@@ -26,11 +26,12 @@ TEST(RunReport, TakesThePathOfTheLayersAndOfTheTourAndKeepsTheSkips) {
       double length_mm;
       int32_t skips;
       double skipped_mm;
+      int32_t failed;
     };
-    const Status statuses[] = {{vitreo::trajectory_t::PHASE_LAYERS, 2011.0, 0, 0.0},
-                               {vitreo::trajectory_t::PHASE_LAYERS, 1987.5, 1, 5.0},
-                               {vitreo::trajectory_t::PHASE_CLEANUP, 121.25, 3, 20.0},
-                               {vitreo::trajectory_t::PHASE_RETREAT, 5.189, 3, 20.0}};
+    const Status statuses[] = {{vitreo::trajectory_t::PHASE_LAYERS, 2011.0, 0, 0.0, 0},
+                               {vitreo::trajectory_t::PHASE_LAYERS, 1987.5, 1, 5.0, 4},
+                               {vitreo::trajectory_t::PHASE_CLEANUP, 121.25, 3, 20.0, 9},
+                               {vitreo::trajectory_t::PHASE_RETREAT, 5.189, 3, 20.0, 11}};
     int64_t utime = 1000000;
     for (const Status& s : statuses) {
       vitreo::planner_status_t status{};
@@ -39,6 +40,7 @@ TEST(RunReport, TakesThePathOfTheLayersAndOfTheTourAndKeepsTheSkips) {
       status.path_length_mm = s.length_mm;
       status.stretches_skipped = s.skips;
       status.skipped_length_mm = s.skipped_mm;
+      status.trajectories_failed = s.failed;
       status.complete = s.phase == vitreo::trajectory_t::PHASE_RETREAT;
       testing::write_event(&log, channels::kPlannerStatus, utime, status);
       utime += 100000;
@@ -51,10 +53,11 @@ TEST(RunReport, TakesThePathOfTheLayersAndOfTheTourAndKeepsTheSkips) {
   EXPECT_DOUBLE_EQ(report.tour_length_mm, 121.25);
   EXPECT_EQ(report.stretches_skipped, 3);
   EXPECT_DOUBLE_EQ(report.skipped_length_mm, 20.0);
+  EXPECT_EQ(report.planner_trajectories_failed, 11);  // the newest count, whatever the phase
   EXPECT_TRUE(report.planner_complete);
   const std::string text = format_report(report, 0.5);
   EXPECT_NE(text.find("layers 1987.500 mm, cleanup tour 121.250 mm, complete; 3 stretches "
-                      "skipped (20.000 mm)"),
+                      "skipped (20.000 mm); 11 trajectories failed its own check"),
             std::string::npos)
       << text;
   EXPECT_NE(report_json(report).find("\"tour_length_mm\": 121.25"), std::string::npos);

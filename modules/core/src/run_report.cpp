@@ -95,6 +95,7 @@ RunReport report_from_log(const std::string& path) {
         r.tour_length_mm = planner.path_length_mm;
       r.stretches_skipped = planner.stretches_skipped;
       r.skipped_length_mm = planner.skipped_length_mm;
+      r.planner_trajectories_failed = planner.trajectories_failed;
       planner_rejects = rejected_in(planner.health);
     } else if (channel == channels::kCoverage) {
       if (bad(decode_checked(e->data, size, &coverage))) continue;
@@ -142,7 +143,8 @@ std::string format_report(const RunReport& r, double margin_mm) {
   }
   out << "planned path          layers " << r.path_length_mm << " mm, cleanup tour "
       << r.tour_length_mm << " mm" << (r.planner_complete ? ", complete" : ", not complete") << "; "
-      << r.stretches_skipped << " stretches skipped (" << r.skipped_length_mm << " mm)\n";
+      << r.stretches_skipped << " stretches skipped (" << r.skipped_length_mm << " mm); "
+      << r.planner_trajectories_failed << " trajectories failed its own check\n";
   out << "supervisor            "
       << (r.final_supervisor_state.empty() ? "no status" : r.final_supervisor_state)
       << "; trajectories accepted " << r.trajectories_accepted << ", rejected "
@@ -172,6 +174,7 @@ std::string report_json(const RunReport& r) {
       << ", \"tour_length_mm\": " << r.tour_length_mm
       << ", \"stretches_skipped\": " << r.stretches_skipped
       << ", \"skipped_length_mm\": " << r.skipped_length_mm
+      << ", \"planner_trajectories_failed\": " << r.planner_trajectories_failed
       << ", \"coverage_total\": " << r.coverage_total
       << ", \"coverage_cleared\": " << r.coverage_cleared
       << ", \"rejected_inputs\": " << r.rejected_inputs << ", \"undecodable\": " << r.undecodable

@@ -553,6 +553,7 @@ void PlannerNode::maybe_publish() {
       if (!in_model_handler_) ++deferred_replans_;
     }
   } else {
+    ++failed_trajectories_;
     failed_publish_us_ = now_us_;
     replan_due_ = false;
     // A robot at rest with nothing streaming gets no new readings, so the model and the plan
@@ -1059,6 +1060,7 @@ void PlannerNode::publish_status() {
   status_msg_.last_plan_time_ms = last_plan_ms_;
   status_msg_.stretches_skipped = skips_;
   status_msg_.skipped_length_mm = skipped_mm_;
+  status_msg_.trajectories_failed = failed_trajectories_;
   status_msg_.message = message_;
   io_.publish(channels::kPlannerStatus, status_msg_);
 }

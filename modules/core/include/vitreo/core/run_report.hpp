@@ -28,6 +28,7 @@ struct RunReport {
   double tour_length_mm = 0.0;    // the cleanup tour's path (0: none)
   int32_t stretches_skipped = 0;  // of the plan (left to the cleanup tour)
   double skipped_length_mm = 0.0;
+  int32_t planner_trajectories_failed = 0;  // the planner's own check, never published
   int32_t coverage_total = 0, coverage_cleared = 0, coverage_unreachable = 0;
   int64_t scans_used = 0, scans_out_of_range = 0, scans_censored = 0, scans_gated = 0;
   int64_t rejected_inputs = 0;  // over every node's status

@@ -82,6 +82,8 @@ class PlannerNode {
   int skips() const { return skips_; }
   /// The plan length those skips passed over [mm].
   double skipped_mm() const { return skipped_mm_; }
+  /// Trajectories that failed this node's own check after every repair (never published).
+  int failed_trajectories() const { return failed_trajectories_; }
 
  private:
   // One published trajectory and where on the plan each waypoint is.
@@ -206,6 +208,7 @@ class PlannerNode {
   int skips_in_a_row_ = 0;    // skips without a trajectory published in between
   int skips_ = 0;
   double skipped_mm_ = 0.0;  // plan length the skips passed over, in all
+  int failed_trajectories_ = 0;
   // Trajectories from rest join the plan past the last skip until the robot gets there.
   bool join_past_skip_ = false;
   int64_t locate_ticks_ = 0;  // states while a trajectory of an older plan streams
