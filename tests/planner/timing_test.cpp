@@ -127,5 +127,34 @@ TEST(Timing, ASlowStartIntoACornerAcceleratesAndBrakesWithinTheStep) {
   EXPECT_LT(timed.duration_s(), 5.0);
 }
 
+TEST(Timing, EverySlowDownAroundALimitSlowsThePathFurther) {
+  // The node repairs a trajectory by slowing it where a cubic exceeded a limit, pass after
+  // pass; a repair that only capped the scale left every later pass as the first.
+  const TimingLimits limits = TimingLimits::from(robot(), 5.0, 20.0);
+  std::vector<Eigen::Vector3d> path;
+  std::vector<double> arc;
+  for (int i = 0; i <= 200; ++i) {
+    path.push_back(Eigen::Vector3d(0.1 * i, 0.0, 12.0));
+    arc.push_back(0.1 * i);
+  }
+  std::vector<double> scale(path.size(), 1.0);
+  double previous_mm_s = 5.0;
+  for (int pass = 1; pass <= 3; ++pass) {
+    // Two places near 10 mm: each point near them is slowed once per pass.
+    slow_down_around(arc, {9.9, 10.1}, 2.0, 0.8, &scale);
+    EXPECT_NEAR(scale[100], std::pow(0.8, pass), 1e-12);
+    EXPECT_NEAR(scale[80], std::pow(0.8, pass), 1e-12);  // 1.9 mm from the nearer place
+    EXPECT_EQ(scale[78], 1.0);                           // 2.1 mm from it
+    EXPECT_EQ(scale[150], 1.0);
+    const TimedPath timed = time_parameterize(path, 0.0, 0.0, 0.0, limits, &scale);
+    EXPECT_LE(timed.v_mm_s[100], 5.0 * std::pow(0.8, pass) + 1e-9);
+    EXPECT_LT(timed.v_mm_s[100], previous_mm_s - 0.5);
+    EXPECT_NEAR(timed.v_mm_s[150], 5.0, 1e-9);  // far from them, full speed
+    previous_mm_s = timed.v_mm_s[100];
+  }
+  for (int pass = 0; pass < 40; ++pass) slow_down_around(arc, {10.0}, 2.0, 0.8, &scale, 0.05);
+  EXPECT_EQ(scale[100], 0.05);  // never below the floor
+}
+
 }  // namespace
 }  // namespace vitreo::planner

@@ -49,9 +49,17 @@ constexpr int kClassifyPerState = 3;
 // Next to the bound, where even the slowest stop considered runs into the margin, the path is
 // capped to this speed.
 constexpr double kFloorSpeedMmS = 0.05;
-// A trajectory that grazes the margin is pushed off this many times, this far either side.
+// Repairs of a trajectory before it is given up, each kind with its own budget so that one kind
+// cannot use up another's (slow-downs that changed nothing once took all 12 attempts, and a
+// failure that a cut short of it would have passed was never cut): slow-downs around a joint
+// limit, pushes off the margin (this far either side of the failure), and cuts short of a
+// geometric failure.
+constexpr int kSlowDowns = 8;
 constexpr int kMarginRepairs = 4;
+constexpr int kCuts = 4;
 constexpr double kRepairHalfWidthMm = 1.5;
+constexpr const char* kSpliceCubicMessage =
+    "the first cubic after the splice exceeds a joint limit";
 
 int64_t to_us(double s) { return static_cast<int64_t>(std::llround(s * 1e6)); }
 
@@ -578,6 +586,7 @@ bool PlannerNode::publish_from(double lead_s) {
   int64_t t0 = now_us_;
   double s0 = -1.0;
   double s_previous = -1.0;  // the splice point on the plan before the newest re-plan
+  bool from_rest = false;    // or spliced onto the trajectory the robot streams
   if (active && active->waypoints.back().utime > now_us_ + to_us(lead_s) + to_us(period)) {
     size_t k0 = 0;
     while (k0 + 1 < active->waypoints.size() &&
@@ -595,6 +604,7 @@ bool PlannerNode::publish_from(double lead_s) {
     if (active->plan_version == plan_version_) s0 = active->plan_s[k0];
     if (active->plan_version == previous_version_) s_previous = active->plan_s[k0];
   } else {
+    from_rest = true;
     // From rest: hold still first. The trajectory reaches the supervisor some time after now
     // (transport, and this node's own processing in real time); it must still be at rest there
     // to continue the held setpoint. So the hold lasts as long as the supervisor would take the
@@ -781,8 +791,9 @@ bool PlannerNode::publish_from(double lead_s) {
   bool published_ok = false;
   size_t usable = points.size();  // points[0, usable) are used
   const std::string message_before = message_;
-  int margin_repairs = 0;
-  for (int attempt = 0; attempt < 8 + kMarginRepairs && !published_ok; ++attempt) {
+  int slow_downs = 0, margin_repairs = 0, cuts = 0;
+  // Every pass either publishes, gives up, or spends one repair of one kind's budget.
+  while (!published_ok) {
     const std::vector<Eigen::Vector3d> used(points.begin(),
                                             points.begin() + static_cast<long>(usable));
     const bool to_end = reaches_end && usable == points.size();
@@ -834,21 +845,24 @@ bool PlannerNode::publish_from(double lead_s) {
     final_segment = to_end && timed.points.size() == used.size();
     // Our own pass over every cubic first: slow down everywhere it exceeds a limit at once.
     const std::vector<size_t> hot = planner::hermite_limit_violations(fresh, limits_, 0.97);
-    if (!hot.empty() && std::all_of(hot.begin(), hot.end(), [](size_t k) { return k == 0; })) {
-      // Only the first cubic, from the robot's own setpoint: slowing the rest cannot help.
-      message_ = "the first cubic after the splice exceeds a joint limit";
+    // The first cubic after a splice runs from the robot's own setpoint at its own speed:
+    // slowing what follows only brakes it harder (whole runs slowed such splices on every pass
+    // and failed them all).
+    const bool splice_cubic_hot = !from_rest && !hot.empty() && hot.front() == 0;
+    if (splice_cubic_hot && hot.size() == 1) {
+      message_ = kSpliceCubicMessage;
       break;
     }
-    if (!hot.empty() && attempt < 7 + kMarginRepairs) {
-      for (size_t k : hot) {
-        const double s_hot = local_s[k];
-        for (size_t j = 0; j < usable; ++j) {
-          if (std::abs(arc[j] - s_hot) < 2.0) scale[j] = std::min(scale[j], 0.8);
-        }
-      }
-      for (double& x : scale) x = std::max(x, 0.05);
+    if (!hot.empty() && !splice_cubic_hot && slow_downs < kSlowDowns) {
+      // Slower by a fifth on each pass (capping the scale at 0.8 instead left every later pass
+      // as the first, and whole runs spent every attempt unchanged on such trajectories).
+      ++slow_downs;
+      std::vector<double> hot_s;
+      for (size_t k : hot) hot_s.push_back(local_s[k]);
+      planner::slow_down_around(arc, hot_s, 2.0, 0.8, &scale);
       continue;
     }
+    // (Past the slow-down budget the supervisor's own check decides: ours is stricter.)
     const safety::PathReport report = check_.check_waypoints(waypoints, t0);
     if (report.ok()) {
       published_ok = true;
@@ -861,9 +875,12 @@ bool PlannerNode::publish_from(double lead_s) {
     const double fail_s = local_s[std::min(static_cast<size_t>(bad), local_s.size() - 1)];
     if (report.fault == safety::Fault::kVelocityLimit ||
         report.fault == safety::Fault::kAccelerationLimit) {
-      for (size_t j = 0; j < usable; ++j) {
-        if (std::abs(arc[j] - fail_s) < 3.0) scale[j] *= 0.7;
+      if (!from_rest && bad == 0) {
+        message_ = std::string(kSpliceCubicMessage) + " (" + report.describe(t0) + ")";
+        break;
       }
+      if (++slow_downs > kSlowDowns) break;
+      planner::slow_down_around(arc, {fail_s}, 3.0, 0.7, &scale);
     } else if (report.fault == safety::Fault::kMargin && margin_repairs < kMarginRepairs) {
       // The path grazes the bound surface (between root-found headings, or on a join): push it
       // away from the surface (up the clearance's gradient) around the failure, tapered so
@@ -885,6 +902,7 @@ bool PlannerNode::publish_from(double lead_s) {
         arc[j] = arc[j - 1] + (points[j] - points[j - 1]).norm();
     } else {
       // Stop a little before the failure (if that leaves anything).
+      if (++cuts > kCuts) break;
       size_t keep = 0;
       while (keep < usable && arc[keep] < std::max(fail_s - 1.0, 0.5 * fail_s)) ++keep;
       if (keep < 3) break;

@@ -166,6 +166,18 @@ std::vector<size_t> hermite_limit_violations(const std::vector<Waypoint>& w,
   return out;
 }
 
+void slow_down_around(const std::vector<double>& arc_mm, const std::vector<double>& at_mm,
+                      double half_width_mm, double factor, std::vector<double>* speed_scale,
+                      double floor) {
+  const size_t n = std::min(arc_mm.size(), speed_scale->size());
+  for (size_t j = 0; j < n; ++j) {
+    const bool near = std::any_of(at_mm.begin(), at_mm.end(), [&](double s) {
+      return std::abs(arc_mm[j] - s) < half_width_mm;
+    });
+    if (near) (*speed_scale)[j] = std::max(factor * (*speed_scale)[j], floor);
+  }
+}
+
 std::vector<Waypoint> sample_timed_path(const TimedPath& path, int64_t t0_utime, double period_s,
                                         double max_duration_s, double roll,
                                         std::vector<double>* s_out) {

@@ -62,6 +62,13 @@ TimedPath time_parameterize(const std::vector<Eigen::Vector3d>& points, double v
 std::vector<size_t> hermite_limit_violations(const std::vector<Waypoint>& waypoints,
                                              const TimingLimits& limits, double fraction);
 
+/// Slows a path down around places where its trajectory exceeded a limit: the speed scale of
+/// every point within `half_width_mm` of one of them (arc lengths `at_mm`; `arc_mm` per point)
+/// is multiplied by `factor` (once per call, however many places are near it), down to `floor`.
+/// Each call slows further, so that repeated repairs converge.
+void slow_down_around(const std::vector<double>& arc_mm, const std::vector<double>& at_mm,
+                      double half_width_mm, double factor, std::vector<double>* speed_scale,
+                      double floor = 0.05);
 /// Hermite waypoints every period_s from t0_utime, up to max_duration_s of the timed path (or
 /// its end). Velocities are q'(s) v(s). Returns the arc length of every waypoint in *s_out.
 std::vector<Waypoint> sample_timed_path(const TimedPath& path, int64_t t0_utime, double period_s,
