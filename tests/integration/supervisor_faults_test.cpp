@@ -47,6 +47,13 @@ class SupervisorFaults : public ::testing::Test {
     EXPECT_GE(world_->min_truth_distance_mm(), config_.procedure.safety_margin_mm);
   }
 
+  // Replaces the stand-in mapper's model by the sphere with this sigma.
+  void use_sigma(double sigma_mm) {
+    sigma_mm_ = sigma_mm;
+    *model_ = sphere_model(grid_, config_.procedure.nominal_globe_radius_mm, sigma_mm);
+    world_->stand_in_mapper(*model_, 20.0);
+    world_->step();
+  }
   SupervisorNode& sup() { return world_->supervisor(); }
   JointVector here() { return current_setpoint(*world_); }
   JointVector measured() {
@@ -103,6 +110,7 @@ class SupervisorFaults : public ::testing::Test {
   SplineGrid grid_;
   std::unique_ptr<RetinaModel> model_;
   double k_sigma_ = 0.0;
+  double sigma_mm_ = kSigmaMm;  // of *model_
 };
 
 TEST_F(SupervisorFaults, AcceptsAndStreamsASafeMove) {
@@ -162,7 +170,7 @@ void SupervisorFaults::expect_withdrawal_from_a_tightened_bound(double move_s, d
   const double shift_mm = check.tip_clearance_mm(measured()) - margin - ahead_mm;
   ASSERT_GT(shift_mm, 0.0);
   const RetinaModel tighter = sphere_model(grid_, config_.procedure.nominal_globe_radius_mm,
-                                           kSigmaMm + shift_mm / k_sigma_);
+                                           sigma_mm_ + shift_mm / k_sigma_);
   world_->stand_in_mapper(tighter, 20.0);
   world_->step();
   EXPECT_EQ(sup().state(), State::kHold);
@@ -178,7 +186,10 @@ void SupervisorFaults::expect_withdrawal_from_a_tightened_bound(double move_s, d
 
 TEST_F(SupervisorFaults, AStopThatATightenedModelRunsIntoWithdrawsInsteadOfAnEmergencyStop) {
   // At the move's peak speed (3 mm/s) a margin 5 um ahead: the controlled stop cannot avoid
-  // running into it. The robot did not move into it, the model moved.
+  // running into it. The robot did not move into it, the model moved. (On a model the OCT
+  // guard trusts: at sigma 0.2 mm it holds such a move first, its stop and the robot's coast
+  // being 0.33 mm long.)
+  use_sigma(0.05);
   expect_withdrawal_from_a_tightened_bound(0.5, 0.25, 0.005);
 }
 
@@ -226,6 +237,84 @@ TEST_F(SupervisorFaults, AStopDuringWhichANewModelComesWithdrawsInsteadOfAnEmerg
   EXPECT_NE(sup().state(), State::kEstop) << sup().reason_text();
   EXPECT_GE(check.tip_clearance_mm(measured()), margin);
 }
+
+// A supervisor that sends nothing for a while (descheduled: a whole run over UDP at x2 once
+// sent no command for 27 ms of robot time) leaves the robot on its newest setpoint's velocity
+// until the robot's own watchdog holds it (robot_sim.command_timeout_s). Every setpoint's stop
+// is checked from the end of that coast. Here a trajectory creeps along the ray at 0.5 mm/s to
+// end 3 um beyond what its end must keep (margin and tracking allowance); commands are lost for
+// 80 ms from the moment its setpoint's gap is GetParam(). That run latched ESTOP 15 um past a
+// setpoint whose stop was 5 um long; the measured tip must never enter the margin.
+class SupervisorCoast : public SupervisorFaults, public ::testing::WithParamInterface<double> {};
+
+TEST_P(SupervisorCoast, CommandsLostWhileCreepingTowardsTheWallNeverPutTheTipInsideTheMargin) {
+  use_sigma(0.05);  // a model the OCT guard trusts (sigma below oct_guard_sigma_mm)
+  go_to_working_pose();
+  const JointVector from = here();
+  const double phi = from[kPhi], psi = from[kPsi];
+  const double speed = 0.5, accel = 2.0, decel = 20.0;  // mm/s, mm/s^2
+  // Clearances as the supervisor's own check measures them (on its mesh of the bound).
+  safety::SafetyCheck check(config_.procedure, config_.supervisor.check, world_->robot());
+  check.set_model(*model_);
+  auto depth_of_clearance = [&](double clearance_mm) {
+    double lo = from[kInsertion], hi = depth_at(phi, psi, 0.0);
+    for (int i = 0; i < 60; ++i) {
+      const double mid = 0.5 * (lo + hi);
+      (check.tip_clearance_mm({phi, psi, 0.0, mid}) > clearance_mm ? lo : hi) = mid;
+    }
+    return lo;
+  };
+  const double z_end = depth_of_clearance(0.513);
+  // Insertion profile: accelerate, cruise, brake onto z_end; sampled exactly every 50 ms.
+  const double t_acc = speed / accel, t_dec = speed / decel;
+  const double cruise_mm = z_end - from[kInsertion] - 0.5 * speed * t_acc - 0.5 * speed * t_dec;
+  ASSERT_GT(cruise_mm, 0.0);
+  const double t_cruise = cruise_mm / speed, t_total = t_acc + t_cruise + t_dec;
+  auto profile = [&](double t, double* v) {
+    if (t < t_acc) {
+      *v = accel * t;
+      return from[kInsertion] + 0.5 * accel * t * t;
+    }
+    if (t < t_acc + t_cruise) {
+      *v = speed;
+      return from[kInsertion] + 0.5 * speed * t_acc + speed * (t - t_acc);
+    }
+    const double left = std::max(0.0, t_total - t);
+    *v = decel * left;
+    return z_end - 0.5 * decel * left * left;
+  };
+  std::vector<Waypoint> creep;
+  const int64_t t0_us = world_->utime();
+  for (int k = 0;; ++k) {
+    const double t = std::min(0.05 * k, t_total);
+    Waypoint w;
+    w.utime = t0_us + static_cast<int64_t>(std::llround(t * 1e6));
+    w.position = {phi, psi, 0.0, 0.0};
+    w.position[kInsertion] = profile(t, &w.velocity[kInsertion]);
+    creep.push_back(w);
+    if (t >= t_total) break;
+  }
+  const int64_t accepted = sup().trajectories_accepted();
+  world_->inject_trajectory(creep, vitreo::trajectory_t::PHASE_LAYERS, true);
+  world_->step();
+  ASSERT_EQ(sup().trajectories_accepted(), accepted + 1) << sup().last_rejection();
+  // When the reference reaches the gap of the parameter, the commands stop for 80 ms.
+  const double z_drop = depth_of_clearance(GetParam());
+  double t_drop = 0.0, v = 0.0;
+  while (t_drop < t_total && profile(t_drop, &v) < z_drop) t_drop += 1e-4;
+  const double start_s = world_->time_s();
+  world_->drop_between(channels::kRobotCommand, start_s + t_drop, start_s + t_drop + 0.08);
+  double closest_mm = check.tip_clearance_mm(measured());
+  while (world_->time_s() < start_s + t_total + 1.0) {
+    world_->step();
+    closest_mm = std::min(closest_mm, check.tip_clearance_mm(measured()));
+  }
+  EXPECT_NE(sup().state(), State::kEstop) << sup().reason_text();
+  EXPECT_GE(closest_mm, config_.procedure.safety_margin_mm);
+}
+
+INSTANTIATE_TEST_SUITE_P(DropAtGap, SupervisorCoast,
+                         ::testing::Values(0.60, 0.56, 0.53, 0.525, 0.52));
 
 TEST_F(SupervisorFaults, APendingTrajectoryANewModelForbidsIsReportedRejected) {
   go_to_working_pose();

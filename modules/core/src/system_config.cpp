@@ -16,6 +16,10 @@ SystemConfig load_system_config(const std::string& path) {
   const config::Section planner = root.section("planner");
   c.planner = PlannerConfig::from_section(planner);
   c.supervisor = SupervisorConfig::from_section(root.section("supervisor"));
+  // The robot follows its newest setpoint's velocity until its own watchdog holds it: a
+  // supervisor that sends nothing for a while (descheduled) leaves it coasting that long.
+  c.supervisor.check.command_coast_s =
+      c.robot_sim.command_timeout_s + 1.0 / c.robot_sim.control_rate_hz;
   // An unchanged model is only sent as a keep-alive: the supervisor must not find it stale.
   if (1.0 / c.mapper.unchanged_model_rate_hz >= 0.8 * c.supervisor.model_timeout_s) {
     mapper.fail("unchanged_model_rate_hz",

@@ -736,12 +736,19 @@ bool PlannerNode::publish_from(double lead_s) {
       const JointVector qa = planner::joints_of(points[a], roll),
                         qb = planner::joints_of(points[b], roll);
       const JointVector q = planner::joints_of(points[j], roll);
-      // Joint velocities at full speed along the path; the stop from speed v covers the first
-      // (v / vmax)^2 of the stop from full speed (its duration and its line scale with v).
+      // Joint velocities at full speed along the path. The supervisor checks each setpoint's
+      // stop from the end of the robot's coast on it (SafetyCheck::stop_reach): from speed
+      // v = share vmax the coast covers share of the full speed's and the stop share^2 (its
+      // duration and its line scale with v), both on the same joint line.
       JointVector velocity{};
       for (size_t u = 0; u < velocity.size(); ++u) velocity[u] = vmax * (qb[u] - qa[u]) / ds;
-      const JointVector full = check_.stop_end(q, velocity, f);
+      const JointVector full = check_.stop_reach(q, velocity, f);
       const double full_mm = safety::tip_travel_bound_mm(q, full);
+      const double coast_s = check_.config().command_coast_s;
+      const double half_stop_s = 0.5 * check_.stop_duration_s(velocity, f);
+      auto reached = [&](double share) {  // fraction of the full speed's line
+        return share * (coast_s + share * half_stop_s) / (coast_s + half_stop_s);
+      };
       // What check_stop is sure to pass, and 0.01 mm because the waypoints' velocity is not
       // exactly the tangent.
       auto need = [&](double length_mm) {
@@ -769,8 +776,7 @@ bool PlannerNode::publish_from(double lead_s) {
       double whole = c[0];  // bound over the whole pieces folded in so far
       int pieces = 0;
       for (const double share : kSpeedSteps) {
-        // The stop from share * vmax covers the first share^2 of the full stop's line.
-        const double reach = share * share * kPieces;
+        const double reach = reached(share) * kPieces;
         for (; pieces + 1 <= reach; ++pieces) {
           sample_to(pieces + 1);
           const double l = safety::tip_travel_bound_mm(at[pieces], at[pieces + 1]);
@@ -779,7 +785,7 @@ bool PlannerNode::publish_from(double lead_s) {
         const double bound = reach > pieces
                                  ? std::min(whole, c[pieces] - (reach - pieces) * full_mm / kPieces)
                                  : whole;
-        if (bound < need(share * share * full_mm)) break;
+        if (bound < need(reached(share) * full_mm)) break;
         cap[j] = share * vmax;
       }
     }

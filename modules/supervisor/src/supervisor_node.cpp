@@ -269,8 +269,8 @@ JointSample SupervisorNode::stop_sample(int64_t utime) const {
   return s;
 }
 
-JointVector SupervisorNode::stop_pose(const JointSample& s) const {
-  return check_.stop_end(s.position, s.velocity, config_.supervisor.stop_deceleration_fraction);
+JointVector SupervisorNode::stop_reach(const JointSample& s) const {
+  return check_.stop_reach(s.position, s.velocity, config_.supervisor.stop_deceleration_fraction);
 }
 
 JointSample SupervisorNode::retract_sample(int64_t utime) const {
@@ -348,12 +348,15 @@ bool SupervisorNode::check_setpoint(const JointSample& next, const JointSample& 
       return false;
     }
   }
-  const JointVector stop_at = stop_pose(next);
+  const JointVector stop_at = stop_reach(next);
   const double stop_mm = safety::tip_travel_bound_mm(next.position, stop_at);
   const double travel =
       (robot_.tip_position(next.position) - robot_.tip_position(previous.position)).norm();
   // The setpoint and every pose of the stop that would follow it (the stop runs on a straight
-  // joint line, so it is checked along that line, not as a ball of its length).
+  // joint line, so it is checked along that line, not as a ball of its length), from the end of
+  // the robot's coast: should this supervisor send nothing more (descheduled), the robot goes
+  // on at the setpoint's velocity until its own watchdog holds it. A whole run over UDP latched
+  // ESTOP when the robot coasted 15 um past a setpoint whose stop was 5 um long.
   *report = check_.check_stop(next.position, stop_at, 0.5 * travel, kTrackingAllowanceMm);
   if (std::isfinite(report->tip_clearance_mm)) {
     last_clearance_mm_ = report->tip_clearance_mm;
@@ -794,7 +797,7 @@ Reason SupervisorNode::on_trajectory(const vitreo::trajectory_t& t) {
   end.velocity = incoming_.back().velocity;
   if (moving(end)) {
     const safety::PoseReport stop =
-        check_.check_stop(end.position, stop_pose(end), 0.0, kTrackingAllowanceMm);
+        check_.check_stop(end.position, stop_reach(end), 0.0, kTrackingAllowanceMm);
     if (!stop.ok()) return reject(Reason::kInvalid, "no safe stop after its last point");
   }
 

@@ -207,12 +207,23 @@ double SafetyCheck::stop_duration_s(const JointVector& v, double fraction) const
   return duration;
 }
 
+namespace {
+// q + v t: where the joints' straight line along v is after t.
+JointVector along(const JointVector& q, const JointVector& v, double t_s) {
+  JointVector end = q;
+  for (size_t u = 0; u < end.size(); ++u) end[u] += v[u] * t_s;
+  return end;
+}
+}  // namespace
+
 JointVector SafetyCheck::stop_end(const JointVector& q, const JointVector& v,
                                   double fraction) const {
-  const double duration = stop_duration_s(v, fraction);
-  JointVector end = q;
-  for (size_t u = 0; u < end.size(); ++u) end[u] += 0.5 * v[u] * duration;
-  return end;
+  return along(q, v, 0.5 * stop_duration_s(v, fraction));
+}
+
+JointVector SafetyCheck::stop_reach(const JointVector& q, const JointVector& v,
+                                    double fraction) const {
+  return along(q, v, config_.command_coast_s + 0.5 * stop_duration_s(v, fraction));
 }
 
 PoseReport SafetyCheck::check_stop(const JointVector& q, const JointVector& q_stop,

@@ -148,7 +148,8 @@ class SupervisorNode {
   void begin_stop(const JointSample& from, int64_t from_utime);
   JointSample stop_sample(int64_t utime) const;
   JointSample retract_sample(int64_t utime) const;
-  JointVector stop_pose(const JointSample& s) const;  // where a controlled stop from s rests
+  // The far end of a stop at s: the robot's coast on s's velocity, then the controlled stop.
+  JointVector stop_reach(const JointSample& s) const;
   bool check_setpoint(const JointSample& next, const JointSample& previous, double dt_s,
                       safety::PoseReport* report, SupervisorReason* reason);
   const char* oct_guard(const JointSample& next, double sigma_mm, double stop_mm) const;

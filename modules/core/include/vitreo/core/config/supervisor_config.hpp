@@ -11,6 +11,10 @@ struct SafetyCheckConfig {
   int mesh_subdivision = 2;           // bound-surface mesh cells per knot interval along each axis
   double path_step_mm = 0.05;         // longest tip travel between two checked samples of a path
   double trocar_tolerance_mm = 1e-6;  // a tip this far inside the trocar's end still counts as out
+  // Not read from the file: the longest the robot goes on along a setpoint's velocity when no
+  // newer command comes (robot_sim.command_timeout_s and one control tick, set by
+  // load_system_config). Every setpoint's stop is checked from the end of that coast.
+  double command_coast_s = 0.0;
 
   static SafetyCheckConfig from_section(const config::Section& section);
 };

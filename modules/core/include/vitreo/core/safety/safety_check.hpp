@@ -133,6 +133,11 @@ class SafetyCheck {
   JointVector stop_end(const JointVector& q, const JointVector& v, double fraction) const;
   /// How long that stop takes [s].
   double stop_duration_s(const JointVector& v, double fraction) const;
+  /// The far end of where the robot may go from the setpoint (q, v) when it is stopped there:
+  /// on along v for config().command_coast_s (no newer command reached it: it follows the
+  /// setpoint's velocity until its own watchdog holds it), then the controlled stop. On the
+  /// same straight joint line as stop_end, and at least as far.
+  JointVector stop_reach(const JointVector& q, const JointVector& v, double fraction) const;
 
   /// Checks every pose of the straight joint-space motion from q to q_stop (a controlled stop,
   /// see stop_end). Both ends are checked in full (q with extra_clearance_mm); between two
