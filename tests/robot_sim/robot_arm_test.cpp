@@ -2,6 +2,9 @@
 // joint limits, and exact poses within a tick.
 #include <gtest/gtest.h>
 
+#include <cmath>
+#include <random>
+
 #include "vitreo/robot_sim/robot_arm.hpp"
 
 namespace vitreo::robot_sim {
@@ -87,6 +90,59 @@ TEST(RobotArm, HoldBrakesAtTheAccelerationLimitAndStays) {
   const JointVector rest = arm.position();
   run_checked(&arm, &t, 100);
   EXPECT_EQ(arm.position(), rest);
+}
+
+TEST(RobotArm, AHoldBrakesAllJointsTogetherOnTheLineTheyWereMovingAlong) {
+  // The supervisor checks every stop along the straight joint line of the motion. Braking each
+  // joint at its own limit, the robot left that line: from 5 mm/s its tip came up to 59 um from
+  // it, and up to 0.22 mm from the line's point where the leading joint was (measured here).
+  // Braking together it stays on it, and stops when the slowest joint alone would.
+  std::mt19937 rng(7);
+  std::uniform_real_distribution<double> unit(-1.0, 1.0);
+  for (int trial = 0; trial < 20; ++trial) {
+    const double z = 12.0 + 4.0 * unit(rng);
+    const JointVector q{0.3 * unit(rng), 0.3 * unit(rng), 0.0, z};
+    // About 5 mm/s of tip speed in a random direction.
+    const double dphi = unit(rng), dpsi = unit(rng), dz = unit(rng);
+    const double norm = std::hypot(z * dphi, z * dpsi, dz);
+    const JointVector v{5.0 * dphi / norm, 5.0 * dpsi / norm, 0.0, 5.0 * dz / norm};
+    // On the reference q + v t, moving at v, when the hold comes at t = 0.
+    JointVector start = q;
+    for (size_t u = 0; u < start.size(); ++u) start[u] -= v[u];
+    RobotArm arm(robot(), start, 0.01);
+    double t = -1.0;
+    while (t < -1e-9) {
+      JointVector reference = q;
+      for (size_t u = 0; u < reference.size(); ++u) reference[u] += v[u] * t;
+      arm.track(reference, v, t);
+      run_checked(&arm, &t, 1);
+    }
+    const JointVector from = arm.position(), moving = arm.velocity();
+    double stop_s = 0.0;
+    for (int j = 0; j < kNumJoints; ++j) {
+      stop_s = std::max(stop_s,
+                        std::abs(moving[static_cast<size_t>(j)]) / robot().limits(j).acceleration);
+    }
+    arm.hold();
+    double off_line = 0.0;
+    int ticks = 0;
+    while (!arm.at_rest() && ticks < 2000) {
+      run_checked(&arm, &t, 1);
+      ++ticks;
+      // Where on the line the insertion joint (or phi) is; every joint must be there too.
+      const size_t lead = std::abs(moving[kInsertion]) * 10.0 > std::abs(moving[kPhi]) * z
+                              ? static_cast<size_t>(kInsertion)
+                              : static_cast<size_t>(kPhi);
+      const double s = (arm.position()[lead] - from[lead]) / moving[lead];
+      JointVector on_line = from;
+      for (size_t u = 0; u < on_line.size(); ++u) on_line[u] += moving[u] * s;
+      off_line = std::max(
+          off_line, (robot().tip_position(arm.position()) - robot().tip_position(on_line)).norm());
+    }
+    ASSERT_TRUE(arm.at_rest()) << "trial " << trial;
+    EXPECT_LT(off_line, 1e-4) << "trial " << trial;  // mm of tip
+    EXPECT_LE(ticks * kDt, stop_s + 2.0 * kDt) << "trial " << trial;
+  }
 }
 
 TEST(RobotArm, NeverLeavesTheJointLimits) {

@@ -35,7 +35,18 @@ void RobotArm::track(const JointVector& position, const JointVector& velocity,
   ref_t_ = reference_time_s;
 }
 
-void RobotArm::hold() { tracking_ = false; }
+void RobotArm::hold() {
+  tracking_ = false;
+  double stop_s = 0.0;
+  for (int j = 0; j < kNumJoints; ++j) {
+    stop_s =
+        std::max(stop_s, std::abs(qd_[static_cast<size_t>(j)]) / robot_->limits(j).acceleration);
+  }
+  for (int j = 0; j < kNumJoints; ++j) {
+    const auto u = static_cast<size_t>(j);
+    hold_decel_[u] = stop_s > 0.0 ? std::abs(qd_[u]) / stop_s : robot_->limits(j).acceleration;
+  }
+}
 
 void RobotArm::step(double t_s, double dt_s) {
   start_q_ = q_;
@@ -63,7 +74,7 @@ void RobotArm::step(double t_s, double dt_s) {
       desired =
           std::max(desired, -braking_speed(limit.acceleration, q_[u] - limit.lower, -v, dt_s));
     }
-    const double max_change = limit.acceleration * dt_s;
+    const double max_change = (tracking_ ? limit.acceleration : hold_decel_[u]) * dt_s;
     const double a = std::clamp(desired - v, -max_change, max_change) / dt_s;
     double v_new = v + a * dt_s;
     double q_new = q_[u] + v * dt_s + 0.5 * a * dt_s * dt_s;

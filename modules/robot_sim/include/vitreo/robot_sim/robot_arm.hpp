@@ -8,8 +8,10 @@
 //   v = v_c + e / tau,  e = reference - q,
 // with the correction limited to the braking speed sqrt(2 a e) so that it never overshoots,
 // clamps it to the velocity limit and to the braking speed short of the joint limits (so it never
-// hits one), and reaches it within the acceleration limit. Holding: the
-// joint brakes at its acceleration limit to rest and then holds where it stopped. Within a tick
+// hits one), and reaches it within the acceleration limit. Holding: the joints brake together,
+// each at the share of its acceleration limit that makes them all stop when the slowest to stop
+// does, so that they stay on the straight joint line they were moving along (the supervisor
+// checks every stop along that line), and then hold where they stopped. Within a tick
 // the acceleration is constant, so the pose at any instant of the tick is exact (OCT scans).
 
 #include <cstdint>
@@ -24,7 +26,7 @@ class RobotArm {
 
   /// Follow q + v (t - reference_time_s).
   void track(const JointVector& position, const JointVector& velocity, double reference_time_s);
-  /// Brake to rest and hold there (HOLD and ESTOP).
+  /// Brake to rest along the current joint-space direction and hold there (HOLD and ESTOP).
   void hold();
   bool tracking() const { return tracking_; }
 
@@ -45,6 +47,7 @@ class RobotArm {
   JointVector q_{}, qd_{};
   JointVector ref_q_{}, ref_v_{};
   double ref_t_ = 0.0;
+  JointVector hold_decel_{};  // per joint while holding: |qd| / (time the slowest joint needs)
   // The last step, for interpolation.
   JointVector start_q_{}, start_v_{}, accel_{};
   bool clamped_ = false;
