@@ -3,6 +3,7 @@
 #include <urdf_model/model.h>
 #include <urdf_parser/urdf_parser.h>
 
+#include <algorithm>
 #include <cmath>
 #include <fstream>
 #include <regex>
@@ -130,6 +131,15 @@ Eigen::Isometry3d RobotModel::pose(const JointVector& q, const std::vector<Step>
     }
   }
   return t;
+}
+
+double RobotModel::synchronized_stop_s(const JointVector& v, double fraction) const {
+  double duration = 0.0;
+  for (int j = 0; j < kNumJoints; ++j) {
+    duration = std::max(duration,
+                        std::abs(v[static_cast<size_t>(j)]) / (fraction * limits(j).acceleration));
+  }
+  return duration;
 }
 
 bool RobotModel::within_limits(const JointVector& q, double tolerance) const {

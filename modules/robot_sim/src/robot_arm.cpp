@@ -37,11 +37,7 @@ void RobotArm::track(const JointVector& position, const JointVector& velocity,
 
 void RobotArm::hold() {
   tracking_ = false;
-  double stop_s = 0.0;
-  for (int j = 0; j < kNumJoints; ++j) {
-    stop_s =
-        std::max(stop_s, std::abs(qd_[static_cast<size_t>(j)]) / robot_->limits(j).acceleration);
-  }
+  const double stop_s = robot_->synchronized_stop_s(qd_, 1.0);
   for (int j = 0; j < kNumJoints; ++j) {
     const auto u = static_cast<size_t>(j);
     hold_decel_[u] = stop_s > 0.0 ? std::abs(qd_[u]) / stop_s : robot_->limits(j).acceleration;

@@ -199,12 +199,7 @@ double tip_travel_bound_mm(const JointVector& a, const JointVector& b) {
 }
 
 double SafetyCheck::stop_duration_s(const JointVector& v, double fraction) const {
-  double duration = 0.0;
-  for (int j = 0; j < kNumJoints; ++j) {
-    duration = std::max(
-        duration, std::abs(v[static_cast<size_t>(j)]) / (fraction * robot_.limits(j).acceleration));
-  }
-  return duration;
+  return robot_.synchronized_stop_s(v, fraction);
 }
 
 namespace {

@@ -43,6 +43,11 @@ class RobotModel {
 
   /// True if q is within the position limits (with a tolerance in joint units).
   bool within_limits(const JointVector& q, double tolerance = 0.0) const;
+  /// How long a stop from joint velocities v takes when every joint decelerates uniformly and
+  /// they all stop together, the slowest at `fraction` of its acceleration limit: the joints
+  /// then stay on their straight line. The supervisor's controlled stops, the robot's own holds
+  /// (fraction 1) and the check of both use it.
+  double synchronized_stop_s(const JointVector& v, double fraction) const;
 
  private:
   struct Step {
