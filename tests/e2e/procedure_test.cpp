@@ -102,17 +102,17 @@ TEST(FullProcedure, TheDefaultEyeIsClearedToDoneSafely) {
 TEST(FullProcedure, CensoredScansCloseTheMappingLoop) {
   // "Nothing within range" used as "the retina lies beyond" moves the bound out until the
   // retina comes into range; the readings then narrow the band, the later layers are designed
-  // afresh for the deeper bottom, and the cleanup tour visits what they miss. Measured: 109,229
-  // A-scans used, 67.0 % cleared, DONE after 965 s, closest true approach 1.240 mm, 24
-  // checkpoints missed by the tour (since every setpoint's stop is checked from the end of the
-  // robot's coast: slower by the wall, the legs there fail more often as the bound moves). The
-  // run is chaotic: small changes elsewhere have given 8,451-109,229 A-scans, 57-67 %,
-  // 502-965 s and 0-24 checkpoints missed by the tour. It once never ended: the robot rested 10 um
+  // afresh for the deeper bottom, and the cleanup tour visits what they miss. Measured: 51,929
+  // A-scans used, 62.6 % cleared, DONE after 731 s, closest true approach 1.234 mm, 7
+  // checkpoints missed by the tour (24 before the splices kept the joint limits). The run is
+  // chaotic: small changes elsewhere have given 8,451-109,229 A-scans, 57-67 %, 502-965 s and
+  // 0-24 checkpoints missed by the tour. It twice never ended: once the robot rested 10 um
   // beyond a bound that had moved in, where every motion failed the check (now sampled finer
-  // there). The bound keeps moving under the tour: a leg that the newest model forbids from its
-  // first segment on is retried until the planner skips it as a stall (30 s), and the checkpoints
-  // of the skipped stretch count as missed by the tour (docs/planner.md). Without censoring, no
-  // A-scan is used at all.
+  // there); once the last trajectory of the layers, from rest at the plan's very end, was not
+  // taken for the phase's last, and its like was re-published every 0.1 s. The bound keeps moving
+  // under the tour: a leg that the newest model forbids from its first segment on is retried until
+  // the planner skips it as a stall (30 s), and the checkpoints of the skipped stretch count as
+  // missed by the tour (docs/planner.md). Without censoring, no A-scan is used at all.
   SystemConfig config = load_system_config(std::string(VITREO_SOURCE_DIR) + "/config/default.yaml");
   config.mapper.censor_out_of_range = true;
   EXPECT_TRUE(run_to_done(config, 0.55, 5000, 40));

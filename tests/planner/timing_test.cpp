@@ -2,7 +2,9 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
+#include <limits>
 
 #include "vitreo/core/geometry.hpp"
 
@@ -92,6 +94,40 @@ TEST(Timing, StartsAtTheGivenSpeedAndMatchesTheWaypointVelocity) {
   for (double x : w.back().velocity) EXPECT_NEAR(x, 0.0, 1e-9);
 }
 
+TEST(Timing, FromSpeedIntoALowerCapItBrakesWithinTheLimitsRatherThanAtOnce) {
+  // A splice onto a new model whose stop room allows only the floor speed where the robot
+  // already moves at 3 mm/s: the robot cannot slow at once. With the cap applied from the
+  // first step, that step braked at ~10^4 mm/s^2 and its cubic exceeded a joint's
+  // acceleration; now the profile brakes at the limits, then keeps the cap.
+  const TimingLimits limits = TimingLimits::from(robot(), 5.0, 20.0);
+  for (double z : {4.9, 10.0}) {
+    const std::vector<Eigen::Vector3d> path = ring_path(z, 0.8, 0.5);
+    std::vector<double> cap(path.size(), 0.05);
+    cap[0] = std::numeric_limits<double>::infinity();
+    const TimedPath timed = time_parameterize(path, 3.0, 0.0, 0.0, limits, nullptr, &cap);
+    EXPECT_DOUBLE_EQ(timed.v_mm_s.front(), 3.0);
+    double capped_from_mm = -1.0;
+    for (size_t i = 0; i + 1 < timed.points.size(); ++i) {
+      const double ds = timed.s_mm[i + 1] - timed.s_mm[i];
+      const double a =
+          (timed.v_mm_s[i + 1] * timed.v_mm_s[i + 1] - timed.v_mm_s[i] * timed.v_mm_s[i]) /
+          (2 * ds);
+      ASSERT_LE(std::abs(a), 20.0 + 1e-6) << "depth " << z << ", point " << i;
+      if (timed.v_mm_s[i + 1] > 0.05 + 1e-12) {
+        capped_from_mm = -1.0;
+      } else if (capped_from_mm < 0.0) {
+        capped_from_mm = timed.s_mm[i + 1];
+      }
+    }
+    // And it does brake: at 4.5 mm/s^2 or more (the joints bind near the entry point; measured
+    // 0.91 mm at 4.9 mm deep, 0.47 mm at 10 mm).
+    EXPECT_GT(capped_from_mm, 0.0) << "depth " << z;
+    EXPECT_LT(capped_from_mm, 1.0) << "depth " << z;
+    const std::vector<Waypoint> w = sample_timed_path(timed, 0, 0.05, 1e9, 0.0);
+    EXPECT_TRUE(hermite_limit_violations(w, limits, 0.97).empty()) << "depth " << z;
+  }
+}
+
 TEST(Timing, StopsAtCorners) {
   const TimingLimits limits = TimingLimits::from(robot(), 5.0, 20.0);
   std::vector<Eigen::Vector3d> path;
@@ -154,6 +190,97 @@ TEST(Timing, EverySlowDownAroundALimitSlowsThePathFurther) {
   }
   for (int pass = 0; pass < 40; ++pass) slow_down_around(arc, {10.0}, 2.0, 0.8, &scale, 0.05);
   EXPECT_EQ(scale[100], 0.05);  // never below the floor
+}
+
+TEST(Timing, APathIsCutAtTheHorizonOnlyWhenItIsLongerAndKeepsItsCapsWhereItRepeatsPoints) {
+  const TimingLimits limits = TimingLimits::from(robot(), 5.0, 20.0);
+  // The robot's own position repeated (a trajectory from rest at the very end of a layer): no
+  // cut, though the profile keeps one point of three.
+  const Eigen::Vector3d p(1.0, 2.0, 12.0);
+  bool cut = true;
+  const TimedPath at_end =
+      time_parameterize_within({p, p, p}, 0.0, 0.0, limits, nullptr, nullptr, 15.0, 2.0, &cut);
+  EXPECT_FALSE(cut);
+  EXPECT_EQ(at_end.points.size(), 1u);
+  // Two turns of a ring 10 mm deep, 0.8 rad wide (about 90 mm, over 18 s at 5 mm/s), with
+  // repeated points near its start and a cap of 2 mm/s on its second quarter.
+  std::vector<Eigen::Vector3d> ring = ring_path(10.0, 0.8, 2.0);
+  ring.insert(ring.begin() + 10, 3, ring[10]);
+  std::vector<double> cap(ring.size(), std::numeric_limits<double>::infinity());
+  for (size_t k = ring.size() / 8; k < ring.size() / 4; ++k) cap[k] = 2.0;
+  const TimedPath whole = time_parameterize(ring, 0.0, 0.0, 0.0, limits, nullptr, &cap);
+  ASSERT_GT(whole.duration_s(), 17.0);
+  const TimedPath kept =
+      time_parameterize_within(ring, 0.0, 0.0, limits, nullptr, &cap, 15.0, 2.0, &cut);
+  EXPECT_TRUE(cut);
+  EXPECT_GE(kept.duration_s(), 15.0);
+  EXPECT_LE(kept.duration_s(), 16.0);  // braking from 5 mm/s takes well under a second
+  EXPECT_EQ(kept.v_mm_s.back(), 0.0);
+  EXPECT_LT(kept.points.size(), whole.points.size());
+  // Up to where it brakes, the same profile on the same points, the cap included.
+  for (size_t i = 0; i < kept.points.size(); ++i) {
+    ASSERT_EQ(kept.points[i], whole.points[i]) << i;
+    if (kept.s_mm[i] < kept.s_mm.back() - 2.0) {
+      ASSERT_NEAR(kept.v_mm_s[i], whole.v_mm_s[i], 1e-9) << i;
+    }
+  }
+}
+
+// Largest end acceleration of the two Hermite cubics through waypoint 1 of three, per joint.
+double worst_end_acceleration(const std::vector<Waypoint>& w, size_t u) {
+  double worst = 0.0;
+  for (size_t i = 0; i < 2; ++i) {
+    const double h = static_cast<double>(w[i + 1].utime - w[i].utime) * 1e-6;
+    const double dp = w[i + 1].position[u] - w[i].position[u];
+    const double v0 = w[i].velocity[u], v1 = w[i + 1].velocity[u];
+    const double c2 = 3.0 * dp - (2.0 * v0 + v1) * h, c3 = (v0 + v1) * h - 2.0 * dp;
+    worst =
+        std::max({worst, std::abs(2.0 * c2 / (h * h)), std::abs((2.0 * c2 + 6.0 * c3) / (h * h))});
+  }
+  return worst;
+}
+
+TEST(Timing, TheGentlestVelocityAtASpliceIsTheBestOfADenseSearchAndNoWorseThanACentralDifference) {
+  // Old motion into the splice point, new motion out of it: random positions, velocities and
+  // (unequal) periods. The oracle is a dense search of the velocity.
+  uint64_t state = 12345;
+  auto uniform = [&](double lo, double hi) {
+    state = state * 6364136223846793005ULL + 1442695040888963407ULL;
+    return lo + (hi - lo) * static_cast<double>(state >> 11) / 9007199254740992.0;
+  };
+  for (int trial = 0; trial < 200; ++trial) {
+    std::vector<Waypoint> w(3);
+    w[0].utime = 0;
+    w[1].utime = static_cast<int64_t>(uniform(0.02, 0.08) * 1e6);
+    w[2].utime = w[1].utime + static_cast<int64_t>(uniform(0.02, 0.08) * 1e6);
+    for (size_t u = 0; u < w[0].position.size(); ++u) {
+      const double speed = uniform(-0.5, 0.5);
+      w[0].position[u] = uniform(-0.5, 0.5);
+      w[0].velocity[u] = speed + uniform(-0.1, 0.1);
+      w[1].position[u] = w[0].position[u] + speed * 0.05 + uniform(-0.005, 0.005);
+      w[2].position[u] = w[1].position[u] + uniform(0.3, 1.0) * speed * 0.05;
+      w[2].velocity[u] = uniform(0.3, 1.0) * speed;
+      const double h = static_cast<double>(w[2].utime - w[0].utime) * 1e-6;
+      w[1].velocity[u] = (w[2].position[u] - w[0].position[u]) / h;
+    }
+    std::vector<double> central(w[0].position.size());
+    for (size_t u = 0; u < central.size(); ++u) central[u] = worst_end_acceleration(w, u);
+    std::vector<Waypoint> chosen = w;
+    chosen[1].velocity = gentlest_velocity(w, 1);
+    for (size_t u = 0; u < central.size(); ++u) {
+      const double got = worst_end_acceleration(chosen, u);
+      double dense = std::numeric_limits<double>::infinity();
+      std::vector<Waypoint> probe = w;
+      for (int k = -20000; k <= 20000; ++k) {
+        probe[1].velocity[u] = w[1].velocity[u] + 1e-4 * k;
+        dense = std::min(dense, worst_end_acceleration(probe, u));
+      }
+      ASSERT_LE(got, dense + 1e-9) << "trial " << trial << ", joint " << u;
+      // Within what the search's step can miss: |d accel / d v| <= 6 / h_min = 300 per s.
+      ASSERT_GE(got, dense - 300.0 * 1e-4) << "trial " << trial << ", joint " << u;
+      ASSERT_LE(got, central[u] + 1e-12) << "trial " << trial << ", joint " << u;
+    }
+  }
 }
 
 }  // namespace

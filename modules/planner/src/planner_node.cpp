@@ -58,8 +58,7 @@ constexpr int kSlowDowns = 8;
 constexpr int kMarginRepairs = 4;
 constexpr int kCuts = 4;
 constexpr double kRepairHalfWidthMm = 1.5;
-constexpr const char* kSpliceCubicMessage =
-    "the first cubic after the splice exceeds a joint limit";
+constexpr const char* kSpliceCubicMessage = "a cubic at the splice exceeds a joint limit";
 
 int64_t to_us(double s) { return static_cast<int64_t>(std::llround(s * 1e6)); }
 
@@ -803,25 +802,10 @@ bool PlannerNode::publish_from(double lead_s) {
     const std::vector<Eigen::Vector3d> used(points.begin(),
                                             points.begin() + static_cast<long>(usable));
     const bool to_end = reaches_end && usable == points.size();
-    planner::TimedPath timed =
-        planner::time_parameterize(used, speed0, 0.0, roll, limits_, &scale, &cap);
-    // Keep it to about horizon_s (and still ending at rest).
-    if (timed.duration_s() > config_.planner.horizon_s + 2.0) {
-      size_t cut = 0;
-      while (cut + 1 < timed.t_s.size() && timed.t_s[cut] < config_.planner.horizon_s) ++cut;
-      const std::vector<Eigen::Vector3d> shorter(timed.points.begin(),
-                                                 timed.points.begin() + static_cast<long>(cut + 1));
-      std::vector<double> s_scale, s_cap;
-      for (size_t k = 0, m = 0; k < usable && m <= cut; ++k) {
-        if (k > 0 && (used[k] - used[k - 1]).norm() < 1e-7) continue;
-        s_scale.push_back(scale[k]);
-        s_cap.push_back(cap[k]);
-        ++m;
-      }
-      s_scale.resize(shorter.size(), 1.0);
-      s_cap.resize(shorter.size(), std::numeric_limits<double>::infinity());
-      timed = planner::time_parameterize(shorter, speed0, 0.0, roll, limits_, &s_scale, &s_cap);
-    }
+    // About horizon_s of it (and still ending at rest).
+    bool cut_short = false;
+    const planner::TimedPath timed = planner::time_parameterize_within(
+        used, speed0, roll, limits_, &scale, &cap, config_.planner.horizon_s, 2.0, &cut_short);
     std::vector<double> local_s;
     std::vector<Waypoint> fresh = planner::sample_timed_path(
         timed, t0, period, std::numeric_limits<double>::infinity(), roll, &local_s);
@@ -830,25 +814,21 @@ bool PlannerNode::publish_from(double lead_s) {
     fresh.front().velocity = qd0;
     waypoints = prefix;
     waypoints.insert(waypoints.end(), fresh.begin(), fresh.end());
-    if (!prefix.empty() && fresh.size() >= 2) {
-      // The splice point keeps its position; its velocity by central differences like every
-      // interior waypoint (the cubic through "now", in the prefix, stays as accepted).
+    if (!from_rest && prefix.size() >= 2 && fresh.size() >= 2) {
+      // The splice point keeps its position; its velocity is the gentlest for the cubic before
+      // it, on the old motion, and the one after it, on the new (a central difference of the
+      // two, as at every interior waypoint, had the first cubic after the splice over a joint's
+      // acceleration in 19 of 43 failed trajectories of a whole lockstep run with censored
+      // scans). The cubic through "now", earlier in the prefix, stays as accepted.
       const size_t k = prefix.size();
-      const double h = static_cast<double>(waypoints[k + 1].utime - waypoints[k - 1].utime) * 1e-6;
-      if (h > 0.0 && k >= 2) {
-        for (int j = 0; j < kNumJoints; ++j) {
-          const auto u = static_cast<size_t>(j);
-          waypoints[k].velocity[u] =
-              (waypoints[k + 1].position[u] - waypoints[k - 1].position[u]) / h;
-        }
-        fresh.front().velocity = waypoints[k].velocity;
-      }
+      waypoints[k].velocity = planner::gentlest_velocity(waypoints, k);
+      fresh.front().velocity = waypoints[k].velocity;
     }
     plan_s = prefix_s;
     for (size_t k = 0; k < fresh.size(); ++k) {
       plan_s.push_back(local_s[k] + 1e-9 >= bridge_len ? base_s + (local_s[k] - bridge_len) : -1.0);
     }
-    final_segment = to_end && timed.points.size() == used.size();
+    final_segment = to_end && !cut_short;
     // Our own pass over every cubic first: slow down everywhere it exceeds a limit at once.
     const std::vector<size_t> hot = planner::hermite_limit_violations(fresh, limits_, 0.97);
     // The first cubic after a splice runs from the robot's own setpoint at its own speed:
@@ -869,7 +849,10 @@ bool PlannerNode::publish_from(double lead_s) {
       continue;
     }
     // (Past the slow-down budget the supervisor's own check decides: ours is stricter.)
-    const safety::PathReport report = check_.check_waypoints(waypoints, t0);
+    // From the cubic before the splice point on: the supervisor checks it too, and its end's
+    // velocity is the new trajectory's.
+    const int64_t check_from = from_rest ? t0 : waypoints[prefix.size() - 1].utime;
+    const safety::PathReport report = check_.check_waypoints(waypoints, check_from);
     if (report.ok()) {
       published_ok = true;
       message_ = message_before;  // not a failure left over from an earlier attempt
@@ -877,10 +860,15 @@ bool PlannerNode::publish_from(double lead_s) {
     }
     message_ = "trajectory failed its check (" + report.describe(t0) + ")";
     const int bad = report.segment - static_cast<int>(prefix.size());
+    const bool limit_fault = report.fault == safety::Fault::kVelocityLimit ||
+                             report.fault == safety::Fault::kAccelerationLimit;
+    if (bad == -1 && !from_rest && limit_fault) {
+      message_ = std::string(kSpliceCubicMessage) + " (" + report.describe(t0) + ")";
+      break;
+    }
     if (bad < 0) break;  // the prefix itself (the accepted trajectory) fails: nothing to splice
     const double fail_s = local_s[std::min(static_cast<size_t>(bad), local_s.size() - 1)];
-    if (report.fault == safety::Fault::kVelocityLimit ||
-        report.fault == safety::Fault::kAccelerationLimit) {
+    if (limit_fault) {
       if (!from_rest && bad == 0) {
         message_ = std::string(kSpliceCubicMessage) + " (" + report.describe(t0) + ")";
         break;

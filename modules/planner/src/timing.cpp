@@ -91,7 +91,7 @@ TimedPath time_parameterize(const std::vector<Eigen::Vector3d>& input, double v_
   }
   // Speed caps and tangential acceleration per point.
   const double a_tip = limits.tip_acceleration_mm_s2;
-  std::vector<double> cap(n), accel(n);
+  std::vector<double> cap(n), accel(n), full_accel(n);
   for (size_t i = 0; i < n; ++i) {
     double v = limits.tip_speed_mm_s;
     if (std::isinf(kappa[i])) {
@@ -111,20 +111,35 @@ TimedPath time_parameterize(const std::vector<Eigen::Vector3d>& input, double v_
       if (std::abs(d2[i][u]) > 1e-12) v = std::min(v, std::sqrt(0.5 * qdd / std::abs(d2[i][u])));
     }
     cap[i] = std::min(v, extra_cap[i]) * scale[i];
+    full_accel[i] = a;
     accel[i] = a * scale[i] * scale[i];
   }
   std::vector<double>& v = out.v_mm_s;
   v[0] = v_start;  // continuity with what the robot does now takes precedence
+  // Nor can the profile brake from it faster than the limits allow: where a cap ahead is below
+  // the robot's own speed (a new model moved the bound in, or a slower stretch begins at the
+  // splice), it runs above that cap while it brakes, and the safety check judges each setpoint.
+  // Without this floor the first step braked at once, and the first cubic after a splice
+  // exceeded a joint's acceleration (19 of 43 failed trajectories in a whole lockstep run with
+  // censored scans, and 6 more on the cubic after it).
+  // (At the limits themselves: a slow-down's scale must not make the braking gentler.)
+  std::vector<double> floor(n, 0.0);
+  floor[0] = v_start;
+  for (size_t i = 0; i + 1 < n && floor[i] > 0.0; ++i) {
+    const double ds = out.s_mm[i + 1] - out.s_mm[i];
+    const double a = std::min(full_accel[i], full_accel[i + 1]);
+    floor[i + 1] = std::sqrt(std::max(0.0, floor[i] * floor[i] - 2.0 * a * ds));
+  }
   for (size_t i = 0; i + 1 < n; ++i) {
     const double ds = out.s_mm[i + 1] - out.s_mm[i];
     const double a = std::min(accel[i], accel[i + 1]);
-    v[i + 1] = std::min(cap[i + 1], std::sqrt(v[i] * v[i] + 2.0 * a * ds));
+    v[i + 1] = std::max(floor[i + 1], std::min(cap[i + 1], std::sqrt(v[i] * v[i] + 2.0 * a * ds)));
   }
   v[n - 1] = std::min(v[n - 1], v_end);
   for (size_t i = n - 1; i-- > 1;) {
     const double ds = out.s_mm[i + 1] - out.s_mm[i];
     const double a = std::min(accel[i], accel[i + 1]);
-    v[i] = std::min(v[i], std::sqrt(v[i + 1] * v[i + 1] + 2.0 * a * ds));
+    v[i] = std::max(floor[i], std::min(v[i], std::sqrt(v[i + 1] * v[i + 1] + 2.0 * a * ds)));
   }
   for (size_t i = 0; i + 1 < n; ++i) {
     const double ds = out.s_mm[i + 1] - out.s_mm[i];
@@ -134,6 +149,31 @@ TimedPath time_parameterize(const std::vector<Eigen::Vector3d>& input, double v_
                                                        : ds / (0.5 * (v[i] + v[i + 1])));
   }
   return out;
+}
+
+TimedPath time_parameterize_within(const std::vector<Eigen::Vector3d>& points, double v_start,
+                                   double roll, const TimingLimits& limits,
+                                   const std::vector<double>* speed_scale,
+                                   const std::vector<double>* speed_cap, double horizon_s,
+                                   double slack_s, bool* cut_short) {
+  if (cut_short) *cut_short = false;
+  TimedPath timed = time_parameterize(points, v_start, 0.0, roll, limits, speed_scale, speed_cap);
+  if (timed.duration_s() <= horizon_s + slack_s) return timed;
+  size_t cut = 0;
+  while (cut + 1 < timed.t_s.size() && timed.t_s[cut] < horizon_s) ++cut;
+  const std::vector<Eigen::Vector3d> shorter(timed.points.begin(),
+                                             timed.points.begin() + static_cast<long>(cut + 1));
+  // The scales and caps of the points the profile kept (it drops repeated ones).
+  std::vector<double> scale, cap;
+  for (size_t k = 0; k < points.size() && scale.size() < shorter.size(); ++k) {
+    if (k > 0 && (points[k] - shorter[scale.size() - 1]).norm() < 1e-7) continue;
+    scale.push_back(speed_scale ? (*speed_scale)[k] : 1.0);
+    cap.push_back(speed_cap ? (*speed_cap)[k] : std::numeric_limits<double>::infinity());
+  }
+  scale.resize(shorter.size(), 1.0);
+  cap.resize(shorter.size(), std::numeric_limits<double>::infinity());
+  if (cut_short) *cut_short = true;
+  return time_parameterize(shorter, v_start, 0.0, roll, limits, &scale, &cap);
 }
 
 std::vector<size_t> hermite_limit_violations(const std::vector<Waypoint>& w,
@@ -162,6 +202,60 @@ std::vector<size_t> hermite_limit_violations(const std::vector<Waypoint>& w,
       if (vmax > fraction * limits.joints[j].velocity) bad = true;
     }
     if (bad) out.push_back(i);
+  }
+  return out;
+}
+
+JointVector gentlest_velocity(const std::vector<Waypoint>& w, size_t at) {
+  JointVector out = w[at].velocity;
+  if (at == 0 || at + 1 >= w.size()) return out;
+  const double h_in = static_cast<double>(w[at].utime - w[at - 1].utime) * 1e-6;
+  const double h_out = static_cast<double>(w[at + 1].utime - w[at].utime) * 1e-6;
+  if (!(h_in > 0.0) || !(h_out > 0.0)) return out;
+  for (int j = 0; j < kNumJoints; ++j) {
+    const auto u = static_cast<size_t>(j);
+    // The end accelerations of x(s) = p0 + v0 h s + c2 s^2 + c3 s^3 are 2 c2 / h^2 and
+    // (2 c2 + 6 c3) / h^2: each linear in the free velocity v, as alpha + beta v.
+    double alpha[4], beta[4];
+    auto ends = [&](double p0, double v0, double p1, double v1, double h, double* a) {
+      const double dp = p1 - p0;
+      const double c2 = 3.0 * dp - (2.0 * v0 + v1) * h, c3 = (v0 + v1) * h - 2.0 * dp;
+      a[0] = 2.0 * c2 / (h * h);
+      a[1] = (2.0 * c2 + 6.0 * c3) / (h * h);
+    };
+    double at0[4], at1[4];
+    ends(w[at - 1].position[u], w[at - 1].velocity[u], w[at].position[u], 0.0, h_in, at0);
+    ends(w[at].position[u], 0.0, w[at + 1].position[u], w[at + 1].velocity[u], h_out, at0 + 2);
+    ends(w[at - 1].position[u], w[at - 1].velocity[u], w[at].position[u], 1.0, h_in, at1);
+    ends(w[at].position[u], 1.0, w[at + 1].position[u], w[at + 1].velocity[u], h_out, at1 + 2);
+    for (int i = 0; i < 4; ++i) {
+      alpha[i] = at0[i];
+      beta[i] = at1[i] - at0[i];
+    }
+    auto worst = [&](double v) {
+      double m = 0.0;
+      for (int i = 0; i < 4; ++i) m = std::max(m, std::abs(alpha[i] + beta[i] * v));
+      return m;
+    };
+    // The maximum of |linear| terms is convex and piecewise linear: its minimum lies where
+    // one term vanishes or two meet (with either sign).
+    double best = out[u], best_worst = worst(out[u]);
+    auto consider = [&](double v) {
+      if (!std::isfinite(v)) return;
+      const double m = worst(v);
+      if (m < best_worst) {
+        best_worst = m;
+        best = v;
+      }
+    };
+    for (int i = 0; i < 4; ++i) {
+      if (beta[i] != 0.0) consider(-alpha[i] / beta[i]);
+      for (int k = i + 1; k < 4; ++k) {
+        if (beta[i] != beta[k]) consider((alpha[k] - alpha[i]) / (beta[i] - beta[k]));
+        if (beta[i] != -beta[k]) consider(-(alpha[k] + alpha[i]) / (beta[i] + beta[k]));
+      }
+    }
+    out[u] = best;
   }
   return out;
 }

@@ -56,11 +56,31 @@ TimedPath time_parameterize(const std::vector<Eigen::Vector3d>& points, double v
                             const std::vector<double>* speed_scale = nullptr,
                             const std::vector<double>* speed_cap = nullptr);
 
+/// time_parameterize from v_start to rest, kept to about `horizon_s`: where the whole path would
+/// take longer than horizon_s + slack_s, it ends at rest at its first point reached after
+/// horizon_s instead, and `*cut_short` (optional) says so. (Whether the path was cut cannot be
+/// told from the profile's number of points: it drops repeated points. A trajectory from rest
+/// at the very end of a layer, the robot's own position repeated, was then never its phase's
+/// last, and a whole run re-published it every 0.1 s for ever.)
+TimedPath time_parameterize_within(const std::vector<Eigen::Vector3d>& points, double v_start_mm_s,
+                                   double roll_rad, const TimingLimits& limits,
+                                   const std::vector<double>* speed_scale,
+                                   const std::vector<double>* speed_cap, double horizon_s,
+                                   double slack_s, bool* cut_short = nullptr);
+
 /// Largest end accelerations and velocities of the Hermite cubics between waypoints, per
 /// segment, over the URDF limits (as the shared safety check computes them): the index of every
 /// segment where some joint exceeds `fraction` of a limit.
 std::vector<size_t> hermite_limit_violations(const std::vector<Waypoint>& waypoints,
                                              const TimingLimits& limits, double fraction);
+
+/// The velocity at waypoint `at` (index 1 or more, with a waypoint after it) that keeps the
+/// two Hermite cubics meeting there gentlest: per joint, the one minimising the largest end
+/// acceleration of both, the neighbours' positions and velocities fixed. Where a trajectory is
+/// spliced onto another, the waypoint before the splice point follows the old motion and the
+/// one after it the new; a central difference there averages the two, and the first cubic
+/// after the splice exceeded a joint's acceleration.
+JointVector gentlest_velocity(const std::vector<Waypoint>& waypoints, size_t at);
 
 /// Slows a path down around places where its trajectory exceeded a limit: the speed scale of
 /// every point within `half_width_mm` of one of them (arc lengths `at_mm`; `arc_mm` per point)
