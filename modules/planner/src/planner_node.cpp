@@ -550,7 +550,22 @@ void PlannerNode::maybe_publish() {
   if (phase_final_seq_ >= 0 && active && active->seq == phase_final_seq_ && !replan_due_) return;
   const double cpu0 = thread_cpu_ms();
   const bool replanned = replan_due_;
-  if (publish_from(config_.planner.splice_lead_s)) {
+  const std::string message_before = message_;
+  bool published = publish_from(config_.planner.splice_lead_s);
+  // A splice whose cubics exceed a joint limit: splice later, where the old motion may join the
+  // new one more gently (the old trajectory must still run past it).
+  for (const double later_s : {0.2, 0.5}) {
+    if (published || !failed_at_splice_) break;
+    const Published* streamed = streaming();
+    const double lead_s = config_.planner.splice_lead_s + later_s;
+    if (!streamed || streamed->waypoints.back().utime <=
+                         now_us_ + to_us(lead_s) + to_us(config_.planner.waypoint_period_s)) {
+      break;
+    }
+    published = publish_from(lead_s);
+    if (published) message_ = message_before;
+  }
+  if (published) {
     failed_publish_us_ = -1;
     failures_at_rest_ = 0;
     skips_in_a_row_ = 0;
@@ -576,6 +591,7 @@ void PlannerNode::maybe_publish() {
 }
 
 bool PlannerNode::publish_from(double lead_s) {
+  failed_at_splice_ = false;
   update_check();
   const double period = config_.planner.waypoint_period_s;
   const Published* active = restart_from_rest_ ? nullptr : streaming();
@@ -814,7 +830,7 @@ bool PlannerNode::publish_from(double lead_s) {
     fresh.front().velocity = qd0;
     waypoints = prefix;
     waypoints.insert(waypoints.end(), fresh.begin(), fresh.end());
-    if (!from_rest && prefix.size() >= 2 && fresh.size() >= 2) {
+    if (!from_rest && !prefix.empty() && fresh.size() >= 2) {
       // The splice point keeps its position; its velocity is the gentlest for the cubic before
       // it, on the old motion, and the one after it, on the new (a central difference of the
       // two, as at every interior waypoint, had the first cubic after the splice over a joint's
@@ -837,6 +853,7 @@ bool PlannerNode::publish_from(double lead_s) {
     const bool splice_cubic_hot = !from_rest && !hot.empty() && hot.front() == 0;
     if (splice_cubic_hot && hot.size() == 1) {
       message_ = kSpliceCubicMessage;
+      failed_at_splice_ = true;
       break;
     }
     if (!hot.empty() && !splice_cubic_hot && slow_downs < kSlowDowns) {
@@ -851,7 +868,7 @@ bool PlannerNode::publish_from(double lead_s) {
     // (Past the slow-down budget the supervisor's own check decides: ours is stricter.)
     // From the cubic before the splice point on: the supervisor checks it too, and its end's
     // velocity is the new trajectory's.
-    const int64_t check_from = from_rest ? t0 : waypoints[prefix.size() - 1].utime;
+    const int64_t check_from = from_rest || prefix.empty() ? t0 : prefix.back().utime;
     const safety::PathReport report = check_.check_waypoints(waypoints, check_from);
     if (report.ok()) {
       published_ok = true;
@@ -864,6 +881,7 @@ bool PlannerNode::publish_from(double lead_s) {
                              report.fault == safety::Fault::kAccelerationLimit;
     if (bad == -1 && !from_rest && limit_fault) {
       message_ = std::string(kSpliceCubicMessage) + " (" + report.describe(t0) + ")";
+      failed_at_splice_ = true;
       break;
     }
     if (bad < 0) break;  // the prefix itself (the accepted trajectory) fails: nothing to splice
@@ -871,6 +889,7 @@ bool PlannerNode::publish_from(double lead_s) {
     if (limit_fault) {
       if (!from_rest && bad == 0) {
         message_ = std::string(kSpliceCubicMessage) + " (" + report.describe(t0) + ")";
+        failed_at_splice_ = true;
         break;
       }
       if (++slow_downs > kSlowDowns) break;

@@ -150,8 +150,8 @@ int main(int argc, char** argv) {
     const vitreo::planner::CoverageCounts grid = world.planner()->coverage().counts();
     std::printf(
         "vitreo-world: coverage grid %d of %d checkpoints cleared, %d reachable not yet reached, "
-        "%d unreachable\n",
-        grid.cleared, grid.total, grid.not_yet_reached, grid.unreachable);
+        "%d unreachable (%d of them missed by the cleanup tour)\n",
+        grid.cleared, grid.total, grid.not_yet_reached, grid.unreachable, grid.missed_by_tour);
     if (world.mapper() != nullptr) {
       // Whether the mapping loop ran: scans used are what moves the bound towards the retina.
       const vitreo::MapperCounters& scans = world.mapper()->mapper().counters();

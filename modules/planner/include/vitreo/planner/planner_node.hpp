@@ -113,6 +113,8 @@ class PlannerNode {
   /// at the turn.
   bool robot_resting() const;
   Eigen::Vector3d measured_tip() const;  // of the newest state handled
+  /// Publishes the continuation spliced `lead_s` ahead on the streaming trajectory (or from
+  /// rest); false if it failed the node's own check after every repair.
   bool publish_from(double lead_s);
   /// Unit direction in which the tip's clearance to the bound surface grows fastest.
   Eigen::Vector3d clearance_gradient(const Eigen::Vector3d& tip, double roll) const;
@@ -209,6 +211,7 @@ class PlannerNode {
   int skips_ = 0;
   double skipped_mm_ = 0.0;  // plan length the skips passed over, in all
   int failed_trajectories_ = 0;
+  bool failed_at_splice_ = false;  // the last publish_from failed at a cubic of its splice
   // Trajectories from rest join the plan past the last skip until the robot gets there.
   bool join_past_skip_ = false;
   int64_t locate_ticks_ = 0;  // states while a trajectory of an older plan streams
