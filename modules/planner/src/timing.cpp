@@ -116,30 +116,31 @@ TimedPath time_parameterize(const std::vector<Eigen::Vector3d>& input, double v_
   }
   std::vector<double>& v = out.v_mm_s;
   v[0] = v_start;  // continuity with what the robot does now takes precedence
-  // Nor can the profile brake from it faster than the limits allow: where a cap ahead is below
-  // the robot's own speed (a new model moved the bound in, or a slower stretch begins at the
-  // splice), it runs above that cap while it brakes, and the safety check judges each setpoint.
-  // Without this floor the first step braked at once, and the first cubic after a splice
-  // exceeded a joint's acceleration (19 of 43 failed trajectories in a whole lockstep run with
-  // censored scans, and 6 more on the cubic after it).
-  // (At the limits themselves: a slow-down's scale must not make the braking gentler.)
-  std::vector<double> floor(n, 0.0);
-  floor[0] = v_start;
-  for (size_t i = 0; i + 1 < n && floor[i] > 0.0; ++i) {
+  // Nor can the profile brake from it faster than the limits allow (`braking`: the speed of
+  // the hardest braking from it, at the unscaled limits, so that a slow-down's scale does not
+  // make that braking gentler). Where a cap ahead is below the robot's own speed (a new model
+  // moved the bound in, and the stop room with it), the profile runs above that cap while it
+  // brakes, and the safety check judges each setpoint. Without this the first step braked at
+  // once, and the first cubic after a splice exceeded a joint's acceleration (19 of 43 failed
+  // trajectories in a whole lockstep run with censored scans, and 6 more on the cubic after it).
+  std::vector<double> braking(n, 0.0);
+  braking[0] = v_start;
+  for (size_t i = 0; i + 1 < n && braking[i] > 0.0; ++i) {
     const double ds = out.s_mm[i + 1] - out.s_mm[i];
     const double a = std::min(full_accel[i], full_accel[i + 1]);
-    floor[i + 1] = std::sqrt(std::max(0.0, floor[i] * floor[i] - 2.0 * a * ds));
+    braking[i + 1] = std::sqrt(std::max(0.0, braking[i] * braking[i] - 2.0 * a * ds));
   }
   for (size_t i = 0; i + 1 < n; ++i) {
     const double ds = out.s_mm[i + 1] - out.s_mm[i];
     const double a = std::min(accel[i], accel[i + 1]);
-    v[i + 1] = std::max(floor[i + 1], std::min(cap[i + 1], std::sqrt(v[i] * v[i] + 2.0 * a * ds)));
+    v[i + 1] =
+        std::max(braking[i + 1], std::min(cap[i + 1], std::sqrt(v[i] * v[i] + 2.0 * a * ds)));
   }
   v[n - 1] = std::min(v[n - 1], v_end);
   for (size_t i = n - 1; i-- > 1;) {
     const double ds = out.s_mm[i + 1] - out.s_mm[i];
     const double a = std::min(accel[i], accel[i + 1]);
-    v[i] = std::max(floor[i], std::min(v[i], std::sqrt(v[i + 1] * v[i + 1] + 2.0 * a * ds)));
+    v[i] = std::max(braking[i], std::min(v[i], std::sqrt(v[i + 1] * v[i + 1] + 2.0 * a * ds)));
   }
   for (size_t i = 0; i + 1 < n; ++i) {
     const double ds = out.s_mm[i + 1] - out.s_mm[i];
