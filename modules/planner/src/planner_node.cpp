@@ -879,7 +879,8 @@ bool PlannerNode::publish_from(double lead_s) {
     const int bad = report.segment - static_cast<int>(prefix.size());
     const bool limit_fault = report.fault == safety::Fault::kVelocityLimit ||
                              report.fault == safety::Fault::kAccelerationLimit;
-    if (bad == -1 && !from_rest && limit_fault) {
+    // Over a limit on one of the two cubics at the splice (before and after the splice point).
+    if (limit_fault && !from_rest && (bad == -1 || bad == 0)) {
       message_ = std::string(kSpliceCubicMessage) + " (" + report.describe(t0) + ")";
       failed_at_splice_ = true;
       break;
@@ -887,11 +888,6 @@ bool PlannerNode::publish_from(double lead_s) {
     if (bad < 0) break;  // the prefix itself (the accepted trajectory) fails: nothing to splice
     const double fail_s = local_s[std::min(static_cast<size_t>(bad), local_s.size() - 1)];
     if (limit_fault) {
-      if (!from_rest && bad == 0) {
-        message_ = std::string(kSpliceCubicMessage) + " (" + report.describe(t0) + ")";
-        failed_at_splice_ = true;
-        break;
-      }
       if (++slow_downs > kSlowDowns) break;
       planner::slow_down_around(arc, {fail_s}, 3.0, 0.7, &scale);
     } else if (report.fault == safety::Fault::kMargin && margin_repairs < kMarginRepairs) {
