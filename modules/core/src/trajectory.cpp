@@ -42,6 +42,19 @@ JointSample hermite(const Points& points, int64_t utime, size_t* hint, TimeOf ti
 
 }  // namespace
 
+double HermiteCubic::max_abs_d1(double s0) const {
+  double m = std::max(std::abs(d1(s0)), std::abs(d1(1.0)));
+  if (std::abs(c3) > 1e-15) {
+    const double s = -c2 / (3.0 * c3);
+    if (s > s0 && s < 1.0) m = std::max(m, std::abs(d1(s)));
+  }
+  return m;
+}
+
+HermiteCubic hermite_cubic(double p0, double v0, double p1, double v1, double h_s) {
+  return {p0, h_s * v0, 3.0 * (p1 - p0) - h_s * (2.0 * v0 + v1), 2.0 * (p0 - p1) + h_s * (v0 + v1)};
+}
+
 JointSample sample_waypoints(const std::vector<Waypoint>& waypoints, int64_t utime, size_t* hint) {
   return hermite(
       waypoints, utime, hint, [](const Waypoint& w) { return w.utime; },

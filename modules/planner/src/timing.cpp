@@ -186,21 +186,10 @@ std::vector<size_t> hermite_limit_violations(const std::vector<Waypoint>& w,
     bool bad = false;
     for (int j = 0; j < kNumJoints && !bad; ++j) {
       const auto u = static_cast<size_t>(j);
-      const double dp = w[i + 1].position[u] - w[i].position[u];
-      const double v0 = w[i].velocity[u], v1 = w[i + 1].velocity[u];
-      // x(s) = p0 + v0 h s + (3 dp - (2 v0 + v1) h) s^2 + ((v0 + v1) h - 2 dp) s^3
-      const double c2 = 3.0 * dp - (2.0 * v0 + v1) * h, c3 = (v0 + v1) * h - 2.0 * dp;
-      const double a0 = 2.0 * c2 / (h * h), a1 = (2.0 * c2 + 6.0 * c3) / (h * h);
-      const double acc_limit = fraction * limits.joints[j].acceleration;
-      if (std::max(std::abs(a0), std::abs(a1)) > acc_limit) bad = true;
-      // Velocity extremes: the ends, and the vertex of the quadratic derivative.
-      double vmax = std::max(std::abs(v0), std::abs(v1));
-      if (std::abs(c3) > 1e-15) {
-        const double s = -c2 / (3.0 * c3);
-        if (s > 0.0 && s < 1.0)
-          vmax = std::max(vmax, std::abs(v0 + (2.0 * c2 * s + 3.0 * c3 * s * s) / h));
-      }
-      if (vmax > fraction * limits.joints[j].velocity) bad = true;
+      const HermiteCubic c = hermite_cubic(w[i].position[u], w[i].velocity[u], w[i + 1].position[u],
+                                           w[i + 1].velocity[u], h);
+      bad = c.max_abs_d2() / (h * h) > fraction * limits.joints[j].acceleration ||
+            c.max_abs_d1(0.0) / h > fraction * limits.joints[j].velocity;
     }
     if (bad) out.push_back(i);
   }
@@ -215,20 +204,20 @@ JointVector gentlest_velocity(const std::vector<Waypoint>& w, size_t at) {
   if (!(h_in > 0.0) || !(h_out > 0.0)) return out;
   for (int j = 0; j < kNumJoints; ++j) {
     const auto u = static_cast<size_t>(j);
-    // The end accelerations of x(s) = p0 + v0 h s + c2 s^2 + c3 s^3 are 2 c2 / h^2 and
-    // (2 c2 + 6 c3) / h^2: each linear in the free velocity v, as alpha + beta v.
+    // The end accelerations of both cubics are linear in the free velocity v: alpha + beta v.
     double alpha[4], beta[4];
-    auto ends = [&](double p0, double v0, double p1, double v1, double h, double* a) {
-      const double dp = p1 - p0;
-      const double c2 = 3.0 * dp - (2.0 * v0 + v1) * h, c3 = (v0 + v1) * h - 2.0 * dp;
-      a[0] = 2.0 * c2 / (h * h);
-      a[1] = (2.0 * c2 + 6.0 * c3) / (h * h);
+    auto ends = [](const HermiteCubic& c, double h, double* a) {
+      a[0] = c.d2(0.0) / (h * h);
+      a[1] = c.d2(1.0) / (h * h);
     };
+    const double p_in = w[at - 1].position[u], v_in = w[at - 1].velocity[u];
+    const double p_at = w[at].position[u];
+    const double p_out = w[at + 1].position[u], v_out = w[at + 1].velocity[u];
     double at0[4], at1[4];
-    ends(w[at - 1].position[u], w[at - 1].velocity[u], w[at].position[u], 0.0, h_in, at0);
-    ends(w[at].position[u], 0.0, w[at + 1].position[u], w[at + 1].velocity[u], h_out, at0 + 2);
-    ends(w[at - 1].position[u], w[at - 1].velocity[u], w[at].position[u], 1.0, h_in, at1);
-    ends(w[at].position[u], 1.0, w[at + 1].position[u], w[at + 1].velocity[u], h_out, at1 + 2);
+    ends(hermite_cubic(p_in, v_in, p_at, 0.0, h_in), h_in, at0);
+    ends(hermite_cubic(p_at, 0.0, p_out, v_out, h_out), h_out, at0 + 2);
+    ends(hermite_cubic(p_in, v_in, p_at, 1.0, h_in), h_in, at1);
+    ends(hermite_cubic(p_at, 1.0, p_out, v_out, h_out), h_out, at1 + 2);
     for (int i = 0; i < 4; ++i) {
       alpha[i] = at0[i];
       beta[i] = at1[i] - at0[i];

@@ -66,18 +66,8 @@ struct SafetyCheck::Lens {
 
 namespace {
 
-// Hermite segment of one joint as a cubic in s in [0, 1]: p(s) = c0 + c1 s + c2 s^2 + c3 s^3.
-struct Cubic {
-  double c0, c1, c2, c3;
-  double at(double s) const { return c0 + s * (c1 + s * (c2 + s * c3)); }
-  double d1(double s) const { return c1 + s * (2.0 * c2 + 3.0 * s * c3); }
-  double d2(double s) const { return 2.0 * c2 + 6.0 * c3 * s; }
-};
-Cubic hermite_cubic(double p0, double v0, double p1, double v1, double h) {
-  return {p0, h * v0, 3.0 * (p1 - p0) - h * (2.0 * v0 + v1), 2.0 * (p0 - p1) + h * (v0 + v1)};
-}
 // Range of the cubic over [s0, 1] (extremes at the ends or at roots of p').
-void cubic_range(const Cubic& c, double s0, double* lo, double* hi) {
+void cubic_range(const HermiteCubic& c, double s0, double* lo, double* hi) {
   *lo = std::min(c.at(s0), c.at(1.0));
   *hi = std::max(c.at(s0), c.at(1.0));
   const double a = 3.0 * c.c3, b = 2.0 * c.c2, cc = c.c1;
@@ -97,15 +87,6 @@ void cubic_range(const Cubic& c, double s0, double* lo, double* hi) {
       consider((-b - r) / (2.0 * a));
     }
   }
-}
-// Largest |p'(s)| over [s0, 1] (p' is quadratic: ends and its vertex).
-double max_abs_d1(const Cubic& c, double s0) {
-  double m = std::max(std::abs(c.d1(s0)), std::abs(c.d1(1.0)));
-  if (std::abs(c.c3) > 1e-15) {
-    const double s = -c.c2 / (3.0 * c.c3);
-    if (s > s0 && s < 1.0) m = std::max(m, std::abs(c.d1(s)));
-  }
-  return m;
 }
 
 }  // namespace
@@ -394,7 +375,7 @@ PathReport SafetyCheck::check_waypoints(const std::vector<Waypoint>& w, int64_t 
     const double s0 = from_utime > p.utime ? static_cast<double>(from_utime - p.utime) /
                                                  static_cast<double>(n.utime - p.utime)
                                            : 0.0;
-    Cubic cubic[kNumJoints];
+    HermiteCubic cubic[kNumJoints];
     double speed[kNumJoints];
     for (int j = 0; j < kNumJoints; ++j) {
       const auto u = static_cast<size_t>(j);
@@ -406,12 +387,11 @@ PathReport SafetyCheck::check_waypoints(const std::vector<Waypoint>& w, int64_t 
         return fail(Fault::kJointLimit, seg, p.utime, lo < l.lower ? lo : hi,
                     lo < l.lower ? l.lower : l.upper);
       }
-      speed[j] = max_abs_d1(cubic[j], 0.0) / h;
+      speed[j] = cubic[j].max_abs_d1(0.0) / h;
       if (speed[j] > l.velocity * (1.0 + kRelTol)) {
         return fail(Fault::kVelocityLimit, seg, p.utime, speed[j], l.velocity);
       }
-      const double accel =
-          std::max(std::abs(cubic[j].d2(0.0)), std::abs(cubic[j].d2(1.0))) / (h * h);
+      const double accel = cubic[j].max_abs_d2() / (h * h);
       if (accel > l.acceleration * (1.0 + kRelTol)) {
         return fail(Fault::kAccelerationLimit, seg, p.utime, accel, l.acceleration);
       }
