@@ -63,5 +63,29 @@ TEST(RunReport, TakesThePathOfTheLayersAndOfTheTourAndKeepsTheSkipsAndFailures) 
   EXPECT_NE(report_json(report).find("\"tour_length_mm\": 121.25"), std::string::npos);
 }
 
+// The operator's progress line (vitreo-ctl status, vitreo-world) in every phase.
+TEST(RunReport, ThePlannersProgressNamesThePhaseWhatIsLeftAndHowLongItTakes) {
+  vitreo::planner_status_t s{};
+  EXPECT_EQ(planner_progress_text(s), "no path yet");
+  s.phase = vitreo::trajectory_t::PHASE_LAYERS;
+  s.layer_index = 7;
+  s.layer_count = 13;
+  s.layer_progress = 0.454;
+  s.remaining_length_mm = 657.3;
+  s.expected_duration_s = 210.9;
+  EXPECT_EQ(planner_progress_text(s),
+            "layer 7 of 13 (45 % of it); 657 mm of the layers left, about 3 min 31 s");
+  s.phase = vitreo::trajectory_t::PHASE_CLEANUP;
+  s.remaining_length_mm = 20.6;
+  s.expected_duration_s = 59.4;
+  EXPECT_EQ(planner_progress_text(s), "cleanup tour; 21 mm of the tour left, about 59 s");
+  s.phase = vitreo::trajectory_t::PHASE_RETREAT;
+  s.remaining_length_mm = 5.0;
+  s.expected_duration_s = 60.0;
+  EXPECT_EQ(planner_progress_text(s), "final retreat; 5 mm of the retreat left, about 1 min 0 s");
+  s.complete = true;
+  EXPECT_EQ(planner_progress_text(s), "complete");
+}
+
 }  // namespace
 }  // namespace vitreo

@@ -13,6 +13,7 @@
 #include "vitreo/core/channels.hpp"
 #include "vitreo/planner/planner_node.hpp"
 #include "vitreo/planner_status_t.hpp"
+#include "vitreo/trajectory_t.hpp"
 #include "vitreo/world/lockstep_world.hpp"
 
 namespace vitreo::world {
@@ -92,11 +93,48 @@ bool run_to_done(const SystemConfig& config, double min_cleared_fraction,
   return toured;
 }
 
+// When the layers end, against what PLANNER_STATUS expected when half their path was left.
+struct LayersDurationWatch {
+  double half_s = -1.0;  // robot time of the first status with half the layers' path left
+  double remaining_mm = 0.0, expected_s = 0.0;  // what that status said
+  double end_s = -1.0;                          // the first status after the layers
+  void observe(const vitreo::planner_status_t& s) {
+    const double t = 1e-6 * static_cast<double>(s.utime);
+    const bool layers = s.phase == vitreo::trajectory_t::PHASE_LAYERS;
+    if (layers && half_s < 0.0 && s.remaining_length_mm <= 0.5 * s.path_length_mm) {
+      half_s = t;
+      remaining_mm = s.remaining_length_mm;
+      expected_s = s.expected_duration_s;
+    }
+    if (!layers && half_s >= 0.0 && end_s < 0.0) end_s = t;
+  }
+};
+
 TEST(FullProcedure, TheDefaultEyeIsClearedToDoneSafely) {
   // The prior's bound keeps the tip beyond the OCT's range, so no A-scan is used, and the walls
   // near the entry point keep the prior's bound (k sigma ~ 3.7 mm inside the retina): about
-  // 46 % of the true working volume is cleared (measured). The layers leave the tour nothing.
-  run_to_done(load_system_config(std::string(VITREO_SOURCE_DIR) + "/config/default.yaml"), 0.40);
+  // 46 % of the true working volume is cleared (measured). The layers leave the tour 7
+  // checkpoints.
+  LayersDurationWatch layers;
+  run_to_done(load_system_config(std::string(VITREO_SOURCE_DIR) + "/config/default.yaml"), 0.40, 0,
+              0, {}, [&](LockstepWorld& world) {
+                world.on_channel(channels::kPlannerStatus,
+                                 [&](const std::string&, const std::vector<uint8_t>& bytes) {
+                                   vitreo::planner_status_t status{};
+                                   status.decode(bytes.data(), 0, static_cast<int>(bytes.size()));
+                                   layers.observe(status);
+                                 });
+              });
+  // The expected duration is the pace made so far applied to what is left. Measured: 7 % over
+  // the real time; the tip speed limit alone (the lower bound it used to be) said 131 s.
+  ASSERT_GE(layers.half_s, 0.0);
+  ASSERT_GE(layers.end_s, 0.0);
+  const double took_s = layers.end_s - layers.half_s;
+  std::printf(
+      "halfway through the layers at %.1f s: %.0f mm left, expected to take %.1f s, took "
+      "%.1f s\n",
+      layers.half_s, layers.remaining_mm, layers.expected_s, took_s);
+  EXPECT_NEAR(layers.expected_s, took_s, 0.2 * took_s);
 }
 
 TEST(FullProcedure, CensoredScansCloseTheMappingLoop) {

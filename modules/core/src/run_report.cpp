@@ -3,11 +3,13 @@
 #include <lcm/lcm-cpp.hpp>
 
 #include <algorithm>
+#include <cmath>
 #include <sstream>
 #include <stdexcept>
 
 #include "vitreo/core/channel_registry.hpp"
 #include "vitreo/core/channels.hpp"
+#include "vitreo/planner_status_t.hpp"
 #include "vitreo/trajectory_t.hpp"
 
 namespace vitreo {
@@ -18,7 +20,41 @@ int64_t rejected_in(const vitreo::node_health_t& h) {
          h.rejected_out_of_order + h.rejected_invalid + h.rejected_auth + h.rejected_stale;
 }
 
+std::string duration_text(double seconds) {
+  const long total = std::lround(std::max(0.0, seconds));
+  if (total < 60) return std::to_string(total) + " s";
+  return std::to_string(total / 60) + " min " + std::to_string(total % 60) + " s";
+}
+
 }  // namespace
+
+std::string planner_progress_text(const vitreo::planner_status_t& s) {
+  if (s.complete) return "complete";
+  std::ostringstream out;
+  out.setf(std::ios::fixed);
+  out.precision(0);
+  const char* what = nullptr;
+  switch (s.phase) {
+    case vitreo::trajectory_t::PHASE_LAYERS:
+      out << "layer " << s.layer_index << " of " << s.layer_count << " ("
+          << 100.0 * s.layer_progress << " % of it); ";
+      what = " of the layers left";
+      break;
+    case vitreo::trajectory_t::PHASE_CLEANUP:
+      out << "cleanup tour; ";
+      what = " of the tour left";
+      break;
+    case vitreo::trajectory_t::PHASE_RETREAT:
+      out << "final retreat; ";
+      what = " of the retreat left";
+      break;
+    default:
+      return "no path yet";
+  }
+  out << s.remaining_length_mm << " mm" << what << ", about "
+      << duration_text(s.expected_duration_s);
+  return out.str();
+}
 
 const char* supervisor_state_name(int state) {
   switch (state) {

@@ -216,6 +216,12 @@ Reason PlannerNode::on_state(const vitreo::robot_state_t& state) {
     resting_since_us_ = state.utime;
   }
   grid_->sweep(measured_tip());
+  const bool procedure_running =
+      have_supervisor_ &&
+      (supervisor_.state == vitreo::supervisor_status_t::STATE_RUNNING ||
+       supervisor_.state == vitreo::supervisor_status_t::STATE_HOLD) &&
+      (phase_ == Phase::kLayers || phase_ == Phase::kCleanup || phase_ == Phase::kRetreat);
+  pace_.observe(state.utime, measured_tip(), procedure_running);
   track_progress();
   run_stall_clock();
   maybe_publish();
@@ -1078,10 +1084,8 @@ void PlannerNode::publish_status() {
           : 0.0;
   status_msg_.path_length_mm = phase_length_mm_;
   status_msg_.remaining_length_mm = std::max(0.0, plan_.length_mm() - plan_progress_s_);
-  // Lines run at the tip speed limit, turns slower: a duration from the mean speed of the last
-  // published trajectory would be better; the speed limit gives a lower bound.
   status_msg_.expected_duration_s =
-      status_msg_.remaining_length_mm / std::max(1e-9, config_.procedure.tip_speed_mm_s);
+      pace_.duration_s(status_msg_.remaining_length_mm, config_.procedure.tip_speed_mm_s);
   status_msg_.model_seq = model_seq_;
   status_msg_.trajectory_seq = trajectory_seq_ - 1;
   status_msg_.last_plan_time_ms = last_plan_ms_;

@@ -1,6 +1,7 @@
 // vitreo-ctl: the operator's tool. Sends one authenticated OPERATOR request (start, pause,
 // resume, abort, reset) answering the newest SUPERVISOR_STATUS, waits for the supervisor's
-// answer and prints the state it is in after it; `status` only prints the newest status.
+// answer and prints the state it is in after it; `status` only prints the newest status, with
+// the planner's progress after its first line when a PLANNER_STATUS arrives.
 //
 // Exit codes: 0 done (or status printed), 1 setup error, 2 usage, 3 no status or no answer
 // within --timeout-s, 4 the supervisor refused or rejected the request.
@@ -16,8 +17,10 @@
 #include "vitreo/core/lcm_io.hpp"
 #include "vitreo/core/node_cli.hpp"
 #include "vitreo/core/node_runtime.hpp"
+#include "vitreo/core/run_report.hpp"
 #include "vitreo/core/system_config.hpp"
 #include "vitreo/operator_command_t.hpp"
+#include "vitreo/planner_status_t.hpp"
 #include "vitreo/supervisor/supervisor_node.hpp"
 #include "vitreo/supervisor_status_t.hpp"
 
@@ -27,10 +30,12 @@ const char* state_text(int8_t state) {
   return vitreo::state_name(static_cast<vitreo::SupervisorState>(state));
 }
 
-void print_status(const vitreo::supervisor_status_t& s) {
+// planner: empty, or the planner's progress (printed after the supervisor's state).
+void print_status(const vitreo::supervisor_status_t& s, const std::string& planner = "") {
   std::cout << "supervisor: " << state_text(s.state) << " (reason " << s.reason_code << ": "
-            << s.reason_text << ")\n"
-            << "  model " << s.model_seq << ", trajectory " << s.accepted_trajectory_seq << " ("
+            << s.reason_text << ")\n";
+  if (!planner.empty()) std::cout << "planner: " << planner << "\n";
+  std::cout << "  model " << s.model_seq << ", trajectory " << s.accepted_trajectory_seq << " ("
             << s.trajectories_accepted << " accepted, " << s.trajectories_rejected << " rejected)\n"
             << "  setpoints " << s.setpoints_sent << " sent, " << s.setpoints_blocked
             << " blocked; smallest checked clearance " << s.min_model_clearance_mm << " mm\n"
@@ -78,23 +83,32 @@ int main(int argc, char** argv) {
           return vitreo::Reason::kNone;
         },
         vitreo::SubscribeOptions{16, false});
-    const auto deadline = [&] {
-      return std::chrono::steady_clock::now() +
-             std::chrono::duration_cast<std::chrono::steady_clock::duration>(
-                 std::chrono::duration<double>(timeout_s));
-    };
-    auto wait_for = [&](const std::function<bool()>& done) {
-      const auto end = deadline();
+    std::string planner_progress;
+    io.subscribe<vitreo::planner_status_t>(
+        vitreo::channels::kPlannerStatus,
+        [&](const vitreo::planner_status_t& s) {
+          planner_progress = vitreo::planner_progress_text(s);
+          if (!s.message.empty()) planner_progress += " (" + s.message + ")";
+          return vitreo::Reason::kNone;
+        },
+        vitreo::SubscribeOptions{16, false});
+    auto wait_for = [&](const std::function<bool()>& done, double wait_s) {
+      const auto end = std::chrono::steady_clock::now() +
+                       std::chrono::duration_cast<std::chrono::steady_clock::duration>(
+                           std::chrono::duration<double>(wait_s));
       while (!done() && std::chrono::steady_clock::now() < end) lcm->handleTimeout(20);
       return done();
     };
-    if (!wait_for([&] { return have_status; })) {
+    if (!wait_for([&] { return have_status; }, timeout_s)) {
       std::cerr << "vitreo-ctl: no SUPERVISOR_STATUS within " << timeout_s
                 << " s: is the supervisor running on " << cli.get("lcm-url") << "?\n";
       return 3;
     }
     if (command->second == vitreo::operator_command_t::STATUS) {
-      print_status(status);
+      // The planner publishes at 10 Hz: a little longer for it, and none is no error (the
+      // supervisor's status is what this command is for).
+      wait_for([&] { return !planner_progress.empty(); }, std::min(timeout_s, 0.5));
+      print_status(status, planner_progress.empty() ? "no PLANNER_STATUS heard" : planner_progress);
       return 0;
     }
 
@@ -108,7 +122,7 @@ int main(int argc, char** argv) {
     request.command = command->second;
     signer.sign(&request);
     io.publish(vitreo::channels::kOperator, request);
-    if (!wait_for([&] { return status.operator_reply_seq == request.seq; })) {
+    if (!wait_for([&] { return status.operator_reply_seq == request.seq; }, timeout_s)) {
       std::cerr << "vitreo-ctl: no answer to '" << name << "' within " << timeout_s
                 << " s (lost, or rejected before it was read: another request may have used seq "
                 << request.seq << ")\n";

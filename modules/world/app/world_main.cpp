@@ -117,10 +117,10 @@ int main(int argc, char** argv) {
     while (!finished() && world.time_s() < max_time_s) {
       world.run_until(finished, std::min(progress_s, max_time_s - world.time_s()));
       if (!cli.is_set("quiet")) {
-        std::printf("t=%7.1f s  %-8s  layer %d/%d  cleared %5.1f %%  grid %d/%d  closest %.3f mm",
-                    world.time_s(), vitreo::supervisor_state_name(state_of()), planner.layer_index,
-                    planner.layer_count, 100.0 * world.truth().cleared_fraction, coverage.cleared,
-                    coverage.total, world.min_truth_distance_mm());
+        std::printf("t=%7.1f s  %-8s  cleared %5.1f %%  grid %d/%d  closest %.3f mm  %s",
+                    world.time_s(), vitreo::supervisor_state_name(state_of()),
+                    100.0 * world.truth().cleared_fraction, coverage.cleared, coverage.total,
+                    world.min_truth_distance_mm(), vitreo::planner_progress_text(planner).c_str());
         // Why it is not moving, when it is not (held, or running but waiting for a trajectory),
         // or always if asked.
         if (cli.is_set("verbose") || state_of() != vitreo::supervisor_status_t::STATE_RUNNING ||

@@ -8,6 +8,8 @@
 
 namespace vitreo {
 
+class planner_status_t;
+
 struct StateChange {
   double robot_time_s = 0.0;
   std::string state;
@@ -43,5 +45,10 @@ std::string format_report(const RunReport& report, double margin_mm);
 std::string report_json(const RunReport& report);
 
 const char* supervisor_state_name(int state);
+
+/// Where the planner is, for an operator's progress line: the phase (the layer, its progress),
+/// what is left of the phase's path and how long that is expected to take, e.g. "layer 7 of 13
+/// (45 % of it); 657 mm of the layers left, about 3 min 31 s".
+std::string planner_progress_text(const vitreo::planner_status_t& status);
 
 }  // namespace vitreo

@@ -39,6 +39,7 @@
 #include "vitreo/planner/cleanup_tour.hpp"
 #include "vitreo/planner/coverage_grid.hpp"
 #include "vitreo/planner/coverage_planner.hpp"
+#include "vitreo/planner/pace.hpp"
 #include "vitreo/planner/timing.hpp"
 #include "vitreo/planner_status_t.hpp"
 #include "vitreo/retina_model_t.hpp"
@@ -203,6 +204,7 @@ class PlannerNode {
   int64_t rejections_seen_ = 0;
   int64_t phase_final_seq_ = -1;  // the final segment of the current phase
   double phase_length_mm_ = 0.0;
+  planner::Pace pace_;         // what the procedure makes, for the expected duration
   double model_cpu_ms_ = 0.0;  // processing time of the newest model's handler
   bool in_model_handler_ = false;
   int deferred_replans_ = 0;
