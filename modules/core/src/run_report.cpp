@@ -179,8 +179,10 @@ std::string format_report(const RunReport& r, double margin_mm) {
   }
   out << "planned path          layers " << r.path_length_mm << " mm, cleanup tour "
       << r.tour_length_mm << " mm" << (r.planner_complete ? ", complete" : ", not complete") << "; "
-      << r.stretches_skipped << " stretches skipped (" << r.skipped_length_mm << " mm); "
-      << r.planner_trajectories_failed << " trajectories failed its own check\n";
+      << r.stretches_skipped << (r.stretches_skipped == 1 ? " stretch" : " stretches")
+      << " skipped (" << r.skipped_length_mm << " mm); " << r.planner_trajectories_failed
+      << (r.planner_trajectories_failed == 1 ? " trajectory" : " trajectories")
+      << " failed its own check\n";
   out << "supervisor            "
       << (r.final_supervisor_state.empty() ? "no status" : r.final_supervisor_state)
       << "; trajectories accepted " << r.trajectories_accepted << ", rejected "

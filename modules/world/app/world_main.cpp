@@ -171,11 +171,13 @@ int main(int argc, char** argv) {
       };
       std::printf(
           "vitreo-world: planner: first plan %.0f ms, %zu re-plans (%d designed the later layers "
-          "afresh): p50 %.1f, p99 %.1f, max %.1f ms; %d stretches skipped (%.1f mm); %d "
-          "trajectories failed its own check\n",
+          "afresh): p50 %.1f, p99 %.1f, max %.1f ms; %d %s skipped (%.1f mm); %d %s failed its "
+          "own check\n",
           world.planner()->first_plan_ms(), ms.size(), world.planner()->planner().redesigns(),
-          at(0.5), at(0.99), ms.back(), world.planner()->skips(), world.planner()->skipped_mm(),
-          world.planner()->failed_trajectories());
+          at(0.5), at(0.99), ms.back(), world.planner()->skips(),
+          world.planner()->skips() == 1 ? "stretch" : "stretches", world.planner()->skipped_mm(),
+          world.planner()->failed_trajectories(),
+          world.planner()->failed_trajectories() == 1 ? "trajectory" : "trajectories");
     }
     const bool safe = world.min_truth_distance_mm() >= config.procedure.safety_margin_mm;
     return safe && state_of() == vitreo::supervisor_status_t::STATE_DONE ? 0 : 1;
