@@ -274,6 +274,50 @@ TEST(PlannerWorld, AfterAPauseInTheSupervisorsStatesTheNextTrajectoryStartsWhere
 // once joined where the robot rested, skipping nothing, because the robot's nearest point of the
 // plan is where it rests, and the progress had been left behind the robot while a trajectory of
 // an older plan streamed.
+// Models every 0.3 s whose sigma alternates between 0.03 and 0.2 mm move the lines by ~0.6 mm
+// each time, faster than the robot follows a plan. Every re-plan is spliced onto what streams,
+// and the supervisor must reject none of them as not continuing its setpoint:
+// - some splices leave the robot's motion too sharply for a joint's acceleration at the first
+//   splice point; the node splices later (0.2 or 0.5 s on), onto the same streaming trajectory;
+// - some come within the hold of a trajectory from rest (one cubic from its first point to its
+//   start 0.55 s later), where the splice point's velocity must stay as it was: changed, it bent
+//   the cubic the robot was on, and the supervisor rejected trajectory 29 (insertion off by
+//   2.6 um, 0.1 s into the hold of 28).
+// Measured: 1 trajectory published at a later splice, none failed at every splice point, no
+// rejection (1 before the hold was kept). Deterministic; a change of the planner's timing may
+// need another rhythm to reproduce both.
+TEST(PlannerWorld, FastReplansSpliceOnWhatStreamsOverAJointLimitAndOntoAHoldFromRest) {
+  StandInWorld stand_in;
+  LockstepWorld& world = stand_in.world;
+  ASSERT_TRUE(stand_in.start_onto_the_first_layer()) << world.supervisor().reason_text();
+  int64_t rejected_seen = world.supervisor_status().trajectories_rejected;
+  int continuity_rejections = 0;
+  std::string rejection;
+  const int64_t accepted_before = world.supervisor_status().trajectories_accepted;
+  for (int k = 0; k < 84; ++k) {  // 25 s
+    world.stand_in_mapper(stand_in.retina.model(k % 2 ? 0.03 : 0.2), 20.0);
+    world.run_for(0.3);
+    const auto& s = world.supervisor_status();
+    if (s.trajectories_rejected > rejected_seen) {
+      rejected_seen = s.trajectories_rejected;
+      if (s.last_rejection.find("does not continue") != std::string::npos) {
+        ++continuity_rejections;
+        rejection = s.last_rejection;
+      }
+    }
+  }
+  const PlannerNode& planner = *world.planner();
+  std::printf(
+      "%d trajectories published at a later splice, %d failed at every splice point, %lld "
+      "accepted\n",
+      planner.later_splices(), planner.failed_at_splices(),
+      static_cast<long long>(world.supervisor_status().trajectories_accepted - accepted_before));
+  EXPECT_GE(planner.later_splices(), 1);
+  EXPECT_EQ(continuity_rejections, 0) << rejection;
+  EXPECT_GT(world.supervisor_status().trajectories_accepted, accepted_before + 20);
+  stand_in.expect_safe();
+}
+
 TEST(PlannerWorld, AStallIsSkippedThoughEveryModelMakesANewPlanButAPauseIsNoStall) {
   StandInWorld stand_in;
   const SystemConfig& config = stand_in.config;

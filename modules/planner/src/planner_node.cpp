@@ -569,7 +569,10 @@ void PlannerNode::maybe_publish() {
       break;
     }
     published = publish_from(lead_s);
-    if (published) message_ = message_before;
+    if (published) {
+      message_ = message_before;
+      ++later_splices_;
+    }
   }
   if (published) {
     failed_publish_us_ = -1;
@@ -582,6 +585,7 @@ void PlannerNode::maybe_publish() {
     }
   } else {
     ++failed_trajectories_;
+    if (failed_at_splice_) ++failed_at_splices_;
     failed_publish_us_ = now_us_;
     replan_due_ = false;
     // A robot at rest with nothing streaming gets no new readings, so the model and the plan
@@ -836,12 +840,17 @@ bool PlannerNode::publish_from(double lead_s) {
     fresh.front().velocity = qd0;
     waypoints = prefix;
     waypoints.insert(waypoints.end(), fresh.begin(), fresh.end());
-    if (!from_rest && !prefix.empty() && fresh.size() >= 2) {
+    if (!from_rest && !prefix.empty() && fresh.size() >= 2 &&
+        prefix.back().utime >= now_us_ + to_us(0.5 * lead_s)) {
       // The splice point keeps its position; its velocity is the gentlest for the cubic before
       // it, on the old motion, and the one after it, on the new (a central difference of the
       // two, as at every interior waypoint, had the first cubic after the splice over a joint's
       // acceleration in 19 of 43 failed trajectories of a whole lockstep run with censored
-      // scans). The cubic through "now", earlier in the prefix, stays as accepted.
+      // scans). Only where that cubic lies well ahead of the robot: the supervisor compares the
+      // new trajectory with the streaming one where it is when the trajectory arrives, so the
+      // cubic through that moment must stay as accepted. A trajectory from rest holds still in
+      // one cubic from its first point to its start 0.55 s later; a re-plan spliced onto it
+      // within that time changed the cubic the robot was on, and the supervisor rejected it.
       const size_t k = prefix.size();
       waypoints[k].velocity = planner::gentlest_velocity(waypoints, k);
       fresh.front().velocity = waypoints[k].velocity;

@@ -145,7 +145,11 @@ int main(int argc, char** argv) {
         world.min_truth_distance_mm(), config.procedure.safety_margin_mm,
         world.min_truth_lens_clearance_mm(), 100.0 * world.truth().cleared_fraction);
     if (!world.supervisor_status().reason_text.empty()) {
-      std::printf("vitreo-world: supervisor: %s\n", world.supervisor_status().reason_text.c_str());
+      const auto& supervisor = world.supervisor_status();
+      std::printf("vitreo-world: supervisor: %s; trajectories accepted %lld, rejected %lld\n",
+                  supervisor.reason_text.c_str(),
+                  static_cast<long long>(supervisor.trajectories_accepted),
+                  static_cast<long long>(supervisor.trajectories_rejected));
     }
     const vitreo::planner::CoverageCounts grid = world.planner()->coverage().counts();
     std::printf(
@@ -172,12 +176,13 @@ int main(int argc, char** argv) {
       std::printf(
           "vitreo-world: planner: first plan %.0f ms, %zu re-plans (%d designed the later layers "
           "afresh): p50 %.1f, p99 %.1f, max %.1f ms; %d %s skipped (%.1f mm); %d %s failed its "
-          "own check\n",
+          "own check (%d over a joint limit at the splice); %d spliced later\n",
           world.planner()->first_plan_ms(), ms.size(), world.planner()->planner().redesigns(),
           at(0.5), at(0.99), ms.back(), world.planner()->skips(),
           world.planner()->skips() == 1 ? "stretch" : "stretches", world.planner()->skipped_mm(),
           world.planner()->failed_trajectories(),
-          world.planner()->failed_trajectories() == 1 ? "trajectory" : "trajectories");
+          world.planner()->failed_trajectories() == 1 ? "trajectory" : "trajectories",
+          world.planner()->failed_at_splices(), world.planner()->later_splices());
     }
     const bool safe = world.min_truth_distance_mm() >= config.procedure.safety_margin_mm;
     return safe && state_of() == vitreo::supervisor_status_t::STATE_DONE ? 0 : 1;

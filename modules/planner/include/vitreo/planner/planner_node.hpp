@@ -85,6 +85,11 @@ class PlannerNode {
   double skipped_mm() const { return skipped_mm_; }
   /// Trajectories that failed this node's own check after every repair (never published).
   int failed_trajectories() const { return failed_trajectories_; }
+  /// Of those, the ones over a joint limit at the splice, at every splice point tried.
+  int failed_at_splices() const { return failed_at_splices_; }
+  /// Trajectories published at a later splice point, after the first one's cubics were over a
+  /// joint limit.
+  int later_splices() const { return later_splices_; }
 
  private:
   // One published trajectory and where on the plan each waypoint is.
@@ -214,6 +219,7 @@ class PlannerNode {
   double skipped_mm_ = 0.0;  // plan length the skips passed over, in all
   int failed_trajectories_ = 0;
   bool failed_at_splice_ = false;  // the last publish_from failed at a cubic of its splice
+  int failed_at_splices_ = 0, later_splices_ = 0;
   // Trajectories from rest join the plan past the last skip until the robot gets there.
   bool join_past_skip_ = false;
   int64_t locate_ticks_ = 0;  // states while a trajectory of an older plan streams
