@@ -175,8 +175,15 @@ Reason PlannerNode::on_supervisor(const vitreo::supervisor_status_t& s) {
   have_supervisor_ = true;
   if (awaiting_seq_ >= 0 && s.accepted_trajectory_seq >= awaiting_seq_) {
     awaiting_seq_ = -1;
-    // A rejection or a failed check is news only until a newer trajectory is accepted.
-    if (message_.rfind("supervisor: ", 0) == 0 || message_.rfind("trajectory failed", 0) == 0) {
+    // A rejection or a failed check is news only until a newer trajectory is accepted; and the
+    // acceptance that answered it names the newest one (progress lines showed one accepted
+    // minutes before).
+    const std::string accepted = " accepted";
+    const bool acceptance =
+        message_.rfind("trajectory ", 0) == 0 && message_.size() > accepted.size() &&
+        message_.compare(message_.size() - accepted.size(), accepted.size(), accepted) == 0;
+    if (acceptance || message_.rfind("supervisor: ", 0) == 0 ||
+        message_.rfind("trajectory failed", 0) == 0) {
       message_ = "trajectory " + std::to_string(s.accepted_trajectory_seq) + " accepted";
     }
   }
