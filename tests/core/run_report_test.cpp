@@ -3,6 +3,7 @@
 
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <cstdio>
 #include <string>
 
@@ -83,6 +84,8 @@ TEST(RunReport, ThePlannersProgressNamesThePhaseWhatIsLeftAndHowLongItTakes) {
   s.remaining_length_mm = 5.0;
   s.expected_duration_s = 60.0;
   EXPECT_EQ(planner_progress_text(s), "final retreat; 5 mm of the retreat left, about 1 min 0 s");
+  s.expected_duration_s = std::nan("");
+  EXPECT_EQ(planner_progress_text(s), "final retreat; 5 mm of the retreat left, time unknown");
   s.complete = true;
   EXPECT_EQ(planner_progress_text(s), "complete");
 }

@@ -21,7 +21,7 @@ int64_t rejected_in(const vitreo::node_health_t& h) {
 }
 
 std::string duration_text(double seconds) {
-  const long total = std::lround(std::max(0.0, seconds));
+  const long total = std::lround(std::clamp(seconds, 0.0, 1e9));  // a crawl can predict years
   if (total < 60) return std::to_string(total) + " s";
   return std::to_string(total / 60) + " min " + std::to_string(total % 60) + " s";
 }
@@ -51,8 +51,9 @@ std::string planner_progress_text(const vitreo::planner_status_t& s) {
     default:
       return "no path yet";
   }
-  out << s.remaining_length_mm << " mm" << what << ", about "
-      << duration_text(s.expected_duration_s);
+  out << s.remaining_length_mm << " mm" << what
+      << (std::isnan(s.expected_duration_s) ? ", time unknown"
+                                            : ", about " + duration_text(s.expected_duration_s));
   return out.str();
 }
 
