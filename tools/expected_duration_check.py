@@ -1,0 +1,53 @@
+#!/usr/bin/env python3
+"""How well PLANNER_STATUS's expected duration predicted the end of the layers, from a log.
+
+usage: scripts/log-to-csv LOG PLANNER_STATUS utime phase remaining_length_mm expected_duration_s \\
+           | tools/expected_duration_check.py [TIP_SPEED_MM_S]
+
+For every status of the layer phase (from 30 s after it began to 30 s before it ended), the
+expected duration is compared with the time the layers actually took from there, and so is what
+is left divided by the tip speed limit (default 5 mm/s: the lower bound the status gave before).
+Prints the median and 90th percentile of the absolute error and the error where 90, 75, 50, 25
+and 10 % of the layers' first path were left.
+"""
+import csv
+import sys
+
+PHASE_LAYERS = 1
+
+
+def main():
+    tip_speed = float(sys.argv[1]) if len(sys.argv) > 1 else 5.0
+    rows = [r for r in csv.DictReader(sys.stdin) if int(r["phase"]) == PHASE_LAYERS]
+    if not rows:
+        sys.exit("expected_duration_check: no PLANNER_STATUS of the layer phase on stdin")
+    layers = [(int(r["utime"]) * 1e-6, float(r["remaining_length_mm"]),
+               float(r["expected_duration_s"])) for r in rows]
+    begin, end = layers[0][0], layers[-1][0]
+    print(f"layers from {begin:.1f} to {end:.1f} s of robot time")
+    errors = {"expected": [], "limit": []}
+    for t, left_mm, expected_s in layers:
+        took = end - t
+        if t - begin < 30.0 or took < 30.0:
+            continue
+        errors["expected"].append(expected_s / took - 1.0)
+        errors["limit"].append(left_mm / tip_speed / took - 1.0)
+    for name, e in errors.items():
+        a = sorted(abs(x) for x in e)
+        print(f"{name:8s}: median |error| {100 * a[len(a) // 2]:5.1f} %, "
+              f"90th percentile {100 * a[int(0.9 * len(a))]:5.1f} %, mean {100 * sum(e) / len(e):+5.1f} %")
+    first_mm = layers[0][1]
+    for fraction in (0.9, 0.75, 0.5, 0.25, 0.1):
+        k = next((i for i, l in enumerate(layers) if l[1] <= fraction * first_mm), None)
+        if k is None:
+            continue
+        t, left_mm, expected_s = layers[k]
+        took = end - t
+        limit_s = left_mm / tip_speed
+        print(f"{100 * fraction:3.0f} % left at {t:6.1f} s: took {took:5.0f} s, expected "
+              f"{expected_s:5.0f} s ({100 * (expected_s / took - 1):+4.0f} %), at the speed limit "
+              f"{limit_s:5.0f} s ({100 * (limit_s / took - 1):+4.0f} %)")
+
+
+if __name__ == "__main__":
+    main()
