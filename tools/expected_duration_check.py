@@ -18,7 +18,13 @@ PHASE_LAYERS = 1
 
 def main():
     tip_speed = float(sys.argv[1]) if len(sys.argv) > 1 else 5.0
-    rows = [r for r in csv.DictReader(sys.stdin) if int(r["phase"]) == PHASE_LAYERS]
+    reader = csv.DictReader(sys.stdin)
+    needed = ("utime", "phase", "remaining_length_mm", "expected_duration_s")
+    missing = [n for n in needed if n not in (reader.fieldnames or [])]
+    if missing:
+        sys.exit(f"expected_duration_check: stdin has no column {', '.join(missing)} "
+                 "(see the usage line)")
+    rows = [r for r in reader if int(r["phase"]) == PHASE_LAYERS]
     if not rows:
         sys.exit("expected_duration_check: no PLANNER_STATUS of the layer phase on stdin")
     layers = [(int(r["utime"]) * 1e-6, float(r["remaining_length_mm"]),
