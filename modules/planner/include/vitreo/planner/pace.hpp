@@ -8,9 +8,10 @@ namespace vitreo::planner {
 
 /// Tip travel per second of robot time while the procedure runs. Holds, waits for a plan and the
 /// slow stretches by the wall are all part of what is left, so the remaining path divided by
-/// this pace predicts the remaining time; divided by the tip speed limit it was a lower bound
-/// about half the real duration. Travel is summed over steps of at least `step_s` (not state by
-/// state), so that the measured tip's jitter at rest adds no phantom travel.
+/// this pace predicts the remaining time (median error 22-26 % over whole lockstep runs'
+/// layers); divided by the tip speed limit it was a lower bound, 33-58 % short. Travel is
+/// summed over steps of at least `step_s` (not state by state), so that the measured tip's
+/// jitter at rest adds no phantom travel.
 class Pace {
  public:
   explicit Pace(double min_observed_s = 10.0, double step_s = 0.1);
