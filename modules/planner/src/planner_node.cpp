@@ -542,8 +542,15 @@ void PlannerNode::maybe_publish() {
   const Published* active = streaming();
   // From rest only once the robot rests: one planned from a robot still in its controlled stop
   // is rejected ("a controlled stop is in progress") or misses where the stop ends, and one
-  // planned at the turn of a robot braking past its held setpoint misses that setpoint.
-  if ((restart_from_rest_ || !active) && !robot_resting()) return;
+  // planned at the turn of a robot braking past its held setpoint misses that setpoint. A
+  // trajectory that ends before the splice point is no splice either: the next one is from rest
+  // (publish_from), so it waits for the robot to come to rest at its end (over UDP one was
+  // planned from the robot still braking into that end, 0.011 rad from its setpoint).
+  const bool from_rest =
+      restart_from_rest_ || !active ||
+      active->waypoints.back().utime <=
+          now_us_ + to_us(config_.planner.splice_lead_s + config_.planner.waypoint_period_s);
+  if (from_rest && !robot_resting()) return;
   if (active && active->final_segment && active->seq == phase_final_seq_ && !replan_due_) return;
   bool due = replan_due_ || restart_from_rest_;
   if (!due && active) {
