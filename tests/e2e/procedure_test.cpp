@@ -140,10 +140,10 @@ TEST(FullProcedure, TheDefaultEyeIsClearedToDoneSafely) {
 TEST(FullProcedure, CensoredScansCloseTheMappingLoop) {
   // "Nothing within range" used as "the retina lies beyond" moves the bound out until the
   // retina comes into range; the readings then narrow the band, the later layers are designed
-  // afresh for the deeper bottom, and the cleanup tour visits what they miss. Measured: 48,001
-  // A-scans used, 64.1 % cleared, DONE after 685 s, closest true approach 1.234 mm, 5
-  // checkpoints missed by the tour (0 at 675 s, 7 at 731 s, 24 before the splices kept the joint
-  // limits). The
+  // afresh for the deeper bottom, and the cleanup tour visits what they miss. Measured: 69,952
+  // A-scans used, 62.7 % cleared, DONE after 754 s, closest true approach 1.234 mm, 5
+  // checkpoints missed by the tour (5 at 685 s, 0 at 675 s, 7 at 731 s, 24 before the splices
+  // kept the joint limits). The
   // run is chaotic: small changes elsewhere have given 8,451-109,229 A-scans, 57-67 %, 502-965 s
   // and 0-24 checkpoints missed by the tour. It twice never ended: once the robot rested 10 um
   // beyond a bound that had moved in, where every motion failed the check (now sampled finer
