@@ -13,6 +13,7 @@
 #include "vitreo/core/channels.hpp"
 #include "vitreo/planner/planner_node.hpp"
 #include "vitreo/planner_status_t.hpp"
+#include "vitreo/supervisor_status_t.hpp"
 #include "vitreo/trajectory_t.hpp"
 #include "vitreo/world/lockstep_world.hpp"
 
@@ -93,6 +94,30 @@ bool run_to_done(const SystemConfig& config, double min_cleared_fraction,
   return toured;
 }
 
+// Trajectories the supervisor rejected as not continuing its setpoint. In lockstep nothing is
+// late, so each one is a trajectory the planner built wrong (a splice that bent the cubic the
+// robot was on, one from rest planned while the robot still braked into the end of the last).
+struct ContinuityWatch {
+  int64_t rejected_seen = 0;
+  int rejections = 0;
+  std::string last;
+  void observe(const vitreo::supervisor_status_t& s) {
+    if (s.trajectories_rejected <= rejected_seen) return;
+    rejected_seen = s.trajectories_rejected;
+    if (s.last_rejection.find("does not continue") == std::string::npos) return;
+    ++rejections;
+    last = s.last_rejection;
+  }
+  void watch(LockstepWorld& world) {
+    world.on_channel(channels::kSupervisorStatus,
+                     [this](const std::string&, const std::vector<uint8_t>& bytes) {
+                       vitreo::supervisor_status_t status{};
+                       status.decode(bytes.data(), 0, static_cast<int>(bytes.size()));
+                       observe(status);
+                     });
+  }
+};
+
 // When the layers end, against what PLANNER_STATUS expected when half their path was left.
 struct LayersDurationWatch {
   double half_s = -1.0;  // robot time of the first status with half the layers' path left
@@ -152,9 +177,14 @@ TEST(FullProcedure, CensoredScansCloseTheMappingLoop) {
   // under the tour: a leg that the newest model forbids from its first segment on is retried until
   // the planner skips it as a stall (30 s), and the checkpoints of the skipped stretch count as
   // missed by the tour (docs/planner.md). Without censoring, no A-scan is used at all.
+  // Every trajectory continues the robot's setpoint (5 did not before a trajectory from rest
+  // waited for the robot to rest at the end of the last one, three in a row at a time).
   SystemConfig config = load_system_config(std::string(VITREO_SOURCE_DIR) + "/config/default.yaml");
   config.mapper.censor_out_of_range = true;
-  EXPECT_TRUE(run_to_done(config, 0.55, 5000, 40));
+  ContinuityWatch continuity;
+  EXPECT_TRUE(run_to_done(config, 0.55, 5000, 40, {},
+                          [&](LockstepWorld& world) { continuity.watch(world); }));
+  EXPECT_EQ(continuity.rejections, 0) << continuity.last;
 }
 
 TEST(FullProcedure, TheCleanupTourClearsWhatTheLayersLeave) {
