@@ -547,9 +547,7 @@ void PlannerNode::maybe_publish() {
   // (publish_from), so it waits for the robot to come to rest at its end (over UDP one was
   // planned from the robot still braking into that end, 0.011 rad from its setpoint).
   const bool from_rest =
-      restart_from_rest_ || !active ||
-      active->waypoints.back().utime <=
-          now_us_ + to_us(config_.planner.splice_lead_s + config_.planner.waypoint_period_s);
+      restart_from_rest_ || !active || !runs_past_splice(*active, config_.planner.splice_lead_s);
   if (from_rest && !robot_resting()) return;
   if (active && active->final_segment && active->seq == phase_final_seq_ && !replan_due_) return;
   bool due = replan_due_ || restart_from_rest_;
@@ -578,10 +576,7 @@ void PlannerNode::maybe_publish() {
     if (published || !failed_at_splice_) break;
     const Published* streamed = streaming();
     const double lead_s = config_.planner.splice_lead_s + later_s;
-    if (!streamed || streamed->waypoints.back().utime <=
-                         now_us_ + to_us(lead_s) + to_us(config_.planner.waypoint_period_s)) {
-      break;
-    }
+    if (!streamed || !runs_past_splice(*streamed, lead_s)) break;
     published = publish_from(lead_s);
     if (published) {
       message_ = message_before;
@@ -614,6 +609,11 @@ void PlannerNode::maybe_publish() {
   }
 }
 
+bool PlannerNode::runs_past_splice(const Published& trajectory, double lead_s) const {
+  return trajectory.waypoints.back().utime >
+         now_us_ + to_us(lead_s) + to_us(config_.planner.waypoint_period_s);
+}
+
 bool PlannerNode::publish_from(double lead_s) {
   failed_at_splice_ = false;
   update_check();
@@ -626,7 +626,7 @@ bool PlannerNode::publish_from(double lead_s) {
   double s0 = -1.0;
   double s_previous = -1.0;  // the splice point on the plan before the newest re-plan
   bool from_rest = false;    // or spliced onto the trajectory the robot streams
-  if (active && active->waypoints.back().utime > now_us_ + to_us(lead_s) + to_us(period)) {
+  if (active && runs_past_splice(*active, lead_s)) {
     size_t k0 = 0;
     while (k0 + 1 < active->waypoints.size() &&
            active->waypoints[k0].utime < now_us_ + to_us(lead_s))
