@@ -8,6 +8,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <map>
 #include <string>
 
 #include "../planner/planner_test_support.hpp"
@@ -315,6 +316,61 @@ TEST(PlannerWorld, FastReplansSpliceOnWhatStreamsOverAJointLimitAndOntoAHoldFrom
   EXPECT_GE(planner.later_splices(), 1);
   EXPECT_EQ(continuity_rejections, 0) << rejection;
   EXPECT_GT(world.supervisor_status().trajectories_accepted, accepted_before + 20);
+  stand_in.expect_safe();
+}
+
+// A trajectory that ends before the splice point is no splice: the next one starts from rest,
+// and only once the robot rests at that end. Here the planner stops (it hears and sends nothing,
+// like a planner starved of its processor) while the streaming trajectory runs on, and comes
+// back 0.2 s before that trajectory ends, the robot braking into its end. A trajectory from rest
+// planned from that moving state did not continue the setpoint; over UDP with censored scans one
+// was rejected 0.011 rad off, and the lockstep run with censored scans had 5 such rejections.
+TEST(PlannerWorld, BackJustBeforeTheStreamingTrajectoryEndsItWaitsForTheRobotToRestThere) {
+  StandInWorld stand_in;
+  LockstepWorld& world = stand_in.world;
+  ASSERT_TRUE(stand_in.start_onto_the_first_layer()) << world.supervisor().reason_text();
+  std::map<int64_t, int64_t> end_us;  // last waypoint's time of every trajectory, by seq
+  world.on_channel(channels::kTrajectory, [&](const std::string&, const std::vector<uint8_t>& b) {
+    vitreo::trajectory_t t{};
+    t.decode(b.data(), 0, static_cast<int>(b.size()));
+    if (!t.points.empty()) end_us[t.seq] = t.points.back().utime;
+  });
+  // Right after an acceptance, so that nothing of the planner's is on its way.
+  const int64_t accepted_before = world.supervisor_status().accepted_trajectory_seq;
+  ASSERT_TRUE(world.run_until(
+      [&] { return world.supervisor_status().accepted_trajectory_seq != accepted_before; }, 20.0));
+  world.run_for(0.1);
+  const int64_t streaming_seq = world.supervisor_status().accepted_trajectory_seq;
+  ASSERT_EQ(end_us.count(streaming_seq), 1u);
+  const int64_t end = end_us[streaming_seq];
+  ASSERT_GT(end - world.utime(), 2'000'000) << "the trajectory ends too soon for the test";
+  world.stop_node(NodeId::kPlanner);
+  ASSERT_TRUE(world.run_until([&] { return world.utime() >= end - 200'000; }, 20.0));
+  const double* v = world.robot_state().joint_velocity;
+  ASSERT_GT(std::abs(v[kPhi]) + std::abs(v[kPsi]) + std::abs(v[kInsertion]),
+            world.config().supervisor.splice_velocity_tolerance)
+      << "the robot is not moving into the trajectory's end";
+  world.resume_node(NodeId::kPlanner);
+  int64_t rejected_seen = world.supervisor_status().trajectories_rejected;
+  int continuity_rejections = 0;
+  std::string rejection;
+  for (int i = 0; i < 30; ++i) {
+    world.run_for(0.1);
+    const auto& s = world.supervisor_status();
+    if (s.trajectories_rejected > rejected_seen) {
+      rejected_seen = s.trajectories_rejected;
+      if (s.last_rejection.find("does not continue") != std::string::npos) {
+        ++continuity_rejections;
+        rejection = s.last_rejection;
+      }
+    }
+  }
+  EXPECT_EQ(continuity_rejections, 0) << rejection;
+  // The procedure goes on from where the robot came to rest.
+  const auto& s = world.supervisor_status();
+  EXPECT_GT(s.accepted_trajectory_seq, streaming_seq);
+  EXPECT_EQ(s.state, static_cast<int8_t>(vitreo::supervisor_status_t::STATE_RUNNING))
+      << s.reason_text;
   stand_in.expect_safe();
 }
 
