@@ -74,16 +74,19 @@ TEST(RunReport, ThePlannersProgressNamesThePhaseWhatIsLeftAndHowLongItTakes) {
   s.layer_progress = 0.454;
   s.remaining_length_mm = 657.3;
   s.expected_duration_s = 210.9;
-  EXPECT_EQ(planner_progress_text(s),
-            "layer 7 of 13 (45 % of it); 657 mm of the layers left, about 3 min 31 s");
+  EXPECT_EQ(
+      planner_progress_text(s),
+      "layer 7 of 13 (45 % of it); 657 mm of the layers left, about 3 min 31 s of robot time");
   s.phase = vitreo::trajectory_t::PHASE_CLEANUP;
   s.remaining_length_mm = 20.6;
   s.expected_duration_s = 59.4;
-  EXPECT_EQ(planner_progress_text(s), "cleanup tour; 21 mm of the tour left, about 59 s");
+  EXPECT_EQ(planner_progress_text(s),
+            "cleanup tour; 21 mm of the tour left, about 59 s of robot time");
   s.phase = vitreo::trajectory_t::PHASE_RETREAT;
   s.remaining_length_mm = 5.0;
   s.expected_duration_s = 60.0;
-  EXPECT_EQ(planner_progress_text(s), "final retreat; 5 mm of the retreat left, about 1 min 0 s");
+  EXPECT_EQ(planner_progress_text(s),
+            "final retreat; 5 mm of the retreat left, about 1 min 0 s of robot time");
   s.expected_duration_s = std::nan("");
   EXPECT_EQ(planner_progress_text(s), "final retreat; 5 mm of the retreat left, time unknown");
   s.complete = true;

@@ -52,8 +52,9 @@ std::string planner_progress_text(const vitreo::planner_status_t& s) {
       return "no path yet";
   }
   out << s.remaining_length_mm << " mm" << what
-      << (std::isnan(s.expected_duration_s) ? ", time unknown"
-                                            : ", about " + duration_text(s.expected_duration_s));
+      << (std::isnan(s.expected_duration_s)
+              ? ", time unknown"
+              : ", about " + duration_text(s.expected_duration_s) + " of robot time");
   return out.str();
 }
 

@@ -48,7 +48,8 @@ const char* supervisor_state_name(int state);
 
 /// Where the planner is, for an operator's progress line: the phase (the layer, its progress),
 /// what is left of the phase's path and how long that is expected to take, e.g. "layer 7 of 13
-/// (45 % of it); 657 mm of the layers left, about 3 min 31 s".
+/// (45 % of it); 657 mm of the layers left, about 3 min 31 s of robot time" (robot time: the
+/// simulator may run faster than real time).
 std::string planner_progress_text(const vitreo::planner_status_t& status);
 
 }  // namespace vitreo
