@@ -200,6 +200,36 @@ TEST_F(SupervisorFaults, AStopThatEndsTooCloseToATightenedBoundToStartAgainWithd
   expect_withdrawal_from_a_tightened_bound(5.0, 2.5, 0.05);
 }
 
+// A pause in the robot's states while the supervisor withdraws from a bound that moved past the
+// resting tip: the withdrawal starts again from where the robot held. Over UDP with censored
+// scans such a pause left the robot at rest 0.04 mm inside the margin, in RETRACT for good (the
+// pause had turned the withdrawal into a hold, and nothing began it again).
+TEST_F(SupervisorFaults, APauseInTheStatesDuringAWithdrawalFromABoundThatMovedInRestartsIt) {
+  go_to_working_pose();
+  safety::SafetyCheck check(config_.procedure, config_.supervisor.check, world_->robot());
+  check.set_model(*model_);
+  const double margin = config_.procedure.safety_margin_mm;
+  // A model whose margin lies 0.3 mm beyond the resting tip.
+  const double shift_mm = check.tip_clearance_mm(measured()) - margin + 0.3;
+  const RetinaModel tighter = sphere_model(grid_, config_.procedure.nominal_globe_radius_mm,
+                                           kSigmaMm + shift_mm / k_sigma_);
+  world_->stand_in_mapper(tighter, 20.0);
+  ASSERT_TRUE(world_->run_until([&] { return sup().state() == State::kRetract; }, 0.5))
+      << sup().reason_text();
+  EXPECT_EQ(sup().reason(), Why::kModelOvertook) << sup().reason_text();
+  world_->run_for(0.05);  // withdrawing
+  const double paused_at_mm = measured()[kInsertion];
+  world_->stop_node(NodeId::kRobotSim);
+  world_->run_for(0.03);  // longer than state_timeout_s (0.02)
+  world_->resume_node(NodeId::kRobotSim);
+  check.set_model(tighter);
+  ASSERT_LT(check.tip_clearance_mm(measured()), margin) << "out of the margin before the pause";
+  ASSERT_TRUE(world_->run_until([&] { return sup().state() == State::kRunning; }, 5.0))
+      << sup().reason_text();
+  EXPECT_LT(measured()[kInsertion], paused_at_mm - 0.1);
+  EXPECT_GE(check.tip_clearance_mm(measured()), margin);
+}
+
 // A stop that something else began (here the OCT's silence) and during which a newer model came:
 // the stop's path was checked on the model before it. Running into the new margin, it withdraws
 // (RETRACT) instead of latching an emergency stop: the robot did not move into the margin, the
@@ -772,6 +802,27 @@ TEST_F(SupervisorFaults, PauseResumeAndAbort) {
   EXPECT_TRUE(world_->operator_request(vitreo::operator_command_t::ABORT));
   ASSERT_TRUE(world_->run_until([&] { return sup().state() == State::kDone; }, 10.0));
   EXPECT_EQ(sup().reason(), Why::kAbortComplete);
+  EXPECT_FALSE(world_->tip_entered_trocar());
+}
+
+// The same for an operator's abort: a pause in the robot's states during its withdrawal left it
+// in RETRACT, short of the retract depth, and never DONE.
+TEST_F(SupervisorFaults, APauseInTheStatesDuringAnAbortsWithdrawalStillEndsItDone) {
+  go_to_working_pose();
+  EXPECT_TRUE(world_->operator_request(vitreo::operator_command_t::ABORT));
+  ASSERT_EQ(sup().state(), State::kRetract) << sup().reason_text();
+  ASSERT_TRUE(world_->run_until(
+      [&] { return std::abs(world_->robot_state().joint_velocity[kInsertion]) > 0.5; }, 2.0))
+      << "no withdrawal";
+  world_->stop_node(NodeId::kRobotSim);
+  world_->run_for(0.03);  // longer than state_timeout_s (0.02)
+  world_->resume_node(NodeId::kRobotSim);
+  ASSERT_TRUE(world_->run_until([&] { return sup().state() == State::kDone; }, 15.0))
+      << sup().reason_text();
+  EXPECT_EQ(sup().reason(), Why::kAbortComplete);
+  const double out_to_mm =
+      std::max(config_.supervisor.retract_depth_mm, config_.procedure.trocar_end_depth_mm);
+  EXPECT_NEAR(measured()[kInsertion], out_to_mm, 0.01);
   EXPECT_FALSE(world_->tip_entered_trocar());
 }
 

@@ -273,6 +273,17 @@ JointVector SupervisorNode::stop_reach(const JointSample& s) const {
   return check_.stop_reach(s.position, s.velocity, config_.supervisor.stop_deceleration_fraction);
 }
 
+void SupervisorNode::begin_retract(const JointVector& from, int64_t from_utime) {
+  retract_after_stop_ = false;
+  retract_pose_ = from;
+  retract_from_mm_ = from[kInsertion];
+  retract_to_mm_ = std::min(retract_from_mm_, std::max(config_.supervisor.retract_depth_mm,
+                                                       config_.procedure.trocar_end_depth_mm));
+  retract_start_us_ = from_utime;
+  motion_ =
+      Motion::kRetract;  // which ends (and completes an abort) at once where it is out far enough
+}
+
 JointSample SupervisorNode::retract_sample(int64_t utime) const {
   // Trapezoidal withdrawal of the insertion joint from retract_from_mm_ to retract_to_mm_.
   const JointLimits& l = robot_.limits(kInsertion);
@@ -420,7 +431,15 @@ Reason SupervisorNode::on_state(const vitreo::robot_state_t& state) {
     setpoint_ = at_rest(q);
     setpoint_utime_ = state.utime;
     have_setpoint_ = true;
-    if (resumed && motion_ != Motion::kHold) {
+    // A withdrawal (or the stop before it) starts afresh from where the robot held: over UDP
+    // with censored scans a pause in the stop before one left the robot at rest inside the
+    // margin in RETRACT, waiting for a withdrawal that never began, for good.
+    const bool withdrawing =
+        state_ == SupervisorState::kRetract && (retract_after_stop_ || motion_ == Motion::kRetract);
+    if (resumed && withdrawing) {
+      have_pending_ = false;
+      begin_retract(setpoint_.position, state.utime);
+    } else if (resumed && motion_ != Motion::kHold) {
       motion_ = Motion::kHold;
       have_pending_ = false;
       // Say so: a status that still named the trajectory as streaming had the planner splice on
@@ -567,16 +586,7 @@ Reason SupervisorNode::on_state(const vitreo::robot_state_t& state) {
           }
           if (static_cast<double>(t_next - stop_start_us_) * 1e-6 >= stop_duration_s_) {
             motion_ = Motion::kHold;
-            if (retract_after_stop_) {
-              retract_after_stop_ = false;
-              retract_pose_ = next.position;
-              retract_from_mm_ = next.position[kInsertion];
-              retract_to_mm_ =
-                  std::min(retract_from_mm_, std::max(config_.supervisor.retract_depth_mm,
-                                                      config_.procedure.trocar_end_depth_mm));
-              retract_start_us_ = t_next;
-              motion_ = Motion::kRetract;
-            }
+            if (retract_after_stop_) begin_retract(next.position, t_next);
           }
           break;
         }

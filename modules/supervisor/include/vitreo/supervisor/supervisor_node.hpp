@@ -146,6 +146,9 @@ class SupervisorNode {
 
   // Motion generation.
   void begin_stop(const JointSample& from, int64_t from_utime);
+  // Withdraws along the axis from a pose at rest to the retract depth (no farther out than the
+  // pose already is).
+  void begin_retract(const JointVector& from, int64_t from_utime);
   JointSample stop_sample(int64_t utime) const;
   JointSample retract_sample(int64_t utime) const;
   // The far end of a stop at s: the robot's coast on s's velocity, then the controlled stop.
