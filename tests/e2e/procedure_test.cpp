@@ -150,8 +150,9 @@ TEST(FullProcedure, TheDefaultEyeIsClearedToDoneSafely) {
                                    layers.observe(status);
                                  });
               });
-  // The expected duration is the pace made so far applied to what is left. Measured: 7 % over
-  // the real time; the tip speed limit alone (the lower bound it used to be) said 131 s.
+  // The expected duration is what is left of the plan, timed at the limits as its trajectories
+  // are. Measured: 1 % over the real time; the pace made so far (the estimate before) said 7 %
+  // over, the tip speed limit alone (before that) 33 % under.
   ASSERT_GE(layers.half_s, 0.0);
   ASSERT_GE(layers.end_s, 0.0);
   const double took_s = layers.end_s - layers.half_s;
@@ -159,7 +160,7 @@ TEST(FullProcedure, TheDefaultEyeIsClearedToDoneSafely) {
       "halfway through the layers at %.1f s: %.0f mm left, expected to take %.1f s, took "
       "%.1f s\n",
       layers.half_s, layers.remaining_mm, layers.expected_s, took_s);
-  EXPECT_NEAR(layers.expected_s, took_s, 0.2 * took_s);
+  EXPECT_NEAR(layers.expected_s, took_s, 0.05 * took_s);
 }
 
 TEST(FullProcedure, CensoredScansCloseTheMappingLoop) {

@@ -283,5 +283,50 @@ TEST(Timing, TheGentlestVelocityAtASpliceIsTheBestOfADenseSearchAndNoWorseThanAC
   }
 }
 
+// The expected duration's profile on an arc of a shell at 20 mm, 1 rad long (20 mm), where only
+// the tip's limits bind (phi at 0.25 rad/s and 0.71 rad/s^2, well inside the URDF's): from rest
+// to rest it takes L / v + v / (f a) with f = 1/sqrt(2) of the acceleration along the path, and
+// is symmetric about the arc's middle.
+TEST(PlanProfile, TimesWhatIsLeftOfAPlanAtTheLimits) {
+  const TimingLimits limits = TimingLimits::from(robot(), 5.0, 20.0);
+  const double depth_mm = 20.0, half_rad = 0.5;
+  TipPath plan;
+  const int n = 2000;  // points 0.01 mm apart
+  for (int i = 0; i <= n; ++i) {
+    const double a = -half_rad + 2.0 * half_rad * i / n;
+    plan.append(depth_mm * Eigen::Vector3d(std::sin(a), 0.0, std::cos(a)), 0, PathKind::kLine);
+  }
+  const PlanProfile profile(plan, 0.0, limits);
+  const double length_mm = plan.length_mm();
+  const double ramp_s = 5.0 / (20.0 / std::sqrt(2.0));
+  const double whole_s = length_mm / 5.0 + ramp_s;
+  EXPECT_NEAR(profile.remaining_s(0.0), whole_s, 0.01);
+  EXPECT_NEAR(profile.remaining_s(-1.0), whole_s, 0.01);  // before the start: all of it
+  EXPECT_NEAR(profile.remaining_s(0.5 * length_mm), 0.5 * whole_s, 0.01);
+  // 5 mm before the end: at full speed until the braking distance v^2 / (2 f a) before it.
+  const double braking_mm = 25.0 / (2.0 * 20.0 / std::sqrt(2.0));
+  EXPECT_NEAR(profile.remaining_s(length_mm - 5.0), (5.0 - braking_mm) / 5.0 + ramp_s, 0.01);
+  EXPECT_DOUBLE_EQ(profile.remaining_s(length_mm), 0.0);
+  EXPECT_DOUBLE_EQ(profile.remaining_s(length_mm + 1.0), 0.0);
+  EXPECT_DOUBLE_EQ(PlanProfile().remaining_s(3.0), 0.0);
+}
+
+// In a small shell near the entry point the joints bind: the same arc at 3 mm asks phi for
+// 1.67 rad/s at the tip's 5 mm/s, over the URDF's 1.5 (0.9 of it used): the profile is slower
+// than the tip's limits alone.
+TEST(PlanProfile, InASmallShellTheJointSpeedLimitsIt) {
+  const TimingLimits limits = TimingLimits::from(robot(), 5.0, 20.0);
+  TipPath plan;
+  const double depth_mm = 3.0;
+  for (int i = 0; i <= 2000; ++i) {
+    const double a = -0.5 + 1.0 * i / 2000;
+    plan.append(depth_mm * Eigen::Vector3d(std::sin(a), 0.0, std::cos(a)), 0, PathKind::kLine);
+  }
+  const PlanProfile profile(plan, 0.0, limits);
+  const double phi_speed_rad_s = 0.9 * 1.5;  // joint_fraction of the URDF's velocity
+  EXPECT_GT(profile.remaining_s(0.0), plan.length_mm() / (phi_speed_rad_s * depth_mm));
+  EXPECT_LT(profile.remaining_s(0.0), plan.length_mm() / (phi_speed_rad_s * depth_mm) + 1.0);
+}
+
 }  // namespace
 }  // namespace vitreo::planner

@@ -223,15 +223,14 @@ Reason PlannerNode::on_state(const vitreo::robot_state_t& state) {
     resting_since_us_ = state.utime;
   }
   grid_->sweep(measured_tip());
-  const bool procedure_running =
-      have_supervisor_ &&
-      (supervisor_.state == vitreo::supervisor_status_t::STATE_RUNNING ||
-       supervisor_.state == vitreo::supervisor_status_t::STATE_HOLD) &&
-      (phase_ == Phase::kLayers || phase_ == Phase::kCleanup || phase_ == Phase::kRetreat);
-  pace_.observe(state.utime, measured_tip(), procedure_running);
   track_progress();
   run_stall_clock();
   maybe_publish();
+  // Timed once per plan version (about 2 ms for a whole plan), after the trajectory is out.
+  if (profile_version_ != plan_version_) {
+    profile_ = planner::PlanProfile(plan_, state_.joint_position[kRoll], limits_);
+    profile_version_ = plan_version_;
+  }
   // From the cleanup tour on, the split stays the one the tour was planned on: its stops passed
   // the shared check, which this cheaper classification does not ask.
   if (has_plan_ && !plan_in_flight_ && phase_ == Phase::kLayers) {
@@ -1108,7 +1107,9 @@ void PlannerNode::publish_status() {
   status_msg_.path_length_mm = phase_length_mm_;
   status_msg_.remaining_length_mm = std::max(0.0, plan_.length_mm() - plan_progress_s_);
   status_msg_.expected_duration_s =
-      pace_.duration_s(status_msg_.remaining_length_mm, config_.procedure.tip_speed_mm_s);
+      profile_version_ == plan_version_
+          ? profile_.remaining_s(plan_progress_s_)
+          : status_msg_.remaining_length_mm / config_.procedure.tip_speed_mm_s;
   status_msg_.model_seq = model_seq_;
   status_msg_.trajectory_seq = trajectory_seq_ - 1;
   status_msg_.last_plan_time_ms = last_plan_ms_;

@@ -152,6 +152,26 @@ TimedPath time_parameterize(const std::vector<Eigen::Vector3d>& input, double v_
   return out;
 }
 
+PlanProfile::PlanProfile(const TipPath& plan, double roll, const TimingLimits& limits) {
+  std::vector<Eigen::Vector3d> points;
+  points.reserve(plan.size());
+  for (const PathPoint& p : plan.points()) points.push_back(p.p);
+  TimedPath timed = time_parameterize(points, 0.0, 0.0, roll, limits);
+  s_mm_ = std::move(timed.s_mm);
+  t_s_ = std::move(timed.t_s);
+}
+
+double PlanProfile::remaining_s(double s_mm) const {
+  if (t_s_.empty()) return 0.0;
+  const auto it = std::upper_bound(s_mm_.begin(), s_mm_.end(), s_mm);
+  if (it == s_mm_.begin()) return t_s_.back() - t_s_.front();
+  if (it == s_mm_.end()) return 0.0;
+  const size_t k = static_cast<size_t>(it - s_mm_.begin());
+  const double ds = s_mm_[k] - s_mm_[k - 1];
+  const double u = ds > 0.0 ? (s_mm - s_mm_[k - 1]) / ds : 0.0;
+  return t_s_.back() - (t_s_[k - 1] + u * (t_s_[k] - t_s_[k - 1]));
+}
+
 TimedPath time_parameterize_within(const std::vector<Eigen::Vector3d>& points, double v_start,
                                    double roll, const TimingLimits& limits,
                                    const std::vector<double>* speed_scale,

@@ -39,7 +39,6 @@
 #include "vitreo/planner/cleanup_tour.hpp"
 #include "vitreo/planner/coverage_grid.hpp"
 #include "vitreo/planner/coverage_planner.hpp"
-#include "vitreo/planner/pace.hpp"
 #include "vitreo/planner/timing.hpp"
 #include "vitreo/planner_status_t.hpp"
 #include "vitreo/retina_model_t.hpp"
@@ -212,8 +211,9 @@ class PlannerNode {
   int64_t rejections_seen_ = 0;
   int64_t phase_final_seq_ = -1;  // the final segment of the current phase
   double phase_length_mm_ = 0.0;
-  planner::Pace pace_;         // what the procedure makes, for the expected duration
-  double model_cpu_ms_ = 0.0;  // processing time of the newest model's handler
+  planner::PlanProfile profile_;  // plan_ timed at the limits, for the expected duration
+  int64_t profile_version_ = -1;  // the plan_version_ it was timed for
+  double model_cpu_ms_ = 0.0;     // processing time of the newest model's handler
   bool in_model_handler_ = false;
   int deferred_replans_ = 0;
   int failures_at_rest_ = 0;  // trajectories from rest that failed their check in a row

@@ -68,6 +68,25 @@ TimedPath time_parameterize_within(const std::vector<Eigen::Vector3d>& points, d
                                    const std::vector<double>* speed_cap, double horizon_s,
                                    double slack_s, bool* cut_short = nullptr);
 
+/// A plan timed at the limits from rest to rest, for the expected duration in PLANNER_STATUS:
+/// how long the rest of it takes from a point on it. The trajectories follow the plan at this
+/// profile (time_parameterize, in pieces of about horizon_s), so it leaves out only what the
+/// plan does not know: holds, waits for a trajectory, and the speed caps where a stop would come
+/// near the wall. On the default eye it predicted the end of the layers to within 1 % (median
+/// over the run), and within 19 % with censored scans, where the layers are designed afresh;
+/// tip travel per second observed so far gave 22 % and 27 %, the tip speed limit 33 % and 58 %.
+class PlanProfile {
+ public:
+  PlanProfile() = default;
+  PlanProfile(const TipPath& plan, double roll_rad, const TimingLimits& limits);
+  bool empty() const { return t_s_.empty(); }
+  /// Time from arc length s_mm (clamped to the plan) to the plan's end [s]; 0 when empty.
+  double remaining_s(double s_mm) const;
+
+ private:
+  std::vector<double> s_mm_, t_s_;  // per point of the profile
+};
+
 /// Largest end accelerations and velocities of the Hermite cubics between waypoints, per
 /// segment, over the URDF limits (as the shared safety check computes them): the index of every
 /// segment where some joint exceeds `fraction` of a limit.
