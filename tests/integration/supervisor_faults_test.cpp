@@ -805,6 +805,42 @@ TEST_F(SupervisorFaults, PauseResumeAndAbort) {
   EXPECT_FALSE(world_->tip_entered_trocar());
 }
 
+// A withdrawal from a bound that moved past the resting tip stops once clear, and waits there
+// while the OCT is silent; a newer model that meanwhile moves the bound past the tip again has it
+// withdraw farther once the inputs are fresh. Before, it waited in RETRACT for good.
+TEST_F(SupervisorFaults, ABoundThatMovesInAgainWhileTheWithdrawnRobotWaitsHasItWithdrawFarther) {
+  go_to_working_pose();
+  safety::SafetyCheck check(config_.procedure, config_.supervisor.check, world_->robot());
+  check.set_model(*model_);
+  const double margin = config_.procedure.safety_margin_mm;
+  const double clearance_mm = check.tip_clearance_mm(measured());
+  auto past_the_tip = [&](double by_mm) {  // a sphere whose margin lies by_mm beyond the tip
+    return sphere_model(grid_, config_.procedure.nominal_globe_radius_mm,
+                        kSigmaMm + (clearance_mm - margin + by_mm) / k_sigma_);
+  };
+  const double t0 = world_->time_s();
+  world_->drop_between(channels::kOctScan, t0 + 0.05, t0 + 3.0);
+  world_->stand_in_mapper(past_the_tip(0.1), 20.0);
+  ASSERT_TRUE(world_->run_until([&] { return sup().state() == State::kRetract; }, 0.5))
+      << sup().reason_text();
+  // Withdrawn clear of it; the OCT still silent, so it waits in RETRACT.
+  ASSERT_TRUE(world_->run_until(
+      [&] {
+        return world_->time_s() > t0 + 1.0 &&
+               std::abs(world_->robot_state().joint_velocity[kInsertion]) < 1e-6;
+      },
+      2.5));
+  ASSERT_EQ(sup().state(), State::kRetract) << sup().reason_text();
+  const double waited_at_mm = measured()[kInsertion];
+  const RetinaModel again = past_the_tip(0.6);
+  world_->stand_in_mapper(again, 20.0);
+  ASSERT_TRUE(world_->run_until([&] { return sup().state() == State::kRunning; }, 8.0))
+      << sup().reason_text();
+  EXPECT_LT(measured()[kInsertion], waited_at_mm - 0.2);
+  check.set_model(again);
+  EXPECT_GE(check.tip_clearance_mm(measured()), margin);
+}
+
 // The same for an operator's abort: a pause in the robot's states during its withdrawal left it
 // in RETRACT, short of the retract depth, and never DONE.
 TEST_F(SupervisorFaults, APauseInTheStatesDuringAnAbortsWithdrawalStillEndsItDone) {

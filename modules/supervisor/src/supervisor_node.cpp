@@ -206,9 +206,15 @@ void SupervisorNode::run_watchdogs() {
             "inputs are fresh again; waiting for a trajectory");
     }
   } else if (state_ == SupervisorState::kRetract && reason_ == SupervisorReason::kModelOvertook &&
-             motion_ == Motion::kHold && fresh && check_.check_pose(setpoint_.position).ok()) {
-    enter(SupervisorState::kRunning, SupervisorReason::kWaitingForTrajectory,
-          "withdrawn clear of the new bound; waiting for a trajectory");
+             motion_ == Motion::kHold && fresh) {
+    if (check_.check_pose(setpoint_.position).ok()) {
+      enter(SupervisorState::kRunning, SupervisorReason::kWaitingForTrajectory,
+            "withdrawn clear of the new bound; waiting for a trajectory");
+    } else {
+      // Not clear where the withdrawal stopped: a newer model moved the bound in again while
+      // the inputs were stale. On out (to the retract depth at most).
+      begin_retract(setpoint_.position, setpoint_utime_);
+    }
   } else if (state_ == SupervisorState::kRetract && reason_ == SupervisorReason::kPatientMovement &&
              motion_ == Motion::kHold && fresh && !movement_ && model_after_clear_us_ >= 0) {
     const safety::PoseReport pose = check_.check_pose(setpoint_.position);
