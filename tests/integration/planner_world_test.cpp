@@ -10,6 +10,7 @@
 #include <cmath>
 #include <map>
 #include <string>
+#include <utility>
 
 #include "../planner/planner_test_support.hpp"
 #include "vitreo/core/channels.hpp"
@@ -83,20 +84,36 @@ struct StandInWorld {
   const TrueRetina retina;
 };
 
+// The supervisor's rejections whose text contains `what`, from now on: look() after each step
+// the test takes sees the newest rejection whenever the count has grown.
+struct RejectionCount {
+  RejectionCount(const LockstepWorld& world, std::string what_text)
+      : what(std::move(what_text)), seen(world.supervisor_status().trajectories_rejected) {}
+  void look(const LockstepWorld& world) {
+    const auto& s = world.supervisor_status();
+    if (s.trajectories_rejected <= seen) return;
+    seen = s.trajectories_rejected;
+    if (s.last_rejection.find(what) == std::string::npos) return;
+    ++count;
+    last = s.last_rejection;
+  }
+  const std::string what;
+  int64_t seen;
+  int count = 0;
+  std::string last;  // the newest one counted
+};
+
 // Runs the world for `seconds` in steps of 0.1 s and returns how many trajectories the
-// supervisor rejected meanwhile as not continuing the robot at rest (the newest rejection is
-// looked at whenever the count grows; *seen is the count so far).
+// supervisor rejected meanwhile as not continuing the robot at rest (*seen is the count so far).
 int run_counting_rest_rejections(LockstepWorld& world, double seconds, int64_t* seen) {
-  int rest_rejections = 0;
+  RejectionCount rest(world, "the robot at rest");
+  rest.seen = *seen;
   for (int i = 0; i < static_cast<int>(std::lround(seconds / 0.1)); ++i) {
     world.run_for(0.1);
-    const auto& s = world.supervisor_status();
-    if (s.trajectories_rejected > *seen) {
-      *seen = s.trajectories_rejected;
-      if (s.last_rejection.find("the robot at rest") != std::string::npos) ++rest_rejections;
-    }
+    rest.look(world);
   }
-  return rest_rejections;
+  *seen = rest.seen;
+  return rest.count;
 }
 
 TEST(PlannerWorld, StreamsSplicesAndClearsSafely) {
@@ -291,21 +308,12 @@ TEST(PlannerWorld, FastReplansSpliceOnWhatStreamsOverAJointLimitAndOntoAHoldFrom
   StandInWorld stand_in;
   LockstepWorld& world = stand_in.world;
   ASSERT_TRUE(stand_in.start_onto_the_first_layer()) << world.supervisor().reason_text();
-  int64_t rejected_seen = world.supervisor_status().trajectories_rejected;
-  int continuity_rejections = 0;
-  std::string rejection;
+  RejectionCount continuity(world, "does not continue");
   const int64_t accepted_before = world.supervisor_status().trajectories_accepted;
   for (int k = 0; k < 84; ++k) {  // 25 s
     world.stand_in_mapper(stand_in.retina.model(k % 2 ? 0.03 : 0.2), 20.0);
     world.run_for(0.3);
-    const auto& s = world.supervisor_status();
-    if (s.trajectories_rejected > rejected_seen) {
-      rejected_seen = s.trajectories_rejected;
-      if (s.last_rejection.find("does not continue") != std::string::npos) {
-        ++continuity_rejections;
-        rejection = s.last_rejection;
-      }
-    }
+    continuity.look(world);
   }
   const PlannerNode& planner = *world.planner();
   std::printf(
@@ -314,7 +322,7 @@ TEST(PlannerWorld, FastReplansSpliceOnWhatStreamsOverAJointLimitAndOntoAHoldFrom
       planner.later_splices(), planner.failed_at_splices(),
       static_cast<long long>(world.supervisor_status().trajectories_accepted - accepted_before));
   EXPECT_GE(planner.later_splices(), 1);
-  EXPECT_EQ(continuity_rejections, 0) << rejection;
+  EXPECT_EQ(continuity.count, 0) << continuity.last;
   EXPECT_GT(world.supervisor_status().trajectories_accepted, accepted_before + 20);
   stand_in.expect_safe();
 }
@@ -351,21 +359,12 @@ TEST(PlannerWorld, BackJustBeforeTheStreamingTrajectoryEndsItWaitsForTheRobotToR
             world.config().supervisor.splice_velocity_tolerance)
       << "the robot is not moving into the trajectory's end";
   world.resume_node(NodeId::kPlanner);
-  int64_t rejected_seen = world.supervisor_status().trajectories_rejected;
-  int continuity_rejections = 0;
-  std::string rejection;
+  RejectionCount continuity(world, "does not continue");
   for (int i = 0; i < 30; ++i) {
     world.run_for(0.1);
-    const auto& s = world.supervisor_status();
-    if (s.trajectories_rejected > rejected_seen) {
-      rejected_seen = s.trajectories_rejected;
-      if (s.last_rejection.find("does not continue") != std::string::npos) {
-        ++continuity_rejections;
-        rejection = s.last_rejection;
-      }
-    }
+    continuity.look(world);
   }
-  EXPECT_EQ(continuity_rejections, 0) << rejection;
+  EXPECT_EQ(continuity.count, 0) << continuity.last;
   // The procedure goes on from where the robot came to rest.
   const auto& s = world.supervisor_status();
   EXPECT_GT(s.accepted_trajectory_seq, streaming_seq);
