@@ -286,8 +286,9 @@ void SupervisorNode::begin_retract(const JointVector& from, int64_t from_utime) 
   retract_to_mm_ = std::min(retract_from_mm_, std::max(config_.supervisor.retract_depth_mm,
                                                        config_.procedure.trocar_end_depth_mm));
   retract_start_us_ = from_utime;
-  motion_ =
-      Motion::kRetract;  // which ends (and completes an abort) at once where it is out far enough
+  // Even where it is out far enough already: the withdrawal then ends (and completes an abort)
+  // at once.
+  motion_ = Motion::kRetract;
 }
 
 JointSample SupervisorNode::retract_sample(int64_t utime) const {

@@ -79,7 +79,6 @@ class PlanProfile {
  public:
   PlanProfile() = default;
   PlanProfile(const TipPath& plan, double roll_rad, const TimingLimits& limits);
-  bool empty() const { return t_s_.empty(); }
   /// Time from arc length s_mm (clamped to the plan) to the plan's end [s]; 0 when empty.
   double remaining_s(double s_mm) const;
 
