@@ -10,6 +10,7 @@
 #include <functional>
 #include <string>
 
+#include "../support/rejection_count.hpp"
 #include "vitreo/core/channels.hpp"
 #include "vitreo/planner/planner_node.hpp"
 #include "vitreo/planner_status_t.hpp"
@@ -22,7 +23,7 @@ namespace {
 
 constexpr double kRobotTimeS = 60.0;  // of the procedure per eye (the layers near the entry)
 
-class Procedure : public testing::TestWithParam<std::string> {};
+class Procedure : public ::testing::TestWithParam<std::string> {};
 
 TEST_P(Procedure, TheFirstMinuteIsSafeOnTheGroundTruthAndClearsVitreous) {
   SystemConfig config = load_system_config(std::string(VITREO_SOURCE_DIR) + "/config/default.yaml");
@@ -94,29 +95,15 @@ bool run_to_done(const SystemConfig& config, double min_cleared_fraction,
   return toured;
 }
 
-// Trajectories the supervisor rejected as not continuing its setpoint. In lockstep nothing is
-// late, so each one is a trajectory the planner built wrong (a splice that bent the cubic the
-// robot was on, one from rest planned while the robot still braked into the end of the last).
-struct ContinuityWatch {
-  int64_t rejected_seen = 0;
-  int rejections = 0;
-  std::string last;
-  void observe(const vitreo::supervisor_status_t& s) {
-    if (s.trajectories_rejected <= rejected_seen) return;
-    rejected_seen = s.trajectories_rejected;
-    if (s.last_rejection.find("does not continue") == std::string::npos) return;
-    ++rejections;
-    last = s.last_rejection;
-  }
-  void watch(LockstepWorld& world) {
-    world.on_channel(channels::kSupervisorStatus,
-                     [this](const std::string&, const std::vector<uint8_t>& bytes) {
-                       vitreo::supervisor_status_t status{};
-                       status.decode(bytes.data(), 0, static_cast<int>(bytes.size()));
-                       observe(status);
-                     });
-  }
-};
+// Counts, on every SUPERVISOR_STATUS, the rejections of one kind.
+void watch_rejections(LockstepWorld& world, vitreo::testing::RejectionCount* rejections) {
+  world.on_channel(channels::kSupervisorStatus,
+                   [rejections](const std::string&, const std::vector<uint8_t>& bytes) {
+                     vitreo::supervisor_status_t status{};
+                     status.decode(bytes.data(), 0, static_cast<int>(bytes.size()));
+                     rejections->observe(status);
+                   });
+}
 
 // When the layers end, against what PLANNER_STATUS expected when half their path was left.
 struct LayersDurationWatch {
@@ -182,10 +169,13 @@ TEST(FullProcedure, CensoredScansCloseTheMappingLoop) {
   // waited for the robot to rest at the end of the last one, three in a row at a time).
   SystemConfig config = load_system_config(std::string(VITREO_SOURCE_DIR) + "/config/default.yaml");
   config.mapper.censor_out_of_range = true;
-  ContinuityWatch continuity;
+  // In lockstep nothing is late, so each trajectory rejected as not continuing the setpoint is
+  // one the planner built wrong (a splice that bent the cubic the robot was on, one from rest
+  // planned while the robot still braked into the end of the last).
+  vitreo::testing::RejectionCount continuity("does not continue");
   EXPECT_TRUE(run_to_done(config, 0.55, 5000, 40, {},
-                          [&](LockstepWorld& world) { continuity.watch(world); }));
-  EXPECT_EQ(continuity.rejections, 0) << continuity.last;
+                          [&](LockstepWorld& world) { watch_rejections(world, &continuity); }));
+  EXPECT_EQ(continuity.count, 0) << continuity.last;
 }
 
 TEST(FullProcedure, TheCleanupTourClearsWhatTheLayersLeave) {
@@ -220,8 +210,8 @@ TEST(FullProcedure, PlanningOnItsOwnThreadTheWorldGoesOnWhileTheTourIsPlanned) {
 }
 
 INSTANTIATE_TEST_SUITE_P(Eyes, Procedure,
-                         testing::Values("emmetropic", "myopic_long", "hyperopic_short",
-                                         "fovea_off_axis", "staphyloma"));
+                         ::testing::Values("emmetropic", "myopic_long", "hyperopic_short",
+                                           "fovea_off_axis", "staphyloma"));
 
 }  // namespace
 }  // namespace vitreo::world

@@ -10,9 +10,9 @@
 #include <cmath>
 #include <map>
 #include <string>
-#include <utility>
 
 #include "../planner/planner_test_support.hpp"
+#include "../support/rejection_count.hpp"
 #include "vitreo/core/channels.hpp"
 #include "vitreo/core/geometry.hpp"
 #include "vitreo/coverage_t.hpp"
@@ -84,33 +84,21 @@ struct StandInWorld {
   const TrueRetina retina;
 };
 
-// The supervisor's rejections whose text contains `what`, from now on: look() after each step
-// the test takes sees the newest rejection whenever the count has grown.
-struct RejectionCount {
-  RejectionCount(const LockstepWorld& world, std::string what_text)
-      : what(std::move(what_text)), seen(world.supervisor_status().trajectories_rejected) {}
-  void look(const LockstepWorld& world) {
-    const auto& s = world.supervisor_status();
-    if (s.trajectories_rejected <= seen) return;
-    seen = s.trajectories_rejected;
-    if (s.last_rejection.find(what) == std::string::npos) return;
-    ++count;
-    last = s.last_rejection;
-  }
-  const std::string what;
-  int64_t seen;
-  int count = 0;
-  std::string last;  // the newest one counted
-};
+using vitreo::testing::RejectionCount;
+
+// The supervisor's rejections whose text contains `what`, from now on (looked at after each step
+// the test takes).
+RejectionCount rejections_from_now(const LockstepWorld& world, const char* what) {
+  return RejectionCount(what, world.supervisor_status().trajectories_rejected);
+}
 
 // Runs the world for `seconds` in steps of 0.1 s and returns how many trajectories the
 // supervisor rejected meanwhile as not continuing the robot at rest (*seen is the count so far).
 int run_counting_rest_rejections(LockstepWorld& world, double seconds, int64_t* seen) {
-  RejectionCount rest(world, "the robot at rest");
-  rest.seen = *seen;
+  RejectionCount rest("the robot at rest", *seen);
   for (int i = 0; i < static_cast<int>(std::lround(seconds / 0.1)); ++i) {
     world.run_for(0.1);
-    rest.look(world);
+    rest.observe(world.supervisor_status());
   }
   *seen = rest.seen;
   return rest.count;
@@ -308,12 +296,12 @@ TEST(PlannerWorld, FastReplansSpliceOnWhatStreamsOverAJointLimitAndOntoAHoldFrom
   StandInWorld stand_in;
   LockstepWorld& world = stand_in.world;
   ASSERT_TRUE(stand_in.start_onto_the_first_layer()) << world.supervisor().reason_text();
-  RejectionCount continuity(world, "does not continue");
+  RejectionCount continuity = rejections_from_now(world, "does not continue");
   const int64_t accepted_before = world.supervisor_status().trajectories_accepted;
   for (int k = 0; k < 84; ++k) {  // 25 s
     world.stand_in_mapper(stand_in.retina.model(k % 2 ? 0.03 : 0.2), 20.0);
     world.run_for(0.3);
-    continuity.look(world);
+    continuity.observe(world.supervisor_status());
   }
   const PlannerNode& planner = *world.planner();
   std::printf(
@@ -359,10 +347,10 @@ TEST(PlannerWorld, BackJustBeforeTheStreamingTrajectoryEndsItWaitsForTheRobotToR
             world.config().supervisor.splice_velocity_tolerance)
       << "the robot is not moving into the trajectory's end";
   world.resume_node(NodeId::kPlanner);
-  RejectionCount continuity(world, "does not continue");
+  RejectionCount continuity = rejections_from_now(world, "does not continue");
   for (int i = 0; i < 30; ++i) {
     world.run_for(0.1);
-    continuity.look(world);
+    continuity.observe(world.supervisor_status());
   }
   EXPECT_EQ(continuity.count, 0) << continuity.last;
   // The procedure goes on from where the robot came to rest.

@@ -1106,10 +1106,7 @@ void PlannerNode::publish_status() {
           : 0.0;
   status_msg_.path_length_mm = phase_length_mm_;
   status_msg_.remaining_length_mm = std::max(0.0, plan_.length_mm() - plan_progress_s_);
-  status_msg_.expected_duration_s =
-      profile_version_ == plan_version_
-          ? profile_.remaining_s(plan_progress_s_)
-          : status_msg_.remaining_length_mm / config_.procedure.tip_speed_mm_s;
+  status_msg_.expected_duration_s = profile_.remaining_s(plan_progress_s_);  // timed in on_state
   status_msg_.model_seq = model_seq_;
   status_msg_.trajectory_seq = trajectory_seq_ - 1;
   status_msg_.last_plan_time_ms = last_plan_ms_;

@@ -118,11 +118,11 @@ class PlannerNode {
   /// at the turn.
   bool robot_resting() const;
   Eigen::Vector3d measured_tip() const;  // of the newest state handled
-  /// Publishes the continuation spliced `lead_s` ahead on the streaming trajectory (or from
-  /// rest); false if it failed the node's own check after every repair.
   /// Whether `trajectory` still runs past a splice point `lead_s` (and a waypoint) ahead of now:
   /// else what follows it is from rest.
   bool runs_past_splice(const Published& trajectory, double lead_s) const;
+  /// Publishes the continuation spliced `lead_s` ahead on the streaming trajectory (or from
+  /// rest); false if it failed the node's own check after every repair.
   bool publish_from(double lead_s);
   /// Unit direction in which the tip's clearance to the bound surface grows fastest.
   Eigen::Vector3d clearance_gradient(const Eigen::Vector3d& tip, double roll) const;
