@@ -187,6 +187,29 @@ TEST(RingDesign, FarFromTheFanTheStabbingIsNearlyHexagonal) {
   EXPECT_LT(uncovered_fraction(d, wall, wall, z0 - 0.2, z0 + 15.5, rd), 1e-3);
 }
 
+TEST(RingDesign, InAConeTheRingsAloneComeToOneAndAHalfTimesTheVolumeBound) {
+  // A section with as little in the way as a section can have: a cone of constant angle (no
+  // bowl, no shelf), sites allowed on its wall, no lens, no joins. The rings' length against
+  // V / (pi r_c^2), r_c = 1 mm, is then what the stabbing alone costs: 1.50 (docs/planner.md,
+  // "Known limits"). No covering can go below V / (pi r_d^2): the tubes hold what they cover.
+  const double top = 3.0, bottom = 20.0, cone_rad = 0.6, cleaning_radius = 1.0;
+  MeridianWall wall;
+  for (double r = top; r <= bottom; r += 0.5) {
+    wall.depth_mm.push_back(r);
+    wall.alpha_rad.push_back(cone_rad);
+  }
+  DesignOptions o;  // r_d 0.98: the cleaning radius less the slack
+  o.measure_line_shares = true;
+  const CoverageDesign d = design_rings(wall, top, bottom, o);
+  EXPECT_LT(uncovered_fraction(d, wall, wall, top, bottom, o.design_radius_mm), 1e-3);
+  const double bound = d.volume_mm3 / (M_PI * cleaning_radius * cleaning_radius);
+  EXPECT_GT(d.ring_length_mm, bound * std::pow(cleaning_radius / o.design_radius_mm, 2));
+  EXPECT_NEAR(d.ring_length_mm / bound, 1.50, 0.02);
+  // The interior rings sweep 84 % of the hexagonal pattern's yield.
+  const double interior = d.interior_share.volume_mm3 / d.interior_share.length_mm;
+  EXPECT_NEAR(interior / hexagonal_yield_mm2(o.design_radius_mm), 0.84, 0.02);
+}
+
 TEST(RingDesign, CoversEverySectionOfAnUnevenCap) {
   // A sphere's cap whose outer angle is 30 % narrower towards heading pi, where the wall also
   // has a pocket between two layers (0.1 rad wider from 15.0 to 15.7 mm): every layer's outer
