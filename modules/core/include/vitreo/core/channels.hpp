@@ -4,7 +4,7 @@
 
 namespace vitreo::channels {
 
-inline constexpr char kRobotState[] = "ROBOT_STATE";              // robot_sim -> all, 1 kHz
+inline constexpr char kRobotState[] = "ROBOT_STATE";              // robot_sim -> supervisor, planner, 1 kHz
 inline constexpr char kRobotCommand[] = "ROBOT_COMMAND";          // supervisor -> robot_sim only
 inline constexpr char kRobotStatus[] = "ROBOT_STATUS";            // robot_sim health, 10 Hz
 inline constexpr char kOctScan[] = "OCT_SCAN";                    // robot_sim -> mapper, 700 Hz
@@ -13,7 +13,7 @@ inline constexpr char kRetinaModel[] = "RETINA_MODEL";            // mapper -> p
 inline constexpr char kMapperStatus[] = "MAPPER_STATUS";          // mapper -> supervisor
 inline constexpr char kTrajectory[] = "TRAJECTORY";               // planner -> supervisor
 inline constexpr char kCoverage[] = "COVERAGE";                   // planner -> evaluation, operator
-inline constexpr char kPlannerStatus[] = "PLANNER_STATUS";        // planner -> supervisor
+inline constexpr char kPlannerStatus[] = "PLANNER_STATUS";        // planner -> operator, evaluation
 inline constexpr char kSupervisorStatus[] = "SUPERVISOR_STATUS";  // supervisor -> all
 inline constexpr char kOperator[] = "OPERATOR";                   // vitreo-ctl -> supervisor
 
