@@ -5,6 +5,7 @@
 
 #include <cmath>
 #include <functional>
+#include <optional>
 #include <vector>
 
 #include "vitreo/core/auth.hpp"
@@ -117,6 +118,38 @@ TEST_F(NodeInputs, PlannerRejectsBadStates) {
   state.seq = 1 << 30;
   expect_rejected(channels::kRobotState, state, &state.joint_position[1], vitreo::oct_scan_t{},
                   planner_health_);
+}
+
+TEST_F(NodeInputs, PlannerRejectsAnInvalidModelAgainWhenItComesAgain) {
+  // The mapper's own model made invalid (a negative control point variance), sent twice with
+  // the same content: the second is no "unchanged model" to the planner, and the model in use
+  // stays the last valid one.
+  std::optional<vitreo::retina_model_t> model;
+  int64_t model_in_use = -1;
+  listener_.subscribe<vitreo::retina_model_t>(channels::kRetinaModel, [&](const auto& m) {
+    model = m;
+    return Reason::kNone;
+  });
+  listener_.subscribe<vitreo::planner_status_t>(channels::kPlannerStatus, [&](const auto& m) {
+    model_in_use = m.model_seq;
+    return Reason::kNone;
+  });
+  run_ticks(500);
+  ASSERT_TRUE(model.has_value());
+  mapper_.reset();  // no newer valid model from here on
+  vitreo::retina_model_t bad = *model;
+  bad.covariance_band_mm2[0] = -1.0;
+  const vitreo::node_health_t before = planner_health_;
+  for (int k = 1; k <= 2; ++k) {
+    bad.seq = model->seq + k;
+    const std::vector<uint8_t> bytes = encode(bad);
+    lcm_.publish(channels::kRetinaModel, bytes.data(), static_cast<unsigned>(bytes.size()));
+    run_ticks(200);
+  }
+  EXPECT_EQ(planner_health_.rejected_invalid, before.rejected_invalid + 2);
+  EXPECT_NE(planner_health_.last_reject.find("negative variance"), std::string::npos)
+      << planner_health_.last_reject;
+  EXPECT_LE(model_in_use, model->seq);
 }
 
 TEST_F(NodeInputs, SupervisorRejectsBadTrajectories) {

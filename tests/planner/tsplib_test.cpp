@@ -285,6 +285,19 @@ TEST(TsplibMalformed, ErrorsNameTheLine) {
   const std::vector<Malformed> cases = {
       {"non-numeric coordinate", header + "NODE_COORD_SECTION\n1 0 0\n2 abc 1\n3 1 1\nEOF\n", 7,
        "'abc' is not a finite number"},
+      {"coordinate too large for exact tour lengths",
+       header + "NODE_COORD_SECTION\n1 0 0\n2 1e300 1\n3 1 1\nEOF\n", 7, "'1e300' is beyond"},
+      {"a second weight type after the data (read under the first)",
+       header + "NODE_COORD_SECTION\n1 0 0\n2 1 1\n3 1 1\nEDGE_WEIGHT_TYPE : EXPLICIT\nEOF\n", 9,
+       "second EDGE_WEIGHT_TYPE"},
+      {"a second weight format",
+       "NAME : bad\nTYPE : TSP\nDIMENSION : 3\nEDGE_WEIGHT_TYPE : EXPLICIT\nEDGE_WEIGHT_FORMAT : "
+       "UPPER_ROW\nEDGE_WEIGHT_SECTION\n1 2 3\nEDGE_WEIGHT_FORMAT : FULL_MATRIX\n",
+       8, "second EDGE_WEIGHT_FORMAT"},
+      {"weight too large for exact tour lengths",
+       "NAME : bad\nTYPE : TSP\nDIMENSION : 3\nEDGE_WEIGHT_TYPE : EXPLICIT\nEDGE_WEIGHT_FORMAT : "
+       "UPPER_ROW\nEDGE_WEIGHT_SECTION\n1 10000000000000 3\n",
+       7, "at most 1000000000000"},
       {"too few nodes", header + "NODE_COORD_SECTION\n1 0 0\n2 1 1\nEOF\n", 8, "2 of 3 nodes"},
       {"file ends in the section", header + "NODE_COORD_SECTION\n1 0 0\n", 6, "end of the file"},
       {"node id out of range", header + "NODE_COORD_SECTION\n1 0 0\n4 1 1\n3 1 1\n", 7,
@@ -447,10 +460,22 @@ TEST(TspCommand, MalformedFileExitsNonZeroNamingTheLine) {
   std::string output;
   EXPECT_NE(run(tsp_binary() + " " + problem, &output), 0);
   EXPECT_NE(output.find(problem + ":7: "), std::string::npos) << output;
-  EXPECT_NE(run(tsp_binary() + " " + problem + " --seed -1", &output), 0);
-  EXPECT_NE(run(tsp_binary() + " " + problem + " --bogus", &output), 0);
   EXPECT_NE(run(tsp_binary() + " " + temp_path("missing.tsp"), &output), 0);
+  // Bad flags on a good file: the flag is named.
+  const std::string good = temp_path("good.tsp");
+  std::ofstream(good) << "NAME : good\nTYPE : TSP\nDIMENSION : 3\nEDGE_WEIGHT_TYPE : EUC_2D\n"
+                         "NODE_COORD_SECTION\n1 0 0\n2 3 0\n3 0 4\nEOF\n";
+  ASSERT_EQ(run(tsp_binary() + " " + good + " --seed 7", &output), 0) << output;
+  for (const std::string flags : {"--seed -1", "--seed ' -1'", "--seed 1x", "--iterations ''"}) {
+    EXPECT_NE(run(tsp_binary() + " " + good + " " + flags, &output), 0) << flags;
+    EXPECT_NE(output.find("--" + flags.substr(2, flags.find(' ') - 2) + ": expected"),
+              std::string::npos)
+        << flags << ": " << output;
+  }
+  EXPECT_NE(run(tsp_binary() + " " + good + " --bogus", &output), 0);
+  EXPECT_NE(output.find("bogus"), std::string::npos) << output;
   std::remove(problem.c_str());
+  std::remove(good.c_str());
 }
 
 }  // namespace

@@ -222,6 +222,26 @@ TEST_F(SimNode, WithoutFreshCommandsTheRobotHoldsByItself) {
   EXPECT_EQ(sim_->joint_velocity(), JointVector{});
 }
 
+TEST_F(SimNode, TheWatchdogCountsFromTheCommandsStampNotFromItsArrival) {
+  // A command that arrives 40 ms after its stamp (within command_timeout_s, so accepted) buys
+  // the robot only what is left of the timeout: the supervisor's stop reach assumes a coast
+  // of command_timeout_s from the setpoint's time, not from when the command got through.
+  ticks(10);
+  track_for({0.0, 0.0, 0.0, 20.0}, 300);
+  const int timeout_ticks = static_cast<int>(config_.robot_sim.command_timeout_s * 1000.0);
+  const int late_ticks = 40;
+  ASSERT_LT(late_ticks, timeout_ticks);
+  vitreo::robot_command_t late = command(vitreo::robot_command_t::MODE_TRACK, {0, 0, 0, 20.0});
+  ticks(late_ticks);
+  send(late);
+  ASSERT_EQ(sim_->commands_accepted(), 301);
+  ticks(timeout_ticks - late_ticks);
+  EXPECT_EQ(sim_->mode(), +vitreo::robot_state_t::MODE_TRACKING);
+  ticks(2);
+  EXPECT_EQ(sim_->mode(), +vitreo::robot_state_t::MODE_HOLD);
+  EXPECT_EQ(sim_->watchdog_holds(), 1);
+}
+
 TEST_F(SimNode, HoldAndEstopTakeEffectWithinOneTick) {
   for (int8_t mode : {+vitreo::robot_command_t::MODE_HOLD, +vitreo::robot_command_t::MODE_ESTOP}) {
     ticks(10);

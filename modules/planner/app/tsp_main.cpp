@@ -1,4 +1,6 @@
 // vitreo-tsp: solves a TSPLIB instance with the planner's Ant Colony System.
+#include <algorithm>
+#include <cctype>
 #include <chrono>
 #include <cstdio>
 #include <fstream>
@@ -18,8 +20,12 @@ uint64_t parse_count(const vitreo::CommandLine& cli, const std::string& name) {
   const std::string& text = cli.get(name);
   size_t used = 0;
   unsigned long long value = 0;
+  // Digits only: stoull would skip blanks and wrap a sign (" -1" to 2^64 - 1).
+  const bool digits = !text.empty() && std::all_of(text.begin(), text.end(), [](char c) {
+    return std::isdigit(static_cast<unsigned char>(c)) != 0;
+  });
   try {
-    if (!text.empty() && text[0] != '-') value = std::stoull(text, &used, 10);
+    if (digits) value = std::stoull(text, &used, 10);
   } catch (...) {
     used = 0;
   }

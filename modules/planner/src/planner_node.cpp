@@ -142,12 +142,14 @@ Reason PlannerNode::on_model(const vitreo::retina_model_t& msg) {
     model_seq_ = msg.seq;
     return Reason::kNone;
   }
-  last_model_ = msg;
   std::optional<RetinaModel> model = RetinaModel::from_message(msg, &model_error_);
   if (!model) {
     io_.reject_because(model_error_.c_str());
     return Reason::kInvalid;
   }
+  // Only a model that passed is what an unchanged one is compared with (a rejected one sent
+  // again is rejected again, not taken as unchanged).
+  last_model_ = msg;
   model_ = std::make_shared<const RetinaModel>(std::move(*model));
   model_seq_ = msg.seq;
   have_model_ = true;

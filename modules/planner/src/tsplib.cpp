@@ -204,9 +204,14 @@ class Parser {
         instance_.dimension = static_cast<int>(dimension);
         have_dimension = true;
       } else if (key == "EDGE_WEIGHT_TYPE") {
+        // Once only: the data is read under it (a second one after the data would change how).
+        if (have_weight_type) fail("second EDGE_WEIGHT_TYPE");
         instance_.edge_weight_type = weight_type(value);
         have_weight_type = true;
       } else if (key == "EDGE_WEIGHT_FORMAT") {
+        if (instance_.edge_weight_format != EdgeWeightFormat::kNone) {
+          fail("second EDGE_WEIGHT_FORMAT");
+        }
         instance_.edge_weight_format = weight_format(value);
       } else if (key == "NODE_COORD_TYPE") {
         if (value != "TWOD_COORDS" && value != "THREED_COORDS" && value != "NO_COORDS") {
@@ -305,6 +310,10 @@ class Parser {
         if (!parse_double(tokens[f], &value[f - 1])) {
           fail(section + ": coordinate '" + tokens[f] + "' is not a finite number");
         }
+        if (std::abs(value[f - 1]) > kTsplibMaxCoordinate) {
+          fail(section + ": coordinate '" + tokens[f] + "' is beyond +-" +
+               std::to_string(static_cast<long long>(kTsplibMaxCoordinate)));
+        }
       }
       (*points)[static_cast<size_t>(id - 1)] = TsplibPoint{value[0], value[1], value[2]};
       ++read;
@@ -339,8 +348,9 @@ class Parser {
         }
         double weight = 0.0;
         if (!parse_double(token, &weight)) fail("weight '" + token + "' is not a finite number");
-        if (weight != std::floor(weight) || weight < 0.0 || weight > 1e15) {
-          fail("weight '" + token + "' is not a non-negative integer");
+        if (weight != std::floor(weight) || weight < 0.0 || weight > kTsplibMaxWeight) {
+          fail("weight '" + token + "' is not a non-negative integer (at most " +
+               std::to_string(static_cast<long long>(kTsplibMaxWeight)) + ")");
         }
         const int i = cell.row(), j = cell.column();
         if (i != j) {

@@ -103,7 +103,9 @@ Reason RobotSimNode::on_command(const vitreo::robot_command_t& cmd) {
       if (mode_ == vitreo::robot_state_t::MODE_ESTOP) break;  // latched: not executed
       arm_.track(q, v, static_cast<double>(cmd.utime) * 1e-6);
       mode_ = vitreo::robot_state_t::MODE_TRACKING;
-      last_command_utime_ = utime_;
+      // From the stamp, as the arm's reference: a command that arrived late must not extend
+      // the coast the supervisor's stop reach assumes (command_timeout_s from the setpoint).
+      last_command_utime_ = cmd.utime;
       break;
     }
     default:

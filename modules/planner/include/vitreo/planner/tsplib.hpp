@@ -62,6 +62,10 @@ class TsplibError : public std::runtime_error {
 
 /// The largest DIMENSION accepted (the instance is held as a dense matrix).
 inline constexpr int kTsplibMaxDimension = 5000;
+/// The largest |coordinate| and explicit weight accepted: a tour of kTsplibMaxDimension edges
+/// then stays below 2^53 (exact as a double, far from int64 overflow).
+inline constexpr double kTsplibMaxCoordinate = 1e11;
+inline constexpr double kTsplibMaxWeight = 1e12;
 
 struct TsplibInstance {
   std::string name, comment;
