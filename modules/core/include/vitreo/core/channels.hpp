@@ -4,7 +4,7 @@
 
 namespace vitreo::channels {
 
-inline constexpr char kRobotState[] = "ROBOT_STATE";              // robot_sim -> supervisor, planner
+inline constexpr char kRobotState[] = "ROBOT_STATE";              // robot_sim -> supervisor+planner
 inline constexpr char kRobotCommand[] = "ROBOT_COMMAND";          // supervisor -> robot_sim only
 inline constexpr char kRobotStatus[] = "ROBOT_STATUS";            // robot_sim health, 10 Hz
 inline constexpr char kOctScan[] = "OCT_SCAN";                    // robot_sim -> mapper, 700 Hz
