@@ -94,6 +94,7 @@ class SupervisorFaults : public ::testing::Test {
   JointVector working_pose() const { return {0.05, -0.05, 0.0, depth_at(0.05, -0.05, 1.5)}; }
   void go_to_working_pose() { move_and_settle(working_pose()); }
   void expect_withdrawal_from_a_tightened_bound(double move_s, double after_s, double ahead_mm);
+  void expect_withdrawal_from_a_model_that_cuts_a_stop(double lag_mm);
   void expect_rejected_without_motion(const JointVector& to, const char* why) {
     const JointVector before = measured();
     const int64_t rejected = sup().trajectories_rejected();
@@ -234,8 +235,20 @@ TEST_F(SupervisorFaults, APauseInTheStatesDuringAWithdrawalFromABoundThatMovedIn
 // the stop's path was checked on the model before it. Running into the new margin, it withdraws
 // (RETRACT) instead of latching an emergency stop: the robot did not move into the margin, the
 // model moved.
-TEST_F(SupervisorFaults, AStopDuringWhichANewModelComesWithdrawsInsteadOfAnEmergencyStop) {
+// A stop is under way when a model comes whose margin lies 30 um ahead of the stopping tip.
+// With the measured insertion `lag_mm` short of the truth (a robot that lags its setpoints),
+// the stop's next sample crosses the new margin before the measured tip does.
+void SupervisorFaults::expect_withdrawal_from_a_model_that_cuts_a_stop(double lag_mm) {
   go_to_working_pose();
+  if (lag_mm > 0.0) {
+    world_->add_fault(channels::kRobotState, [lag_mm](Packet* p, int64_t*) {
+      vitreo::robot_state_t state;
+      state.decode(p->bytes.data(), 0, static_cast<int>(p->bytes.size()));
+      state.joint_position[kInsertion] -= lag_mm;
+      p->bytes = encode(state);
+      return Verdict::kDeliver;
+    });
+  }
   JointVector target = working_pose();
   target[kInsertion] = depth_at(0.05, -0.05, 0.7);
   send_move(target, 0.5);
@@ -266,6 +279,14 @@ TEST_F(SupervisorFaults, AStopDuringWhichANewModelComesWithdrawsInsteadOfAnEmerg
   world_->run_for(2.0);
   EXPECT_NE(sup().state(), State::kEstop) << sup().reason_text();
   EXPECT_GE(check.tip_clearance_mm(measured()), margin);
+}
+
+TEST_F(SupervisorFaults, AStopDuringWhichANewModelComesWithdrawsInsteadOfAnEmergencyStop) {
+  expect_withdrawal_from_a_model_that_cuts_a_stop(0);
+}
+
+TEST_F(SupervisorFaults, AStopANewModelCutsWithdrawsAlsoWhenTheRobotLagsItsSetpoints) {
+  expect_withdrawal_from_a_model_that_cuts_a_stop(0.02);
 }
 
 // A supervisor that sends nothing for a while (descheduled: a whole run over UDP at x2 once
@@ -377,6 +398,33 @@ TEST_F(SupervisorFaults, APendingTrajectoryANewModelForbidsIsReportedRejected) {
   world_->run_for(2.0);
   for (int j = 0; j < kNumJoints; ++j)
     EXPECT_NEAR(measured()[static_cast<size_t>(j)], pose[static_cast<size_t>(j)], 1e-3);
+}
+
+TEST_F(SupervisorFaults, ATrajectoryThatStartsLaterAlreadyMovingIsRejectedAtRest) {
+  // Its first point is where the robot rests but moving at 2 mm/s: the robot would jump to
+  // that speed within a tick. Continuity is judged on the first point's own velocity, also
+  // when that point lies ahead of the next setpoint.
+  go_to_working_pose();
+  const JointVector start = here();
+  for (const double ahead_s : {0.0, 0.1}) {
+    std::vector<Waypoint> points(3);
+    const int64_t t0 = world_->utime() + static_cast<int64_t>(ahead_s * 1e6) + 1000;
+    for (size_t i = 0; i < points.size(); ++i) {
+      points[i].utime = t0 + static_cast<int64_t>(i) * 100000;
+      points[i].position = start;
+      points[i].position[kInsertion] -= 0.2 * static_cast<double>(i);
+      points[i].velocity[kInsertion] = i < 2 ? -2.0 : 0.0;
+    }
+    const int64_t rejected = sup().trajectories_rejected();
+    world_->inject_trajectory(points, vitreo::trajectory_t::PHASE_LAYERS, true);
+    world_->step();
+    EXPECT_EQ(sup().trajectories_rejected(), rejected + 1) << ahead_s;
+    EXPECT_NE(sup().last_rejection().find("does not continue"), std::string::npos)
+        << ahead_s << ": " << sup().last_rejection();
+  }
+  world_->run_for(0.5);
+  for (int j = 0; j < kNumJoints; ++j)
+    EXPECT_NEAR(measured()[static_cast<size_t>(j)], start[static_cast<size_t>(j)], 1e-9);
 }
 
 TEST_F(SupervisorFaults, LensConeIsRejected) {

@@ -583,6 +583,18 @@ Reason SupervisorNode::on_state(const vitreo::robot_state_t& state) {
           next = stop_sample(t_next);
           const safety::PoseReport report = check_.check_pose(next.position);
           if (!report.ok() && report.fault != safety::Fault::kNoModel &&
+              state_ != SupervisorState::kRetract && stop_model_version_ != model_version_) {
+            // Verified on an older surface: the new one moved in on the stop's path (the
+            // measured tip, lagging its setpoints, has not crossed yet). Withdraw, as from a
+            // bound that overtook the tip.
+            std::snprintf(text_.data(), text_.size(),
+                          "a new model puts the stop's path inside the margin (%s)",
+                          safety::fault_name(report.fault));
+            enter_retract(SupervisorReason::kModelOvertook, text_.data());
+            next = stop_sample(t_next);
+            break;
+          }
+          if (!report.ok() && report.fault != safety::Fault::kNoModel &&
               state_ != SupervisorState::kRetract) {
             std::snprintf(text_.data(), text_.size(), "the controlled stop itself fails: %s",
                           safety::fault_name(report.fault));
@@ -785,8 +797,14 @@ Reason SupervisorNode::on_trajectory(const vitreo::trajectory_t& t) {
   if (motion_ == Motion::kTrack && splice > active_.back().utime) {
     return reject(Reason::kInvalid, "starts after the current trajectory ends");
   }
-  const JointSample expected = expected_setpoint(splice);
-  const JointSample got = sample_waypoints(incoming_, splice);
+  JointSample expected = expected_setpoint(splice);
+  JointSample got = sample_waypoints(incoming_, splice);
+  // Sampling clamps a trajectory's ends to rest; at exactly an end its own velocity is what
+  // the robot would be told (a trajectory from rest whose first point moves is no continuation).
+  if (splice <= incoming_.front().utime) got.velocity = incoming_.front().velocity;
+  if (motion_ == Motion::kTrack && !active_.empty() && splice >= active_.back().utime) {
+    expected.velocity = active_.back().velocity;
+  }
   if (const int j = first_joint_off(got, expected, config_.supervisor); j >= 0) {
     const auto u = static_cast<size_t>(j);
     const double dp = std::abs(got.position[u] - expected.position[u]);
