@@ -814,6 +814,65 @@ TEST_F(SupervisorFaults, ANewModelPastTheRestingTipWithdrawsUntilClearThenWaits)
   move_and_settle(back);
 }
 
+TEST_F(SupervisorFaults, PatientMovementDuringAWithdrawalFromABoundTakesItAllTheWayOut) {
+  // A withdrawal from a bound that overtook the tip would stop once clear of it; suspected
+  // patient movement on the way makes it the movement's: out to the retract depth, and back to
+  // RUNNING only after movement_clear_s and a newer model.
+  go_to_working_pose();
+  const RetinaModel tighter =
+      sphere_model(grid_, config_.procedure.nominal_globe_radius_mm, kSigmaMm + 1.5 / k_sigma_);
+  world_->stand_in_mapper(tighter, 20.0);
+  ASSERT_TRUE(world_->run_until([&] { return sup().state() == State::kRetract; }, 0.2));
+  ASSERT_EQ(sup().reason(), Why::kModelOvertook) << sup().reason_text();
+  world_->set_patient_movement(true);
+  world_->run_for(0.1);
+  EXPECT_EQ(sup().state(), State::kRetract);
+  EXPECT_EQ(sup().reason(), Why::kPatientMovement) << sup().reason_text();
+  world_->run_for(8.0);
+  EXPECT_NEAR(measured()[kInsertion], config_.supervisor.retract_depth_mm, 1e-3);
+  EXPECT_EQ(sup().state(), State::kRetract) << sup().reason_text();
+  world_->set_patient_movement(false);
+  const double cleared = world_->time_s();
+  ASSERT_TRUE(world_->run_until([&] { return sup().state() == State::kRunning; }, 2.0));
+  EXPECT_EQ(sup().reason(), Why::kMovementCleared);
+  EXPECT_GE(world_->time_s() - cleared, config_.supervisor.movement_clear_s);
+}
+
+TEST_F(SupervisorFaults, AbortDuringTheSupervisorsOwnWithdrawalEndsItDoneAtTheRetractDepth) {
+  // A bound that moves past the resting tip and stays inside it even at the retract depth:
+  // the withdrawal waits there (and says so); only the operator can end it, by ABORT.
+  go_to_working_pose();
+  // The bound moved in by the axial gap at the retract depth and 0.3 mm more.
+  const double shift_mm = measured()[kInsertion] - config_.supervisor.retract_depth_mm + 1.5 + 0.3;
+  const RetinaModel everywhere = sphere_model(grid_, config_.procedure.nominal_globe_radius_mm,
+                                              kSigmaMm + shift_mm / k_sigma_);
+  world_->stand_in_mapper(everywhere, 20.0);
+  ASSERT_TRUE(world_->run_until([&] { return sup().state() == State::kRetract; }, 0.2));
+  ASSERT_EQ(sup().reason(), Why::kModelOvertook) << sup().reason_text();
+  world_->run_for(8.0);
+  EXPECT_NEAR(measured()[kInsertion], config_.supervisor.retract_depth_mm, 1e-3);
+  EXPECT_EQ(sup().state(), State::kRetract);
+  EXPECT_NE(std::string(sup().reason_text()).find("retract depth"), std::string::npos)
+      << sup().reason_text();
+  EXPECT_TRUE(world_->operator_request(vitreo::operator_command_t::ABORT));
+  ASSERT_TRUE(world_->run_until([&] { return sup().state() == State::kDone; }, 1.0))
+      << sup().reason_text();
+  EXPECT_EQ(sup().reason(), Why::kAbortComplete);
+}
+
+TEST_F(SupervisorFaults, AbortInTheMiddleOfAWithdrawalFromABoundCarriesItOutToDone) {
+  go_to_working_pose();
+  const RetinaModel tighter =
+      sphere_model(grid_, config_.procedure.nominal_globe_radius_mm, kSigmaMm + 1.5 / k_sigma_);
+  world_->stand_in_mapper(tighter, 20.0);
+  ASSERT_TRUE(world_->run_until([&] { return sup().state() == State::kRetract; }, 0.2));
+  EXPECT_TRUE(world_->operator_request(vitreo::operator_command_t::ABORT));
+  EXPECT_EQ(sup().reason(), Why::kOperatorAbort) << sup().reason_text();
+  ASSERT_TRUE(world_->run_until([&] { return sup().state() == State::kDone; }, 10.0))
+      << sup().reason_text();
+  EXPECT_NEAR(measured()[kInsertion], config_.supervisor.retract_depth_mm, 1e-3);
+}
+
 TEST_F(SupervisorFaults, PatientMovementRetractsThenResumesOnlyOnAConsistentModel) {
   go_to_working_pose();
   const double depth = measured()[kInsertion];

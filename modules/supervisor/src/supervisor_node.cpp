@@ -207,13 +207,19 @@ void SupervisorNode::run_watchdogs() {
     }
   } else if (state_ == SupervisorState::kRetract && reason_ == SupervisorReason::kModelOvertook &&
              motion_ == Motion::kHold && fresh) {
+    static constexpr char kAtRetractDepth[] =
+        "withdrawn to the retract depth, still inside the new margin: waiting for a model that "
+        "clears it, or ABORT";
     if (check_.check_pose(setpoint_.position).ok()) {
       enter(SupervisorState::kRunning, SupervisorReason::kWaitingForTrajectory,
             "withdrawn clear of the new bound; waiting for a trajectory");
-    } else {
+    } else if (setpoint_.position[kInsertion] > retract_depth_mm()) {
       // Not clear where the withdrawal stopped: a newer model moved the bound in again while
       // the inputs were stale. On out (to the retract depth at most).
       begin_retract(setpoint_.position, setpoint_utime_);
+    } else if (std::strcmp(reason_text(), kAtRetractDepth) != 0) {
+      // No farther out is safe: say so once, for the operator.
+      enter(SupervisorState::kRetract, SupervisorReason::kModelOvertook, kAtRetractDepth);
     }
   } else if (state_ == SupervisorState::kRetract && reason_ == SupervisorReason::kPatientMovement &&
              motion_ == Motion::kHold && fresh && !movement_ && model_after_clear_us_ >= 0) {
@@ -283,12 +289,24 @@ void SupervisorNode::begin_retract(const JointVector& from, int64_t from_utime) 
   retract_after_stop_ = false;
   retract_pose_ = from;
   retract_from_mm_ = from[kInsertion];
-  retract_to_mm_ = std::min(retract_from_mm_, std::max(config_.supervisor.retract_depth_mm,
-                                                       config_.procedure.trocar_end_depth_mm));
+  retract_to_mm_ = std::min(retract_from_mm_, retract_depth_mm());
   retract_start_us_ = from_utime;
   // Even where it is out far enough already: the withdrawal then ends (and completes an abort)
   // at once.
   motion_ = Motion::kRetract;
+}
+
+double SupervisorNode::retract_depth_mm() const {
+  return std::max(config_.supervisor.retract_depth_mm, config_.procedure.trocar_end_depth_mm);
+}
+
+void SupervisorNode::withdraw_for_movement() {
+  // A withdrawal under way already runs to the retract depth (only kModelOvertook ended it
+  // early); a stop before it, or the rest after it, goes on out.
+  if (motion_ == Motion::kStop) retract_after_stop_ = true;
+  if (motion_ == Motion::kHold) begin_retract(setpoint_.position, setpoint_utime_);
+  enter(SupervisorState::kRetract, SupervisorReason::kPatientMovement,
+        "the mapper suspects patient movement: withdrawing along the axis");
 }
 
 JointSample SupervisorNode::retract_sample(int64_t utime) const {
@@ -739,6 +757,8 @@ Reason SupervisorNode::on_mapper_status(const vitreo::mapper_status_t& status) {
         state_ == SupervisorState::kPaused) {
       enter_retract(SupervisorReason::kPatientMovement,
                     "the mapper suspects patient movement: withdrawing along the axis");
+    } else if (state_ == SupervisorState::kRetract && reason_ == SupervisorReason::kModelOvertook) {
+      withdraw_for_movement();
     }
   } else if (movement_) {
     movement_ = false;
@@ -761,8 +781,11 @@ Reason SupervisorNode::on_trajectory(const vitreo::trajectory_t& t) {
     io_.reject_because(status_msg_.last_rejection.c_str());  // kept until the next rejection
     return reason;
   };
-  const bool accepting = state_ == SupervisorState::kRunning ||
-                         (state_ == SupervisorState::kHold && !is_watchdog(reason_));
+  // Not while the mapper suspects patient movement (RUNNING then withdraws at once; HOLD after
+  // an operator's reset may see it).
+  const bool accepting =
+      !movement_ && (state_ == SupervisorState::kRunning ||
+                     (state_ == SupervisorState::kHold && !is_watchdog(reason_)));
   if (!accepting) {
     std::snprintf(text_.data(), text_.size(), "not accepting trajectories in %s",
                   state_name(state_));
@@ -897,6 +920,7 @@ Reason SupervisorNode::on_operator(const vitreo::operator_command_t& r) {
       }
       if (state_msg_.mode == vitreo::robot_state_t::MODE_ESTOP)
         return refuse("refused: the robot is in ESTOP");
+      if (movement_) return refuse("refused: the mapper suspects patient movement");
       const safety::PoseReport pose = check_.check_pose(measured(state_msg_));
       if (!pose.ok()) {
         std::snprintf(text_.data(), text_.size(), "refused: the tip's pose fails the check (%s)",
@@ -935,8 +959,19 @@ Reason SupervisorNode::on_operator(const vitreo::operator_command_t& r) {
       break;
     case vitreo::operator_command_t::ABORT:
       if (state_ == SupervisorState::kEstop || state_ == SupervisorState::kDone ||
-          state_ == SupervisorState::kRetract) {
-        return refuse("refused: abort needs IDLE, RUNNING, HOLD or PAUSED");
+          (state_ == SupervisorState::kRetract && reason_ == SupervisorReason::kOperatorAbort)) {
+        return refuse("refused: abort needs IDLE, RUNNING, HOLD, PAUSED or RETRACT");
+      }
+      if (state_ == SupervisorState::kRetract) {
+        // A withdrawal of the supervisor's own (a bound that overtook the tip, patient
+        // movement) becomes the abort's: out to the retract depth, then DONE. At rest there
+        // already, it ends at once.
+        if (motion_ == Motion::kStop) retract_after_stop_ = true;
+        if (motion_ == Motion::kHold) begin_retract(setpoint_.position, setpoint_utime_);
+        last_operator_seq_ = r.seq;
+        enter(SupervisorState::kRetract, SupervisorReason::kOperatorAbort,
+              "aborted by the operator: retracting");
+        break;
       }
       if (state_ == SupervisorState::kIdle) setpoint_ = at_rest(setpoint_.position);
       last_operator_seq_ = r.seq;

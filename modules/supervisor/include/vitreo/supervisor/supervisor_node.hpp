@@ -149,6 +149,11 @@ class SupervisorNode {
   // Withdraws along the axis from a pose at rest to the retract depth (no farther out than the
   // pose already is).
   void begin_retract(const JointVector& from, int64_t from_utime);
+  // Where every withdrawal ends at most: the retract depth, never inside the trocar.
+  double retract_depth_mm() const;
+  // Patient movement suspected during a withdrawal from a bound that overtook the tip: it
+  // becomes the movement's withdrawal, all the way out, with the movement's way back.
+  void withdraw_for_movement();
   JointSample stop_sample(int64_t utime) const;
   JointSample retract_sample(int64_t utime) const;
   // The far end of a stop at s: the robot's coast on s's velocity, then the controlled stop.
