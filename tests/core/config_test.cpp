@@ -102,6 +102,23 @@ TEST(SystemConfig, TheSpliceLeadMustBeShorterThanTheSupervisorsTrajectoryAge) {
   EXPECT_EQ(error_after_edit("  splice_lead_s: 0.3", "  splice_lead_s: 0.49"), "");
 }
 
+TEST(SystemConfig, ADuplicateKeyIsAnErrorNotASilentFirstWins) {
+  const std::string message =
+      error_after_edit("  knot_spacing_mm: 1.0", "  knot_spacing_mm: 1.0\n  knot_spacing_mm: 7.0");
+  EXPECT_TRUE(std::regex_search(
+      message,
+      std::regex(R"(\.yaml:(\d+): mapper\.knot_spacing_mm: duplicate key \(first at line \d+\))")))
+      << message;
+}
+
+TEST(SystemConfig, TheColonysEvaporationMustBePositive) {
+  // rho 0 passed the loader and stopped the procedure minutes in, when the tour was planned.
+  const std::string message = error_after_edit("    acs_rho: 0.1", "    acs_rho: 0.0");
+  EXPECT_TRUE(std::regex_search(
+      message, std::regex(R"(\.yaml:\d+: planner\.tour\.acs_rho: expected a number in)")))
+      << message;
+}
+
 TEST(SystemConfig, UnknownKey) {
   const std::string message =
       error_after_edit("  confidence: 0.9999", "  colour: blue\n  confidence: 0.9999");

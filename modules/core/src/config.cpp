@@ -4,6 +4,7 @@
 
 #include <cmath>
 #include <filesystem>
+#include <map>
 #include <sstream>
 
 namespace vitreo::config {
@@ -44,6 +45,31 @@ std::string format_number(double value) {
   return out.str();
 }
 
+// yaml-cpp keeps both of two equal keys and lookups find the first: a later line that means to
+// override an earlier one would be ignored without a word.
+void reject_duplicate_keys(const YAML::Node& node, const std::string& file,
+                           const std::string& prefix) {
+  if (node.IsSequence()) {
+    for (size_t i = 0; i < node.size(); ++i) {
+      reject_duplicate_keys(node[i], file, prefix + "[" + std::to_string(i) + "]");
+    }
+    return;
+  }
+  if (!node.IsMap()) return;
+  std::map<std::string, int> first_line;
+  for (const auto& entry : node) {
+    const std::string key = entry.first.Scalar();
+    const std::string dotted = prefix.empty() ? key : prefix + "." + key;
+    const int line = entry.first.Mark().line + 1;
+    const auto [at, inserted] = first_line.emplace(key, line);
+    if (!inserted) {
+      throw Error(file + ":" + std::to_string(line) + ": " + dotted +
+                  ": duplicate key (first at line " + std::to_string(at->second) + ")");
+    }
+    reject_duplicate_keys(entry.second, file, dotted);
+  }
+}
+
 }  // namespace
 
 Section::Section(std::shared_ptr<Shared> shared, std::unique_ptr<YAML::Node> node,
@@ -75,6 +101,7 @@ Section Section::parse(const std::string& text, const std::string& name,
                 ": not valid YAML: " + error.msg);
   }
   if (!root.IsMap()) throw Error(name + ":1: expected a mapping of keys at the top level");
+  reject_duplicate_keys(root, name, "");
   return Section(shared, std::make_unique<YAML::Node>(root), "");
 }
 
@@ -93,6 +120,7 @@ Section Section::load_file(const std::string& path) {
                 ": not valid YAML: " + error.msg);
   }
   if (!root.IsMap()) throw Error(path + ":1: expected a mapping of keys at the top level");
+  reject_duplicate_keys(root, path, "");
   auto shared = std::make_shared<Shared>();
   shared->file = path;
   shared->directory = std::filesystem::path(path).parent_path().string();

@@ -443,8 +443,14 @@ void PlannerNode::plan_on_newest_model(double cpu_start_ms) {
 void PlannerNode::start_job(double cpu_start_ms) {
   job_.error.clear();
   if (planning_ == Planning::kInline) {
-    run_plan_job();
-    finish_plan(thread_cpu_ms() - cpu_start_ms);
+    // As on the planning thread: a failed job is handled by collect_plan's rules (a failed
+    // tour goes on to the retreat), not thrown out of the handler with the phase half changed.
+    run_plan_job_caught();
+    job_.handler_cpu_ms = thread_cpu_ms() - cpu_start_ms;
+    job_.cpu_ms = 0.0;
+    plan_in_flight_ = true;
+    plan_done_.store(true, std::memory_order_relaxed);
+    collect_plan(true);
     return;
   }
   job_.handler_cpu_ms = thread_cpu_ms() - cpu_start_ms;
@@ -452,16 +458,20 @@ void PlannerNode::start_job(double cpu_start_ms) {
   plan_done_.store(false, std::memory_order_relaxed);
   plan_thread_ = std::thread([this] {
     const double cpu0 = thread_cpu_ms();
-    try {
-      run_plan_job();
-    } catch (const std::exception& error) {
-      job_.error = error.what();
-    } catch (...) {
-      job_.error = "an unknown exception";
-    }
+    run_plan_job_caught();
     job_.cpu_ms = thread_cpu_ms() - cpu0;
     plan_done_.store(true, std::memory_order_release);
   });
+}
+
+void PlannerNode::run_plan_job_caught() {
+  try {
+    run_plan_job();
+  } catch (const std::exception& error) {
+    job_.error = error.what();
+  } catch (...) {
+    job_.error = "an unknown exception";
+  }
 }
 
 void PlannerNode::run_plan_job() {
@@ -480,7 +490,7 @@ void PlannerNode::run_plan_job() {
 bool PlannerNode::collect_plan(bool wait) {
   if (!plan_in_flight_) return true;
   if (!wait && !plan_done_.load(std::memory_order_acquire)) return false;
-  plan_thread_.join();
+  if (plan_thread_.joinable()) plan_thread_.join();  // none for an inline job
   plan_in_flight_ = false;
   if (!job_.error.empty() && job_.kind == PlanJob::Kind::kTour) {
     // No tour: what the layers left is counted as missed by it, and the retreat follows.

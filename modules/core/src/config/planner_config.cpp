@@ -13,7 +13,7 @@ TourConfig TourConfig::from_section(const config::Section& s) {
   c.acs_iterations = static_cast<int>(s.integer("acs_iterations", 1, 1000000));
   c.acs_q0 = s.number("acs_q0", 0.0, 1.0);
   c.acs_beta = s.number("acs_beta", 0.0, 20.0);
-  c.acs_rho = s.number("acs_rho", 0.0, 1.0);
+  c.acs_rho = s.number("acs_rho", 0.001, 1.0);  // 0 would never forget: the colony refuses it
   c.acs_xi = s.number("acs_xi", 0.0, 1.0);
   c.acs_candidates = static_cast<int>(s.integer("acs_candidates", 1, 1000));
   return c;

@@ -137,6 +137,7 @@ class PlannerNode {
   /// The plan itself, on the planning thread in kBackground: only it uses planner_ and
   /// line_check_ meanwhile.
   void run_plan_job();
+  void run_plan_job_caught();  // the job's exception, if any, into job_.error
   /// kBackground: takes a finished plan over; true if no plan is running (any more). wait: until
   /// the running one is done.
   bool collect_plan(bool wait);
