@@ -535,6 +535,34 @@ TEST_F(SupervisorFaults, BadMessagesAreRejectedCountedAndCauseNoMotion) {
     EXPECT_NEAR(measured()[static_cast<size_t>(j)], before[static_cast<size_t>(j)], 1e-9);
 }
 
+TEST_F(SupervisorFaults, OctReadingsNoSensorCouldGiveAreRejectedAndCounted) {
+  // An echo beyond the range (the guard takes the newer of two readings: one such every other
+  // scan would switch it off), and a range the OCT does not have.
+  const InputHealth& health = sup().io().health();
+  const int64_t invalid = health.rejected(Reason::kInvalid);
+  vitreo::oct_scan_t scan{};
+  scan.seq = 1 << 30;
+  scan.utime = world_->utime();
+  scan.in_range = true;
+  scan.range_mm = config_.robot_sim.oct_range_mm;
+  scan.distance_mm = 40.0;
+  world_->inject_message(channels::kOctScan, scan);
+  world_->run_for(0.2);  // to the next status
+  EXPECT_EQ(health.rejected(Reason::kInvalid), invalid + 1);
+  EXPECT_NE(world_->supervisor_status().health.last_reject.find("distance_mm > range_mm"),
+            std::string::npos)
+      << world_->supervisor_status().health.last_reject;
+  scan.seq += 1;
+  scan.in_range = false;
+  scan.distance_mm = 0.0;
+  scan.range_mm = 40.0;
+  world_->inject_message(channels::kOctScan, scan);
+  world_->run_for(0.2);
+  EXPECT_EQ(health.rejected(Reason::kInvalid), invalid + 2);
+  EXPECT_NE(world_->supervisor_status().health.last_reject.find("oct_range_mm"), std::string::npos)
+      << world_->supervisor_status().health.last_reject;
+}
+
 TEST_F(SupervisorFaults, MapperStopsThenHoldWithinTheModelTimeoutAndResumes) {
   go_to_working_pose();
   world_->stand_in_mapper(*model_, 0.0);  // the mapper goes silent

@@ -171,6 +171,7 @@ TEST_F(MapperNodeTest, ScansMapThroughTheKinematicsAndBadOnesAreCounted) {
   send(t, phi, psi, depth, true, 5.0);          // beyond the sensor's range: invalid
   send(t + 1429, phi, psi, depth, true, -1.0);  // negative distance: invalid
   send(t + 2858, phi, psi, depth, true, 0.5);   // a spurious peak: no neighbour agrees
+  send(t + 3500, phi, psi, depth, false, 0.0, 40.0);  // a range the sensor has not: invalid
   for (int k = 0; k < 40; ++k) send(t + 4287 + k * 1429, phi, psi, depth, true, distance);
   ASSERT_FALSE(models_.empty());
   std::string error;
@@ -179,15 +180,15 @@ TEST_F(MapperNodeTest, ScansMapThroughTheKinematicsAndBadOnesAreCounted) {
   EXPECT_NEAR(model->mean(phi, psi), depth + distance, 0.01);
   // The status is as of the last publication (20 Hz); the counters are up to date.
   const MapperCounters& n = node_->mapper().counters();
-  EXPECT_EQ(n.invalid, 2);
+  EXPECT_EQ(n.invalid, 3);
   EXPECT_EQ(n.gated, 0);  // it never reached the filter's gate
   EXPECT_EQ(node_->scans_unconfirmed(), 1);
   EXPECT_EQ(n.used, 3040);
-  EXPECT_EQ(status_.scans_invalid, 2);
+  EXPECT_EQ(status_.scans_invalid, 3);
   EXPECT_EQ(status_.scans_gated, 0);
   EXPECT_LE(status_.scans_used, 3040);
   EXPECT_GE(status_.scans_used, 3000);
-  EXPECT_EQ(status_.health.rejected_invalid, 2);
+  EXPECT_EQ(status_.health.rejected_invalid, 3);
   EXPECT_GT(status_.update_time_p99_us, 0.0);
   EXPECT_GE(status_.update_time_p99_us, status_.update_time_p50_us);
   EXPECT_GT(status_.publish_time_ms, 0.0);

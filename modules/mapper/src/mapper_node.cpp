@@ -5,6 +5,7 @@
 
 #include "vitreo/core/channels.hpp"
 #include "vitreo/core/geometry.hpp"
+#include "vitreo/core/oct_reading.hpp"
 
 namespace vitreo {
 namespace {
@@ -79,9 +80,9 @@ Reason MapperNode::on_scan(const vitreo::oct_scan_t& scan) {
   last_scan_seq_ = scan.seq;
   last_scan_utime_ = scan.utime;
   Reason reason = Reason::kNone;
-  if (!(scan.range_mm > 0.0) || !(scan.distance_mm >= 0.0) ||
-      (scan.in_range && scan.distance_mm > scan.range_mm)) {
+  if (const char* problem = oct_reading_problem(scan, config_.robot_sim.oct_range_mm)) {
     mapper_->add_invalid();
+    io_.reject_because(problem);
     reason = Reason::kInvalid;
   } else if (!scan.in_range && !config_.mapper.censor_out_of_range) {
     mapper_->add_out_of_range();

@@ -906,9 +906,11 @@ bool PlannerNode::publish_from(double lead_s) {
       continue;
     }
     // (Past the slow-down budget the supervisor's own check decides: ours is stricter.)
-    // From the cubic before the splice point on: the supervisor checks it too, and its end's
-    // velocity is the new trajectory's.
-    const int64_t check_from = from_rest || prefix.empty() ? t0 : prefix.back().utime;
+    // From now on, the prefix copied from the streaming trajectory included: it was checked on
+    // an older model, and the newest (often the one that asked for this plan) may forbid it.
+    // The supervisor checks from its next setpoint too.
+    const int64_t check_from =
+        from_rest || prefix.empty() ? t0 : std::max(prefix.front().utime, now_us_);
     const safety::PathReport report = check_.check_waypoints(waypoints, check_from);
     if (report.ok()) {
       published_ok = true;

@@ -9,6 +9,7 @@
 
 #include "vitreo/core/channels.hpp"
 #include "vitreo/core/geometry.hpp"
+#include "vitreo/core/oct_reading.hpp"
 
 namespace vitreo {
 namespace {
@@ -726,8 +727,9 @@ Reason SupervisorNode::on_model(const vitreo::retina_model_t& msg) {
 }
 
 Reason SupervisorNode::on_scan(const vitreo::oct_scan_t& scan) {
-  if (!(scan.range_mm > 0.0) || scan.distance_mm < 0.0) {
-    io_.reject_because("range_mm not positive or distance_mm negative");
+  // The guard trusts the reading's distance: one beyond the range would switch it off.
+  if (const char* problem = oct_reading_problem(scan, config_.robot_sim.oct_range_mm)) {
+    io_.reject_because(problem);
     return Reason::kInvalid;
   }
   if (have_state_ && scan.utime > now_us_ + max_lead_us_) {
