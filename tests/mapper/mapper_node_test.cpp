@@ -168,9 +168,9 @@ TEST_F(MapperNodeTest, ScansMapThroughTheKinematicsAndBadOnesAreCounted) {
   for (int k = 0; k < 3000; ++k, t += 1429) {
     send(t, phi + 1e-3 * std::sin(k * 0.01), psi, depth, true, distance);
   }
-  send(t, phi, psi, depth, true, 5.0);          // beyond the sensor's range: invalid
-  send(t + 1429, phi, psi, depth, true, -1.0);  // negative distance: invalid
-  send(t + 2858, phi, psi, depth, true, 0.5);   // a spurious peak: no neighbour agrees
+  send(t, phi, psi, depth, true, 5.0);                // beyond the sensor's range: invalid
+  send(t + 1429, phi, psi, depth, true, -1.0);        // negative distance: invalid
+  send(t + 2858, phi, psi, depth, true, 0.5);         // a spurious peak: no neighbour agrees
   send(t + 3500, phi, psi, depth, false, 0.0, 40.0);  // a range the sensor has not: invalid
   for (int k = 0; k < 40; ++k) send(t + 4287 + k * 1429, phi, psi, depth, true, distance);
   ASSERT_FALSE(models_.empty());
