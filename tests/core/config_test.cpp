@@ -111,6 +111,19 @@ TEST(SystemConfig, ADuplicateKeyIsAnErrorNotASilentFirstWins) {
       << message;
 }
 
+TEST(SystemConfig, DropoutBurstsTooShortForTheFractionAreAnError) {
+  // 90 % lost in bursts of 5: entering one would need a probability of 1.8 per scan (it was
+  // clamped to 1, and 83 % were lost).
+  std::string text = "    dropout_fraction: 0.9\n    dropout_mean_burst_scans: 5.0";
+  const std::string message = error_after_edit(
+      "    dropout_fraction: 0.01            # long-run share of A-scans lost ...\n"
+      "    dropout_mean_burst_scans: 10.0",
+      text);
+  EXPECT_TRUE(std::regex_search(
+      message, std::regex(R"(\.yaml:\d+: robot_sim\.[a-z_.]*dropout_mean_burst_scans: too short)")))
+      << message;
+}
+
 TEST(SystemConfig, TheColonysEvaporationMustBePositive) {
   // rho 0 passed the loader and stopped the procedure minutes in, when the tour was planned.
   const std::string message = error_after_edit("    acs_rho: 0.1", "    acs_rho: 0.0");

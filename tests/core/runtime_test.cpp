@@ -49,6 +49,17 @@ std::vector<char*> argv_of(std::vector<std::string>& args) {
 
 // Ctrl-C arrives while the loop waits in LCM: the wait fails with EINTR, which is the shutdown
 // request and not an LCM failure (every node used to exit 1 on a clean stop).
+TEST(RateLoop, PeriodsBeyondOneSecondOrBelowOneMicrosecondAreRefused) {
+  // A robot at x1e-7 would sleep 10^4 s between ticks, deaf to a shutdown; at x1e-300 the
+  // period overflowed the clock and the loop ran flat out.
+  EXPECT_NO_THROW(RateLoop(1000.0, 0.01));
+  EXPECT_NO_THROW(RateLoop(1000.0, 100.0));
+  EXPECT_THROW(RateLoop(1000.0, 1e-7), std::invalid_argument);
+  EXPECT_THROW(RateLoop(1000.0, 1e-300), std::invalid_argument);
+  EXPECT_THROW(RateLoop(1e9, 10.0), std::invalid_argument);
+  EXPECT_THROW(RateLoop(0.5, 1.0), std::invalid_argument);
+}
+
 TEST(EventLoop, ASignalDuringTheWaitStopsTheLoopCleanly) {
   lcm::LCM lcm("memq://");
   install_shutdown_handlers();

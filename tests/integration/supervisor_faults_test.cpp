@@ -5,6 +5,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <limits>
 
 #include "vitreo/core/channels.hpp"
 #include "vitreo/core/geometry.hpp"
@@ -788,11 +789,18 @@ TEST_F(SupervisorFaults, OperatorRequestsWithBadTagsReplaysOrStaleEchoesAreRejec
   reset.status_utime = world_->supervisor_status().utime;
   reset.command = vitreo::operator_command_t::RESET;
   for (auto& b : reset.tag) b = 0x33;  // not signed with the key
+  const int64_t reply_seq = world_->supervisor_status().operator_reply_seq;
   world_->inject_message(channels::kOperator, reset);
+  // A forged request with the largest seq: counted, never answered (vitreo-ctl numbers its
+  // next request after the reply's seq).
+  vitreo::operator_command_t huge = reset;
+  huge.seq = std::numeric_limits<int64_t>::max();
+  world_->inject_message(channels::kOperator, huge);
   world_->run_for(0.1);
   EXPECT_EQ(sup().state(), State::kEstop);
-  EXPECT_EQ(sup().operator_rejected(), rejected + 1);
-  EXPECT_GT(world_->supervisor_status().health.rejected_auth, 0);
+  EXPECT_EQ(sup().operator_rejected(), rejected + 2);
+  EXPECT_GE(world_->supervisor_status().health.rejected_auth, 2);
+  EXPECT_EQ(world_->supervisor_status().operator_reply_seq, reply_seq);
   // Signed, but answering a status from long ago: stale.
   MessageSigner signer(world_->key());
   world_->run_for(config_.supervisor.operator_max_age_s + 0.5);
@@ -801,7 +809,7 @@ TEST_F(SupervisorFaults, OperatorRequestsWithBadTagsReplaysOrStaleEchoesAreRejec
   world_->inject_message(channels::kOperator, reset);
   world_->run_for(0.1);
   EXPECT_EQ(sup().state(), State::kEstop);
-  EXPECT_EQ(sup().operator_rejected(), rejected + 2);
+  EXPECT_EQ(sup().operator_rejected(), rejected + 3);
   // A valid reset releases it; replaying that same message afterwards is rejected.
   reset.status_utime = world_->supervisor_status().utime;
   signer.sign(&reset);

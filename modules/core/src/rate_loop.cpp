@@ -37,8 +37,11 @@ void LoopTiming::fill(vitreo::node_health_t* health) const {
 
 RateLoop::RateLoop(double rate_hz, double speed_factor)
     : timing_(1e6 / (rate_hz > 0 ? rate_hz : 1.0)) {
-  if (!(rate_hz > 0.0) || !(speed_factor > 0.0)) {
-    throw std::invalid_argument("RateLoop: rate and speed factor must be positive");
+  // A period beyond a second would also outlast a shutdown request in its sleep.
+  const double period_s = 1.0 / (rate_hz * speed_factor);
+  if (!(rate_hz > 0.0) || !(speed_factor > 0.0) || !(period_s >= 1e-6 && period_s <= 1.0)) {
+    throw std::invalid_argument(
+        "RateLoop: rate x speed factor must give a period between 1 us and 1 s");
   }
   period_ = std::chrono::duration_cast<Clock::duration>(
       std::chrono::duration<double>(1.0 / (rate_hz * speed_factor)));

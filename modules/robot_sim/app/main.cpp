@@ -19,8 +19,8 @@ int main(int argc, char** argv) {
     cli.option("seed", "seed of every disturbance (default: seed of the configuration)", "");
     if (!cli.parse(argc, argv)) return cli.exit_code();
     const double speed = cli.get_number("speed");
-    if (!(speed > 0.0 && speed <= 100.0))
-      throw std::invalid_argument("--speed must be in (0, 100]");
+    if (!(speed >= 0.01 && speed <= 100.0))
+      throw std::invalid_argument("--speed must be in [0.01, 100]");
     vitreo::SystemConfig config = vitreo::load_system_config(cli.get("config"));
     if (!cli.get("eye").empty()) config.robot_sim.eye_file = cli.get("eye");
     if (!cli.get("seed").empty()) {

@@ -901,7 +901,13 @@ Reason SupervisorNode::on_operator(const vitreo::operator_command_t& r) {
     io_.reject_because(status_msg_.operator_reply.c_str());
     return reason;
   };
-  if (!signer_.verify(r)) return refuse("rejected: bad authentication tag", Reason::kAuth);
+  if (!signer_.verify(r)) {
+    // Counted, not answered: a reply would publish the forger's seq, which vitreo-ctl numbers
+    // its next request after (seq INT64_MAX would lock the operator out).
+    ++operator_rejected_;
+    io_.reject_because("rejected: bad authentication tag (not answered)");
+    return Reason::kAuth;
+  }
   if (r.session_id != session_id_) return refuse("rejected: wrong session id");
   const double age_s = static_cast<double>(now_us_ - r.status_utime) * 1e-6;
   if (first_status_us_ < 0 || r.status_utime < first_status_us_ || r.status_utime > now_us_ ||

@@ -47,6 +47,13 @@ DisturbanceConfig DisturbanceConfig::from_section(const config::Section& s) {
   c.breathing_hz = s.number("breathing_hz", 0.01, 2.0);
   c.dropout_fraction = s.number("dropout_fraction", 0.0, 0.9);
   c.dropout_mean_burst_scans = s.number("dropout_mean_burst_scans", 1.0, 1e6);
+  // Bursts of mean length L make a fraction f only if entering one per scan, f / (L (1 - f)),
+  // is a probability.
+  if (c.dropout_fraction / (c.dropout_mean_burst_scans * (1.0 - c.dropout_fraction)) > 1.0) {
+    s.fail("dropout_mean_burst_scans",
+           "too short for dropout_fraction: bursts of mean length L give a fraction f only for "
+           "L >= f / (1 - f)");
+  }
   c.spurious_fraction = s.number("spurious_fraction", 0.0, 0.5);
   c.patient_movement = PatientMovementConfig::from_section(s.section("patient_movement"));
   return c;
