@@ -116,6 +116,18 @@ TEST(EyePresets, BadPresetsFailNamingTheFileAndField) {
       "entry.behind_limbus_mm");
   expect_error(replaced(good, "max_slope_deg: 15.0", "max_slope_deg: 1.0"), "fovea.max_slope_deg");
   expect_error(good + "unexpected_key: 1\n", "unexpected_key");
+  // Random movement is the disturbances'; a preset asking for it would have been ignored.
+  const std::string movement =
+      "patient_movement:\n  shifts: 0\n  shift_start_s: []\n  shift_duration_s: []\n"
+      "  shift_offset_mm: []\n  random_per_minute: 2.0\n  random_min_mm: 0.05\n"
+      "  random_max_mm: 0.5\n  random_drift_fraction: 0.5\n  random_drift_duration_s: 5.0\n"
+      "  random_max_offset_mm: 1.0\n";
+  expect_error(good + movement, "patient_movement.random_per_minute");
+  const std::string path = testing::TempDir() + "still_eye_" + std::to_string(getpid()) + ".yaml";
+  std::ofstream(path) << good +
+                             replaced(movement, "random_per_minute: 2.0", "random_per_minute: 0.0");
+  EXPECT_NO_THROW(EyePreset::load(path));
+  std::filesystem::remove(path);
 }
 
 TEST(EyeFrames, EntryAndRcmFrameFollowTheDerivation) {

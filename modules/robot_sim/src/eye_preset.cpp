@@ -100,8 +100,16 @@ EyePreset EyePreset::from_section(const config::Section& root) {
   p.trocar_protrusion_mm = trocar.number("protrusion_mm", 0.5, 10.0);
 
   if (root.has("patient_movement")) {
-    p.patient_movement = PatientMovementConfig::from_section(
-        sections.emplace("patient_movement", root.section("patient_movement")).first->second);
+    const config::Section& movement =
+        sections.emplace("patient_movement", root.section("patient_movement")).first->second;
+    p.patient_movement = PatientMovementConfig::from_section(movement);
+    // The eye's own shifts are scheduled ones; random movement is the disturbances' (the
+    // simulator draws it from robot_sim.disturbances.patient_movement only).
+    if (p.patient_movement.random_per_minute > 0.0) {
+      movement.fail("random_per_minute",
+                    "must be 0 in an eye preset (random movement is set in "
+                    "robot_sim.disturbances.patient_movement)");
+    }
   }
   root.expect_done();
 
