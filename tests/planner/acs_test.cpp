@@ -176,6 +176,103 @@ TEST(Acs, FindsTheOptimumWithoutLocalSearch) {
   }
 }
 
+TEST(Acs, PheromoneFollowsTheRulesOfTheColony) {
+  // One iteration, the local search off: every edge starts at tau0 = 1 / (n L_nn), L_nn the
+  // nearest-neighbour tour from node 0 (recomputed here). A local update of an edge still at
+  // tau0 leaves it there, so afterwards exactly the edges of the best-so-far tour (the result)
+  // hold (1 - rho) tau0 + rho / L_best, and every other edge tau0. A global update on the
+  // iteration's best tour, or on every ant's, would leave other values.
+  for (unsigned seed = 0; seed < 8; ++seed) {
+    const int n = 9;
+    const CostMatrix cost = instance(n, 300 + seed);
+    std::vector<char> seen(static_cast<size_t>(n), 0);
+    double nn_cost = 0.0;
+    int at = 0;
+    seen[0] = 1;
+    for (int step = 1; step < n; ++step) {
+      int next = -1;
+      for (int j = 0; j < n; ++j) {
+        if (!seen[static_cast<size_t>(j)] && (next < 0 || cost(at, j) < cost(at, next))) next = j;
+      }
+      nn_cost += cost(at, next);
+      seen[static_cast<size_t>(next)] = 1;
+      at = next;
+    }
+    nn_cost += cost(at, 0);
+    const double tau0 = 1.0 / (n * nn_cost);
+    AcsOptions options;
+    options.seed = seed;
+    options.max_iterations = 1;
+    options.ants = 3;
+    options.rho = 0.3;
+    options.xi = 0.2;
+    options.local_search = false;
+    options.report_pheromone = true;
+    const AcsResult result = solve_tour(cost, options);
+    ASSERT_EQ(result.pheromone.size(), static_cast<size_t>(n * n));
+    std::vector<char> on_best(static_cast<size_t>(n * n), 0);
+    for (int p = 0; p < n; ++p) {
+      const int r = result.tour[static_cast<size_t>(p)], s = result.tour[(p + 1) % n];
+      on_best[static_cast<size_t>(r * n + s)] = on_best[static_cast<size_t>(s * n + r)] = 1;
+    }
+    const double reinforced = (1.0 - options.rho) * tau0 + options.rho / result.cost;
+    for (int r = 0; r < n; ++r) {
+      for (int s = 0; s < n; ++s) {
+        if (r == s) continue;
+        const double expected = on_best[static_cast<size_t>(r * n + s)] ? reinforced : tau0;
+        EXPECT_NEAR(result.pheromone[static_cast<size_t>(r * n + s)], expected, 1e-12 * tau0)
+            << "seed " << seed << " edge " << r << "-" << s;
+      }
+    }
+  }
+}
+
+TEST(Acs, ALocalUpdatePullsAUsedEdgeBackTowardsTau0) {
+  // Two iterations, one ant that always exploits (q0 = 1) and forgets at once (xi = 1): in the
+  // second, every edge it takes returns to tau0 before the global update. Where the ant never
+  // beats the nearest-neighbour tour, that tour's edges then hold either (1 - rho) tau0 + rho / L
+  // (taken again) or the twice reinforced value, and with xi = 0 (no local update) only the
+  // latter.
+  const int n = 9;
+  int instances = 0;
+  for (unsigned instance_seed = 400; instance_seed < 440; ++instance_seed) {
+    const CostMatrix cost = instance(n, instance_seed);
+    int reset_edges[2] = {0, 0};
+    bool usable = true;
+    for (const double xi : {1.0, 0.0}) {
+      AcsOptions options;
+      options.seed = 3;
+      options.max_iterations = 2;
+      options.ants = 1;
+      options.q0 = 1.0;
+      options.rho = 0.3;
+      options.xi = xi;
+      options.local_search = false;
+      options.report_pheromone = true;
+      const AcsResult result = solve_tour(cost, options);
+      if (result.best_iteration != 0) {
+        usable = false;
+        break;
+      }
+      const double tau0 = *std::min_element(result.pheromone.begin() + 1, result.pheromone.end());
+      const double once = (1.0 - options.rho) * tau0 + options.rho / result.cost;
+      const double twice = (1.0 - options.rho) * once + options.rho / result.cost;
+      for (int p = 0; p < n; ++p) {
+        const int r = result.tour[static_cast<size_t>(p)], s = result.tour[(p + 1) % n];
+        const double tau = result.pheromone[static_cast<size_t>(r * n + s)];
+        const bool reset = std::abs(tau - once) < 1e-12 * tau0;
+        EXPECT_TRUE(reset || std::abs(tau - twice) < 1e-12 * tau0) << tau;
+        if (reset) ++reset_edges[xi == 1.0 ? 0 : 1];
+      }
+    }
+    if (!usable) continue;
+    ++instances;
+    EXPECT_GT(reset_edges[0], 0) << "the ant follows the reinforced edges and resets them";
+    EXPECT_EQ(reset_edges[1], 0) << "without a local update nothing is reset";
+  }
+  EXPECT_GE(instances, 3);
+}
+
 TEST(Acs, FindsTheOptimumWithDuplicatePoints) {
   // Zero costs between duplicates: eta is floored, nothing divides by zero.
   std::vector<std::pair<double, double>> points;

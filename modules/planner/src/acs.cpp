@@ -274,6 +274,7 @@ AcsResult Colony::run(const std::vector<int>& initial_tour) {
   result.iterations = iteration;
   result.tour = best_tour_;
   result.cost = best_cost_;
+  if (options_.report_pheromone) result.pheromone = tau_;
   return result;
 }
 

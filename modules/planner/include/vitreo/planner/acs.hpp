@@ -71,6 +71,8 @@ struct AcsOptions {
   /// begins with the start node). Used as best-so-far if better than the nearest-neighbour
   /// tour, e.g. the previous tour when re-planning.
   std::vector<int> initial_tour;
+  /// Copy the final pheromone matrix into AcsResult::pheromone (to inspect the colony's rules).
+  bool report_pheromone = false;
 
   /// True if usable; otherwise false with the reason in *error (if not null).
   bool is_valid(std::string* error) const;
@@ -91,6 +93,9 @@ struct AcsResult {
   /// Cost of the initial best-so-far tour (locally optimised nearest-neighbour tour).
   double initial_cost = 0.0;
   AcsStop stop = AcsStop::kIterations;
+  /// With AcsOptions::report_pheromone: tau(r, s) at the end, row-major n x n (n including an
+  /// open path's dummy node, the last one).
+  std::vector<double> pheromone;
 };
 
 /// Shortest closed tour through every node. Throws std::invalid_argument on invalid options,
