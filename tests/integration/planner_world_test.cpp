@@ -104,6 +104,18 @@ int run_counting_rest_rejections(LockstepWorld& world, double seconds, int64_t* 
   return rest.count;
 }
 
+TEST(PlannerRetreat, EndsShallowerThanTheTipAndNeverAtTheTrocarsEnd) {
+  const double top = 3.5;
+  EXPECT_DOUBLE_EQ(PlannerNode::retreat_depth_mm(20.0, top), top + 0.2);
+  EXPECT_DOUBLE_EQ(PlannerNode::retreat_depth_mm(top + 0.25, top), top + 0.15);
+  for (const double gap : {0.12, 0.1, 0.05, 0.04, 0.02, 0.01, 0.001}) {
+    const double to = PlannerNode::retreat_depth_mm(top + gap, top);
+    EXPECT_LT(to, top + gap) << gap;  // there always is a retreat
+    EXPECT_GT(to, top) << gap;
+    EXPECT_GE(to, top + std::min(0.02, 0.5 * gap) - 1e-12) << gap;
+  }
+}
+
 TEST(PlannerWorld, StreamsSplicesAndClearsSafely) {
   StandInWorld stand_in;
   const SystemConfig& config = stand_in.config;

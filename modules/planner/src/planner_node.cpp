@@ -1064,6 +1064,15 @@ void PlannerNode::finish_cleanup(double cpu_ms) {
   phase_ = Phase::kCleanup;
 }
 
+double PlannerNode::retreat_depth_mm(double tip_depth_mm, double trocar_end_mm) {
+  // Just below the trocar's end, or (the tour may end there already) a little out from here;
+  // within 0.04 mm of that end, halfway to it (before, a tip within 0.02 mm of it got no
+  // retreat at all).
+  const double gap = tip_depth_mm - trocar_end_mm;
+  return std::max(trocar_end_mm + std::min(0.02, 0.5 * gap),
+                  std::min(trocar_end_mm + 0.2, tip_depth_mm - 0.1));
+}
+
 void PlannerNode::start_retreat() {
   // The tour is over (or had nothing to do): what it left unswept is not reachable after all.
   const int missed = grid_->mark_missed_by_tour();
@@ -1074,10 +1083,7 @@ void PlannerNode::start_retreat() {
   // Straight out along the instrument axis to just below the trocar's end.
   const Eigen::Vector3d here = measured_tip();
   const double depth = here.norm();
-  // Just below the trocar's end, or (the tour may end there already) a little out from here:
-  // the supervisor finishes the procedure on a completed retreat, so there always is one.
-  const double top = config_.procedure.trocar_end_depth_mm;
-  const double to = std::max(top + 0.02, std::min(top + 0.2, depth - 0.1));
+  const double to = retreat_depth_mm(depth, config_.procedure.trocar_end_depth_mm);
   plan_.clear();
   const Eigen::Vector3d d = here / std::max(depth, 1e-9);
   const int n =

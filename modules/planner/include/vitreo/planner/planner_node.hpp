@@ -59,6 +59,12 @@ class PlannerNode {
   PlannerNode(const PlannerNode&) = delete;
   PlannerNode& operator=(const PlannerNode&) = delete;
 
+  /// Where the final retreat from a tip `tip_depth_mm` deep ends: 0.2 mm below the trocar's end
+  /// (`trocar_end_mm`), or 0.1 mm out from the tip, but never at the trocar's end itself and
+  /// always shallower than the tip while the tip is deeper than that end (the supervisor
+  /// finishes the procedure on a completed retreat, so there must be one).
+  static double retreat_depth_mm(double tip_depth_mm, double trocar_end_mm);
+
   const NodeIo& io() const { return io_; }
   int64_t trajectories_published() const { return trajectory_seq_; }
   Phase phase() const { return phase_; }
