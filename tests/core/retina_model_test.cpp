@@ -113,6 +113,17 @@ TEST(RetinaModel, FromMessageRejectsInconsistentSizesAndValues) {
   bad = f.msg;
   bad.degree = 4;
   EXPECT_FALSE(RetinaModel::from_message(bad, &error));
+  // A covariance with a neighbour beyond sqrt(P_aa P_bb): no covariance at all (the variance
+  // of a - b would be negative). The fixture's own, a true covariance, passes.
+  EXPECT_TRUE(RetinaModel::from_message(f.msg, &error)) << error;
+  bad = f.msg;
+  const double p00 = f.p(0, 0), p01 = f.p(0, 1), p11 = f.p(1, 1);
+  ASSERT_LT(std::abs(p01), std::sqrt(p00 * p11));
+  const CovarianceBand layout(f.g);
+  bad.covariance_band_mm2[static_cast<size_t>(layout.slot(0, 0, 0, 1))] =
+      1.01 * std::sqrt(p00 * p11);
+  EXPECT_FALSE(RetinaModel::from_message(bad, &error));
+  EXPECT_NE(error.find("covariance_band_mm2"), std::string::npos) << error;
 }
 
 TEST(SigmaMultiplier, OneAndTwoSidedNinetyNinePointNineNine) {

@@ -66,9 +66,35 @@ std::optional<RetinaModel> RetinaModel::from_message(const vitreo::retina_model_
     return fail("covariance band size does not match the grid and degree");
   }
   if (!(msg.representation_variance_mm2 >= 0.0)) return fail("representation_variance_mm2 < 0");
+  const auto& band = msg.covariance_band_mm2;
+  const int width = layout.width();
   for (int c = 0; c < grid.size(); ++c) {
-    if (!(msg.covariance_band_mm2[static_cast<size_t>(c * layout.width())] >= 0.0)) {
+    if (!(band[static_cast<size_t>(c * width)] >= 0.0)) {
       return fail("negative variance of control point " + std::to_string(c));
+    }
+  }
+  // A covariance beyond the Cauchy-Schwarz bound |P_ab| <= sqrt(P_aa P_bb) is no covariance:
+  // the variance along some direction would come out negative, and the bound there would be
+  // the mean (variance() floors it at zero).
+  for (int i = 0; i < grid.num_phi(); ++i) {
+    for (int j = 0; j < grid.num_psi(); ++j) {
+      const int a = grid.index(i, j);
+      const double p_aa = band[static_cast<size_t>(a * width)];
+      for (const auto& [di, dj] : layout.offsets()) {
+        const int bi = i + di, bj = j + dj;
+        if ((di == 0 && dj == 0) || bi < 0 || bj < 0 || bi >= grid.num_phi() ||
+            bj >= grid.num_psi()) {
+          continue;
+        }
+        const int b = grid.index(bi, bj);
+        const double p_ab = band[static_cast<size_t>(a * width + layout.slot(i, j, bi, bj))];
+        const double p_bb = band[static_cast<size_t>(b * width)];
+        if (std::abs(p_ab) > std::sqrt(p_aa * p_bb) * (1.0 + 1e-9) + 1e-15) {
+          return fail("covariance_band_mm2: the covariance of control points " + std::to_string(a) +
+                      " and " + std::to_string(b) +
+                      " exceeds the product of their standard deviations");
+        }
+      }
     }
   }
   Eigen::VectorXd points(grid.size());
