@@ -76,21 +76,26 @@ void InformationFilter::reset(const GaussianPrior& prior, double t_s) {
   // slots are filled again (base_entries).
   std::vector<double>& v = chol_->values();
   std::fill(v.begin(), v.end(), 0.0);
+  // Written straight into the factor's values, without Eigen temporaries: a movement reset
+  // runs inside the per-scan update, which must not allocate.
   const int k = prior.num_modes();
-  const Eigen::VectorXd dinv = prior.diagonal_mm2.cwiseInverse();
+  const Eigen::VectorXd& d = prior.diagonal_mm2;
   for (int c = 0; c < n_control_; ++c) {
-    v[static_cast<size_t>(chol_->slot(c, c))] = dinv[c];
+    v[static_cast<size_t>(chol_->slot(c, c))] = 1.0 / d[c];
     for (int m = 0; m < k; ++m) {
-      v[static_cast<size_t>(chol_->slot(c, n_control_ + m))] = -dinv[c] * prior.modes_mm(c, m);
+      v[static_cast<size_t>(chol_->slot(c, n_control_ + m))] = -prior.modes_mm(c, m) / d[c];
     }
   }
-  Eigen::MatrixXd border = Eigen::MatrixXd::Identity(num_modes_, num_modes_);
-  if (k > 0) {
-    border.topLeftCorner(k, k) += prior.modes_mm.transpose() * dinv.asDiagonal() * prior.modes_mm;
-  }
+  // The border: I + U^T D^-1 U (identity in the padded modes).
   for (int a = 0; a < num_modes_; ++a) {
     for (int b = a; b < num_modes_; ++b) {
-      v[static_cast<size_t>(chol_->slot(n_control_ + a, n_control_ + b))] = border(a, b);
+      double sum = a == b ? 1.0 : 0.0;
+      if (a < k && b < k) {
+        for (int c = 0; c < n_control_; ++c) {
+          sum += prior.modes_mm(c, a) * prior.modes_mm(c, b) / d[c];
+        }
+      }
+      v[static_cast<size_t>(chol_->slot(n_control_ + a, n_control_ + b))] = sum;
     }
   }
   if (!chol_->factorize())
