@@ -26,7 +26,7 @@ robot_sim:
   control_rate_hz: 1000.0             # control tick and ROBOT_STATE rate
   oct_rate_hz: 700.0                  # OCT A-scan rate
   oct_range_mm: 3.7                   # the OCT sees the retina up to this far ahead of the tip
-  command_timeout_s: 0.05             # with no fresh command for this long the robot holds itself
+  command_timeout_s: 0.05             # this long after the newest command's stamp without another the robot holds itself
   status_rate_hz: 10.0                # ROBOT_STATUS rate
   tracking_time_constant_s: 0.01      # joint servo: velocity asked = feed-forward + error / this
   truth_voxel_mm: 0.2                 # voxel edge of the truth grid that measures cleared vitreous
