@@ -536,6 +536,32 @@ TEST_F(SupervisorFaults, BadMessagesAreRejectedCountedAndCauseNoMotion) {
     EXPECT_NEAR(measured()[static_cast<size_t>(j)], before[static_cast<size_t>(j)], 1e-9);
 }
 
+TEST_F(SupervisorFaults, TheOctGuardStopsAnAdvanceThatOnlyTheReadingsShowTooDeep) {
+  // A model whose bound lies 2 mm beyond the true retina (sigma above oct_guard_sigma_mm):
+  // the margin check lets a move go 0.3 mm short of the true retina, and only the OCT, which
+  // sees the true retina ahead, can stop it. The fixture's ground truth (TearDown) holds only
+  // if it does.
+  go_to_working_pose();
+  ASSERT_GT(kSigmaMm, config_.supervisor.oct_guard_sigma_mm);
+  const RetinaModel farther =
+      sphere_model(grid_, config_.procedure.nominal_globe_radius_mm + 2.0, kSigmaMm);
+  world_->stand_in_mapper(farther, 20.0);
+  world_->run_for(0.2);
+  ASSERT_EQ(sup().state(), State::kRunning) << sup().reason_text();
+  JointVector deep = working_pose();
+  deep[kInsertion] += 1.2;  // the true axial gap 1.5 mm -> 0.3 mm
+  const int64_t accepted = sup().trajectories_accepted();
+  send_move(deep, 1.0);
+  ASSERT_EQ(sup().trajectories_accepted(), accepted + 1) << sup().last_rejection();
+  ASSERT_TRUE(world_->run_until([&] { return sup().state() == State::kHold; }, 1.5))
+      << sup().reason_text();
+  EXPECT_EQ(sup().reason(), Why::kOctGuard) << sup().reason_text();
+  EXPECT_NE(std::string(sup().reason_text()).find("too little room"), std::string::npos)
+      << sup().reason_text();
+  world_->run_for(1.0);
+  EXPECT_LT(measured()[kInsertion], deep[kInsertion] - 0.3);
+}
+
 TEST_F(SupervisorFaults, OctReadingsNoSensorCouldGiveAreRejectedAndCounted) {
   // An echo beyond the range (the guard takes the newer of two readings: one such every other
   // scan would switch it off), and a range the OCT does not have.
