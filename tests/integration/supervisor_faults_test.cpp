@@ -55,6 +55,14 @@ class SupervisorFaults : public ::testing::Test {
     world_->stand_in_mapper(*model_, 20.0);
     world_->step();
   }
+  // Stands in a model whose bound lies `shift_mm` nearer than the fixture's (its sigma grown
+  // by shift / k) and returns it.
+  RetinaModel move_bound_in(double shift_mm) {
+    RetinaModel tighter = sphere_model(grid_, config_.procedure.nominal_globe_radius_mm,
+                                       kSigmaMm + shift_mm / k_sigma_);
+    world_->stand_in_mapper(tighter, 20.0);
+    return tighter;
+  }
   SupervisorNode& sup() { return world_->supervisor(); }
   JointVector here() { return current_setpoint(*world_); }
   JointVector measured() {
@@ -140,9 +148,7 @@ TEST_F(SupervisorFaults, ModelTighteningWhileMovingStopsBeforeViolating) {
   send_move(target, 4.0);
   world_->run_for(1.0);
   ASSERT_EQ(sup().state(), State::kRunning) << sup().reason_text();
-  const RetinaModel tighter =
-      sphere_model(grid_, config_.procedure.nominal_globe_radius_mm, kSigmaMm + 0.6 / k_sigma_);
-  world_->stand_in_mapper(tighter, 20.0);
+  const RetinaModel tighter = move_bound_in(0.6);
   world_->step();
   EXPECT_EQ(sup().state(), State::kHold);
   EXPECT_EQ(sup().reason(), Why::kModelTightened) << sup().reason_text();
@@ -213,9 +219,7 @@ TEST_F(SupervisorFaults, APauseInTheStatesDuringAWithdrawalFromABoundThatMovedIn
   const double margin = config_.procedure.safety_margin_mm;
   // A model whose margin lies 0.3 mm beyond the resting tip.
   const double shift_mm = check.tip_clearance_mm(measured()) - margin + 0.3;
-  const RetinaModel tighter = sphere_model(grid_, config_.procedure.nominal_globe_radius_mm,
-                                           kSigmaMm + shift_mm / k_sigma_);
-  world_->stand_in_mapper(tighter, 20.0);
+  const RetinaModel tighter = move_bound_in(shift_mm);
   ASSERT_TRUE(world_->run_until([&] { return sup().state() == State::kRetract; }, 0.5))
       << sup().reason_text();
   EXPECT_EQ(sup().reason(), Why::kModelOvertook) << sup().reason_text();
@@ -265,9 +269,7 @@ void SupervisorFaults::expect_withdrawal_from_a_model_that_cuts_a_stop(double la
   const double margin = config_.procedure.safety_margin_mm;
   const double shift_mm = check.tip_clearance_mm(measured()) - margin - 0.03;
   ASSERT_GT(shift_mm, 0.0);
-  const RetinaModel tighter = sphere_model(grid_, config_.procedure.nominal_globe_radius_mm,
-                                           kSigmaMm + shift_mm / k_sigma_);
-  world_->stand_in_mapper(tighter, 20.0);
+  const RetinaModel tighter = move_bound_in(shift_mm);
   world_->step();
   world_->step();
   // Not inside the new margin yet: what follows is the stop's doing, not the model's arrival.
@@ -853,9 +855,7 @@ TEST_F(SupervisorFaults, ANewModelPastTheRestingTipWithdrawsUntilClearThenWaits)
   const double depth = measured()[kInsertion];
   // The robot rests with 1.5 mm of axial gap; a model arrives whose bound is 1.5 mm closer: the
   // tip is inside the new margin without having moved. Not an emergency stop: a withdrawal.
-  const RetinaModel tighter =
-      sphere_model(grid_, config_.procedure.nominal_globe_radius_mm, kSigmaMm + 1.5 / k_sigma_);
-  world_->stand_in_mapper(tighter, 20.0);
+  const RetinaModel tighter = move_bound_in(1.5);
   ASSERT_TRUE(world_->run_until([&] { return sup().state() == State::kRetract; }, 0.2));
   EXPECT_EQ(sup().reason(), Why::kModelOvertook) << sup().reason_text();
   ASSERT_TRUE(world_->run_until([&] { return sup().state() == State::kRunning; }, 5.0))
@@ -881,9 +881,7 @@ TEST_F(SupervisorFaults, PatientMovementDuringAWithdrawalFromABoundTakesItAllThe
   // patient movement on the way makes it the movement's: out to the retract depth, and back to
   // RUNNING only after movement_clear_s and a newer model.
   go_to_working_pose();
-  const RetinaModel tighter =
-      sphere_model(grid_, config_.procedure.nominal_globe_radius_mm, kSigmaMm + 1.5 / k_sigma_);
-  world_->stand_in_mapper(tighter, 20.0);
+  move_bound_in(1.5);
   ASSERT_TRUE(world_->run_until([&] { return sup().state() == State::kRetract; }, 0.2));
   ASSERT_EQ(sup().reason(), Why::kModelOvertook) << sup().reason_text();
   world_->set_patient_movement(true);
@@ -906,9 +904,7 @@ TEST_F(SupervisorFaults, AbortDuringTheSupervisorsOwnWithdrawalEndsItDoneAtTheRe
   go_to_working_pose();
   // The bound moved in by the axial gap at the retract depth and 0.3 mm more.
   const double shift_mm = measured()[kInsertion] - config_.supervisor.retract_depth_mm + 1.5 + 0.3;
-  const RetinaModel everywhere = sphere_model(grid_, config_.procedure.nominal_globe_radius_mm,
-                                              kSigmaMm + shift_mm / k_sigma_);
-  world_->stand_in_mapper(everywhere, 20.0);
+  move_bound_in(shift_mm);
   ASSERT_TRUE(world_->run_until([&] { return sup().state() == State::kRetract; }, 0.2));
   ASSERT_EQ(sup().reason(), Why::kModelOvertook) << sup().reason_text();
   world_->run_for(8.0);
@@ -924,9 +920,7 @@ TEST_F(SupervisorFaults, AbortDuringTheSupervisorsOwnWithdrawalEndsItDoneAtTheRe
 
 TEST_F(SupervisorFaults, AbortInTheMiddleOfAWithdrawalFromABoundCarriesItOutToDone) {
   go_to_working_pose();
-  const RetinaModel tighter =
-      sphere_model(grid_, config_.procedure.nominal_globe_radius_mm, kSigmaMm + 1.5 / k_sigma_);
-  world_->stand_in_mapper(tighter, 20.0);
+  move_bound_in(1.5);
   ASSERT_TRUE(world_->run_until([&] { return sup().state() == State::kRetract; }, 0.2));
   EXPECT_TRUE(world_->operator_request(vitreo::operator_command_t::ABORT));
   EXPECT_EQ(sup().reason(), Why::kOperatorAbort) << sup().reason_text();
