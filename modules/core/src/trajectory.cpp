@@ -9,16 +9,20 @@ JointSample hermite(const Points& points, int64_t utime, size_t* hint, TimeOf ti
   JointSample out;
   const size_t n = points.size();
   if (n == 0) return out;
-  auto copy_position = [&](size_t i) {
-    for (int j = 0; j < kNumJoints; ++j)
+  // Outside the span: at rest at the nearer end. At an end itself: that waypoint, velocity
+  // included (a trajectory whose first point moves does not start at rest).
+  auto copy_end = [&](size_t i, bool with_velocity) {
+    for (int j = 0; j < kNumJoints; ++j) {
       out.position[static_cast<size_t>(j)] = pos_of(points[i], j);
+      if (with_velocity) out.velocity[static_cast<size_t>(j)] = vel_of(points[i], j);
+    }
   };
   if (utime <= time_of(points[0])) {
-    copy_position(0);
+    copy_end(0, utime == time_of(points[0]));
     return out;
   }
   if (utime >= time_of(points[n - 1])) {
-    copy_position(n - 1);
+    copy_end(n - 1, utime == time_of(points[n - 1]));
     return out;
   }
   size_t i = (hint && *hint + 1 < n && time_of(points[*hint]) <= utime) ? *hint : 0;

@@ -822,14 +822,8 @@ Reason SupervisorNode::on_trajectory(const vitreo::trajectory_t& t) {
   if (motion_ == Motion::kTrack && splice > active_.back().utime) {
     return reject(Reason::kInvalid, "starts after the current trajectory ends");
   }
-  JointSample expected = expected_setpoint(splice);
-  JointSample got = sample_waypoints(incoming_, splice);
-  // Sampling clamps a trajectory's ends to rest; at exactly an end its own velocity is what
-  // the robot would be told (a trajectory from rest whose first point moves is no continuation).
-  if (splice <= incoming_.front().utime) got.velocity = incoming_.front().velocity;
-  if (motion_ == Motion::kTrack && !active_.empty() && splice >= active_.back().utime) {
-    expected.velocity = active_.back().velocity;
-  }
+  const JointSample expected = expected_setpoint(splice);
+  const JointSample got = sample_waypoints(incoming_, splice);
   if (const int j = first_joint_off(got, expected, config_.supervisor); j >= 0) {
     const auto u = static_cast<size_t>(j);
     const double dp = std::abs(got.position[u] - expected.position[u]);

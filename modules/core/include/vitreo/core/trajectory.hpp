@@ -41,8 +41,8 @@ struct JointSample {
 };
 
 /// Samples the Hermite interpolant of waypoints (strictly increasing utime) at utime, clamped
-/// to the first and last waypoint (zero velocity outside). `hint` speeds up monotone queries:
-/// pass the same variable every time; it holds the segment found last.
+/// to the first and last waypoint (zero velocity outside; at an end, that waypoint's own). `hint`
+/// speeds up monotone queries: pass the same variable every time; it holds the segment found last.
 JointSample sample_waypoints(const std::vector<Waypoint>& waypoints, int64_t utime,
                              size_t* hint = nullptr);
 JointSample sample_message(const vitreo::trajectory_t& trajectory, int64_t utime,
