@@ -443,14 +443,10 @@ void PlannerNode::plan_on_newest_model(double cpu_start_ms) {
 void PlannerNode::start_job(double cpu_start_ms) {
   job_.error.clear();
   if (planning_ == Planning::kInline) {
-    // As on the planning thread: a failed job is handled by collect_plan's rules (a failed
-    // tour goes on to the retreat), not thrown out of the handler with the phase half changed.
+    // As on the planning thread: a failed job is handled by finish_plan (a failed tour goes
+    // on to the retreat), not thrown out of the handler with the phase half changed.
     run_plan_job_caught();
-    job_.handler_cpu_ms = thread_cpu_ms() - cpu_start_ms;
-    job_.cpu_ms = 0.0;
-    plan_in_flight_ = true;
-    plan_done_.store(true, std::memory_order_relaxed);
-    collect_plan(true);
+    finish_plan(thread_cpu_ms() - cpu_start_ms);
     return;
   }
   job_.handler_cpu_ms = thread_cpu_ms() - cpu_start_ms;
@@ -490,27 +486,27 @@ void PlannerNode::run_plan_job() {
 bool PlannerNode::collect_plan(bool wait) {
   if (!plan_in_flight_) return true;
   if (!wait && !plan_done_.load(std::memory_order_acquire)) return false;
-  if (plan_thread_.joinable()) plan_thread_.join();  // none for an inline job
+  plan_thread_.join();
   plan_in_flight_ = false;
-  if (!job_.error.empty() && job_.kind == PlanJob::Kind::kTour) {
-    // No tour: what the layers left is counted as missed by it, and the retreat follows.
-    message_ = "planning the cleanup tour failed: " + job_.error;
-    start_retreat();
-    return true;
-  }
-  if (!job_.error.empty()) {
-    // As a throw in the model's handler would be (kInline): the model is counted rejected.
-    io_.health().reject(Reason::kInvalid, channels::kRetinaModel,
-                        ("planning failed: " + job_.error).c_str());
-    message_ = "planning failed: " + job_.error;
-    has_plan_ = planner_.has_plan();
-    return true;
-  }
   finish_plan(job_.handler_cpu_ms + job_.cpu_ms);
   return true;
 }
 
 void PlannerNode::finish_plan(double cpu_ms) {
+  if (!job_.error.empty() && job_.kind == PlanJob::Kind::kTour) {
+    // No tour: what the layers left is counted as missed by it, and the retreat follows.
+    message_ = "planning the cleanup tour failed: " + job_.error;
+    start_retreat();
+    return;
+  }
+  if (!job_.error.empty()) {
+    // The model it was planned on is counted rejected.
+    io_.health().reject(Reason::kInvalid, channels::kRetinaModel,
+                        ("planning failed: " + job_.error).c_str());
+    message_ = "planning failed: " + job_.error;
+    has_plan_ = planner_.has_plan();
+    return;
+  }
   if (job_.kind == PlanJob::Kind::kTour) {
     finish_cleanup(cpu_ms);
     return;

@@ -301,13 +301,12 @@ double SupervisorNode::retract_depth_mm() const {
   return std::max(config_.supervisor.retract_depth_mm, config_.procedure.trocar_end_depth_mm);
 }
 
-void SupervisorNode::withdraw_for_movement() {
+void SupervisorNode::take_over_withdrawal(SupervisorReason reason, const char* text) {
   // A withdrawal under way already runs to the retract depth (only kModelOvertook ended it
   // early); a stop before it, or the rest after it, goes on out.
   if (motion_ == Motion::kStop) retract_after_stop_ = true;
   if (motion_ == Motion::kHold) begin_retract(setpoint_.position, setpoint_utime_);
-  enter(SupervisorState::kRetract, SupervisorReason::kPatientMovement,
-        "the mapper suspects patient movement: withdrawing along the axis");
+  enter(SupervisorState::kRetract, reason, text);
 }
 
 JointSample SupervisorNode::retract_sample(int64_t utime) const {
@@ -602,19 +601,18 @@ Reason SupervisorNode::on_state(const vitreo::robot_state_t& state) {
           next = stop_sample(t_next);
           const safety::PoseReport report = check_.check_pose(next.position);
           if (!report.ok() && report.fault != safety::Fault::kNoModel &&
-              state_ != SupervisorState::kRetract && stop_model_version_ != model_version_) {
-            // Verified on an older surface: the new one moved in on the stop's path (the
-            // measured tip, lagging its setpoints, has not crossed yet). Withdraw, as from a
-            // bound that overtook the tip.
-            std::snprintf(text_.data(), text_.size(),
-                          "a new model puts the stop's path inside the margin (%s)",
-                          safety::fault_name(report.fault));
-            enter_retract(SupervisorReason::kModelOvertook, text_.data());
-            next = stop_sample(t_next);
-            break;
-          }
-          if (!report.ok() && report.fault != safety::Fault::kNoModel &&
               state_ != SupervisorState::kRetract) {
+            if (stop_model_version_ != model_version_) {
+              // Verified on an older surface: the new one moved in on the stop's path (the
+              // measured tip, lagging its setpoints, has not crossed yet). Withdraw, as from a
+              // bound that overtook the tip.
+              std::snprintf(text_.data(), text_.size(),
+                            "a new model puts the stop's path inside the margin (%s)",
+                            safety::fault_name(report.fault));
+              enter_retract(SupervisorReason::kModelOvertook, text_.data());
+              next = stop_sample(t_next);
+              break;
+            }
             std::snprintf(text_.data(), text_.size(), "the controlled stop itself fails: %s",
                           safety::fault_name(report.fault));
             enter_estop(SupervisorReason::kStopPathBlocked, text_.data());
@@ -760,7 +758,8 @@ Reason SupervisorNode::on_mapper_status(const vitreo::mapper_status_t& status) {
       enter_retract(SupervisorReason::kPatientMovement,
                     "the mapper suspects patient movement: withdrawing along the axis");
     } else if (state_ == SupervisorState::kRetract && reason_ == SupervisorReason::kModelOvertook) {
-      withdraw_for_movement();
+      take_over_withdrawal(SupervisorReason::kPatientMovement,
+                           "the mapper suspects patient movement: withdrawing along the axis");
     }
   } else if (movement_) {
     movement_ = false;
@@ -968,11 +967,9 @@ Reason SupervisorNode::on_operator(const vitreo::operator_command_t& r) {
         // A withdrawal of the supervisor's own (a bound that overtook the tip, patient
         // movement) becomes the abort's: out to the retract depth, then DONE. At rest there
         // already, it ends at once.
-        if (motion_ == Motion::kStop) retract_after_stop_ = true;
-        if (motion_ == Motion::kHold) begin_retract(setpoint_.position, setpoint_utime_);
         last_operator_seq_ = r.seq;
-        enter(SupervisorState::kRetract, SupervisorReason::kOperatorAbort,
-              "aborted by the operator: retracting");
+        take_over_withdrawal(SupervisorReason::kOperatorAbort,
+                             "aborted by the operator: retracting");
         break;
       }
       if (state_ == SupervisorState::kIdle) setpoint_ = at_rest(setpoint_.position);

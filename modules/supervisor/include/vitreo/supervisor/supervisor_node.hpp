@@ -151,9 +151,10 @@ class SupervisorNode {
   void begin_retract(const JointVector& from, int64_t from_utime);
   // Where every withdrawal ends at most: the retract depth, never inside the trocar.
   double retract_depth_mm() const;
-  // Patient movement suspected during a withdrawal from a bound that overtook the tip: it
-  // becomes the movement's withdrawal, all the way out, with the movement's way back.
-  void withdraw_for_movement();
+  // A withdrawal under way (or the stop before it, or the rest after it) becomes one for
+  // `reason`, all the way out to the retract depth: patient movement, or the operator's abort,
+  // taking over one from a bound that overtook the tip.
+  void take_over_withdrawal(SupervisorReason reason, const char* text);
   JointSample stop_sample(int64_t utime) const;
   JointSample retract_sample(int64_t utime) const;
   // The far end of a stop at s: the robot's coast on s's velocity, then the controlled stop.
