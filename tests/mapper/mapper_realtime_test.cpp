@@ -52,14 +52,17 @@ double globe_range_mm(double phi, double psi, double shift_mm) {
   return b + std::sqrt(b * b - c.squaredNorm() + 10.74 * 10.74) + shift_mm;
 }
 
-TEST(MapperRealtime, TheScanUpdateDoesNotAllocateNotEvenInAMovementReset) {
-  if (!VITREO_COUNTS_MALLOC) GTEST_SKIP() << "malloc is the sanitizer's";
+// Runs 40,000 scans with a movement reset and expects no malloc after the first 2000. Process
+// noise selects the dense covariance filter, none the information filter.
+void expect_no_allocation_in_updates(double process_noise_mm2_per_s, double knot_spacing_mm,
+                                     int modes) {
   MapperConfig config;
-  config.knot_spacing_mm = 2.0;
+  config.process_noise_mm2_per_s = process_noise_mm2_per_s;
+  config.knot_spacing_mm = knot_spacing_mm;
   config.anatomical.samples = 64;
-  config.anatomical.modes = 6;
+  config.anatomical.modes = modes;
   const SplineGrid grid =
-      SplineGrid::covering(2, -0.6, 0.6, -0.6, 0.6, knot_spacing_rad(2.0, 10.74));
+      SplineGrid::covering(2, -0.6, 0.6, -0.6, 0.6, knot_spacing_rad(knot_spacing_mm, 10.74));
   RetinaMapper mapper(config, grid, 0.9999, 1);
   mapper.flush(0.0);
   // A raster at 700 Hz; the eye moves 1.5 mm half way (the innovations then call for a reset).
@@ -81,6 +84,18 @@ TEST(MapperRealtime, TheScanUpdateDoesNotAllocateNotEvenInAMovementReset) {
   EXPECT_GE(mapper.counters().movement_resets, 1);
   EXPECT_GT(mapper.counters().used, scans / 2);
   EXPECT_EQ(in_updates, 0) << "after the first 2000 scans (" << warm_up << " before)";
+}
+
+TEST(MapperRealtime, TheScanUpdateDoesNotAllocateNotEvenInAMovementReset) {
+  if (!VITREO_COUNTS_MALLOC) GTEST_SKIP() << "malloc is the sanitizer's";
+  expect_no_allocation_in_updates(0.0, 2.0, 6);
+}
+
+TEST(MapperRealtime, NorDoesTheDenseFiltersUpdateWithProcessNoise) {
+  if (!VITREO_COUNTS_MALLOC) GTEST_SKIP() << "malloc is the sanitizer's";
+  // Large enough for Eigen's product kernel to take its blocks from the heap (about 1400
+  // control points and 13 modes): a smaller reset passed with the product too.
+  expect_no_allocation_in_updates(1e-6, 0.7, 10);
 }
 
 }  // namespace

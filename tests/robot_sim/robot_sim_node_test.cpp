@@ -361,6 +361,21 @@ TEST_F(SimNode, SameSeedSameBytesAndAnotherSeedOthers) {
   EXPECT_EQ(a.at(channels::kRobotState), c.at(channels::kRobotState));  // commands decide motion
 }
 
+// Commands are handled inside the fixed-rate loop too, and a forged one is exactly the input a
+// loop must meet without allocating.
+TEST_F(SimNode, HandlingAForgedCommandDoesNotAllocate) {
+  ticks(10);
+  track_for(kWork, 100);  // the bus and this fixture's own buffers have reached their sizes
+  vitreo::robot_command_t forged = command(vitreo::robot_command_t::MODE_TRACK, kWork);
+  forged.tag[0] ^= 1;
+  lcm_.publish(channels::kRobotCommand, &forged);
+  const int64_t before = g_allocations.load();
+  drain();
+  EXPECT_EQ(g_allocations.load() - before, 0);
+  EXPECT_EQ(io().health().rejected(Reason::kAuth), 1);
+  EXPECT_EQ(sim_->mode(), +vitreo::robot_state_t::MODE_ESTOP);
+}
+
 TEST_F(SimNode, TickDoesNotAllocate) {
   sim_.reset();
   build(2, true);

@@ -19,9 +19,13 @@ void DenseCovarianceFilter::reset(const GaussianPrior& prior, double t_s) {
   if (const std::string problem = prior.validate(n); !problem.empty()) {
     throw std::invalid_argument("covariance filter: " + problem);
   }
-  p_.setZero();
-  if (prior.num_modes() > 0) {
-    p_.triangularView<Eigen::Lower>() = prior.modes_mm * prior.modes_mm.transpose();
+  // Column by column rather than as one product: for large grids Eigen's product kernel takes
+  // its blocks from the heap, and a movement reset runs inside the per-scan update. (As fast.)
+  const auto& modes = prior.modes_mm;
+  for (int j = 0; j < n; ++j) {
+    auto column = p_.col(j).tail(n - j);
+    column.setZero();
+    for (int m = 0; m < prior.num_modes(); ++m) column += modes(j, m) * modes.col(m).tail(n - j);
   }
   p_.diagonal() += prior.diagonal_mm2;
   mean_ = prior.mean_mm;

@@ -54,7 +54,8 @@ void RobotSimNode::latch_estop(const char* why) {
   if (mode_ != vitreo::robot_state_t::MODE_ESTOP) ++estop_latches_;
   mode_ = vitreo::robot_state_t::MODE_ESTOP;
   arm_.hold();
-  message_ = std::string("ESTOP latched: ") + why;
+  // Into the reserved buffer: a forged command is handled inside the fixed-rate loop.
+  message_.assign("ESTOP latched: ").append(why);
 }
 
 Reason RobotSimNode::on_command(const vitreo::robot_command_t& cmd) {
