@@ -23,7 +23,10 @@
 //
 //   build/bin/vitreo-bench-planner [--config FILE] [--eye FILE] [--sigma MM] [--prior] [--tour]
 //                                  [--plans N] [--replans N] [--world S] [--design-slack MM]
+//                                  [--thesis-layout]
 // --design-slack -0.1 leaves the cleanup tour a few hundred checkpoints (its cost figures).
+// --thesis-layout plans the thesis's layout instead (layers and rings r_c apart from the outer
+// line inwards): the baseline the issue's "spacing = r_c is about 3x" refers to.
 #include <time.h>
 
 #include <algorithm>
@@ -134,7 +137,7 @@ void walk(const vitreo::planner::TipPath& path, double step_mm, Fn fn) {
 
 Row run(const std::string& eye_file, const vitreo::SystemConfig& config,
         const vitreo::RobotModel& robot, double sigma_mm, int plans, int replans, bool prior,
-        bool tour) {
+        bool tour, bool thesis_layout) {
   Row row;
   const vitreo::robot_sim::EyeModel eye = vitreo::robot_sim::EyeModel::load(eye_file);
   row.eye = eye.name();
@@ -158,6 +161,7 @@ Row run(const std::string& eye_file, const vitreo::SystemConfig& config,
   std::vector<double> plan_ms;
   for (int k = 0; k < std::max(1, plans); ++k) {
     fresh = std::make_unique<CoveragePlanner>(config, robot);
+    fresh->set_thesis_layout(thesis_layout);
     const double t0 = cpu_now();
     fresh->plan(model, extra);
     plan_ms.push_back((cpu_now() - t0) * 1e3);
@@ -372,6 +376,7 @@ int bench_main(int argc, char** argv) {
   double world_s = 0.0;
   bool prior = false;
   bool tour = false;
+  bool thesis_layout = false;
   double design_slack_mm = std::numeric_limits<double>::quiet_NaN();
   for (int i = 1; i < argc; ++i) {
     if (!std::strcmp(argv[i], "--eye") && i + 1 < argc)
@@ -388,6 +393,8 @@ int bench_main(int argc, char** argv) {
       prior = true;
     else if (!std::strcmp(argv[i], "--tour"))
       tour = true;
+    else if (!std::strcmp(argv[i], "--thesis-layout"))
+      thesis_layout = true;
     else if (!std::strcmp(argv[i], "--config") && i + 1 < argc)
       config_file = argv[++i];
     else if (!std::strcmp(argv[i], "--design-slack") && i + 1 < argc)
@@ -395,7 +402,7 @@ int bench_main(int argc, char** argv) {
     else {
       std::fprintf(stderr,
                    "usage: %s [--config FILE] [--eye FILE] [--sigma MM] [--prior] [--tour] "
-                   "[--plans N] [--replans N] [--world S] [--design-slack MM]\n",
+                   "[--plans N] [--replans N] [--world S] [--design-slack MM] [--thesis-layout]\n",
                    argv[0]);
       return 2;
     }
@@ -424,7 +431,7 @@ int bench_main(int argc, char** argv) {
       "plan [ms] | re-plan p50 / p99 / max [ms] |\n");
   std::printf("|---|---:|---:|---:|---:|---:|---:|---:|---:|\n");
   for (const std::string& e : eyes) {
-    const Row r = run(e, config, robot, sigma, plans, replans, prior, tour);
+    const Row r = run(e, config, robot, sigma, plans, replans, prior, tour, thesis_layout);
     std::printf("| %s | %d | %.0f | %.0f | %.0f | %.2f | %.2f %% | %.0f | %.1f / %.1f / %.1f |\n",
                 r.eye.c_str(), r.layers, r.length_mm, r.volume_mm3, r.bound_mm, r.ratio,
                 100.0 * r.covered, r.plan_ms, r.replan_p50_ms, r.replan_p99_ms, r.replan_max_ms);

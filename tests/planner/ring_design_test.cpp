@@ -210,6 +210,54 @@ TEST(RingDesign, InAConeTheRingsAloneComeToOneAndAHalfTimesTheVolumeBound) {
   EXPECT_NEAR(interior / hexagonal_yield_mm2(o.design_radius_mm), 0.84, 0.02);
 }
 
+TEST(RingDesign, TheThesisLayoutInTheSameConeIsTwoAndAHalfTimesAsLong) {
+  // The baseline of the benchmark's --thesis-layout: layers 1 mm apart, each running its outer
+  // line and rings 1 mm apart inwards along the shell, and the centre. In the cone above it
+  // covers (a square pattern of spacing s needs discs of s / sqrt(2) only), at 3.64 times the
+  // bound: 3.2 for the square pattern's rings, the rest for the outer lines on the wall, more
+  // than half of whose sweep falls beyond it or is swept again. That is 2.42 times the covering
+  // design's rings.
+  const double top = 3.0, bottom = 20.0, cone_rad = 0.6, cleaning_radius = 1.0;
+  MeridianWall wall;
+  for (double r = top; r <= bottom; r += 0.5) {
+    wall.depth_mm.push_back(r);
+    wall.alpha_rad.push_back(cone_rad);
+  }
+  DesignOptions o;
+  o.thesis_layout = true;
+  o.layer_spacing_mm = cleaning_radius;
+  o.measure_line_shares = true;
+  const CoverageDesign d = design_rings(wall, top, bottom, o);
+
+  ASSERT_FALSE(d.rows.empty());
+  for (size_t j = 0; j < d.rows.size(); ++j) {
+    const RowDesign& row = d.rows[j];
+    if (j > 0) {
+      EXPECT_LE(row.depth_mm - d.rows[j - 1].depth_mm, cleaning_radius + 1e-12);
+    }
+    EXPECT_TRUE(row.outer_line);
+    EXPECT_TRUE(row.centre_site);
+    double previous_mm = row.wall_alpha_rad * row.depth_mm;
+    for (const double a : row.site_alpha_rad) {  // from the wall inwards, 1 mm apart
+      EXPECT_NEAR(previous_mm - a * row.depth_mm, cleaning_radius, 1e-9);
+      previous_mm = a * row.depth_mm;
+    }
+    EXPECT_LT(previous_mm, o.centre_site_mm + cleaning_radius);
+    EXPECT_GE(previous_mm, o.centre_site_mm);
+  }
+  EXPECT_TRUE(d.wall_rings.empty() || std::all_of(d.wall_rings.begin(), d.wall_rings.end(),
+                                                  [](const auto& w) { return w.empty(); }));
+  EXPECT_LT(uncovered_fraction(d, wall, wall, top, bottom, o.design_radius_mm), 1e-3);
+  const double bound = d.volume_mm3 / (M_PI * cleaning_radius * cleaning_radius);
+  EXPECT_NEAR(d.ring_length_mm / bound, 3.64, 0.03);
+  // The square pattern's rings sweep 1 mm^2 per mm of ring; the outer lines less than half.
+  EXPECT_NEAR(d.interior_share.volume_mm3 / d.interior_share.length_mm, 0.98, 0.03);
+  EXPECT_LT(d.outer_share.volume_mm3 / d.outer_share.length_mm, 0.5);
+  DesignOptions covering;
+  const double covering_mm = design_rings(wall, top, bottom, covering).ring_length_mm;
+  EXPECT_NEAR(d.ring_length_mm / covering_mm, 2.42, 0.03);
+}
+
 TEST(RingDesign, CoversEverySectionOfAnUnevenCap) {
   // A sphere's cap whose outer angle is 30 % narrower towards heading pi, where the wall also
   // has a pocket between two layers (0.1 rad wider from 15.0 to 15.7 mm): every layer's outer

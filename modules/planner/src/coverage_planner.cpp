@@ -374,6 +374,10 @@ void CoveragePlanner::design_layers(int keep) {
         std::max(o.first_row_below_top_mm, config_.planner.layer_spacing_mm - 0.5 * rd);
   }
   o.measure_line_shares = measure_line_shares_;
+  if (thesis_layout_) {
+    o.thesis_layout = true;
+    o.layer_spacing_mm = config_.procedure.cleaning_radius_mm;
+  }
   o.needless_alpha_rad = lens_cut_;
   design_ = design_rings(site_walls, top, bottom_mm_, o, &cover_walls);
 

@@ -194,6 +194,36 @@ class Sections {
   std::vector<std::vector<WallPoint>> table_;
 };
 
+// Fills the design's uncovered volume, ring length and line shares from its sites.
+void report_design(const Sections& sections, const std::vector<double>& rows,
+                   const DesignOptions& options, CoverageDesign* design) {
+  CoverageDesign& out = *design;
+  const size_t n_sections = sections.count();
+  const size_t n_rows = rows.size();
+  for (size_t k = 0; k < n_sections; ++k) {
+    const Samples& s = sections[k];
+    for (size_t idx = 0; idx < s.a.size(); ++idx) {
+      if (!s.covered[idx]) out.uncovered_volume_mm3 += s.weight[idx];
+    }
+  }
+  auto add = [&](LineShare* share, const Site& site) {
+    const double length = sections.ring_length_mm(site);
+    share->length_mm += length;
+    if (options.measure_line_shares) share->volume_mm3 += sections.shared_volume_mm3(site);
+    out.ring_length_mm += length;
+  };
+  for (size_t j = 0; j < n_rows; ++j) {
+    const RowDesign& row = out.rows[j];
+    if (row.wall_alpha_rad > 0.0) {
+      if (row.outer_line) add(&out.outer_share, {rows[j], 1.0});
+      for (double a : row.site_alpha_rad)
+        add(&out.interior_share, {rows[j], a / row.wall_alpha_rad});
+      if (row.centre_site) add(&out.interior_share, {rows[j], 0.0});
+    }
+    for (double w : out.wall_rings[j]) add(&out.wall_ring_share, {w, 1.0});
+  }
+}
+
 }  // namespace
 
 double MeridianWall::alpha_at(double depth) const {
@@ -247,6 +277,25 @@ CoverageDesign design_rings(const std::vector<MeridianWall>& walls, double top, 
     out.rows[j].depth_mm = rows[j];
     out.rows[j].wall_alpha_rad = sections.widest(rows[j]);
   }
+  if (options.thesis_layout) {
+    for (size_t j = 0; j < n_rows; ++j) {
+      RowDesign& row = out.rows[j];
+      const double arc_mm = row.wall_alpha_rad * rows[j];
+      if (arc_mm <= 0.0) continue;
+      row.outer_line = true;
+      sections.mark({rows[j], 1.0});
+      for (int i = 1; arc_mm - i * options.layer_spacing_mm >= options.centre_site_mm; ++i) {
+        const double f = 1.0 - i * options.layer_spacing_mm / arc_mm;
+        sections.mark({rows[j], f});
+        row.site_alpha_rad.push_back(f * row.wall_alpha_rad);
+      }
+      sections.mark({rows[j], 0.0});
+      row.centre_site = true;
+    }
+    report_design(sections, rows, options, &out);
+    return out;
+  }
+
   // Rows that can reach a sample of section k within their free part there.
   std::vector<std::vector<double>> row_alpha(n_sections, std::vector<double>(n_rows));
   for (size_t k = 0; k < n_sections; ++k) {
@@ -493,29 +542,7 @@ CoverageDesign design_rings(const std::vector<MeridianWall>& walls, double top, 
     }
   }
 
-  // Report.
-  for (size_t k = 0; k < n_sections; ++k) {
-    const Samples& s = sections[k];
-    for (size_t idx = 0; idx < s.a.size(); ++idx) {
-      if (!s.covered[idx]) out.uncovered_volume_mm3 += s.weight[idx];
-    }
-  }
-  auto add = [&](LineShare* share, const Site& site) {
-    const double length = sections.ring_length_mm(site);
-    share->length_mm += length;
-    if (options.measure_line_shares) share->volume_mm3 += sections.shared_volume_mm3(site);
-    out.ring_length_mm += length;
-  };
-  for (size_t j = 0; j < n_rows; ++j) {
-    const RowDesign& row = out.rows[j];
-    if (row.wall_alpha_rad > 0.0) {
-      if (row.outer_line) add(&out.outer_share, {rows[j], 1.0});
-      for (double a : row.site_alpha_rad)
-        add(&out.interior_share, {rows[j], a / row.wall_alpha_rad});
-      if (row.centre_site) add(&out.interior_share, {rows[j], 0.0});
-    }
-    for (double w : out.wall_rings[j]) add(&out.wall_ring_share, {w, 1.0});
-  }
+  report_design(sections, rows, options, &out);
   return out;
 }
 

@@ -73,6 +73,9 @@ class CoveragePlanner {
   /// Whether the next plans' designs measure their line shares (CoverageDesign::outer_share
   /// etc.: a diagnostic that costs ~4 % of a plan, off by default).
   void set_measure_line_shares(bool on) { measure_line_shares_ = on; }
+  /// Whether the next plans use the thesis's layout (DesignOptions::thesis_layout, layers and
+  /// rings r_c apart) instead of the covering design: a baseline for the benchmark.
+  void set_thesis_layout(bool on) { thesis_layout_ = on; }
   /// The whole path from layer `first` on: layer paths joined by transfers.
   TipPath path_from(int first) const;
   /// The transfer from the end of layer l to the start of layer l + 1.
@@ -139,6 +142,7 @@ class CoveragePlanner {
   std::function<double(const Eigen::Vector3d&)> line_check_;
   CoverageDesign design_;
   bool measure_line_shares_ = false;
+  bool thesis_layout_ = false;
   std::vector<PlannedLayer> layers_;
   int refresh_cursor_ = 0;
   double bottom_mm_ = 0.0;

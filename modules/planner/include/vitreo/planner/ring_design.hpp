@@ -71,6 +71,11 @@ struct DesignOptions {
   // length (a line of the hexagonal pattern: 2.6 r_d^2, about 2.5 mm^2).
   double wall_ring_min_yield_mm2 = 0.05;
   bool measure_line_shares = false;  // fill CoverageDesign's *_share volumes (a diagnostic)
+  // The thesis's layout instead of a covering design, as a baseline for the benchmark: every
+  // layer runs its outer line and rings scaled inwards from it, layer_spacing_mm apart along
+  // the widest heading (the thesis: both spacings r_c), down to the centre. No wall rings,
+  // no covering argument (what it leaves is reported as uncovered).
+  bool thesis_layout = false;
   // Per section (empty: none): the angles [first, second] (rad) that need no cover there, the
   // lens cone's cut of the section (the cone's apex is the entry point, so the cut is the same
   // at every depth).
