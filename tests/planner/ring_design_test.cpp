@@ -187,17 +187,23 @@ TEST(RingDesign, FarFromTheFanTheStabbingIsNearlyHexagonal) {
   EXPECT_LT(uncovered_fraction(d, wall, wall, z0 - 0.2, z0 + 15.5, rd), 1e-3);
 }
 
+// A cone of constant angle about c from top to bottom depth.
+MeridianWall cone_wall(double top_mm, double bottom_mm, double angle_rad) {
+  MeridianWall wall;
+  for (double r = top_mm; r <= bottom_mm; r += 0.5) {
+    wall.depth_mm.push_back(r);
+    wall.alpha_rad.push_back(angle_rad);
+  }
+  return wall;
+}
+
 TEST(RingDesign, InAConeTheRingsAloneComeToOneAndAHalfTimesTheVolumeBound) {
   // A section with as little in the way as a section can have: a cone of constant angle (no
   // bowl, no shelf), sites allowed on its wall, no lens, no joins. The rings' length against
   // V / (pi r_c^2), r_c = 1 mm, is then what the stabbing alone costs: 1.50 (docs/planner.md,
   // "Known limits"). No covering can go below V / (pi r_d^2): the tubes hold what they cover.
   const double top = 3.0, bottom = 20.0, cone_rad = 0.6, cleaning_radius = 1.0;
-  MeridianWall wall;
-  for (double r = top; r <= bottom; r += 0.5) {
-    wall.depth_mm.push_back(r);
-    wall.alpha_rad.push_back(cone_rad);
-  }
+  const MeridianWall wall = cone_wall(top, bottom, cone_rad);
   DesignOptions o;  // r_d 0.98: the cleaning radius less the slack
   o.measure_line_shares = true;
   const CoverageDesign d = design_rings(wall, top, bottom, o);
@@ -218,11 +224,7 @@ TEST(RingDesign, TheThesisLayoutInTheSameConeIsTwoAndAHalfTimesAsLong) {
   // than half of whose sweep falls beyond it or is swept again. That is 2.42 times the covering
   // design's rings.
   const double top = 3.0, bottom = 20.0, cone_rad = 0.6, cleaning_radius = 1.0;
-  MeridianWall wall;
-  for (double r = top; r <= bottom; r += 0.5) {
-    wall.depth_mm.push_back(r);
-    wall.alpha_rad.push_back(cone_rad);
-  }
+  const MeridianWall wall = cone_wall(top, bottom, cone_rad);
   DesignOptions o;
   o.thesis_layout = true;
   o.layer_spacing_mm = cleaning_radius;
