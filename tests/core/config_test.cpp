@@ -132,6 +132,16 @@ TEST(SystemConfig, TheColonysEvaporationMustBePositive) {
       << message;
 }
 
+TEST(SystemConfig, ALensAroundTheEntryPointIsAnErrorNamingItsKey) {
+  // No lens cone exists then; the nodes stopped at start-up with "lens cone: ..." and no key.
+  const std::string message =
+      error_after_edit("    centre_mm: [5.780, 0.0, 5.808]", "    centre_mm: [1.0, 0.0, 2.0]");
+  EXPECT_TRUE(std::regex_search(
+      message,
+      std::regex(R"(\.yaml:\d+: procedure\.lens\.centre_mm: the entry point lies inside)")))
+      << message;
+}
+
 TEST(SystemConfig, UnknownKey) {
   const std::string message =
       error_after_edit("  confidence: 0.9999", "  colour: blue\n  confidence: 0.9999");

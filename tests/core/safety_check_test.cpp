@@ -192,6 +192,50 @@ TEST_F(SafetyCheckTest, AcceptedPathsHoldTheMarginWhenResampledDensely) {
   EXPECT_GT(rejected, 2);
 }
 
+TEST_F(SafetyCheckTest, AcceptedPathsHoldTheMarginWhereASlowSegmentMeetsAFastOne) {
+  // The first sample of a segment is where the one before it ended, and it must clear the
+  // margin by this segment's own sampling slack: a short slow segment's end, checked with its
+  // own small slack only, left up to half of the next segment's first sample interval
+  // unchecked (the tip 2-3 um inside the margin in accepted trajectories).
+  std::mt19937 rng(3);
+  std::uniform_real_distribution<double> unit(0.0, 1.0);
+  const double phi = 0.1, psi = 0.05;
+  auto depth_for_clearance = [&](double clearance_mm) {
+    double lo = 5.0, hi = 23.9;
+    for (int i = 0; i < 60; ++i) {
+      const double z = 0.5 * (lo + hi);
+      (dut_.tip_clearance_mm({phi, psi, 0.0, z}) > clearance_mm ? lo : hi) = z;
+    }
+    return lo;
+  };
+  int accepted = 0;
+  for (int trial = 0; trial < 300; ++trial) {
+    const double v = 0.05 + 1.5 * unit(rng);               // inwards at the join [mm/s]
+    const double h0 = v / 50.0 * (1.6 + 2.0 * unit(rng));  // a short first segment [s]
+    const double eps = 1e-5 + 1e-3 * unit(rng);
+    const double z0 = depth_for_clearance(dut_.margin_mm() + eps + 0.5 * v * h0);
+    const double h1 = 0.01 + 0.2 * unit(rng);
+    std::vector<Waypoint> w(3);
+    w[0].position = {phi, psi, 0.0, z0 - 0.5 * v * h0};
+    w[1].utime = static_cast<int64_t>(h0 * 1e6);
+    w[1].position = {phi, psi, 0.0, z0};
+    w[1].velocity = {0.0, 0.0, 0.0, v};
+    w[2].utime = w[1].utime + static_cast<int64_t>(h1 * 1e6);
+    w[2].position = {phi, psi, 0.0, z0 - 0.1 * unit(rng)};
+    w[2].velocity = {0.0, 0.0, 0.0, -2.0 * unit(rng)};
+    if (!dut_.check_waypoints(w).ok()) continue;
+    ++accepted;
+    double dense_min = std::numeric_limits<double>::infinity();
+    size_t hint = 0;
+    for (int64_t t = 0; t <= w.back().utime; t += 100) {
+      dense_min =
+          std::min(dense_min, dut_.tip_clearance_mm(sample_waypoints(w, t, &hint).position));
+    }
+    ASSERT_GE(dense_min, dut_.margin_mm()) << "trial " << trial;
+  }
+  EXPECT_GT(accepted, 30);
+}
+
 // A motion from a pose 4 um beyond the margin: its first sample is clear of the margin but
 // not of the margin plus the sampling slack (half the travel to the next sample, 45 um here).
 // That part of the segment is sampled again, finer. Away from the bound the motion is
@@ -226,6 +270,15 @@ TEST_F(SafetyCheckTest, AMotionFromAPoseJustBeyondTheMarginIsSampledFinerNotReje
   EXPECT_GE(dense_min, dut_.margin_mm());
   EXPECT_GE(dense_min + 1e-9, leaving.min_tip_clearance_mm);
   EXPECT_EQ(dut_.check_waypoints(towards).fault, Fault::kMargin);
+}
+
+TEST_F(SafetyCheckTest, AStopToANonFiniteEndFails) {
+  const JointVector q{0.1, 0.05, 0.0, 12.0};
+  ASSERT_TRUE(dut_.check_pose(q).ok());
+  const double nan = std::numeric_limits<double>::quiet_NaN();
+  EXPECT_EQ(dut_.check_stop(q, {nan, 0.05, 0.0, 12.0}).fault, Fault::kNonFinite);
+  EXPECT_EQ(dut_.check_stop(q, dut_.stop_end(q, {nan, 0.0, 0.0, 0.0}, 0.5)).fault,
+            Fault::kNonFinite);
 }
 
 TEST_F(SafetyCheckTest, StopIsCheckedAlongItsJointLineNotAsABall) {

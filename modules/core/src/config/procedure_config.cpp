@@ -1,6 +1,9 @@
 #include "vitreo/core/config/procedure_config.hpp"
 
 #include <cmath>
+#include <stdexcept>
+
+#include "vitreo/core/lens_cone.hpp"
 
 namespace vitreo {
 
@@ -29,6 +32,16 @@ ProcedureConfig ProcedureConfig::from_section(const config::Section& s) {
   c.tip_acceleration_mm_s2 = s.number("tip_acceleration_mm_s2", 0.1, 1000.0);
   c.nominal_globe_radius_mm = s.number("nominal_globe_radius_mm", 5.0, 20.0);
   c.lens = LensConfig::from_section(s.section("lens"));
+  // The lens cone's apex is the entry point (the origin): the lens, inflated by its margin and
+  // the instrument radius, must leave it outside, or no cone exists (the nodes would stop at
+  // start-up with an error naming no key).
+  try {
+    const LensCone cone(c.lens, c.instrument_radius_mm);
+  } catch (const std::invalid_argument&) {
+    s.section("lens").fail("centre_mm",
+                           "the entry point lies inside the lens inflated by margin_mm and "
+                           "instrument_radius_mm (move centre_mm away from the origin)");
+  }
   return c;
 }
 

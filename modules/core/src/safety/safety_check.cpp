@@ -206,7 +206,8 @@ PoseReport SafetyCheck::check_stop(const JointVector& q, const JointVector& q_st
                                    double extra_clearance_mm, double path_clearance_mm) const {
   const PoseReport start = check_pose(q, extra_clearance_mm + path_clearance_mm);
   if (!start.ok()) return start;
-  if (!(tip_travel_bound_mm(q, q_stop) > 1e-9)) return start;
+  // (Written so that a non-finite stop end goes on to its own check and fails there.)
+  if (tip_travel_bound_mm(q, q_stop) <= 1e-9) return start;
   const PoseReport end = check_pose(q_stop, path_clearance_mm);
   if (!end.ok()) return end;
   auto at = [&](double f) {
@@ -365,7 +366,6 @@ PathReport SafetyCheck::check_waypoints(const std::vector<Waypoint>& w, int64_t 
     check_sample(last.position, 0.0, static_cast<int>(w.size()) - 1, last.utime, &report);
     return report;
   }
-  bool first_sample = true;
   for (size_t i = 0; i + 1 < w.size(); ++i) {
     const Waypoint& p = w[i];
     const Waypoint& n = w[i + 1];
@@ -414,8 +414,11 @@ PathReport SafetyCheck::check_waypoints(const std::vector<Waypoint>& w, int64_t 
           p.utime + static_cast<int64_t>(std::llround(s * static_cast<double>(n.utime - p.utime)));
       return check_sample(q, slack_mm, seg, t, &report);
     };
+    // Every segment's first sample too, though the segment before ended there: it must clear
+    // the margin by this segment's slack, and a short slow segment's end cleared only its own
+    // (an accepted trajectory came 2-3 um inside the margin just after such a join).
     const double ds = (1.0 - s0) / count;
-    for (int k = first_sample ? 0 : 1; k <= count; ++k) {
+    for (int k = 0; k <= count; ++k) {
       const double s = s0 + ds * k;
       if (sample(s, slack)) continue;
       // A sample clear of the margin itself but not of the margin plus its slack (half the
@@ -433,7 +436,6 @@ PathReport SafetyCheck::check_waypoints(const std::vector<Waypoint>& w, int64_t 
       }
       report.fault = Fault::kNone;
     }
-    first_sample = false;
   }
   return report;
 }
