@@ -163,6 +163,44 @@ TEST(Timing, ASlowStartIntoACornerAcceleratesAndBrakesWithinTheStep) {
   EXPECT_LT(timed.duration_s(), 5.0);
 }
 
+// The largest speed along the sampled trajectory: arc length between consecutive waypoints
+// over their time apart.
+double fastest_between_waypoints_mm_s(const TimedPath& timed, double period_s) {
+  std::vector<double> s;
+  const std::vector<Waypoint> w = sample_timed_path(timed, 0, period_s, 1e9, 0.0, &s);
+  double fastest = 0.0;
+  for (size_t k = 1; k < w.size(); ++k) {
+    const double dt = static_cast<double>(w[k].utime - w[k - 1].utime) * 1e-6;
+    fastest = std::max(fastest, (s[k] - s[k - 1]) / dt);
+  }
+  return fastest;
+}
+
+TEST(Timing, StepsFromAndToRestKeepTheirSpeedCaps) {
+  // A step that starts or ends at rest accelerates and brakes within itself; its peak is
+  // capped like any other speed. A triangle to sqrt(a ds) ran 0.2 mm steps at 1.7 mm/s where
+  // the stop room allowed 0.05 mm/s, and two points 10 mm apart at 11.9 mm/s.
+  const TimingLimits limits = TimingLimits::from(robot(), 5.0, 20.0);
+  std::vector<Eigen::Vector3d> line;
+  for (int i = 0; i <= 50; ++i) line.push_back(Eigen::Vector3d(0.2 * i, 0.0, 12.0));
+  const std::vector<double> slow(line.size(), 0.05);
+  const TimedPath crawl = time_parameterize(line, 0.0, 0.0, 0.0, limits, nullptr, &slow);
+  EXPECT_LE(fastest_between_waypoints_mm_s(crawl, 0.01), 0.05 + 1e-9);
+  EXPECT_NEAR(crawl.duration_s(), 10.0 / 0.05, 0.1);  // at the cap all the way
+  const std::vector<Eigen::Vector3d> two = {line.front(), line.back()};
+  const TimedPath long_step = time_parameterize(two, 0.0, 0.0, 0.0, limits);
+  EXPECT_LE(fastest_between_waypoints_mm_s(long_step, 0.01), 5.0 + 1e-9);
+  // Accelerate to 5 mm/s over 0.88 mm at 14.1 mm/s^2 (a_tip / sqrt(2)), cruise, brake.
+  const double a = 20.0 / std::sqrt(2.0);
+  EXPECT_NEAR(long_step.duration_s(), 2.0 * 5.0 / a + (10.0 - 25.0 / a) / 5.0, 1e-9);
+  // A step that ends at rest starts at the speed the step before it ended with.
+  const TimedPath from_speed = time_parameterize(line, 0.3, 0.0, 0.0, limits, nullptr, &slow);
+  std::vector<double> s;
+  const std::vector<Waypoint> w = sample_timed_path(from_speed, 0, 0.001, 1e9, 0.0, &s);
+  ASSERT_GT(w.size(), 2u);
+  EXPECT_NEAR((s[1] - s[0]) / 0.001, 0.3, 0.02);
+}
+
 TEST(Timing, EverySlowDownAroundALimitSlowsThePathFurther) {
   // The node repairs a trajectory by slowing it where a cubic exceeded a limit, pass after
   // pass; a repair that only capped the scale left every later pass as the first.

@@ -11,14 +11,27 @@ constexpr double kSplit = 0.70710678118654752;  // 1/sqrt(2): normal vs tangenti
 constexpr double kCornerCos = 0.94;             // turns sharper than ~20 degrees at one point
 constexpr double kRestMmS = 1e-4;               // a profile speed this low counts as rest
 
-// Whether a step of the profile runs from rest to rest (accelerate over half of it, brake over
-// the other half) rather than at constant acceleration between its two speeds: where both are
-// nil, or where one is and that is faster. A slow start into a corner (speed nil there) took
-// 243 s for 0.115 mm at 1 um/s at constant acceleration, and held a whole run.
-bool rest_to_rest(double vi, double vj, double ds, double a) {
-  const double mean = 0.5 * (vi + vj);
-  if (mean <= 1e-6) return true;
-  return std::min(vi, vj) < kRestMmS && 2.0 * std::sqrt(ds / a) < ds / mean;
+// A step that starts or ends at rest runs accelerate-cruise-brake: up from its first speed to
+// a peak, at most the step's speed cap, and down to its last. At constant acceleration between
+// its two speeds, a slow start into a corner (speed nil there) took 243 s for 0.115 mm at
+// 1 um/s, and held a whole run. The peak is capped: a triangle to sqrt(a ds) and back ran a
+// step of 0.2 mm at 1.7 mm/s where the stop room allowed 0.05, and ended at rest where the next
+// step began moving.
+struct Trapezoid {
+  double peak_mm_s, accel_mm_s2;
+  double up_s, cruise_s, down_s;  // durations of the three parts
+};
+// (Not where the step is too short to change between its speeds at a: the profile brakes
+// harder than the limits there, from a speed the robot already has; `applies` is false.)
+Trapezoid trapezoid(double vi, double vj, double ds, double a, double cap, bool* applies) {
+  const double reach = std::sqrt(a * ds + 0.5 * (vi * vi + vj * vj));  // no cruise
+  *applies = reach >= std::max(vi, vj);
+  double peak = std::max(std::min(cap, reach), std::max(vi, vj));
+  if (peak < kRestMmS) peak = std::min(kRestMmS, reach);
+  Trapezoid t{peak, a, (peak - vi) / a, 0.0, (peak - vj) / a};
+  const double cruise_mm = ds - (2.0 * peak * peak - vi * vi - vj * vj) / (2.0 * a);
+  if (cruise_mm > 0.0) t.cruise_s = cruise_mm / peak;
+  return t;
 }
 
 }  // namespace
@@ -59,7 +72,8 @@ TimedPath time_parameterize(const std::vector<Eigen::Vector3d>& input, double v_
   out.s_mm.assign(n, 0.0);
   out.v_mm_s.assign(n, 0.0);
   out.t_s.assign(n, 0.0);
-  out.rest_to_rest.assign(n > 0 ? n - 1 : 0, 0);
+  out.peak_mm_s.assign(n > 0 ? n - 1 : 0, 0.0);
+  out.step_accel_mm_s2.assign(n > 0 ? n - 1 : 0, 0.0);
   if (n < 2) return out;
   for (size_t i = 1; i < n; ++i)
     out.s_mm[i] = out.s_mm[i - 1] + (out.points[i] - out.points[i - 1]).norm();
@@ -91,14 +105,13 @@ TimedPath time_parameterize(const std::vector<Eigen::Vector3d>& input, double v_
   }
   // Speed caps and tangential acceleration per point.
   const double a_tip = limits.tip_acceleration_mm_s2;
-  std::vector<double> cap(n), accel(n), full_accel(n);
+  // cap: the speed at each point; line_cap: the speed along the steps on either side of it,
+  // the same but for a corner's, which holds at the corner alone.
+  std::vector<double> cap(n), line_cap(n), accel(n), full_accel(n);
   for (size_t i = 0; i < n; ++i) {
+    const bool corner = std::isinf(kappa[i]);
     double v = limits.tip_speed_mm_s;
-    if (std::isinf(kappa[i])) {
-      v = 0.0;
-    } else if (kappa[i] > 1e-9) {
-      v = std::min(v, std::sqrt(kSplit * a_tip / kappa[i]));
-    }
+    if (!corner && kappa[i] > 1e-9) v = std::min(v, std::sqrt(kSplit * a_tip / kappa[i]));
     double a = kSplit * a_tip;
     for (int j = 0; j < kNumJoints; ++j) {
       const auto u = static_cast<size_t>(j);
@@ -108,9 +121,12 @@ TimedPath time_parameterize(const std::vector<Eigen::Vector3d>& input, double v_
         v = std::min(v, qd / std::abs(d1[i][u]));
         a = std::min(a, 0.5 * qdd / std::abs(d1[i][u]));
       }
-      if (std::abs(d2[i][u]) > 1e-12) v = std::min(v, std::sqrt(0.5 * qdd / std::abs(d2[i][u])));
+      // (At a corner q'' is the corner's, not the legs'.)
+      if (!corner && std::abs(d2[i][u]) > 1e-12)
+        v = std::min(v, std::sqrt(0.5 * qdd / std::abs(d2[i][u])));
     }
-    cap[i] = std::min(v, extra_cap[i]) * scale[i];
+    line_cap[i] = std::min(v, extra_cap[i]) * scale[i];
+    cap[i] = corner ? 0.0 : line_cap[i];
     full_accel[i] = a;
     accel[i] = a * scale[i] * scale[i];
   }
@@ -145,9 +161,16 @@ TimedPath time_parameterize(const std::vector<Eigen::Vector3d>& input, double v_
   for (size_t i = 0; i + 1 < n; ++i) {
     const double ds = out.s_mm[i + 1] - out.s_mm[i];
     const double a = std::max(1e-9, std::min(accel[i], accel[i + 1]));
-    out.rest_to_rest[i] = rest_to_rest(v[i], v[i + 1], ds, a);
-    out.t_s[i + 1] = out.t_s[i] + (out.rest_to_rest[i] ? 2.0 * std::sqrt(ds / a)
-                                                       : ds / (0.5 * (v[i] + v[i + 1])));
+    bool applies = false;
+    const Trapezoid t =
+        trapezoid(v[i], v[i + 1], ds, a, std::min(line_cap[i], line_cap[i + 1]), &applies);
+    if (std::min(v[i], v[i + 1]) < kRestMmS && applies) {
+      out.peak_mm_s[i] = t.peak_mm_s;
+      out.step_accel_mm_s2[i] = t.accel_mm_s2;
+      out.t_s[i + 1] = out.t_s[i] + t.up_s + t.cruise_s + t.down_s;
+    } else {
+      out.t_s[i + 1] = out.t_s[i] + ds / (0.5 * (v[i] + v[i + 1]));
+    }
   }
   return out;
 }
@@ -298,21 +321,27 @@ std::vector<Waypoint> sample_timed_path(const TimedPath& path, int64_t t0_utime,
     const double tau = std::clamp(t - path.t_s[i], 0.0, dt);
     const double vi = path.v_mm_s[i], vj = path.v_mm_s[i + 1];
     double s = 0.0, v = 0.0;
-    if (!path.rest_to_rest[i] || dt <= 0.0) {
+    const double peak = path.peak_mm_s[i], a_step = path.step_accel_mm_s2[i];
+    if (peak <= 0.0 || dt <= 0.0) {
       const double a = ds > 0.0 ? (vj * vj - vi * vi) / (2.0 * ds) : 0.0;
       s = std::min(ds, vi * tau + 0.5 * a * tau * tau);
       v = std::max(0.0, vi + a * tau);
     } else {
-      // Stop to stop: the triangular profile of time_parameterize.
-      const double a = 4.0 * ds / (dt * dt);
-      if (tau <= 0.5 * dt) {
-        s = 0.5 * a * tau * tau;
-        v = a * tau;
+      // From or to rest: time_parameterize's accelerate-cruise-brake step.
+      const double up_s = (peak - vi) / a_step, down_s = (peak - vj) / a_step;
+      const double up_mm = 0.5 * (vi + peak) * up_s;
+      if (tau <= up_s) {
+        s = vi * tau + 0.5 * a_step * tau * tau;
+        v = vi + a_step * tau;
+      } else if (tau < dt - down_s) {
+        s = up_mm + peak * (tau - up_s);
+        v = peak;
       } else {
-        const double r = dt - tau;
-        s = ds - 0.5 * a * r * r;
-        v = a * r;
+        const double r = std::max(0.0, dt - tau);  // time left: the brake run backwards
+        s = ds - (vj * r + 0.5 * a_step * r * r);
+        v = vj + a_step * r;
       }
+      s = std::clamp(s, 0.0, ds);
     }
     const double f = ds > 0.0 ? s / ds : 0.0;
     const Eigen::Vector3d p = (1.0 - f) * path.points[i] + f * path.points[i + 1];

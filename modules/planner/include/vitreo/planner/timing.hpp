@@ -40,9 +40,10 @@ JointVector joints_of(const Eigen::Vector3d& tip_mm, double roll_rad);
 struct TimedPath {
   std::vector<Eigen::Vector3d> points;
   std::vector<double> s_mm, v_mm_s, t_s;
-  // Per step (points i to i + 1): run from rest to rest (accelerate over half of it, brake
-  // over the other half) rather than at constant acceleration between its two speeds.
-  std::vector<char> rest_to_rest;
+  // Per step (points i to i + 1) that starts or ends at rest: it runs accelerate-cruise-brake,
+  // from v_i up to peak_mm_s (at most the step's speed cap) at step_accel_mm_s2 and down to
+  // v_{i+1}, rather than at constant acceleration between its two speeds. 0 for other steps.
+  std::vector<double> peak_mm_s, step_accel_mm_s2;
   double duration_s() const { return t_s.empty() ? 0.0 : t_s.back(); }
 };
 
