@@ -11,6 +11,7 @@
 #include <ompl/util/Console.h>
 
 #include <algorithm>
+#include <atomic>
 #include <cmath>
 #include <limits>
 
@@ -190,9 +191,11 @@ std::vector<Eigen::Vector3d> plan_transfer(const safety::SafetyCheck& check,
   }
   planner->setProblemDefinition(pdef);
   planner->setup();
-  int iterations = 0;
+  // An iteration budget, not a time limit: RRTConnect's result does not depend on the machine.
+  // (PRM's does: OMPL's PRM grows and expands its roadmap on timers and asks this condition
+  // from a thread of its own too, hence the atomic.)
+  std::atomic<int> iterations{0};
   const int budget = options.planner_iterations;
-  // An iteration budget, not a time limit: the result does not depend on the machine.
   const ob::PlannerTerminationCondition ptc(
       [&iterations, budget] { return ++iterations > budget; });
   const ob::PlannerStatus status = planner->solve(ptc);

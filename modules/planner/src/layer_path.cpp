@@ -223,10 +223,13 @@ class Assembler {
   Assembler(double depth, double step) : depth_(depth), step_(step) {}
   bool empty() const { return points_.empty(); }
   const Eigen::Vector3d& last() const { return points_.back(); }
+  // The direction of the last step that has a length (a repeated point has none).
   Eigen::Vector3d last_tangent() const {
-    const size_t n = points_.size();
-    return n < 2 ? Eigen::Vector3d::UnitX()
-                 : Eigen::Vector3d((points_[n - 1] - points_[n - 2]).normalized());
+    for (size_t k = points_.size(); k >= 2; --k) {
+      const Eigen::Vector3d step = points_[k - 1] - points_[k - 2];
+      if (step.norm() > 1e-9) return step.normalized();
+    }
+    return Eigen::Vector3d::UnitX();
   }
   // Joins the piece with a Hermite connector (on the shell if `on_shell`) and appends it.
   void add(const Piece& piece, double scale = 1.0, bool on_shell = true) {
@@ -302,10 +305,8 @@ std::vector<Piece> boundary_loop(const PolarFrame& frame, const LensCone& cone,
     // Complete outer line; the cone (if inside) is a separate closed loop.
     const double start = have_near ? heading_of(frame, near) : M_PI;
     loop.push_back(sample_ring(wall, start, direction * kTwoPi, o.step_mm));
-    if (cone_closed && cone_part.points.size() > 2) {
-      cone_part.points.push_back(cone_part.points.front());
-      loop.push_back(cone_part);
-    }
+    // (A closed cone piece already ends on its first point.)
+    if (cone_closed && cone_part.points.size() > 2) loop.push_back(cone_part);
     return loop;
   }
   // The longest free run of the outer line (from its first end E1 to E2), then the cone outline

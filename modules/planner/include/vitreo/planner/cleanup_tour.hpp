@@ -32,7 +32,7 @@ struct TourOptions {
   uint64_t seed = 1;
   double cleaning_radius_mm = 1.0;
   double step_mm = 0.1;  // straight legs and OMPL motions are checked this finely
-  bool use_prm = false;
+  bool use_prm = false;  // PRM: not deterministic (OMPL's PRM works on timers and a thread)
   int planner_iterations = 4000;
   int simplify_iterations = 200;
   int max_stops = 400;

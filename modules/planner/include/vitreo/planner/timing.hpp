@@ -7,9 +7,9 @@
 // atan2(y, z), roll, |p|) with q' = dq/ds and q'' from finite differences. The speed v(s) is
 // bounded at every point by
 //   v <= v_tip,   v^2 kappa <= f a_tip (normal acceleration),
-//   |q_j'| v <= qd_j,   |q_j''| v^2 <= f qdd_j        (joint velocity, centripetal joint part)
+//   |q_j'| v <= qd_j,   |q_j''| v^2 <= qdd_j / 2      (joint velocity, centripetal joint part)
 // and between points the tangential acceleration a by
-//   |a| <= f a_tip,   |q_j'| |a| <= (1 - f) qdd_j ... (the rest of each joint's budget),
+//   |a| <= f a_tip,   |q_j'| |a| <= qdd_j / 2         (the other half of each joint's budget),
 // with f = 1/sqrt(2) so that normal and tangential parts together stay within a_tip. The
 // standard forward/backward passes (v_{i+1}^2 <= v_i^2 + 2 a ds) give the fastest profile
 // within those bounds; small shells near the entry point are where the joint limits bind.
