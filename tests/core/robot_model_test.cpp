@@ -132,12 +132,26 @@ TEST(RobotModel, ErrorsNameTheFileAndTheJoint) {
     EXPECT_NE(message.find("roll"), std::string::npos) << message;
   }
   std::filesystem::remove(path);
-  const std::string no_limit = write_temp(
-      replaced(text, "<limit lower=\"0.0\" upper=\"0.024\" velocity=\"0.010\" effort=\"0.050\"/>",
-               ""),
-      "nolimit");
-  EXPECT_THROW(RobotModel::load(no_limit), config::Error);
-  std::filesystem::remove(no_limit);
+  // urdfdom refuses these itself, naming the joint only on stderr: the error names it.
+  const std::string limit =
+      "<limit lower=\"0.0\" upper=\"0.024\" velocity=\"0.010\" effort=\"0.050\"/>";
+  const std::pair<const char*, const char*> bad_limits[] = {
+      {"", "missing <limit>"},
+      {"<limit lower=\"0.0\" upper=\"0.024\" effort=\"0.050\"/>", "<limit> has no velocity"},
+      {"<limit lower=\"0.0\" upper=\"nan\" velocity=\"0.010\" effort=\"0.050\"/>",
+       "upper \"nan\" is not a finite number"}};
+  for (const auto& [replacement, expected] : bad_limits) {
+    const std::string bad = write_temp(replaced(text, limit, replacement), "badlimit");
+    try {
+      RobotModel::load(bad);
+      ADD_FAILURE() << "no error for " << replacement;
+    } catch (const config::Error& error) {
+      const std::string message = error.what();
+      EXPECT_NE(message.find("joint 'insertion': "), std::string::npos) << message;
+      EXPECT_NE(message.find(expected), std::string::npos) << message;
+    }
+    std::filesystem::remove(bad);
+  }
 }
 
 }  // namespace

@@ -5,6 +5,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdlib>
 #include <fstream>
 #include <regex>
 #include <sstream>
@@ -32,6 +33,33 @@ Eigen::Isometry3d to_isometry(const urdf::Pose& pose) {
   return t;
 }
 
+// What is wrong with a joint's <limit> in the URDF text, or "" (the joint's element is looked
+// up by its name; the attributes that urdfdom needs must be finite numbers).
+std::string limit_problem(const std::string& text, const std::string& name) {
+  const std::regex element("<joint[^>]*name\\s*=\\s*\"" + name + "\"[^>]*>([\\s\\S]*?)</joint>");
+  std::smatch joint;
+  if (!std::regex_search(text, joint, element)) return "";
+  const std::string body = joint[1];
+  std::smatch limit;
+  if (!std::regex_search(body, limit, std::regex("<limit\\b[^>]*>"))) return "missing <limit>";
+  const std::string tag = limit[0];
+  for (const char* attribute : {"lower", "upper", "velocity", "effort"}) {
+    std::smatch value;
+    const std::regex quoted(std::string("\\b") + attribute + "\\s*=\\s*\"([^\"]*)\"");
+    if (!std::regex_search(tag, value, quoted)) {
+      if (std::string(attribute) == "velocity" || std::string(attribute) == "effort")
+        return std::string("<limit> has no ") + attribute;
+      continue;
+    }
+    char* end = nullptr;
+    const std::string number = value[1];
+    const double v = std::strtod(number.c_str(), &end);
+    if (end == number.c_str() || *end != '\0' || !std::isfinite(v))
+      return std::string("<limit> ") + attribute + " \"" + number + "\" is not a finite number";
+  }
+  return "";
+}
+
 }  // namespace
 
 RobotModel RobotModel::load(const std::string& urdf_path) {
@@ -41,11 +69,14 @@ RobotModel RobotModel::load(const std::string& urdf_path) {
   text << in.rdbuf();
   const urdf::ModelInterfaceSharedPtr model = urdf::parseURDF(text.str());
   if (!model) {
-    // A missing joint usually breaks the tree too; name the joint rather than the symptom.
+    // urdfdom says why only on stderr. A missing joint usually breaks the tree too, and it
+    // refuses a joint without a usable <limit>: name the joint rather than the symptom.
     for (const char* name : kJointNames) {
       const std::regex declared(std::string("<joint[^>]*name\\s*=\\s*\"") + name + "\"");
       if (!std::regex_search(text.str(), declared))
         fail(urdf_path, std::string("joint '") + name + "': missing");
+      if (const std::string problem = limit_problem(text.str(), name); !problem.empty())
+        fail(urdf_path, std::string("joint '") + name + "': " + problem);
     }
     fail(urdf_path, "not a valid URDF (check_urdf explains why)");
   }
