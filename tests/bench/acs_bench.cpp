@@ -132,23 +132,41 @@ int main(int argc, char** argv) {
                "instead: time per iteration on random uniform instances of these sizes "
                "(comma-separated), closed tour and open path",
                "");
+    cli.check("scaling", [](const std::string& sizes) -> std::string {
+      const vitreo::NumberRule size = vitreo::NumberRule::whole_number(3.0, 5000.0);
+      if (split_commas(sizes).empty())
+        return "expected sizes separated by commas, got '" + sizes + "'";
+      for (const std::string& n : split_commas(sizes)) {
+        if (const std::string complaint = size.check(n); !complaint.empty()) {
+          return "each size " + complaint;
+        }
+      }
+      return "";
+    });
+    cli.check_number("seeds", vitreo::NumberRule::whole_number(1.0, 1e6));
+    cli.check_number("iterations", vitreo::NumberRule::whole_number(0.0));
+    cli.check_number("ants", vitreo::NumberRule::whole_number(1.0, 1e6));
+    cli.check_number("candidates", vitreo::NumberRule::whole_number(1.0, 1e6));
+    for (const char* name : {"time-limit", "q0", "beta", "rho", "xi"}) {
+      cli.check_number(name, vitreo::NumberRule{});  // finite; AcsOptions checks the ranges
+    }
     if (!cli.parse(argc, argv)) return cli.exit_code();
 
     if (!cli.get("scaling").empty()) return scaling(split_commas(cli.get("scaling")));
 
     const std::string data = cli.get("data");
     const std::map<std::string, int64_t> optima = read_optima(data + "/optima.tsv");
-    const int seeds = static_cast<int>(cli.get_number("seeds"));
+    const int seeds = static_cast<int>(cli.get_whole("seeds"));
 
     vitreo::tsp::AcsOptions options;
     options.time_limit_s = cli.get_number("time-limit");
-    options.max_iterations = static_cast<int64_t>(cli.get_number("iterations"));
-    options.ants = static_cast<int>(cli.get_number("ants"));
+    options.max_iterations = cli.get_whole("iterations");
+    options.ants = static_cast<int>(cli.get_whole("ants"));
     options.q0 = cli.get_number("q0");
     options.beta = cli.get_number("beta");
     options.rho = cli.get_number("rho");
     options.xi = cli.get_number("xi");
-    options.candidates = static_cast<int>(cli.get_number("candidates"));
+    options.candidates = static_cast<int>(cli.get_whole("candidates"));
     options.local_search_options.or_opt = !cli.is_set("no-or-opt");
     options.local_search = !cli.is_set("no-local-search");
 

@@ -42,6 +42,7 @@
 #include <vector>
 
 #include "../planner/planner_test_support.hpp"
+#include "vitreo/core/node_cli.hpp"
 #include "vitreo/core/node_runtime.hpp"
 #include "vitreo/core/safety/safety_check.hpp"
 #include "vitreo/core/system_config.hpp"
@@ -368,45 +369,40 @@ void run_world(const vitreo::SystemConfig& config, double seconds, double sigma)
 }
 
 int bench_main(int argc, char** argv) {
-  std::string only;
-  std::string config_file = std::string(VITREO_SOURCE_DIR) + "/config/default.yaml";
-  double sigma = 0.03;
-  int replans = 40;
-  int plans = 5;
-  double world_s = 0.0;
-  bool prior = false;
-  bool tour = false;
-  bool thesis_layout = false;
-  double design_slack_mm = std::numeric_limits<double>::quiet_NaN();
-  for (int i = 1; i < argc; ++i) {
-    if (!std::strcmp(argv[i], "--eye") && i + 1 < argc)
-      only = argv[++i];
-    else if (!std::strcmp(argv[i], "--sigma") && i + 1 < argc)
-      sigma = std::atof(argv[++i]);
-    else if (!std::strcmp(argv[i], "--replans") && i + 1 < argc)
-      replans = std::atoi(argv[++i]);
-    else if (!std::strcmp(argv[i], "--plans") && i + 1 < argc)
-      plans = std::atoi(argv[++i]);
-    else if (!std::strcmp(argv[i], "--world") && i + 1 < argc)
-      world_s = std::atof(argv[++i]);
-    else if (!std::strcmp(argv[i], "--prior"))
-      prior = true;
-    else if (!std::strcmp(argv[i], "--tour"))
-      tour = true;
-    else if (!std::strcmp(argv[i], "--thesis-layout"))
-      thesis_layout = true;
-    else if (!std::strcmp(argv[i], "--config") && i + 1 < argc)
-      config_file = argv[++i];
-    else if (!std::strcmp(argv[i], "--design-slack") && i + 1 < argc)
-      design_slack_mm = std::atof(argv[++i]);
-    else {
-      std::fprintf(stderr,
-                   "usage: %s [--config FILE] [--eye FILE] [--sigma MM] [--prior] [--tour] "
-                   "[--plans N] [--replans N] [--world S] [--design-slack MM] [--thesis-layout]\n",
-                   argv[0]);
-      return 2;
-    }
-  }
+  vitreo::CommandLine cli("vitreo-bench-planner",
+                          "The layered path against the volume it clears, and the cost of "
+                          "planning (docs/bench-planner.md).");
+  cli.option("config", "configuration file",
+             std::string(VITREO_SOURCE_DIR) + "/config/default.yaml");
+  cli.option("eye", "only this eye preset file (default: every config/eyes/*.yaml)", "");
+  cli.option("sigma", "the model's constant sigma [mm]", "0.03");
+  cli.flag("prior", "plan on the prior model");
+  cli.flag("tour", "also the cleanup tour and the true coverage of layers and tour");
+  cli.option("plans", "fresh full plans per eye (their median time)", "5");
+  cli.option("replans", "re-plans per eye on tightening models", "40");
+  cli.option("world", "instead: the planner node in the lockstep world for S s of robot time", "0");
+  cli.option("design-slack", "override planner.design_slack_mm [mm]", "");
+  cli.flag("thesis-layout", "the thesis's layout (layers and rings r_c apart)");
+  vitreo::NumberRule not_negative;
+  not_negative.min = 0.0;
+  cli.check_number("sigma", not_negative);
+  cli.check_number("plans", vitreo::NumberRule::whole_number(1.0, 1e6));
+  cli.check_number("replans", vitreo::NumberRule::whole_number(0.0, 1e6));
+  cli.check_number("world", not_negative);
+  cli.check_number("design-slack", vitreo::NumberRule{});  // any finite number
+  if (!cli.parse(argc, argv)) return cli.exit_code();
+  const std::string only = cli.get("eye");
+  const std::string config_file = cli.get("config");
+  const double sigma = cli.get_number("sigma");
+  const int plans = static_cast<int>(cli.get_whole("plans"));
+  const int replans = static_cast<int>(cli.get_whole("replans"));
+  const double world_s = cli.get_number("world");
+  const bool prior = cli.is_set("prior");
+  const bool tour = cli.is_set("tour");
+  const bool thesis_layout = cli.is_set("thesis-layout");
+  const double design_slack_mm = cli.get("design-slack").empty()
+                                     ? std::numeric_limits<double>::quiet_NaN()
+                                     : cli.get_number("design-slack");
   vitreo::SystemConfig config = vitreo::load_system_config(config_file);
   // Negative (outside the configuration's range): lines designed for a wider cleaning radius
   // than the real one leave gaps between them for the cleanup tour, as in the tour's tests.

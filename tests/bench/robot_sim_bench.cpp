@@ -24,6 +24,7 @@
 #include "vitreo/core/channels.hpp"
 #include "vitreo/core/geometry.hpp"
 #include "vitreo/core/lens_cone.hpp"
+#include "vitreo/core/node_cli.hpp"
 #include "vitreo/core/node_runtime.hpp"
 #include "vitreo/core/system_config.hpp"
 #include "vitreo/robot_sim/robot_sim_node.hpp"
@@ -154,13 +155,17 @@ double brute_force_distance(const vitreo::robot_sim::RetinaShape& retina, const 
 }  // namespace
 
 int bench_main(int argc, char** argv) {
-  int64_t ticks = 200000, check_deep = 0;
-  std::string eye_file;
-  for (int i = 1; i + 1 < argc; i += 2) {
-    if (std::string(argv[i]) == "--ticks") ticks = std::stoll(argv[i + 1]);
-    if (std::string(argv[i]) == "--eye") eye_file = argv[i + 1];
-    if (std::string(argv[i]) == "--check-distance") check_deep = std::stoll(argv[i + 1]);
-  }
+  vitreo::CommandLine cli("vitreo-bench-robot-sim",
+                          "Simulated ticks per second of robot_sim in lockstep, by part.");
+  cli.option("ticks", "simulated ticks", "200000");
+  cli.option("eye", "eye preset file (default: the configuration's)", "");
+  cli.option("check-distance",
+             "compare the tracked truth distance with brute force at N points (0: no)", "0");
+  cli.check_number("ticks", vitreo::NumberRule::whole_number(1.0, 1e8));
+  cli.check_number("check-distance", vitreo::NumberRule::whole_number(0.0, 1e8));
+  if (!cli.parse(argc, argv)) return cli.exit_code();
+  const int64_t ticks = cli.get_whole("ticks"), check_deep = cli.get_whole("check-distance");
+  const std::string eye_file = cli.get("eye");
   vitreo::SystemConfig config =
       vitreo::load_system_config(std::string(VITREO_SOURCE_DIR) + "/config/default.yaml");
   if (!eye_file.empty()) config.robot_sim.eye_file = eye_file;

@@ -4,7 +4,9 @@
 #include <lcm/lcm-cpp.hpp>
 
 #include <cstdio>
+#include <limits>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "log_test_support.hpp"
@@ -112,6 +114,45 @@ TEST(LogCheck, AChannelSentFasterWithNewsIsCheckedAgainstItsRange) {
   // A fixed-rate channel keeps its narrow band.
   EXPECT_EQ(problems_at(channels::kRobotState, 880.0, 1000.0, 1000.0).size(), 1u);
   EXPECT_TRUE(problems_at(channels::kRobotState, 950.0, 1000.0, 1000.0).empty());
+}
+
+// --speed 0, -1 or nan and --tolerance nan made every rate comparison false: "log check: ok"
+// on any log. Such options are refused, naming the field.
+TEST(LogCheck, OptionsThatWouldSwitchTheRateCheckOffAreRefused) {
+  const double nan = std::numeric_limits<double>::quiet_NaN();
+  const double inf = std::numeric_limits<double>::infinity();
+  EXPECT_EQ(LogCheckOptions{}.check(), "");
+  const auto with = [](auto change) {
+    LogCheckOptions options;
+    change(&options);
+    return options;
+  };
+  const std::vector<std::pair<LogCheckOptions, std::string>> bad = {
+      {with([](LogCheckOptions* o) { o->speed_factor = 0.0; }), "speed_factor"},
+      {with([](LogCheckOptions* o) { o->speed_factor = -1.0; }), "speed_factor"},
+      {with([&](LogCheckOptions* o) { o->speed_factor = nan; }), "speed_factor"},
+      {with([&](LogCheckOptions* o) { o->speed_factor = inf; }), "speed_factor"},
+      {with([&](LogCheckOptions* o) { o->rate_tolerance = nan; }), "rate_tolerance"},
+      {with([](LogCheckOptions* o) { o->rate_tolerance = 1.0; }), "rate_tolerance"},
+      {with([](LogCheckOptions* o) { o->rate_tolerance = -0.1; }), "rate_tolerance"},
+      {with([&](LogCheckOptions* o) { o->skip_start_s = nan; }), "skip_start_s"},
+      {with([](LogCheckOptions* o) { o->skip_start_s = -1.0; }), "skip_start_s"},
+  };
+  ChannelLogStats slow;
+  slow.channel = channels::kRobotState;
+  slow.messages = 100;
+  slow.rate_hz = 1.0;
+  slow.expected_rate_hz = 1000.0;
+  slow.slowest_rate_hz = 1000.0;
+  const SystemConfig config =
+      load_system_config(std::string(VITREO_SOURCE_DIR) + "/config/default.yaml");
+  for (const auto& [options, field] : bad) {
+    EXPECT_NE(options.check().find(field), std::string::npos) << field << ": " << options.check();
+    EXPECT_THROW(log_problems({slow}, options), std::invalid_argument) << field;
+    EXPECT_THROW(analyse_log("/nonexistent.lcmlog", config, options), std::invalid_argument)
+        << field;
+  }
+  EXPECT_EQ(log_problems({slow}, LogCheckOptions{}).size(), 1u);
 }
 
 }  // namespace

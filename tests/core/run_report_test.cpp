@@ -5,11 +5,14 @@
 
 #include <cmath>
 #include <cstdio>
+#include <filesystem>
+#include <fstream>
 #include <string>
 
 #include "log_test_support.hpp"
 #include "vitreo/core/channels.hpp"
 #include "vitreo/planner_status_t.hpp"
+#include "vitreo/sim_truth_t.hpp"
 #include "vitreo/trajectory_t.hpp"
 
 namespace vitreo {
@@ -91,6 +94,114 @@ TEST(RunReport, ThePlannersProgressNamesThePhaseWhatIsLeftAndHowLongItTakes) {
   EXPECT_EQ(planner_progress_text(s), "final retreat; 5 mm of the retreat left, time unknown");
   s.complete = true;
   EXPECT_EQ(planner_progress_text(s), "complete");
+}
+
+// A log of n SIM_TRUTH events at path; returns the file's size.
+int64_t write_truth_log(const std::string& path, int n) {
+  {
+    lcm::LogFile log(path, "w");
+    EXPECT_TRUE(log.good());
+    for (int k = 0; k < n; ++k) {
+      vitreo::sim_truth_t truth{};
+      truth.utime = 1000000 + 1000 * k;
+      truth.seq = k;
+      truth.min_tip_retina_distance_mm = 2.0 - 0.1 * k;
+      testing::write_event(&log, channels::kSimTruth, truth.utime, truth);
+    }
+  }
+  return static_cast<int64_t>(std::filesystem::file_size(path));
+}
+
+void expect_throw_naming(const std::string& path, const std::string& what) {
+  try {
+    report_from_log(path);
+    ADD_FAILURE() << path << ": no exception";
+  } catch (const std::runtime_error& e) {
+    EXPECT_NE(std::string(e.what()).find(path + ": " + what), std::string::npos) << e.what();
+  }
+}
+
+// `printf garbage > bad.lcmlog` and an empty file were reported as runs (exit 0).
+TEST(RunReport, AFileWithNoEventIsAnErrorNamingIt) {
+  const std::string garbage = ::testing::TempDir() + "run_report_garbage.lcmlog";
+  std::ofstream(garbage) << "garbage";
+  expect_throw_naming(garbage, "not an LCM log (no event in its 7 bytes)");
+  const std::string empty = ::testing::TempDir() + "run_report_empty.lcmlog";
+  std::ofstream(empty).flush();
+  expect_throw_naming(empty, "empty file");
+  std::remove(garbage.c_str());
+  std::remove(empty.c_str());
+}
+
+TEST(RunReport, AnIntactLogHasNoDamage) {
+  const std::string path = ::testing::TempDir() + "run_report_intact.lcmlog";
+  write_truth_log(path, 5);
+  const RunReport report = report_from_log(path);
+  std::remove(path.c_str());
+  EXPECT_EQ(report.log_events, 5);
+  EXPECT_EQ(report.log_damage, "");
+  EXPECT_TRUE(report.have_truth);
+  EXPECT_NEAR(report.min_tip_retina_distance_mm, 1.6, 1e-12);
+}
+
+// LCM's reader stops, as at the end of the file, at an event it cannot read whole: the report
+// covered the events before it and said nothing.
+TEST(RunReport, ATruncatedOrGarbledTailIsReported) {
+  const std::string path = ::testing::TempDir() + "run_report_truncated.lcmlog";
+  const int64_t size = write_truth_log(path, 5);
+  std::filesystem::resize_file(path, static_cast<uintmax_t>(size - 10));
+  const RunReport truncated = report_from_log(path);
+  EXPECT_EQ(truncated.log_events, 4);
+  EXPECT_NE(truncated.log_damage.find(path + ": the last "), std::string::npos)
+      << truncated.log_damage;
+  EXPECT_NE(truncated.log_damage.find("truncated or garbled"), std::string::npos);
+  EXPECT_NE(format_report(truncated, 0.5).find("DAMAGED"), std::string::npos);
+  EXPECT_NE(report_json(truncated).find("\"log_damaged\": true"), std::string::npos);
+
+  // A garbled event (its channel length broken) in the middle: the two events after it are
+  // never read.
+  write_truth_log(path, 5);
+  const int64_t event_bytes = size / 5;
+  {
+    std::fstream file(path, std::ios::in | std::ios::out | std::ios::binary);
+    file.seekp(2 * event_bytes + 20);  // the third event's channel length
+    file.write("\x7f\xff\xff\xff", 4);
+  }
+  const RunReport garbled = report_from_log(path);
+  EXPECT_EQ(garbled.log_events, 2);
+  EXPECT_NE(garbled.log_damage.find("the last " + std::to_string(3 * event_bytes) +
+                                    " bytes (from offset " + std::to_string(2 * event_bytes)),
+            std::string::npos)
+      << garbled.log_damage;
+
+  // Bytes between two events: LCM either skips them to the next sync word or stops there
+  // (this version checks that an event is followed by one); reported either way.
+  write_truth_log(path, 2);
+  {
+    std::ofstream out(path, std::ios::app | std::ios::binary);
+    out << "junk";
+  }
+  {
+    lcm::LogFile log(path, "a");
+    vitreo::sim_truth_t truth{};
+    testing::write_event(&log, channels::kSimTruth, 2000000, truth);
+  }
+  const RunReport between = report_from_log(path);
+  EXPECT_LT(between.log_events, 3);
+  EXPECT_NE(between.log_damage.find(path + ": "), std::string::npos) << between.log_damage;
+
+  // Bytes before the first event: skipped to its sync word, reported.
+  std::ofstream(path, std::ios::trunc | std::ios::binary) << "junk";
+  {
+    lcm::LogFile log(path, "a");
+    vitreo::sim_truth_t truth{};
+    testing::write_event(&log, channels::kSimTruth, 2000000, truth);
+    testing::write_event(&log, channels::kSimTruth, 2001000, truth);
+  }
+  const RunReport skipped = report_from_log(path);
+  EXPECT_EQ(skipped.log_events, 2);
+  EXPECT_EQ(skipped.log_damage, path + ": 4 bytes at offset 0 are not an event (skipped)");
+  std::remove(path.c_str());
 }
 
 }  // namespace

@@ -15,14 +15,10 @@ int main(int argc, char** argv) {
     cli.option("channels", "channels to record (LCM regular expression)", ".*");
     cli.option("queue", "messages held while the recorder waits for the CPU", "65536");
     cli.flag("quiet", "print only errors");
+    cli.check_number("queue", vitreo::NumberRule::whole_number(1.0, 1e8));
     cli.allow_positional("LOG", "the log file to create", 1, 1);
     if (!cli.parse(argc, argv)) return cli.exit_code();
-    const double queue = cli.get_number("queue");
-    if (!(queue >= 1 && queue <= 1e8) || queue != static_cast<int>(queue)) {
-      std::fprintf(stderr,
-                   "vitreo-record: --queue must be a whole number of messages in [1, 1e8]\n");
-      return 2;
-    }
+    const int64_t queue = cli.get_whole("queue");
     vitreo::install_shutdown_handlers();
     auto lcm = vitreo::open_lcm(cli.get("lcm-url"), "vitreo-record");
     if (!lcm) return 1;

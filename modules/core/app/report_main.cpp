@@ -1,5 +1,10 @@
 // vitreo-report: evaluates a recorded run against the simulator's ground truth.
+//
+// Exit codes: 0 the clearance was kept (and with --require-done the procedure finished),
+// 1 otherwise, or the log has no event or no SIM_TRUTH or is damaged (truncated, garbled),
+// 2 usage.
 #include <iostream>
+#include <string>
 
 #include "vitreo/core/node_cli.hpp"
 #include "vitreo/core/node_runtime.hpp"
@@ -16,19 +21,26 @@ int main(int argc, char** argv) {
     cli.allow_positional("LOG", "the log file", 1, 1);
     if (!cli.parse(argc, argv)) return cli.exit_code();
     const vitreo::SystemConfig config = vitreo::load_system_config(cli.get("config"));
-    const vitreo::RunReport report = vitreo::report_from_log(cli.positional()[0]);
+    const std::string& path = cli.positional()[0];
+    const vitreo::RunReport report = vitreo::report_from_log(path);  // throws: no event in it
     if (cli.is_set("json")) {
       std::cout << vitreo::report_json(report) << std::endl;
     } else {
       std::cout << vitreo::format_report(report, config.procedure.safety_margin_mm);
     }
-    const bool safe = !report.have_truth ||
-                      report.min_tip_retina_distance_mm >= config.procedure.safety_margin_mm;
+    // Without the ground truth there is nothing to evaluate (not a simulated run's log, or
+    // recorded without SIM_TRUTH); a damaged log may have lost the part that matters.
+    if (!report.have_truth)
+      std::cerr << "vitreo-report: " << path << ": no SIM_TRUTH in the log (" << report.log_events
+                << " events): nothing to evaluate the run against\n";
+    if (!report.log_damage.empty()) std::cerr << "vitreo-report: " << report.log_damage << "\n";
+    const bool safe =
+        report.have_truth && report.min_tip_retina_distance_mm >= config.procedure.safety_margin_mm;
     const bool done = report.final_supervisor_state == "DONE";
-    if (!safe)
+    if (report.have_truth && !safe)
       std::cerr << "vitreo-report: the true clearance to the retina fell below the margin\n";
     if (cli.is_set("require-done") && !done)
       std::cerr << "vitreo-report: the procedure did not finish\n";
-    return safe && (done || !cli.is_set("require-done")) ? 0 : 1;
+    return safe && report.log_damage.empty() && (done || !cli.is_set("require-done")) ? 0 : 1;
   });
 }

@@ -13,6 +13,20 @@
 
 namespace vitreo {
 
+std::string LogCheckOptions::check() const {
+  std::ostringstream out;
+  if (!(std::isfinite(speed_factor) && speed_factor > 0.0)) {
+    out << "speed_factor must be a finite number > 0, got " << speed_factor;
+  } else if (!(rate_tolerance >= 0.0 && rate_tolerance < 1.0)) {
+    out << "rate_tolerance must be in [0, 1), got " << rate_tolerance;
+  } else if (!(std::isfinite(skip_start_s) && skip_start_s >= 0.0)) {
+    out << "skip_start_s must be a finite number >= 0, got " << skip_start_s;
+  } else if (!(std::isfinite(skip_end_s) && skip_end_s >= 0.0)) {
+    out << "skip_end_s must be a finite number >= 0, got " << skip_end_s;
+  }
+  return out.str();
+}
+
 std::map<std::string, double> expected_rates_hz(const SystemConfig& c) {
   return {
       {channels::kRobotState, c.robot_sim.control_rate_hz},
@@ -33,6 +47,9 @@ std::map<std::string, double> slowest_rates_hz(const SystemConfig& c) {
 
 std::vector<ChannelLogStats> analyse_log(const std::string& path, const SystemConfig& config,
                                          const LogCheckOptions& options) {
+  if (const std::string error = options.check(); !error.empty()) {
+    throw std::invalid_argument("log check options: " + error);
+  }
   lcm::LogFile log(path, "r");
   if (!log.good()) throw std::runtime_error(path + ": cannot read the LCM log");
   struct Entry {
@@ -138,6 +155,9 @@ std::vector<ChannelLogStats> analyse_log(const std::string& path, const SystemCo
 
 std::vector<std::string> log_problems(const std::vector<ChannelLogStats>& stats,
                                       const LogCheckOptions& options) {
+  if (const std::string error = options.check(); !error.empty()) {
+    throw std::invalid_argument("log check options: " + error);
+  }
   std::vector<std::string> problems;
   for (const ChannelLogStats& s : stats) {
     std::ostringstream p;

@@ -1,5 +1,7 @@
 #include "vitreo/core/node_cli.hpp"
 
+#include <cctype>
+#include <cmath>
 #include <csignal>
 #include <cstdio>
 #include <iostream>
@@ -12,7 +14,54 @@ std::atomic<bool> g_shutdown_requested{false};
 
 namespace {
 extern "C" void on_shutdown_signal(int) { g_shutdown_requested.store(true); }
+
+// The whole text as a number (no blanks around it); false if it is not one.
+bool parse_double(const std::string& text, double* value) {
+  if (text.empty() || std::isspace(static_cast<unsigned char>(text.front())) != 0) return false;
+  size_t used = 0;
+  try {
+    *value = std::stod(text, &used);
+  } catch (...) {
+    return false;
+  }
+  return used == text.size();
+}
+
+std::string number_text(double value) {
+  std::ostringstream out;
+  out << value;
+  return out.str();
+}
+
 }  // namespace
+
+NumberRule NumberRule::whole_number(double min, double max) {
+  NumberRule rule;
+  rule.min = min;
+  rule.max = max;
+  rule.whole = true;
+  return rule;
+}
+
+std::string NumberRule::check(const std::string& text) const {
+  double value = 0.0;
+  const bool ok = parse_double(text, &value) && std::isfinite(value) &&
+                  (min_open ? value > min : value >= min) &&
+                  (max_open ? value < max : value <= max) && (!whole || value == std::floor(value));
+  if (ok) return "";
+  std::string range;
+  const bool has_min = std::isfinite(min), has_max = std::isfinite(max);
+  if (has_min && has_max) {
+    range = std::string(" in ") + (min_open ? "(" : "[") + number_text(min) + ", " +
+            number_text(max) + (max_open ? ")" : "]");
+  } else if (has_min) {
+    range = (min_open ? " > " : " >= ") + number_text(min);
+  } else if (has_max) {
+    range = (max_open ? " < " : " <= ") + number_text(max);
+  }
+  return std::string("must be ") + (whole ? "a whole number" : "a finite number") + range +
+         ", got '" + text + "'";
+}
 
 void install_shutdown_handlers() {
   struct sigaction action {};
@@ -39,6 +88,33 @@ void CommandLine::flag(const std::string& name, const std::string& help) {
 void CommandLine::node_options() {
   option("config", "configuration file", kDefaultConfigFile);
   option("lcm-url", "LCM provider URL", kDefaultLcmUrl);
+}
+
+void CommandLine::seed_option(const std::string& help) {
+  option("seed", help, "");
+  check_number("seed", NumberRule::whole_number(0.0));
+}
+
+void CommandLine::check_number(const std::string& name, const NumberRule& rule) {
+  check(name, [rule](const std::string& text) { return rule.check(text); });
+}
+
+void CommandLine::check(const std::string& name,
+                        std::function<std::string(const std::string&)> check) {
+  if (!specs_.count(name) || !specs_.at(name).takes_value) {
+    throw std::logic_error("CommandLine::check: --" + name + " is not an option with a value");
+  }
+  checks_[name].push_back(std::move(check));
+}
+
+bool CommandLine::fail(const std::string& message, bool with_usage) {
+  std::cerr << program_ << ": " << message << "\n";
+  if (with_usage) {
+    const std::string text = usage();
+    std::cerr << text.substr(0, text.find('\n')) << "  (--help lists the options)\n";
+  }
+  exit_code_ = 2;
+  return false;
 }
 
 void CommandLine::allow_positional(const std::string& name, const std::string& help, size_t min,
@@ -77,9 +153,7 @@ bool CommandLine::parse(int argc, char** argv) {
     }
     if (arg.rfind("--", 0) != 0) {
       if (positional_.size() >= positional_max_) {
-        std::cerr << program_ << ": unexpected argument '" << arg << "' (see --help)\n";
-        exit_code_ = 2;
-        return false;
+        return fail("unexpected argument '" + arg + "'", true);
       }
       positional_.push_back(arg);
       continue;
@@ -92,32 +166,32 @@ bool CommandLine::parse(int argc, char** argv) {
       name = name.substr(0, equals);
     }
     auto spec = specs_.find(name);
-    if (spec == specs_.end()) {
-      std::cerr << program_ << ": unknown option --" << name << " (see --help)\n";
-      exit_code_ = 2;
-      return false;
+    if (spec == specs_.end()) return fail("unknown option --" + name, true);
+    if (!spec->second.takes_value && inline_value) {
+      // --require-done=no must not quietly mean --require-done.
+      return fail("option --" + name + " takes no value, got '" + arg + "'");
     }
     if (spec->second.takes_value && !inline_value) {
-      if (i + 1 >= argc) {
-        std::cerr << program_ << ": option --" << name << " needs a value\n";
-        exit_code_ = 2;
-        return false;
-      }
+      if (i + 1 >= argc) return fail("option --" + name + " needs a value");
       value = argv[++i];
     }
     values_[name] = spec->second.takes_value ? value : "1";
   }
   for (const auto& [name, spec] : specs_) {
     if (spec.required && !values_.count(name)) {
-      std::cerr << program_ << ": option --" << name << " is required (see --help)\n";
-      exit_code_ = 2;
-      return false;
+      return fail("option --" + name + " is required (see --help)");
+    }
+  }
+  for (const auto& [name, checks] : checks_) {
+    const std::string& value = get(name);
+    if (value.empty() && !is_set(name)) continue;  // an optional option's default: not given
+    for (const auto& check : checks) {
+      const std::string complaint = check(value);
+      if (!complaint.empty()) return fail("--" + name + ": " + complaint);
     }
   }
   if (positional_.size() < positional_min_) {
-    std::cerr << program_ << ": missing " << positional_name_ << " (see --help)\n";
-    exit_code_ = 2;
-    return false;
+    return fail("missing " + positional_name_ + " (see --help)");
   }
   return true;
 }
@@ -132,17 +206,18 @@ bool CommandLine::is_set(const std::string& name) const { return values_.count(n
 
 double CommandLine::get_number(const std::string& name) const {
   const std::string& text = get(name);
-  size_t used = 0;
   double value = 0.0;
-  try {
-    value = std::stod(text, &used);
-  } catch (...) {
-    used = 0;
-  }
-  if (used == 0 || used != text.size()) {
+  if (!parse_double(text, &value)) {
     throw std::invalid_argument("--" + name + ": expected a number, got '" + text + "'");
   }
   return value;
+}
+
+int64_t CommandLine::get_whole(const std::string& name) const {
+  const std::string complaint =
+      NumberRule::whole_number(-NumberRule::kMaxWholeNumber).check(get(name));
+  if (!complaint.empty()) throw std::invalid_argument("--" + name + ": " + complaint);
+  return static_cast<int64_t>(get_number(name));
 }
 
 }  // namespace vitreo

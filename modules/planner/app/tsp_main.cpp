@@ -5,6 +5,7 @@
 #include <cstdio>
 #include <fstream>
 #include <iostream>
+#include <limits>
 #include <sstream>
 #include <stdexcept>
 #include <string>
@@ -16,24 +17,25 @@
 
 namespace {
 
-uint64_t parse_count(const vitreo::CommandLine& cli, const std::string& name) {
-  const std::string& text = cli.get(name);
-  size_t used = 0;
-  unsigned long long value = 0;
-  // Digits only: stoull would skip blanks and wrap a sign (" -1" to 2^64 - 1).
+// "" if text is a count (digits only, at most 2^64 - 1), else what is wrong with it: stoull
+// would skip blanks and wrap a sign (" -1" to 2^64 - 1).
+std::string count_complaint(const std::string& text) {
   const bool digits = !text.empty() && std::all_of(text.begin(), text.end(), [](char c) {
     return std::isdigit(static_cast<unsigned char>(c)) != 0;
   });
   try {
-    if (digits) value = std::stoull(text, &used, 10);
+    if (digits) {
+      std::stoull(text, nullptr, 10);
+      return "";
+    }
   } catch (...) {
-    used = 0;
   }
-  if (used == 0 || used != text.size()) {
-    throw std::invalid_argument("--" + name + ": expected a non-negative integer, got '" + text +
-                                "'");
-  }
-  return value;
+  return "expected a non-negative integer, got '" + text + "'";
+}
+
+// A count that parse() has checked with count_complaint.
+uint64_t count(const vitreo::CommandLine& cli, const std::string& name) {
+  return std::stoull(cli.get(name), nullptr, 10);
 }
 
 std::string json_string(const std::string& text) {
@@ -66,21 +68,33 @@ int main(int argc, char** argv) {
     cli.option("time-limit", "extra stop after S seconds of wall time (0 = none)", "0");
     cli.option("tour", "write the best tour to this TSPLIB TOUR file", "");
     cli.flag("json", "print one JSON line {name, n, length, time_s}");
+    // Usage errors exit 2 (parse() reports them), a bad file 1.
+    cli.check("seed", count_complaint);
+    cli.check("iterations", count_complaint);
+    vitreo::NumberRule seconds;
+    seconds.min = 0.0;
+    cli.check_number("time-limit", seconds);
     if (!cli.parse(argc, argv)) return cli.exit_code();
 
     vitreo::tsp::AcsOptions options;
-    options.seed = parse_count(cli, "seed");
+    options.seed = count(cli, "seed");
     options.time_limit_s = cli.get_number("time-limit");
-    if (!(options.time_limit_s >= 0.0)) {
-      throw std::invalid_argument("--time-limit: must be >= 0 seconds");
-    }
     if (cli.is_set("iterations")) {
-      options.max_iterations = static_cast<int64_t>(parse_count(cli, "iterations"));
+      const uint64_t iterations = count(cli, "iterations");
+      if (iterations > static_cast<uint64_t>(std::numeric_limits<int64_t>::max())) {
+        std::cerr << "vitreo-tsp: --iterations must be at most 2^63 - 1, got " << iterations
+                  << "\n";
+        return 2;
+      }
+      options.max_iterations = static_cast<int64_t>(iterations);
     } else {
       options.max_iterations = options.time_limit_s > 0.0 ? 0 : 1000;
     }
     std::string error;
-    if (!options.is_valid(&error)) throw std::invalid_argument(error);
+    if (!options.is_valid(&error)) {  // e.g. --iterations 0 without --time-limit
+      std::cerr << "vitreo-tsp: " << error << " (see --help)\n";
+      return 2;
+    }
 
     const std::string path = cli.positional().front();
     const vitreo::tsp::TsplibInstance instance = vitreo::tsp::read_tsplib_file(path);

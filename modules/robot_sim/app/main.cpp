@@ -16,21 +16,16 @@ int main(int argc, char** argv) {
     cli.node_options();
     cli.option("speed", "robot time per wall time (2 = twice as fast as real time)", "1");
     cli.option("eye", "eye preset file (default: robot_sim.eye of the configuration)", "");
-    cli.option("seed", "seed of every disturbance (default: seed of the configuration)", "");
+    cli.seed_option("seed of every disturbance (default: seed of the configuration)");
+    vitreo::NumberRule speed_range;
+    speed_range.min = 0.01;
+    speed_range.max = 100.0;
+    cli.check_number("speed", speed_range);
     if (!cli.parse(argc, argv)) return cli.exit_code();
     const double speed = cli.get_number("speed");
-    if (!(speed >= 0.01 && speed <= 100.0))
-      throw std::invalid_argument("--speed must be in [0.01, 100]");
     vitreo::SystemConfig config = vitreo::load_system_config(cli.get("config"));
     if (!cli.get("eye").empty()) config.robot_sim.eye_file = cli.get("eye");
-    if (!cli.get("seed").empty()) {
-      const double seed = cli.get_number("seed");
-      if (!(seed >= 0.0 && seed <= 9.0e15) ||
-          seed != static_cast<double>(static_cast<int64_t>(seed))) {
-        throw std::invalid_argument("--seed must be a whole number >= 0");
-      }
-      config.seed = static_cast<uint64_t>(seed);
-    }
+    if (!cli.get("seed").empty()) config.seed = static_cast<uint64_t>(cli.get_whole("seed"));
     const vitreo::RobotModel robot = vitreo::RobotModel::load(config.robot_urdf);
     vitreo::AuthKey key = vitreo::AuthKey::load(config.command_key_file);
     auto lcm = vitreo::open_lcm(cli.get("lcm-url"), "vitreo-robot-sim");

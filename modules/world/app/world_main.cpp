@@ -50,7 +50,7 @@ int main(int argc, char** argv) {
                             "virtual clock) and reports against the simulator's ground truth.");
     cli.option("config", "configuration file", vitreo::kDefaultConfigFile);
     cli.option("eye", "eye preset (default: the configuration's robot_sim.eye)", "");
-    cli.option("seed", "seed (default: the configuration's seed)", "");
+    cli.seed_option("seed (default: the configuration's seed)");
     cli.option("log", "record every message to this LCM log", "");
     cli.option("log-channels",
                "record only channels matching this regular expression (ECMAScript, whole name)",
@@ -59,15 +59,17 @@ int main(int argc, char** argv) {
     cli.option("progress", "robot time between progress lines [s]", "10");
     cli.flag("quiet", "no progress lines");
     cli.flag("verbose", "every progress line says what the supervisor and the planner last did");
+    vitreo::NumberRule positive;
+    positive.min = 0.0;
+    positive.min_open = true;
+    cli.check_number("max-time", positive);
+    cli.check_number("progress", positive);
     if (!cli.parse(argc, argv)) return cli.exit_code();
     vitreo::SystemConfig config = vitreo::load_system_config(cli.get("config"));
     if (!cli.get("eye").empty()) config.robot_sim.eye_file = cli.get("eye");
-    if (!cli.get("seed").empty()) config.seed = static_cast<uint64_t>(cli.get_number("seed"));
+    if (!cli.get("seed").empty()) config.seed = static_cast<uint64_t>(cli.get_whole("seed"));
     const double max_time_s = cli.get_number("max-time");
     const double progress_s = cli.get_number("progress");
-    if (!(max_time_s > 0.0) || !(progress_s > 0.0)) {
-      throw std::invalid_argument("--max-time and --progress must be positive");
-    }
 
     vitreo::world::LockstepWorld world(config);
     std::unique_ptr<LogRecorder> recorder;

@@ -29,6 +29,11 @@ struct LogCheckOptions {
   double skip_end_s = 0.5;    // and shut-down when measuring rates
   double rate_tolerance = 0.10;
   double speed_factor = 1.0;  // robot time per wall time of the run that was recorded
+
+  /// "" if the options are usable, else what is wrong, naming the field: finite speed_factor
+  /// > 0, 0 <= rate_tolerance < 1, finite skip_start_s and skip_end_s >= 0 (a 0 or NaN factor
+  /// or a NaN tolerance would switch the rate check off).
+  std::string check() const;
 };
 
 /// Rates the configuration promises for each periodic channel (robot time).
@@ -36,12 +41,14 @@ std::map<std::string, double> expected_rates_hz(const SystemConfig& config);
 /// For the channels sent at a lower rate when nothing changes (RETINA_MODEL): that rate.
 std::map<std::string, double> slowest_rates_hz(const SystemConfig& config);
 
-/// Reads the log. Throws std::runtime_error if it cannot be read.
+/// Reads the log. Throws std::runtime_error if it cannot be read, std::invalid_argument if
+/// options.check() finds a problem.
 std::vector<ChannelLogStats> analyse_log(const std::string& path, const SystemConfig& config,
                                          const LogCheckOptions& options);
 
 /// Problems in the stats (empty if none): a missing periodic channel, a rate out of
-/// tolerance, a gap, a reordering, a decode failure.
+/// tolerance, a gap, a reordering, a decode failure. Throws std::invalid_argument if
+/// options.check() finds a problem.
 std::vector<std::string> log_problems(const std::vector<ChannelLogStats>& stats,
                                       const LogCheckOptions& options);
 

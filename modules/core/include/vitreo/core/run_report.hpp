@@ -35,9 +35,15 @@ struct RunReport {
   int64_t scans_used = 0, scans_out_of_range = 0, scans_censored = 0, scans_gated = 0;
   int64_t rejected_inputs = 0;  // over every node's status
   int64_t undecodable = 0;      // messages in the log that fail the checked decoder
+  int64_t log_events = 0;       // events read from the log
+  /// Empty if every byte of the log is in an event; else where it is not, naming the file and
+  /// the offset: bytes between events (skipped), or a tail that is not a complete event
+  /// (truncated or garbled; the events after it, if any, are not read).
+  std::string log_damage;
 };
 
-/// Reads a log. Throws std::runtime_error if it cannot be read.
+/// Reads a log. Throws std::runtime_error naming the file if it cannot be read or holds no
+/// event at all (empty, or not an LCM log).
 RunReport report_from_log(const std::string& path);
 
 /// Human-readable summary, a few lines.

@@ -1,0 +1,131 @@
+// The command line's usage errors: each is found by parse(), names the option and exits 2.
+#include "vitreo/core/node_cli.hpp"
+
+#include <gtest/gtest.h>
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+namespace vitreo {
+namespace {
+
+// Parses args (the program's name first); on failure *error is what parse() printed.
+bool parse(CommandLine* cli, std::vector<std::string> args, std::string* error = nullptr) {
+  std::vector<char*> argv;
+  for (auto& a : args) argv.push_back(a.data());
+  ::testing::internal::CaptureStderr();
+  const bool ok = cli->parse(static_cast<int>(argv.size()), argv.data());
+  const std::string printed = ::testing::internal::GetCapturedStderr();
+  if (error) *error = printed;
+  return ok;
+}
+
+NumberRule positive() {
+  NumberRule rule;
+  rule.min = 0.0;
+  rule.min_open = true;
+  return rule;
+}
+
+// `vitreo-report --require-done=no` used to enforce --require-done.
+TEST(CommandLine, AValueOnAFlagIsAnErrorNamingIt) {
+  CommandLine cli("prog", "test");
+  cli.flag("require-done", "fail unless DONE");
+  std::string error;
+  EXPECT_FALSE(parse(&cli, {"prog", "--require-done=no"}, &error));
+  EXPECT_EQ(cli.exit_code(), 2);
+  EXPECT_NE(error.find("--require-done takes no value"), std::string::npos) << error;
+  EXPECT_FALSE(cli.is_set("require-done"));
+
+  CommandLine fine("prog", "test");
+  fine.flag("require-done", "fail unless DONE");
+  EXPECT_TRUE(parse(&fine, {"prog", "--require-done"}));
+  EXPECT_TRUE(fine.is_set("require-done"));
+}
+
+TEST(CommandLine, AnUnknownOptionPrintsTheUsageLine) {
+  CommandLine cli("prog", "test");
+  cli.option("ticks", "ticks", "1");
+  std::string error;
+  EXPECT_FALSE(parse(&cli, {"prog", "--tick", "5"}, &error));
+  EXPECT_EQ(cli.exit_code(), 2);
+  EXPECT_NE(error.find("unknown option --tick"), std::string::npos) << error;
+  EXPECT_NE(error.find("usage: prog [options]"), std::string::npos) << error;
+}
+
+// vitreo-log-check --speed 0 / -1 / nan switched the rate check off; --timeout-s 1e300 of
+// vitreo-ctl overflowed the clock.
+TEST(CommandLine, NumberRulesRejectNonFiniteAndOutOfRangeValuesNamingTheOption) {
+  NumberRule fraction;
+  fraction.min = 0.0;
+  fraction.max = 1.0;
+  fraction.max_open = true;
+  for (const std::string bad : {"0", "-1", "nan", "inf", "abc", "", " 2", "2x"}) {
+    CommandLine cli("prog", "test");
+    cli.option("speed", "factor", "1");
+    cli.check_number("speed", positive());
+    std::string error;
+    EXPECT_FALSE(parse(&cli, {"prog", "--speed", bad}, &error)) << bad;
+    EXPECT_EQ(cli.exit_code(), 2) << bad;
+    EXPECT_NE(error.find("prog: --speed: must be a finite number > 0, got '" + bad + "'"),
+              std::string::npos)
+        << error;
+  }
+  for (const std::string bad : {"1", "nan", "-0.1", "1.5"}) {
+    CommandLine cli("prog", "test");
+    cli.option("tolerance", "relative", "0.1");
+    cli.check_number("tolerance", fraction);
+    std::string error;
+    EXPECT_FALSE(parse(&cli, {"prog", "--tolerance=" + bad}, &error)) << bad;
+    EXPECT_NE(error.find("--tolerance: must be a finite number in [0, 1), got"), std::string::npos)
+        << error;
+  }
+  CommandLine cli("prog", "test");
+  cli.option("speed", "factor", "1");
+  cli.option("tolerance", "relative", "0.1");
+  cli.check_number("speed", positive());
+  cli.check_number("tolerance", fraction);
+  EXPECT_TRUE(parse(&cli, {"prog", "--speed", "1e-3", "--tolerance", "0"}));
+  EXPECT_DOUBLE_EQ(cli.get_number("speed"), 1e-3);
+  CommandLine defaults("prog", "test");
+  defaults.option("speed", "factor", "1");
+  defaults.check_number("speed", positive());
+  EXPECT_TRUE(parse(&defaults, {"prog"}));  // the default is checked too, and fine
+}
+
+// vitreo-world --seed -1 wrapped to 2^64 - 1, 1.7 became 1 and nan 2^63.
+TEST(CommandLine, TheSeedIsAWholeNumberOrTheConfigurationsWhenNotGiven) {
+  for (const std::string bad : {"-1", "1.7", "nan", "1e16", "abc", ""}) {
+    CommandLine cli("prog", "test");
+    cli.seed_option("seed");
+    std::string error;
+    EXPECT_FALSE(parse(&cli, {"prog", "--seed", bad}, &error)) << bad;
+    EXPECT_EQ(cli.exit_code(), 2);
+    EXPECT_NE(error.find("--seed: must be a whole number in [0, 9e+15], got '" + bad + "'"),
+              std::string::npos)
+        << error;
+  }
+  CommandLine given("prog", "test");
+  given.seed_option("seed");
+  EXPECT_TRUE(parse(&given, {"prog", "--seed", "9000000000000000"}));
+  EXPECT_EQ(given.get_whole("seed"), int64_t{9000000000000000});
+  CommandLine absent("prog", "test");
+  absent.seed_option("seed");
+  EXPECT_TRUE(parse(&absent, {"prog"}));
+  EXPECT_TRUE(absent.get("seed").empty());
+}
+
+TEST(CommandLine, ACustomCheckNamesTheOption) {
+  CommandLine cli("prog", "test");
+  cli.option("sizes", "comma-separated", "");
+  cli.check("sizes", [](const std::string& v) { return v == "ok" ? "" : "not ok: " + v; });
+  std::string error;
+  EXPECT_FALSE(parse(&cli, {"prog", "--sizes", "10,x"}, &error));
+  EXPECT_NE(error.find("prog: --sizes: not ok: 10,x"), std::string::npos) << error;
+  EXPECT_THROW(cli.check("nothing", [](const std::string&) { return std::string(); }),
+               std::logic_error);
+}
+
+}  // namespace
+}  // namespace vitreo
