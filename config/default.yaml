@@ -70,7 +70,7 @@ mapper:
                                       # isolated spurious readings over minutes are not a movement
   nis_cap: 25.0                       # per-scan cap of the NIS in that window (one outlier cannot trip it)
   movement_nis_threshold: 6.0         # window mean NIS above this: patient movement suspected
-  movement_reset: true                # after a suspected movement, re-initialise around the current surface
+  movement_reset: true                # after a suspected movement, restart from the prior (its mean, not the current surface) widened by a rigid shift
   movement_shift_sigma_mm: 0.5        # uncertainty of the eye's rigid shift at that reset
   movement_local_sigma_mm: 0.1        # local uncertainty added at that reset
   movement_holdoff_s: 0.5             # no second reset within this long
@@ -129,7 +129,7 @@ planner:                              # the clearing path (docs/planner.md)
   checkpoint_spacing_mm: 1.0          # coverage grid spacing (1 mm^3 checkpoints)
   max_remaining_listed: 3000          # COVERAGE lists at most this many remaining checkpoints
   tour:                               # cleanup tour of what the layers missed
-    planner: rrtconnect               # OMPL planner for blocked transfers: rrtconnect or prm
+    planner: rrtconnect               # OMPL planner for blocked transfers: rrtconnect, or prm (not deterministic)
     planner_iterations: 4000          # iteration budget per transfer plan (deterministic, no time limit)
     simplify_iterations: 200          # shortcutting budget per transfer path
     state_step_mm: 0.1                # motion validation step (tip travel)

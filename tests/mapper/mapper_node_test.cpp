@@ -7,6 +7,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <map>
 #include <random>
 
 #include "vitreo/core/channels.hpp"
@@ -67,6 +68,7 @@ class MapperNodeTest : public ::testing::Test {
     vitreo::oct_scan_t scan{};
     scan.utime = utime;
     scan.seq = seq_++;
+    seq_at_utime_[utime] = scan.seq;
     scan.joint_position[kPhi] = phi;
     scan.joint_position[kPsi] = psi;
     scan.joint_position[kRoll] = 0.3;
@@ -91,6 +93,7 @@ class MapperNodeTest : public ::testing::Test {
   vitreo::mapper_status_t status_{};
   int statuses_ = 0;
   int64_t seq_ = 0;
+  std::map<int64_t, int64_t> seq_at_utime_;  // of the last scan sent at each utime
 };
 
 TEST_F(MapperNodeTest, PublishesThePriorAtTheFirstScanThenUnchangedModelsOnlyAsAKeepAlive) {
@@ -113,6 +116,8 @@ TEST_F(MapperNodeTest, PublishesThePriorAtTheFirstScanThenUnchangedModelsOnlyAsA
     EXPECT_GE(models_[i].utime - models_[i - 1].utime, 250'000 - 1'500);
     EXPECT_LE(models_[i].utime - models_[i - 1].utime, 250'000 + 50'000);
     EXPECT_EQ(models_[i].control_points_mm, models_[0].control_points_mm);
+    // The newest A-scan handled, used or not (retina_model_t.lcm): the one that triggered it.
+    EXPECT_EQ(models_[i].last_scan_seq, seq_at_utime_.at(models_[i].utime)) << "model " << i;
   }
   EXPECT_EQ(status_.scans_out_of_range, 701);
   EXPECT_EQ(status_.model_seq, models_.back().seq);
@@ -158,6 +163,7 @@ TEST_F(MapperNodeTest, PublishesEveryChangedModelAtTheConfiguredRate) {
   for (size_t i = 1; i < models_.size(); ++i) {
     EXPECT_GE(models_[i].utime - models_[i - 1].utime, 50'000 - 1'500);
     EXPECT_GT(models_[i].scans_used, models_[i - 1].scans_used);
+    EXPECT_EQ(models_[i].last_scan_seq, seq_at_utime_.at(models_[i].utime)) << "model " << i;
   }
 }
 

@@ -4,7 +4,10 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <limits>
 #include <random>
+#include <stdexcept>
+#include <string>
 
 #include "vitreo/core/geometry.hpp"
 #include "vitreo/core/retina_model.hpp"
@@ -92,6 +95,33 @@ TEST(SplineProjector, ReproducesPolynomialsOfItsDegree) {
       EXPECT_NEAR(s.value(x, y), poly(x, y), 1e-9) << degree;
     }
   }
+}
+
+// A non-finite sample cannot be fitted: skipping it on the right-hand side only, with its row
+// still in the normal matrix, pulled the fit towards 0 there (all samples 10, some NaN: 0.49).
+TEST(SplineProjector, RefusesNonFiniteSamplesNamingThem) {
+  const SplineGrid g = SplineGrid::covering(2, -0.6, 0.6, -0.6, 0.6, 0.1);
+  const SplineProjector fit(g);
+  Eigen::VectorXd values = Eigen::VectorXd::Constant(fit.num_samples(), 10.0);
+  const BsplineSurface flat(g, fit.fit(values));
+  EXPECT_NEAR(flat.value(0.4, 0.4), 10.0, 1e-9);
+  int bad = -1;
+  for (int k = 0; k < fit.num_samples(); ++k) {
+    if (fit.sample_phi(k) > 0.2 && fit.sample_psi(k) > 0.2) {
+      values[k] = k % 2 ? std::nan("") : std::numeric_limits<double>::infinity();
+      if (bad < 0) bad = k;
+    }
+  }
+  ASSERT_GE(bad, 0);
+  try {
+    fit.fit(values);
+    ADD_FAILURE() << "a non-finite sample was fitted";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("sample " + std::to_string(bad)), std::string::npos)
+        << e.what();
+  }
+  EXPECT_THROW(fit.fit([](double phi, double) { return phi > 0.3 ? std::nan("") : 1.0; }),
+               std::invalid_argument);
 }
 
 TEST(Population, NominalSphereSeenFromItsSurface) {

@@ -83,6 +83,9 @@ TEST_P(FilterMatchesOracle, ScanByScanAndAfterEachFlush) {
   EXPECT_GT(filter->folds(), 3);
 }
 
+// predict() may have to fold (its points overflow the batch, or admit refuses one) but must not
+// move the filter's time: the scans that follow, at times before the prediction's, are filtered
+// exactly as if the predictions had never been asked for.
 TEST_P(FilterMatchesOracle, PredictMatchesWithoutChangingTheState) {
   const Case c = GetParam();
   const SplineGrid g = testing::small_grid(c.degree, 7, 6);
@@ -92,21 +95,40 @@ TEST_P(FilterMatchesOracle, PredictMatchesWithoutChangingTheState) {
   options.batch_capacity = c.capacity;
   auto filter = make_filter(c.kind, g, options, prior);
   DenseKalman oracle(prior, options.measurement_variance_mm2, c.q);
-  const std::vector<Scan> scans = testing::sweep_scans(g, 500, 3e-3, 0.0, 4);
-  for (const Scan& s : scans) {
+  const std::vector<Scan> scans = testing::sweep_scans(g, 1000, 3e-3, 0.0, 4);
+  const size_t before_predicts = 500;
+  for (size_t k = 0; k < before_predicts; ++k) {
+    const Scan& s = scans[k];
     const BasisRow h = basis_row(g, s.phi, s.psi);
     filter->update(h, s.z, s.t, 0.0);
     oracle.update(h, s.z, s.t, 0.0);
   }
-  const double t = scans.back().t + 0.25;
-  oracle.predict_to(t);
+  // 0.25 s ahead of the last scan, across the whole grid (more points than a small batch holds).
+  const double t = scans[before_predicts - 1].t + 0.25;
+  DenseKalman ahead = oracle;
+  ahead.predict_to(t);
   for (int k = 0; k < 40; ++k) {
     const BasisRow h = basis_row(g, g.phi_min_rad + 0.02 * k, g.psi_max_rad() - 0.015 * k);
     double mean = 0.0, var = 0.0;
     filter->predict(h, t, &mean, &var);
-    EXPECT_NEAR(mean, oracle.mean_at(h), 1e-9);
-    EXPECT_NEAR(var, oracle.variance_at(h), 1e-9 * oracle.variance_at(h));
+    EXPECT_NEAR(mean, ahead.mean_at(h), 1e-9);
+    EXPECT_NEAR(var, ahead.variance_at(h), 1e-9 * ahead.variance_at(h));
   }
+  // The scans go on from where they were (the first 175 before the prediction's time).
+  for (size_t k = before_predicts; k < scans.size(); ++k) {
+    const Scan& s = scans[k];
+    const BasisRow h = basis_row(g, s.phi, s.psi);
+    const ScanInnovation fast = filter->update(h, s.z, s.t, 0.0);
+    const ScanInnovation slow = oracle.update(h, s.z, s.t, 0.0);
+    ASSERT_NEAR(fast.innovation_mm, slow.innovation_mm, 1e-9) << "scan " << k;
+    ASSERT_NEAR(fast.variance_mm2, slow.variance_mm2, 1e-9 * slow.variance_mm2) << "scan " << k;
+  }
+  filter->flush(scans.back().t);
+  oracle.predict_to(scans.back().t);
+  const testing::Agreement a = compare(*filter, oracle, 200, 5);
+  EXPECT_LT(a.max_abs_mean_mm, 1e-9);
+  EXPECT_LT(a.max_rel_sigma, 1e-7);
+  EXPECT_LT(a.max_abs_band_mm2, 1e-9);
 }
 
 INSTANTIATE_TEST_SUITE_P(Forms, FilterMatchesOracle,

@@ -5,6 +5,8 @@
 
 #include <Eigen/Cholesky>
 #include <Eigen/LU>
+#include <algorithm>
+#include <cmath>
 #include <random>
 
 namespace vitreo {
@@ -118,6 +120,55 @@ TEST_P(SupernodalCholeskyTest, ForwardUnitGivesInverseEntriesAndBackwardGivesCol
                   inverse(chol.perm(piv), picks[static_cast<size_t>(k)]), 1e-14);
     }
   }
+}
+
+// The backward solves work in pieces of 64 (rows of a supernode, right-hand sides, depth) so
+// that Eigen never takes its blocks from the heap: at the default grid's size, with more
+// right-hand sides than a piece and supernodes larger than one, by columns and by rows.
+TEST_P(SupernodalCholeskyTest, BackwardSolvesInPiecesOfLargeSupernodesAndManyColumns) {
+  const TestMatrix t = make_matrix(30, 2, 13, 8);
+  SupernodalCholesky chol(t.n, t.pattern, GetParam());
+  load(t, &chol);
+  ASSERT_TRUE(chol.factorize());
+  ASSERT_GT(chol.max_rows(), 64) << "the case must have supernodes larger than a piece";
+  const Eigen::LLT<Eigen::MatrixXd> dense(t.dense);
+  const int m = 70;
+  chol.reserve_right_hand_sides(m);
+  std::vector<int> picks;
+  for (int k = 0; k < m; ++k) picks.push_back((k * 131) % t.n);
+  picks.back() = t.n - 1;  // a border row (in the root)
+  std::vector<double> cols(static_cast<size_t>(t.n) * static_cast<size_t>(m), 0.0);
+  std::vector<double> rows(cols.size(), 0.0);
+  std::vector<int> path(static_cast<size_t>(chol.num_supernodes()));
+  int path_size = 0;
+  for (int k = 0; k < m; ++k) {
+    double* u = cols.data() + static_cast<size_t>(k) * static_cast<size_t>(t.n);
+    chol.forward_unit(picks[static_cast<size_t>(k)], u, path.data(), &path_size);
+    for (int p = 0; p < t.n; ++p) {
+      rows[static_cast<size_t>(p) * static_cast<size_t>(m) + static_cast<size_t>(k)] = u[p];
+    }
+  }
+  chol.backward(cols.data(), m);
+  chol.backward_rows(rows.data(), m);
+  double worst_cols = 0.0, worst_rows = 0.0;
+  for (int k = 0; k < m; ++k) {
+    const Eigen::VectorXd expected =
+        dense.solve(Eigen::VectorXd::Unit(t.n, picks[static_cast<size_t>(k)]));
+    for (int p = 0; p < t.n; ++p) {
+      const double want = expected[chol.perm(p)];
+      worst_cols = std::max(
+          worst_cols,
+          std::abs(
+              cols[static_cast<size_t>(k) * static_cast<size_t>(t.n) + static_cast<size_t>(p)] -
+              want));
+      worst_rows = std::max(
+          worst_rows,
+          std::abs(rows[static_cast<size_t>(p) * static_cast<size_t>(m) + static_cast<size_t>(k)] -
+                   want));
+    }
+  }
+  EXPECT_LT(worst_cols, 1e-13);
+  EXPECT_LT(worst_rows, 1e-13);
 }
 
 TEST_P(SupernodalCholeskyTest, PartialRefactorisationEqualsFull) {

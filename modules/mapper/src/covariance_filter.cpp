@@ -2,6 +2,8 @@
 
 #include <stdexcept>
 
+#include "blocked_products.hpp"
+
 namespace vitreo {
 
 DenseCovarianceFilter::DenseCovarianceFilter(const SplineGrid& grid, const FilterOptions& options,
@@ -51,13 +53,15 @@ void DenseCovarianceFilter::fold(double t_s) {
       for (int i = 0; i < n; ++i) y(i, a) = p(i, ia);
     }
     mean_.noalias() += y * ca_.head(t);
+    // The products in pieces (blocked_products.hpp): whole, Eigen takes their packed blocks
+    // from the heap at N ~ 1400, and a fold may run inside the per-scan update.
     auto z = z_.leftCols(t);
-    z.noalias() = y * ma_.topLeftCorner(t, t);
-    p_.triangularView<Eigen::Lower>() -= z * y.transpose();
+    blocked::assign_product(z, y, ma_.topLeftCorner(t, t));
+    blocked::subtract_lower_product(p_, z, y);
     if (process_noise_) {
       for (int a = 0; a < t; ++a) mean_[batch_index(a)] += cb_[a];
       // Cross terms Y M_b I_T^T + I_T M_b^T Y^T, then I_T M_c I_T^T.
-      z.noalias() = y * mb_.topLeftCorner(t, t);
+      blocked::assign_product(z, y, mb_.topLeftCorner(t, t));
       for (int a = 0; a < t; ++a) {
         const int ia = batch_index(a);
         for (int i = 0; i < n; ++i) {

@@ -2,6 +2,8 @@
 
 #include <stdexcept>
 
+#include "blocked_products.hpp"
+
 namespace vitreo {
 
 InformationFilter::InformationFilter(const SplineGrid& grid, const FilterOptions& options,
@@ -44,6 +46,9 @@ InformationFilter::InformationFilter(const SplineGrid& grid, const FilterOptions
     }
   }
   chol_ = std::make_unique<SupernodalCholesky>(n, pattern, ordering);
+  // A fold's backward solve has up to capacity right-hand sides, and may run inside the
+  // per-scan update (a batch overflows, admit refuses a point): its workspace is sized now.
+  chol_->reserve_right_hand_sides(capacity_);
   forward_.assign(static_cast<size_t>(n) * static_cast<size_t>(capacity_), 0.0);
   paths_.assign(static_cast<size_t>(capacity_) * static_cast<size_t>(chol_->num_supernodes()), 0);
   path_size_.assign(static_cast<size_t>(capacity_), 0);
@@ -143,7 +148,7 @@ void InformationFilter::fold(double /*t_s*/) {
   const RowMap y(yr, n, t);
   // band(P) -= band(Y M Y^T).
   RowMap w(w_rows_.data(), n, t);
-  w.noalias() = y * ma_.topLeftCorner(t, t);
+  blocked::assign_product(w, y, ma_.topLeftCorner(t, t));  // in pieces: no heap blocks
   // Among T the local filter's covariance is exact and free of the cancellation in
   // P_b - Y M Y^T (the batch may shrink those variances by orders of magnitude).
   const size_t bw = static_cast<size_t>(band_width_);

@@ -144,7 +144,8 @@ void MapperNode::publish(int64_t utime, int64_t tick_us) {
     model_msg_.seq = model_seq_++;
     // Censored scans change the model too.
     const int64_t incorporated = mapper_->counters().used + mapper_->counters().censored;
-    model_msg_.last_scan_seq = incorporated > 0 ? last_scan_seq_ : -1;
+    // The newest A-scan handled, used or not (retina_model_t.lcm); -1 only before the first.
+    model_msg_.last_scan_seq = last_scan_seq_;
     model_msg_.scans_used = incorporated;
     io_.publish(channels::kRetinaModel, model_msg_);
     last_publish_ms_ = 1e-3 * elapsed_us(start);

@@ -6,6 +6,7 @@
 #include <cmath>
 #include <random>
 #include <stdexcept>
+#include <string>
 
 #include "vitreo/core/geometry.hpp"
 #include "vitreo/mapper/supernodal_cholesky.hpp"
@@ -161,9 +162,18 @@ SplineProjector::~SplineProjector() = default;
 
 Eigen::VectorXd SplineProjector::fit(const Eigen::VectorXd& values) const {
   if (values.size() != num_samples()) throw std::invalid_argument("spline projector: wrong size");
+  // A non-finite sample is an error: skipping it would need its row taken out of the normal
+  // matrix too (skipped on the right-hand side only, it pulled the fit towards 0 there).
+  for (int k = 0; k < num_samples(); ++k) {
+    if (!std::isfinite(values[k])) {
+      throw std::invalid_argument("spline projector: sample " + std::to_string(k) + " at (phi " +
+                                  std::to_string(phi_[static_cast<size_t>(k)]) + ", psi " +
+                                  std::to_string(psi_[static_cast<size_t>(k)]) +
+                                  ") rad is not finite");
+    }
+  }
   Eigen::VectorXd rhs = Eigen::VectorXd::Zero(grid_.size());
   for (size_t k = 0; k < rows_.size(); ++k) {
-    if (!std::isfinite(values[static_cast<Eigen::Index>(k)])) continue;
     const BasisRow& h = rows_[k];
     for (int a = 0; a < h.count; ++a) {
       rhs[h.index[static_cast<size_t>(a)]] +=

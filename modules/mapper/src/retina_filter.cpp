@@ -277,8 +277,11 @@ ScanInnovation RetinaFilter::update(const BasisRow& h, double z_mm, double t_s, 
 }
 
 void RetinaFilter::predict(const BasisRow& h, double t_s, double* mean_mm, double* variance_mm2) {
-  if (!fits(h)) flush(std::max(t_s, last_time_s_));
-  admit_or_fold(h, t_s);
+  // A fold here happens at the filter's own time, not at t_s: the prediction must not move the
+  // filter's time, or the scans that follow (possibly before t_s) would get process noise for
+  // time that had not passed yet. The random walk up to t_s is added to the variance below.
+  if (!fits(h)) flush(last_time_s_);
+  admit_or_fold(h, last_time_s_);
   const double ahead = std::max(t_s, last_time_s_) - last_time_s_;
   double mean = 0.0, var = 0.0;
   for (int a = 0; a < h.count; ++a) {

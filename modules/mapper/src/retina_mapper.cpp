@@ -14,7 +14,7 @@ namespace vitreo {
 
 RetinaMapper::RetinaMapper(const MapperConfig& config, const SplineGrid& grid, double confidence,
                            uint64_t seed)
-    : config_(config), grid_(grid) {
+    : config_(config), grid_(grid), band_width_(CovarianceBand(grid).width()) {
   const double k2 = sigma_multiplier(confidence, BoundSide::kTwoSided);
   representation_variance_ = vitreo::representation_variance_mm2(config.representation, grid.degree,
                                                                  config.knot_spacing_mm, k2);
@@ -148,7 +148,7 @@ RetinaModel RetinaMapper::model() const {
 }
 
 void RetinaMapper::fill_message(vitreo::retina_model_t* msg) const {
-  fill_model_message(grid_, filter_->control_points().data(), CovarianceBand(grid_).width(),
+  fill_model_message(grid_, filter_->control_points().data(), band_width_,
                      filter_->covariance_band(), representation_variance_, msg);
 }
 

@@ -9,6 +9,8 @@
 #include <stdexcept>
 #include <string>
 
+#include "blocked_products.hpp"
+
 namespace vitreo {
 namespace {
 
@@ -249,15 +251,28 @@ bool SupernodalCholesky::factor_supernode(int s) {
   }
   for (int k = 0; k < nr; ++k) relpos_[static_cast<size_t>(r[k])] = -1;
 
-  auto f11 = front.topLeftCorner(nc, nc);
-  Eigen::LLT<Eigen::Ref<MatrixXd>> llt(f11);
-  if (llt.info() != Eigen::Success) return false;
+  // Right-looking over the pivot columns in pieces of blocked::kBlockedPiece (at most 64), so
+  // that none of Eigen's LLT, triangular solve and rank update takes its blocks from the heap
+  // (with large fronts, degree 3 at N = 3600, they did; a partial refactorisation runs inside a
+  // fold, which may run inside the per-scan update). The trailing update reaches the update
+  // matrix's part of the front too: afterwards that part is F22 - F21 F21^T.
+  const int piece = static_cast<int>(blocked::kBlockedPiece);
+  for (int k0 = 0; k0 < nc; k0 += piece) {
+    const int nk = std::min(piece, nc - k0), k1 = k0 + nk, rest = nr - k1;
+    auto a11 = front.block(k0, k0, nk, nk);
+    Eigen::LLT<Eigen::Ref<MatrixXd>> llt(a11);
+    if (llt.info() != Eigen::Success) return false;
+    if (rest == 0) continue;
+    auto a21 = front.block(k1, k0, rest, nk);
+    for (int r0 = 0; r0 < rest; r0 += piece) {
+      auto rows_piece = a21.middleRows(r0, std::min(piece, rest - r0));
+      a11.transpose().triangularView<Eigen::Upper>().solveInPlace<Eigen::OnTheRight>(rows_piece);
+    }
+    blocked::subtract_lower_product(front.block(k1, k1, rest, rest), a21, a21);
+  }
   if (nu > 0) {
-    auto f21 = front.bottomLeftCorner(nu, nc);
-    f11.transpose().triangularView<Eigen::Upper>().solveInPlace<Eigen::OnTheRight>(f21);
     Map<MatrixXd> u(update(s), nu, nu);
     u.triangularView<Eigen::Lower>() = front.bottomRightCorner(nu, nu);
-    u.selfadjointView<Eigen::Lower>().rankUpdate(f21, -1.0);
   }
   Map<MatrixXd> l(block(s), nr, nc);
   l = front.leftCols(nc);
@@ -350,9 +365,18 @@ double SupernodalCholesky::dot_on_path(const double* u, const double* v, const i
   return sum;
 }
 
+void SupernodalCholesky::reserve_right_hand_sides(int m) {
+  const size_t need =
+      static_cast<size_t>(n_) + static_cast<size_t>(max_rows_) * static_cast<size_t>(m);
+  if (work_.size() < need) work_.resize(need);
+}
+
+// Both backward solves work in pieces (blocked_products.hpp): at a large supernode Eigen's own
+// triangular solve of m right-hand sides takes its blocks from the heap (~147 KB at the root
+// at 1 mm knots and 13 modes, m = 64), and the fold that calls these runs inside the per-scan
+// update.
 void SupernodalCholesky::backward(double* u, int m) {
-  const size_t need = static_cast<size_t>(max_rows_) * static_cast<size_t>(m);
-  if (work_.size() < need + static_cast<size_t>(n_)) work_.resize(need + static_cast<size_t>(n_));
+  reserve_right_hand_sides(m);         // a no-op once reserved for m
   double* gather = work_.data() + n_;  // after the solve vector used by solve()
   for (int s = num_supernodes() - 1; s >= 0; --s) {
     const int nc = ncols(s), nr = nrows(s), nu = nr - nc;
@@ -365,16 +389,15 @@ void SupernodalCholesky::backward(double* u, int m) {
         const double* col = u + static_cast<size_t>(c) * static_cast<size_t>(n_);
         for (int k = 0; k < nu; ++k) g(k, c) = col[r[k]];
       }
-      ys.noalias() -= l.bottomRows(nu).transpose() * g;
+      blocked::subtract_product(ys, l.bottomRows(nu).transpose(), g);
     }
-    l.topRows(nc).transpose().triangularView<Eigen::Upper>().solveInPlace(ys);
+    blocked::solve_lower_transposed_in_place(l.topRows(nc), ys);
   }
 }
 
 void SupernodalCholesky::backward_rows(double* u, int m) {
   using RowMap = Map<Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>>;
-  const size_t need = static_cast<size_t>(max_rows_) * static_cast<size_t>(m);
-  if (work_.size() < need + static_cast<size_t>(n_)) work_.resize(need + static_cast<size_t>(n_));
+  reserve_right_hand_sides(m);  // a no-op once reserved for m
   double* gather = work_.data() + n_;
   const size_t width = static_cast<size_t>(m);
   for (int s = num_supernodes() - 1; s >= 0; --s) {
@@ -387,9 +410,9 @@ void SupernodalCholesky::backward_rows(double* u, int m) {
         std::copy(u + static_cast<size_t>(r[k]) * width, u + static_cast<size_t>(r[k] + 1) * width,
                   gather + static_cast<size_t>(k) * width);
       }
-      ys.noalias() -= l.bottomRows(nu).transpose() * RowMap(gather, nu, m);
+      blocked::subtract_product(ys, l.bottomRows(nu).transpose(), RowMap(gather, nu, m));
     }
-    l.topRows(nc).transpose().triangularView<Eigen::Upper>().solveInPlace(ys);
+    blocked::solve_lower_transposed_in_place(l.topRows(nc), ys);
   }
 }
 

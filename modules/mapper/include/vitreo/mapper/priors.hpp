@@ -43,7 +43,8 @@ double paper_prior_variance_mm2(int degree, double radius_mm, double k_two_sided
 GaussianPrior paper_prior(const SplineGrid& grid, double radius_mm, double k_two_sided);
 
 /// Least-squares projection of functions r(phi, psi) onto the spline: (d + 1)^2 samples per
-/// knot interval, the normal matrix factorised once. Non-finite samples are skipped.
+/// knot interval, the normal matrix factorised once. A non-finite sample is an error
+/// (std::invalid_argument naming it).
 class SplineProjector {
  public:
   explicit SplineProjector(const SplineGrid& grid);
@@ -85,10 +86,11 @@ struct AnatomicalPriorReport {
 GaussianPrior anatomical_prior(const SplineGrid& grid, const AnatomicalPriorConfig& config,
                                uint64_t seed, AnatomicalPriorReport* report = nullptr);
 
-/// A prior centred on a given surface (after a patient movement): mean = current control points,
-/// modes = a rigid shift of the eye with sd shift_sigma_mm along each RCM axis (the range along d
-/// changes by -d . shift to first order ... plus the globe's tilt), diagonal = local_sigma^2 / min
-/// sum h^2.
+/// The widening of a prior for a patient movement, centred on the given surface: mean = mean_mm
+/// (the mapper passes the population prior's mean, not the current control points: its movement
+/// reset restarts from that prior plus these modes and this diagonal), modes = a rigid shift of
+/// the eye with sd shift_sigma_mm along each RCM axis (the range change of a shifted globe fitted
+/// to mean_mm, 2 d . delta - (c . delta) / (d . c)), diagonal = local_sigma^2 / min sum h^2.
 GaussianPrior shifted_surface_prior(const SplineGrid& grid, const Eigen::VectorXd& mean_mm,
                                     double shift_sigma_mm, double local_sigma_mm);
 

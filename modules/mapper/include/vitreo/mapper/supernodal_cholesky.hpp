@@ -14,7 +14,8 @@
 // Index spaces: the public interface speaks the caller's indices (0 .. n-1). Internally the
 // factor is of P A P^T; `perm()` maps a pivot position to the caller's index.
 //
-// Not thread-safe. After construction no method allocates.
+// Not thread-safe. After construction no method allocates (the backward solves: once
+// reserve_right_hand_sides has been called for their width).
 
 #include <Eigen/Core>
 #include <cstdint>
@@ -70,6 +71,9 @@ class SupernodalCholesky {
   /// Dot product of two forward solutions, summed over the columns of the supernodes on path.
   double dot_on_path(const double* u, const double* v, const int* path, int path_size) const;
 
+  /// Sizes the workspace of the backward solves for up to m right-hand sides (they allocate on
+  /// a first call with more than reserved; reserve at set-up to keep them allocation-free).
+  void reserve_right_hand_sides(int m);
   /// Backward solve Y = P^T L^-T U for m right-hand sides: u is pivot-ordered (n x m,
   /// column-major, leading dimension n) and is overwritten by the pivot-ordered result.
   void backward(double* u, int m);
