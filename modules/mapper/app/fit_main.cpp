@@ -24,27 +24,23 @@ int main(int argc, char** argv) {
     cli.option("config", "configuration file", vitreo::kDefaultConfigFile);
     cli.option("json", "also write the report to this file", "");
     cli.flag("batch", "use the Ceres batch least-squares fit instead of the recursive filter");
+    // Usage errors, found by parse() (exit 2, naming the option).
+    vitreo::NumberRule spacing_rule;
+    spacing_rule.min = 0.25;
+    spacing_rule.max = 20.0;
+    cli.check_number("spacing-mm", spacing_rule);
+    cli.check_number("degree", vitreo::NumberRule::whole_number(1, 3));
+    cli.check("prior", [](const std::string& prior) -> std::string {
+      return prior.empty() || prior == "paper" || prior == "anatomical"
+                 ? ""
+                 : "expected paper or anatomical, got '" + prior + "'";
+    });
     if (!cli.parse(argc, argv)) return cli.exit_code();
 
     vitreo::SystemConfig config = vitreo::load_system_config(cli.get("config"));
-    const double spacing = cli.get_number("spacing-mm");
-    if (!(spacing >= 0.25 && spacing <= 20.0)) {
-      throw std::invalid_argument("--spacing-mm: expected a number in [0.25, 20], got " +
-                                  cli.get("spacing-mm"));
-    }
-    const double degree = cli.get_number("degree");
-    if (degree != 1.0 && degree != 2.0 && degree != 3.0) {
-      throw std::invalid_argument("--degree: expected 1, 2 or 3, got " + cli.get("degree"));
-    }
-    config.mapper.knot_spacing_mm = spacing;
-    config.mapper.degree = static_cast<int>(degree);
-    if (cli.is_set("prior")) {
-      const std::string& prior = cli.get("prior");
-      if (prior != "paper" && prior != "anatomical") {
-        throw std::invalid_argument("--prior: expected paper or anatomical, got '" + prior + "'");
-      }
-      config.mapper.prior = prior;
-    }
+    config.mapper.knot_spacing_mm = cli.get_number("spacing-mm");
+    config.mapper.degree = static_cast<int>(cli.get_whole("degree"));
+    if (cli.is_set("prior")) config.mapper.prior = cli.get("prior");
     const std::string input = cli.get("input");
     const auto scans = vitreo::parse_scans_csv(vitreo::read_text_file(input), input);
     std::optional<std::vector<vitreo::TruthRow>> truth;
