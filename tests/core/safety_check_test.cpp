@@ -42,6 +42,15 @@ class SafetyCheckTest : public ::testing::Test {
   double depth_for_axial_gap(double phi, double psi, double gap_mm) const {
     return dut_.surface()->bound_radius_mm(phi, psi) - procedure_.instrument_radius_mm - gap_mm;
   }
+  // The tip's least clearance along the trajectory, sampled every 100 us (about 0.5 um).
+  double dense_min_clearance_mm(const std::vector<Waypoint>& w) const {
+    double least = std::numeric_limits<double>::infinity();
+    size_t hint = 0;
+    for (int64_t t = w.front().utime; t <= w.back().utime; t += 100) {
+      least = std::min(least, dut_.tip_clearance_mm(sample_waypoints(w, t, &hint).position));
+    }
+    return least;
+  }
   ProcedureConfig procedure_;
   RobotModel robot_;
   SafetyCheck dut_;
@@ -179,12 +188,7 @@ TEST_F(SafetyCheckTest, AcceptedPathsHoldTheMarginWhenResampledDensely) {
       continue;
     }
     ++accepted;
-    double dense_min = std::numeric_limits<double>::infinity();
-    size_t hint = 0;
-    for (int64_t t = 0; t <= w.back().utime; t += 100) {
-      dense_min =
-          std::min(dense_min, dut_.tip_clearance_mm(sample_waypoints(w, t, &hint).position));
-    }
+    const double dense_min = dense_min_clearance_mm(w);
     EXPECT_GE(dense_min, dut_.margin_mm()) << "trial " << trial;
     EXPECT_GE(dense_min + 1e-9, report.min_tip_clearance_mm) << "trial " << trial;
   }
@@ -225,12 +229,7 @@ TEST_F(SafetyCheckTest, AcceptedPathsHoldTheMarginWhereASlowSegmentMeetsAFastOne
     w[2].velocity = {0.0, 0.0, 0.0, -2.0 * unit(rng)};
     if (!dut_.check_waypoints(w).ok()) continue;
     ++accepted;
-    double dense_min = std::numeric_limits<double>::infinity();
-    size_t hint = 0;
-    for (int64_t t = 0; t <= w.back().utime; t += 100) {
-      dense_min =
-          std::min(dense_min, dut_.tip_clearance_mm(sample_waypoints(w, t, &hint).position));
-    }
+    const double dense_min = dense_min_clearance_mm(w);
     ASSERT_GE(dense_min, dut_.margin_mm()) << "trial " << trial;
   }
   EXPECT_GT(accepted, 30);
@@ -262,11 +261,7 @@ TEST_F(SafetyCheckTest, AMotionFromAPoseJustBeyondTheMarginIsSampledFinerNotReje
   ASSERT_NEAR(dut_.tip_clearance_mm(away[0].position), target_mm, 1e-6);
   const PathReport leaving = dut_.check_waypoints(away);
   EXPECT_TRUE(leaving.ok()) << leaving.describe();
-  double dense_min = std::numeric_limits<double>::infinity();
-  size_t hint = 0;
-  for (int64_t t = 0; t <= away.back().utime; t += 100)
-    dense_min =
-        std::min(dense_min, dut_.tip_clearance_mm(sample_waypoints(away, t, &hint).position));
+  const double dense_min = dense_min_clearance_mm(away);
   EXPECT_GE(dense_min, dut_.margin_mm());
   EXPECT_GE(dense_min + 1e-9, leaving.min_tip_clearance_mm);
   EXPECT_EQ(dut_.check_waypoints(towards).fault, Fault::kMargin);

@@ -13,6 +13,7 @@
 
 #include <Eigen/Core>
 #include <algorithm>
+#include <utility>
 
 namespace vitreo {
 namespace blocked {
@@ -25,9 +26,9 @@ inline Eigen::Index side_for_depth(Eigen::Index depth_piece) {
   return std::max<Eigen::Index>(8, (kBlockedArea / std::max<Eigen::Index>(depth_piece, 1)) / 8 * 8);
 }
 
-/// c -= a * b, in pieces (c, a and b must not overlap).
+/// c += a * b, or c -= a * b with `subtract`, in pieces (c, a and b must not overlap).
 template <typename C, typename A, typename B>
-void subtract_product(C&& c, const A& a, const B& b) {
+void accumulate_product(C&& c, const A& a, const B& b, bool subtract) {
   using Eigen::Index;
   const Index rows = c.rows(), cols = c.cols(), depth = a.cols();
   const Index side = side_for_depth(std::min(kBlockedPiece, depth));
@@ -37,29 +38,28 @@ void subtract_product(C&& c, const A& a, const B& b) {
       const Index ni = std::min(side, rows - i);
       for (Index k = 0; k < depth; k += kBlockedPiece) {
         const Index nk = std::min(kBlockedPiece, depth - k);
-        c.block(i, j, ni, nj).noalias() -= a.block(i, k, ni, nk) * b.block(k, j, nk, nj);
+        auto piece = c.block(i, j, ni, nj);
+        if (subtract) {
+          piece.noalias() -= a.block(i, k, ni, nk) * b.block(k, j, nk, nj);
+        } else {
+          piece.noalias() += a.block(i, k, ni, nk) * b.block(k, j, nk, nj);
+        }
       }
     }
   }
+}
+
+/// c -= a * b, in pieces (c, a and b must not overlap).
+template <typename C, typename A, typename B>
+void subtract_product(C&& c, const A& a, const B& b) {
+  accumulate_product(std::forward<C>(c), a, b, true);
 }
 
 /// c = a * b, in pieces (c, a and b must not overlap).
 template <typename C, typename A, typename B>
 void assign_product(C&& c, const A& a, const B& b) {
   c.setZero();
-  using Eigen::Index;
-  const Index rows = c.rows(), cols = c.cols(), depth = a.cols();
-  const Index side = side_for_depth(std::min(kBlockedPiece, depth));
-  for (Index j = 0; j < cols; j += side) {
-    const Index nj = std::min(side, cols - j);
-    for (Index i = 0; i < rows; i += side) {
-      const Index ni = std::min(side, rows - i);
-      for (Index k = 0; k < depth; k += kBlockedPiece) {
-        const Index nk = std::min(kBlockedPiece, depth - k);
-        c.block(i, j, ni, nj).noalias() += a.block(i, k, ni, nk) * b.block(k, j, nk, nj);
-      }
-    }
-  }
+  accumulate_product(std::forward<C>(c), a, b, false);
 }
 
 /// The lower triangle of the square c -= a * b^T (the upper triangle is not touched).
