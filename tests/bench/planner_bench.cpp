@@ -383,12 +383,10 @@ int bench_main(int argc, char** argv) {
   cli.option("world", "instead: the planner node in the lockstep world for S s of robot time", "0");
   cli.option("design-slack", "override planner.design_slack_mm [mm]", "");
   cli.flag("thesis-layout", "the thesis's layout (layers and rings r_c apart)");
-  vitreo::NumberRule not_negative;
-  not_negative.min = 0.0;
-  cli.check_number("sigma", not_negative);
+  cli.check_number("sigma", vitreo::NumberRule::at_least(0.0));
   cli.check_number("plans", vitreo::NumberRule::whole_number(1.0, 1e6));
   cli.check_number("replans", vitreo::NumberRule::whole_number(0.0, 1e6));
-  cli.check_number("world", not_negative);
+  cli.check_number("world", vitreo::NumberRule::at_least(0.0));
   cli.check_number("design-slack", vitreo::NumberRule{});  // any finite number
   if (!cli.parse(argc, argv)) return cli.exit_code();
   const std::string only = cli.get("eye");

@@ -120,39 +120,39 @@ RealtimeResult run_raster(const RealtimeCase& c) {
   return out;
 }
 
-// Runs 40,000 scans with a movement reset and expects no malloc after the first 2000. Process
-// noise selects the dense covariance filter, none the information filter.
-void expect_no_allocation_in_updates(double process_noise_mm2_per_s, double knot_spacing_mm,
-                                     int modes) {
-  RealtimeCase c;
-  c.process_noise_mm2_per_s = process_noise_mm2_per_s;
-  c.knot_spacing_mm = knot_spacing_mm;
-  c.modes = modes;
+// Runs the raster and expects no malloc after the first 2000 scans, in the updates nor in the
+// publications (20 Hz: fixed-rate too, the fold and the message's vectors reused), and at
+// least `min_folds` folds inside the updates (0: any).
+void expect_no_allocation(const RealtimeCase& c, int64_t min_folds = 0) {
   const RealtimeResult r = run_raster(c);
-  EXPECT_EQ(r.mallocs_in_updates, 0)
-      << "after the first 2000 scans (" << r.mallocs_in_warm_up << " before)";
-  // The publication path (20 Hz) is fixed-rate too: the fold, and the message's vectors reused.
+  EXPECT_GE(r.folds_in_updates, min_folds) << "the case must fold inside add_scan";
+  EXPECT_EQ(r.mallocs_in_updates, 0) << "in " << r.folds_in_updates << " folds inside add_scan ("
+                                     << r.mallocs_in_warm_up << " mallocs in the warm-up)";
   EXPECT_EQ(r.mallocs_in_publications, 0) << "flush + fill_message";
 }
 
 TEST(MapperRealtime, TheScanUpdateDoesNotAllocateNotEvenInAMovementReset) {
   if (!VITREO_COUNTS_MALLOC) GTEST_SKIP() << "malloc is the sanitizer's";
-  expect_no_allocation_in_updates(0.0, 2.0, 6);
+  expect_no_allocation(RealtimeCase{});
 }
 
 TEST(MapperRealtime, NorDoesTheDenseFiltersUpdateWithProcessNoise) {
   if (!VITREO_COUNTS_MALLOC) GTEST_SKIP() << "malloc is the sanitizer's";
   // Large enough for Eigen's product kernel to take its blocks from the heap (about 1400
   // control points and 13 modes): a smaller reset passed with the product too.
-  expect_no_allocation_in_updates(1e-6, 0.7, 10);
+  RealtimeCase c;
+  c.process_noise_mm2_per_s = 1e-6;  // the dense covariance filter
+  c.knot_spacing_mm = 0.7;
+  c.modes = 10;
+  expect_no_allocation(c);
 }
 
 // A fold may happen inside add_scan (a batch overflows, or admit refuses a point whose variance
 // the batch has already reduced too far): it must not allocate either. The tests above fold
-// almost only at the publications, which are not counted; here the publications are ten times
-// rarer and the batches smaller, so that most folds happen inside add_scan, and the grid is the
-// default one (1 mm knots over the joint limits: N = 3600, 10 + 3 modes), whose supernodes are
-// large enough for Eigen's triangular solve and products to want blocks above its stack limit.
+// almost only at the publications; here the publications are ten times rarer and the batches
+// smaller, so that most folds happen inside add_scan, and the grid is the default one (1 mm
+// knots over the joint limits: N = 3600, 10 + 3 modes), whose supernodes are large enough for
+// Eigen's triangular solve and products to want blocks above its stack limit.
 TEST(MapperRealtime, FoldsInsideTheScanUpdateDoNotAllocate) {
   if (!VITREO_COUNTS_MALLOC) GTEST_SKIP() << "malloc is the sanitizer's";
   RealtimeCase c;
@@ -161,11 +161,7 @@ TEST(MapperRealtime, FoldsInsideTheScanUpdateDoNotAllocate) {
   c.limit_rad = 1.35;
   c.batch_capacity = 16;
   c.flush_every = 700;
-  const RealtimeResult r = run_raster(c);
-  EXPECT_GT(r.folds_in_updates, 100) << "the case must fold inside add_scan";
-  EXPECT_EQ(r.mallocs_in_updates, 0) << "in " << r.folds_in_updates << " folds inside add_scan ("
-                                     << r.mallocs_in_warm_up << " mallocs in the warm-up)";
-  EXPECT_EQ(r.mallocs_in_publications, 0) << "flush + fill_message";
+  expect_no_allocation(c, 101);
 }
 
 TEST(MapperRealtime, NorDoTheDenseFiltersFoldsInsideTheScanUpdate) {
@@ -176,11 +172,7 @@ TEST(MapperRealtime, NorDoTheDenseFiltersFoldsInsideTheScanUpdate) {
   c.modes = 10;
   c.batch_capacity = 24;
   c.flush_every = 350;
-  const RealtimeResult r = run_raster(c);
-  EXPECT_GT(r.folds_in_updates, 100) << "the case must fold inside add_scan";
-  EXPECT_EQ(r.mallocs_in_updates, 0) << "in " << r.folds_in_updates << " folds inside add_scan ("
-                                     << r.mallocs_in_warm_up << " mallocs in the warm-up)";
-  EXPECT_EQ(r.mallocs_in_publications, 0) << "flush + fill_message";
+  expect_no_allocation(c, 101);
 }
 
 // Degree 3 has larger fronts: there the factorisation of a movement reset and the partial
@@ -196,10 +188,7 @@ TEST(MapperRealtime, NorDoTheFoldsOfACubicModel) {
   c.batch_capacity = 32;
   c.flush_every = 700;
   c.scans = 20000;
-  const RealtimeResult r = run_raster(c);
-  EXPECT_GT(r.folds_in_updates, 10) << "the case must fold inside add_scan";
-  EXPECT_EQ(r.mallocs_in_updates, 0) << "in " << r.folds_in_updates << " folds inside add_scan";
-  EXPECT_EQ(r.mallocs_in_publications, 0) << "flush + fill_message";
+  expect_no_allocation(c, 11);
 }
 
 }  // namespace

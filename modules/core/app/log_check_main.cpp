@@ -15,18 +15,12 @@ int main(int argc, char** argv) {
     cli.option("tolerance", "allowed relative rate error", "0.10");
     cli.option("skip-start", "seconds of start-up to ignore for rates", "1.0");
     cli.option("speed", "speed factor of the recorded run", "1");
-    vitreo::NumberRule fraction;  // [0, 1)
-    fraction.min = 0.0;
-    fraction.max = 1.0;
-    fraction.max_open = true;
+    vitreo::NumberRule fraction = vitreo::NumberRule::between(0.0, 1.0);
+    fraction.max_open = true;  // [0, 1)
     cli.check_number("tolerance", fraction);
-    vitreo::NumberRule not_negative;
-    not_negative.min = 0.0;
-    cli.check_number("skip-start", not_negative);
-    vitreo::NumberRule positive;  // 0 (or nan) would switch the rate check off
-    positive.min = 0.0;
-    positive.min_open = true;
-    cli.check_number("speed", positive);
+    cli.check_number("skip-start", vitreo::NumberRule::at_least(0.0));
+    // 0 (or NaN) would switch the rate check off.
+    cli.check_number("speed", vitreo::NumberRule::above(0.0));
     cli.allow_positional("LOG", "the log file", 1, 1);
     if (!cli.parse(argc, argv)) return cli.exit_code();
     const vitreo::SystemConfig config = vitreo::load_system_config(cli.get("config"));

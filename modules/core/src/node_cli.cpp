@@ -5,6 +5,7 @@
 #include <csignal>
 #include <cstdio>
 #include <iostream>
+#include <limits>
 #include <sstream>
 #include <stdexcept>
 
@@ -35,10 +36,25 @@ std::string number_text(double value) {
 
 }  // namespace
 
-NumberRule NumberRule::whole_number(double min, double max) {
+NumberRule NumberRule::between(double min, double max) {
   NumberRule rule;
   rule.min = min;
   rule.max = max;
+  return rule;
+}
+
+NumberRule NumberRule::at_least(double min) {
+  return between(min, std::numeric_limits<double>::infinity());
+}
+
+NumberRule NumberRule::above(double min) {
+  NumberRule rule = at_least(min);
+  rule.min_open = true;
+  return rule;
+}
+
+NumberRule NumberRule::whole_number(double min, double max) {
+  NumberRule rule = between(min, max);
   rule.whole = true;
   return rule;
 }

@@ -9,6 +9,7 @@
 #include <fstream>
 #include <regex>
 #include <sstream>
+#include <utility>
 
 #include "vitreo/core/config.hpp"
 
@@ -43,12 +44,14 @@ std::string limit_problem(const std::string& text, const std::string& name) {
   std::smatch limit;
   if (!std::regex_search(body, limit, std::regex("<limit\\b[^>]*>"))) return "missing <limit>";
   const std::string tag = limit[0];
-  for (const char* attribute : {"lower", "upper", "velocity", "effort"}) {
+  // urdfdom defaults the position limits to 0; velocity and effort it requires.
+  const std::pair<const char*, bool> attributes[] = {
+      {"lower", false}, {"upper", false}, {"velocity", true}, {"effort", true}};
+  for (const auto& [attribute, required] : attributes) {
     std::smatch value;
     const std::regex quoted(std::string("\\b") + attribute + "\\s*=\\s*\"([^\"]*)\"");
     if (!std::regex_search(tag, value, quoted)) {
-      if (std::string(attribute) == "velocity" || std::string(attribute) == "effort")
-        return std::string("<limit> has no ") + attribute;
+      if (required) return std::string("<limit> has no ") + attribute;
       continue;
     }
     char* end = nullptr;

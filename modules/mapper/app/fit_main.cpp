@@ -25,10 +25,7 @@ int main(int argc, char** argv) {
     cli.option("json", "also write the report to this file", "");
     cli.flag("batch", "use the Ceres batch least-squares fit instead of the recursive filter");
     // Usage errors, found by parse() (exit 2, naming the option).
-    vitreo::NumberRule spacing_rule;
-    spacing_rule.min = 0.25;
-    spacing_rule.max = 20.0;
-    cli.check_number("spacing-mm", spacing_rule);
+    cli.check_number("spacing-mm", vitreo::NumberRule::between(0.25, 20.0));
     cli.check_number("degree", vitreo::NumberRule::whole_number(1, 3));
     cli.check("prior", [](const std::string& prior) -> std::string {
       return prior.empty() || prior == "paper" || prior == "anatomical"

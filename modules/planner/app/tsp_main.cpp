@@ -71,9 +71,7 @@ int main(int argc, char** argv) {
     // Usage errors exit 2 (parse() reports them), a bad file 1.
     cli.check("seed", count_complaint);
     cli.check("iterations", count_complaint);
-    vitreo::NumberRule seconds;
-    seconds.min = 0.0;
-    cli.check_number("time-limit", seconds);
+    cli.check_number("time-limit", vitreo::NumberRule::at_least(0.0));
     if (!cli.parse(argc, argv)) return cli.exit_code();
 
     vitreo::tsp::AcsOptions options;

@@ -17,21 +17,22 @@ constexpr double kRestMmS = 1e-4;               // a profile speed this low coun
 // 1 um/s, and held a whole run. The peak is capped: a triangle to sqrt(a ds) and back ran a
 // step of 0.2 mm at 1.7 mm/s where the stop room allowed 0.05, and ended at rest where the next
 // step began moving.
-struct Trapezoid {
-  double peak_mm_s, accel_mm_s2;
-  double up_s, cruise_s, down_s;  // durations of the three parts
-};
-// (Not where the step is too short to change between its speeds at a: the profile brakes
-// harder than the limits there, from a speed the robot already has; `applies` is false.)
-Trapezoid trapezoid(double vi, double vj, double ds, double a, double cap, bool* applies) {
+//
+// The peak of that step (at acceleration a, at most `cap`), or 0 where the step runs at constant
+// acceleration instead: neither end at rest, or too short to change between its speeds at a
+// (the profile brakes harder than the limits there, from a speed the robot already has).
+double trapezoid_peak_mm_s(double vi, double vj, double ds, double a, double cap) {
+  if (std::min(vi, vj) >= kRestMmS) return 0.0;
   const double reach = std::sqrt(a * ds + 0.5 * (vi * vi + vj * vj));  // no cruise
-  *applies = reach >= std::max(vi, vj);
-  double peak = std::max(std::min(cap, reach), std::max(vi, vj));
-  if (peak < kRestMmS) peak = std::min(kRestMmS, reach);
-  Trapezoid t{peak, a, (peak - vi) / a, 0.0, (peak - vj) / a};
+  if (reach < std::max(vi, vj)) return 0.0;
+  const double peak = std::max(std::min(cap, reach), std::max(vi, vj));
+  return peak < kRestMmS ? std::min(kRestMmS, reach) : peak;
+}
+
+// Up to the peak, cruise, down from it.
+double trapezoid_duration_s(double vi, double vj, double ds, double a, double peak) {
   const double cruise_mm = ds - (2.0 * peak * peak - vi * vi - vj * vj) / (2.0 * a);
-  if (cruise_mm > 0.0) t.cruise_s = cruise_mm / peak;
-  return t;
+  return (2.0 * peak - vi - vj) / a + std::max(0.0, cruise_mm) / peak;
 }
 
 }  // namespace
@@ -161,13 +162,12 @@ TimedPath time_parameterize(const std::vector<Eigen::Vector3d>& input, double v_
   for (size_t i = 0; i + 1 < n; ++i) {
     const double ds = out.s_mm[i + 1] - out.s_mm[i];
     const double a = std::max(1e-9, std::min(accel[i], accel[i + 1]));
-    bool applies = false;
-    const Trapezoid t =
-        trapezoid(v[i], v[i + 1], ds, a, std::min(line_cap[i], line_cap[i + 1]), &applies);
-    if (std::min(v[i], v[i + 1]) < kRestMmS && applies) {
-      out.peak_mm_s[i] = t.peak_mm_s;
-      out.step_accel_mm_s2[i] = t.accel_mm_s2;
-      out.t_s[i + 1] = out.t_s[i] + t.up_s + t.cruise_s + t.down_s;
+    const double peak =
+        trapezoid_peak_mm_s(v[i], v[i + 1], ds, a, std::min(line_cap[i], line_cap[i + 1]));
+    if (peak > 0.0) {
+      out.peak_mm_s[i] = peak;
+      out.step_accel_mm_s2[i] = a;
+      out.t_s[i + 1] = out.t_s[i] + trapezoid_duration_s(v[i], v[i + 1], ds, a, peak);
     } else {
       out.t_s[i + 1] = out.t_s[i] + ds / (0.5 * (v[i] + v[i + 1]));
     }

@@ -17,10 +17,7 @@ int main(int argc, char** argv) {
     cli.option("speed", "robot time per wall time (2 = twice as fast as real time)", "1");
     cli.option("eye", "eye preset file (default: robot_sim.eye of the configuration)", "");
     cli.seed_option("seed of every disturbance (default: seed of the configuration)");
-    vitreo::NumberRule speed_range;
-    speed_range.min = 0.01;
-    speed_range.max = 100.0;
-    cli.check_number("speed", speed_range);
+    cli.check_number("speed", vitreo::NumberRule::between(0.01, 100.0));
     if (!cli.parse(argc, argv)) return cli.exit_code();
     const double speed = cli.get_number("speed");
     vitreo::SystemConfig config = vitreo::load_system_config(cli.get("config"));

@@ -53,10 +53,8 @@ int main(int argc, char** argv) {
     vitreo::CommandLine cli("vitreo-ctl", "Operator requests to the supervisor.");
     cli.node_options();
     cli.option("timeout-s", "how long to wait for the supervisor [s], 0 to 3600", "2");
-    vitreo::NumberRule timeout_range;  // 1e300 s overflowed the clock: no wait at all
-    timeout_range.min = 0.0;
-    timeout_range.max = 3600.0;
-    cli.check_number("timeout-s", timeout_range);
+    // (1e300 s overflowed the clock: no wait at all.)
+    cli.check_number("timeout-s", vitreo::NumberRule::between(0.0, 3600.0));
     cli.allow_positional("COMMAND", "start | pause | resume | abort | reset | status", 1, 1);
     if (!cli.parse(argc, argv)) return cli.exit_code();
     const std::map<std::string, int8_t> commands = {{"start", vitreo::operator_command_t::START},

@@ -753,13 +753,12 @@ Reason SupervisorNode::on_mapper_status(const vitreo::mapper_status_t& status) {
     movement_ = true;
     movement_clear_since_us_ = -1;
     model_after_clear_us_ = -1;
+    const char* const text = "the mapper suspects patient movement: withdrawing along the axis";
     if (state_ == SupervisorState::kRunning || state_ == SupervisorState::kHold ||
         state_ == SupervisorState::kPaused) {
-      enter_retract(SupervisorReason::kPatientMovement,
-                    "the mapper suspects patient movement: withdrawing along the axis");
+      enter_retract(SupervisorReason::kPatientMovement, text);
     } else if (state_ == SupervisorState::kRetract && reason_ == SupervisorReason::kModelOvertook) {
-      take_over_withdrawal(SupervisorReason::kPatientMovement,
-                           "the mapper suspects patient movement: withdrawing along the axis");
+      take_over_withdrawal(SupervisorReason::kPatientMovement, text);
     }
   } else if (movement_) {
     movement_ = false;

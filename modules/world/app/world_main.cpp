@@ -59,11 +59,8 @@ int main(int argc, char** argv) {
     cli.option("progress", "robot time between progress lines [s]", "10");
     cli.flag("quiet", "no progress lines");
     cli.flag("verbose", "every progress line says what the supervisor and the planner last did");
-    vitreo::NumberRule positive;
-    positive.min = 0.0;
-    positive.min_open = true;
-    cli.check_number("max-time", positive);
-    cli.check_number("progress", positive);
+    cli.check_number("max-time", vitreo::NumberRule::above(0.0));
+    cli.check_number("progress", vitreo::NumberRule::above(0.0));
     if (!cli.parse(argc, argv)) return cli.exit_code();
     vitreo::SystemConfig config = vitreo::load_system_config(cli.get("config"));
     if (!cli.get("eye").empty()) config.robot_sim.eye_file = cli.get("eye");

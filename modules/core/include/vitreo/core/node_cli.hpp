@@ -28,6 +28,9 @@ struct NumberRule {
   bool min_open = false, max_open = false;
   bool whole = false;
 
+  static NumberRule between(double min, double max);  // [min, max]
+  static NumberRule at_least(double min);             // [min, infinity)
+  static NumberRule above(double min);                // (min, infinity)
   /// The whole numbers in [min, max] (at most 9e15, below 2^53: every one is a double).
   static NumberRule whole_number(double min, double max = kMaxWholeNumber);
   static constexpr double kMaxWholeNumber = 9.0e15;

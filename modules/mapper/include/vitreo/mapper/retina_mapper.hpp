@@ -89,8 +89,8 @@ class RetinaMapper {
 
   MapperConfig config_;
   SplineGrid grid_;
-  int band_width_ =
-      0;  // of the published band (CovarianceBand(grid_).width(), kept: no allocation)
+  // Of the published band: CovarianceBand(grid_).width(), kept (a band per publication allocated).
+  int band_width_ = 0;
   double representation_variance_ = 0.0;
   double gate_nis_ = 0.0;
   double lower_bound_sigmas_ = 0.0;  // one-sided multiplier of the safety bound
