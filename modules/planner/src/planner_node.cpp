@@ -11,6 +11,7 @@
 #include "vitreo/core/channels.hpp"
 #include "vitreo/core/geometry.hpp"
 #include "vitreo/planner/cleanup_tour.hpp"
+#include "vitreo/planner/stop_room.hpp"
 
 namespace vitreo {
 namespace {
@@ -763,79 +764,12 @@ bool PlannerNode::publish_from(double lead_s) {
   // around that place and try again; where the geometry fails, stop short of it.
   // The supervisor checks the controlled stop that would follow every setpoint, along the
   // straight joint line it runs on (SafetyCheck::check_stop): near the wall the speed must be
-  // low enough that this stop keeps the margin. The stop from speed v along the path runs
-  // along the path's joint tangent for a length ~ v^2; its clearance is bounded from samples of
-  // the stop from full speed.
-  std::vector<double> cap(points.size(), std::numeric_limits<double>::infinity());
-  {
-    const double f = config_.supervisor.stop_deceleration_fraction;
-    const double vmax = config_.procedure.tip_speed_mm_s;
-    const double margin = config_.procedure.safety_margin_mm;
-    constexpr int kPieces = 16;
-    // Increasing: the bound only falls and the need only grows as the stop gets longer.
-    constexpr double kSpeedSteps[] = {0.05, 0.1, 0.2, 0.3, 0.4, 0.55, 0.7, 0.85, 1.0};
-    double known = -std::numeric_limits<double>::infinity(), known_arc = 0.0;
-    for (size_t j = 0; j < points.size(); ++j) {
-      const size_t a = j == 0 ? 0 : j - 1, b = std::min(points.size() - 1, j + 1);
-      const double ds = arc[b] - arc[a];
-      if (!(ds > 1e-9)) continue;
-      const JointVector qa = planner::joints_of(points[a], roll),
-                        qb = planner::joints_of(points[b], roll);
-      const JointVector q = planner::joints_of(points[j], roll);
-      // Joint velocities at full speed along the path. The supervisor checks each setpoint's
-      // stop from the end of the robot's coast on it (SafetyCheck::stop_reach): from speed
-      // v = share vmax the coast covers share of the full speed's and the stop share^2 (its
-      // duration and its line scale with v), both on the same joint line.
-      JointVector velocity{};
-      for (size_t u = 0; u < velocity.size(); ++u) velocity[u] = vmax * (qb[u] - qa[u]) / ds;
-      const JointVector full = check_.stop_reach(q, velocity, f);
-      const double full_mm = safety::tip_travel_bound_mm(q, full);
-      const double coast_s = check_.config().command_coast_s;
-      const double half_stop_s = 0.5 * check_.stop_duration_s(velocity, f);
-      auto reached = [&](double share) {  // fraction of the full speed's line
-        return share * (coast_s + share * half_stop_s) / (coast_s + half_stop_s);
-      };
-      // What check_stop is sure to pass, and 0.01 mm because the waypoints' velocity is not
-      // exactly the tangent.
-      auto need = [&](double length_mm) {
-        return check_.stop_clearance_needed_mm(length_mm) + 0.01;
-      };
-      // The clearance changes no faster than the tip moves, so a clearance queried nearby
-      // bounds it from below; query only where even a ball of the full stop may not fit.
-      const double excess = known - (arc[j] - known_arc);
-      if (excess >= 1.25 * full_mm + (need(full_mm) - margin)) continue;
-      // Samples of the full stop's line, k / kPieces along it, queried as far as needed.
-      double c[kPieces + 1];
-      JointVector at[kPieces + 1];
-      int sampled = 0;
-      auto sample_to = [&](int k) {
-        for (; sampled <= k; ++sampled) {
-          const double t = static_cast<double>(sampled) / kPieces;
-          for (size_t u = 0; u < full.size(); ++u) at[sampled][u] = q[u] + t * (full[u] - q[u]);
-          c[sampled] = check_.tip_clearance_mm(at[sampled], 2.0);
-        }
-      };
-      sample_to(0);
-      known = c[0] - margin;
-      known_arc = arc[j];
-      cap[j] = kFloorSpeedMmS;
-      double whole = c[0];  // bound over the whole pieces folded in so far
-      int pieces = 0;
-      for (const double share : kSpeedSteps) {
-        const double reach = reached(share) * kPieces;
-        for (; pieces + 1 <= reach; ++pieces) {
-          sample_to(pieces + 1);
-          const double l = safety::tip_travel_bound_mm(at[pieces], at[pieces + 1]);
-          whole = std::min(whole, safety::clearance_between_mm(c[pieces], c[pieces + 1], l));
-        }
-        const double bound = reach > pieces
-                                 ? std::min(whole, c[pieces] - (reach - pieces) * full_mm / kPieces)
-                                 : whole;
-        if (bound < need(reached(share) * full_mm)) break;
-        cap[j] = share * vmax;
-      }
-    }
-  }
+  // low enough that this stop keeps the margin (planner::stop_room_speed_caps).
+  planner::StopRoomOptions stop_room;
+  stop_room.tip_speed_mm_s = config_.procedure.tip_speed_mm_s;
+  stop_room.stop_deceleration_fraction = config_.supervisor.stop_deceleration_fraction;
+  stop_room.floor_speed_mm_s = kFloorSpeedMmS;
+  std::vector<double> cap = planner::stop_room_speed_caps(check_, points, arc, roll, stop_room);
   std::vector<double> scale(points.size(), 1.0);
   std::vector<Waypoint> waypoints;
   std::vector<double> plan_s;

@@ -1,0 +1,117 @@
+#include "vitreo/planner/stop_room.hpp"
+
+#include <algorithm>
+#include <limits>
+
+#include "vitreo/planner/timing.hpp"
+
+namespace vitreo::planner {
+
+namespace {
+
+constexpr int kPieces = 16;  // the full stop's line is bounded from samples k / kPieces along it
+// Increasing: the bound only falls and the need only grows as the stop gets longer.
+constexpr double kSpeedShares[] = {0.05, 0.1, 0.2, 0.3, 0.4, 0.55, 0.7, 0.85};
+
+// The stop line from full speed at one point, its clearance queried where a bound needs it.
+class StopLine {
+ public:
+  StopLine(const safety::SafetyCheck& check, const JointVector& from, const JointVector& to)
+      : check_(check), from_(from), to_(to), full_mm_(safety::tip_travel_bound_mm(from, to)) {}
+
+  double full_mm() const { return full_mm_; }
+
+  /// Whether the clearance along the line's first `reach` pieces (0 < reach <= kPieces) is at
+  /// least need_mm for sure: the bound on a span from its ends, halved where it does not suffice.
+  bool holds(double reach, double need_mm) {
+    struct Span {
+      int from, to;
+    };
+    Span stack[2 * kPieces];
+    int size = 0;
+    stack[size++] = {0, kPieces};
+    while (size > 0) {
+      const Span span = stack[--size];
+      if (span.from >= reach) continue;
+      const double c_from = clearance_mm(span.from), c_to = clearance_mm(span.to);
+      double bound = safety::clearance_between_mm(
+          c_from, c_to, safety::tip_travel_bound_mm(at_[span.from], at_[span.to]));
+      // Up to reach only: the travel along a part of the line is at most its share of the whole.
+      if (span.to > reach)
+        bound = std::max(bound, c_from - (reach - span.from) * full_mm_ / kPieces);
+      if (bound >= need_mm) continue;
+      if (span.to - span.from == 1) return false;
+      const int mid = (span.from + span.to) / 2;
+      stack[size++] = {mid, span.to};
+      stack[size++] = {span.from, mid};
+    }
+    return true;
+  }
+
+ private:
+  double clearance_mm(int k) {
+    if (!(queried_ & (1u << k))) {
+      const double t = static_cast<double>(k) / kPieces;
+      for (size_t u = 0; u < at_[k].size(); ++u) at_[k][u] = from_[u] + t * (to_[u] - from_[u]);
+      clearance_mm_[k] = check_.tip_clearance_mm(at_[k], 2.0);
+      queried_ |= 1u << k;
+    }
+    return clearance_mm_[k];
+  }
+
+  const safety::SafetyCheck& check_;
+  const JointVector from_, to_;
+  const double full_mm_;
+  uint32_t queried_ = 0;
+  JointVector at_[kPieces + 1];
+  double clearance_mm_[kPieces + 1];
+};
+
+}  // namespace
+
+std::vector<double> stop_room_speed_caps(const safety::SafetyCheck& check,
+                                         const std::vector<Eigen::Vector3d>& points,
+                                         const std::vector<double>& arc_mm, double roll_rad,
+                                         const StopRoomOptions& options) {
+  std::vector<double> cap(points.size(), std::numeric_limits<double>::infinity());
+  const double f = options.stop_deceleration_fraction;
+  const double vmax = options.tip_speed_mm_s;
+  const double coast_s = check.config().command_coast_s;
+  // What check_stop is sure to pass, and 0.01 mm because the waypoints' velocity is not exactly
+  // the tangent.
+  auto need = [&](double length_mm) { return check.stop_clearance_needed_mm(length_mm) + 0.01; };
+  for (size_t j = 0; j < points.size(); ++j) {
+    const size_t a = j == 0 ? 0 : j - 1, b = std::min(points.size() - 1, j + 1);
+    const double ds = arc_mm[b] - arc_mm[a];
+    if (!(ds > 1e-9)) continue;
+    const JointVector qa = joints_of(points[a], roll_rad), qb = joints_of(points[b], roll_rad);
+    const JointVector q = joints_of(points[j], roll_rad);
+    // Joint velocities at full speed along the path. The supervisor checks each setpoint's stop
+    // from the end of the robot's coast on it (SafetyCheck::stop_reach): from speed
+    // v = share vmax the coast covers share of the full speed's and the stop share^2 (its
+    // duration and its line scale with v), both on the same joint line.
+    JointVector velocity{};
+    for (size_t u = 0; u < velocity.size(); ++u) velocity[u] = vmax * (qb[u] - qa[u]) / ds;
+    StopLine line(check, q, check.stop_reach(q, velocity, f));
+    const double half_stop_s = 0.5 * check.stop_duration_s(velocity, f);
+    auto reached = [&](double share) {  // fraction of the full speed's line
+      return share * (coast_s + share * half_stop_s) / (coast_s + half_stop_s);
+    };
+    auto fits = [&](double share) {
+      return line.holds(reached(share) * kPieces, need(reached(share) * line.full_mm()));
+    };
+    // Most stops fit whole, even near the wall; otherwise the fastest share that fits.
+    if (fits(1.0)) {
+      cap[j] = vmax;
+      continue;
+    }
+    cap[j] = options.floor_speed_mm_s;
+    for (const double share : kSpeedShares) {
+      if (!fits(share)) break;
+      cap[j] = share * vmax;
+    }
+  }
+  return cap;
+}
+
+}  // namespace vitreo::planner

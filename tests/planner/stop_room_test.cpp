@@ -1,0 +1,167 @@
+// Speed caps that leave room for the supervisor's controlled stop: at every point's cap, the
+// stop the supervisor would check (SafetyCheck::stop_reach, check_stop) keeps the margin along
+// a densely sampled line, and a stop with room to spare is not slowed.
+#include "vitreo/planner/stop_room.hpp"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <limits>
+
+#include "planner_test_support.hpp"
+#include "vitreo/core/geometry.hpp"
+#include "vitreo/core/system_config.hpp"
+#include "vitreo/planner/timing.hpp"
+
+namespace vitreo::planner {
+namespace {
+
+class StopRoom : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    config_ = new SystemConfig(load_system_config(VITREO_SOURCE_DIR "/config/default.yaml"));
+    robot_ = new RobotModel(RobotModel::load(config_->robot_urdf));
+    model_ = new RetinaModel(testing::fitted_model(eye_, 0.0004));
+    check_ = new safety::SafetyCheck(config_->procedure, config_->supervisor.check, *robot_);
+    check_->set_model(*model_);
+  }
+  static void TearDownTestSuite() {
+    delete check_;
+    delete model_;
+    delete robot_;
+    delete config_;
+  }
+
+  static StopRoomOptions options() {
+    StopRoomOptions o;
+    o.tip_speed_mm_s = config_->procedure.tip_speed_mm_s;
+    o.stop_deceleration_fraction = config_->supervisor.stop_deceleration_fraction;
+    return o;
+  }
+
+  // Points about step_mm apart from depth `from` below the true retina to `to` below it, along
+  // directions d(t) for t in [0, 1].
+  template <typename Direction>
+  static std::vector<Eigen::Vector3d> path(Direction d, double from_gap_mm, double to_gap_mm,
+                                           double step_mm = 0.2) {
+    std::vector<Eigen::Vector3d> out;
+    const int n = 4000;
+    for (int i = 0; i <= n; ++i) {
+      const double t = static_cast<double>(i) / n;
+      const Eigen::Vector3d dir = d(t);
+      const Eigen::Vector3d p =
+          (eye_.radius_along(dir) - (from_gap_mm + t * (to_gap_mm - from_gap_mm))) * dir;
+      if (out.empty() || (p - out.back()).norm() >= step_mm || i == n) out.push_back(p);
+    }
+    return out;
+  }
+
+  static std::vector<double> arc_of(const std::vector<Eigen::Vector3d>& points) {
+    std::vector<double> arc(points.size(), 0.0);
+    for (size_t j = 1; j < points.size(); ++j)
+      arc[j] = arc[j - 1] + (points[j] - points[j - 1]).norm();
+    return arc;
+  }
+
+  // Minimum clearance along the joint line a -> b, sampled 2000 times (with no saturation).
+  static double dense_min_clearance_mm(const JointVector& a, const JointVector& b) {
+    double lowest = std::numeric_limits<double>::infinity();
+    for (int k = 0; k <= 2000; ++k) {
+      JointVector q;
+      for (size_t u = 0; u < q.size(); ++u) q[u] = a[u] + (b[u] - a[u]) * k / 2000.0;
+      lowest = std::min(lowest, check_->tip_clearance_mm(q, 20.0));
+    }
+    return lowest;
+  }
+
+  struct Counts {
+    int capped = 0;     // below the speed limit
+    int unlimited = 0;  // at the limit or uncapped
+    int between = 0;    // capped, above the floor
+  };
+
+  // Every point's stop at its cap passes check_stop and keeps the margin on the dense line; where
+  // the full speed's stop keeps it with room to spare, the cap is the speed limit.
+  static Counts expect_caps_hold(const std::vector<Eigen::Vector3d>& points) {
+    const StopRoomOptions o = options();
+    const std::vector<double> arc = arc_of(points);
+    const std::vector<double> cap = stop_room_speed_caps(*check_, points, arc, 0.0, o);
+    EXPECT_EQ(cap.size(), points.size());
+    Counts counts;
+    for (size_t j = 0; j < points.size(); ++j) {
+      const size_t a = j == 0 ? 0 : j - 1, b = std::min(points.size() - 1, j + 1);
+      const JointVector qa = joints_of(points[a], 0.0), qb = joints_of(points[b], 0.0);
+      const JointVector q = joints_of(points[j], 0.0);
+      auto stop_at = [&](double speed_mm_s) {
+        JointVector v{};
+        for (size_t u = 0; u < v.size(); ++u)
+          v[u] = speed_mm_s * (qb[u] - qa[u]) / (arc[b] - arc[a]);
+        return check_->stop_reach(q, v, o.stop_deceleration_fraction);
+      };
+      const double speed = std::min(cap[j], o.tip_speed_mm_s);
+      if (speed > o.floor_speed_mm_s) {  // the floor promises nothing: not even it may fit
+        const JointVector end = stop_at(speed);
+        const safety::PoseReport report = check_->check_stop(q, end);
+        EXPECT_TRUE(report.ok()) << "point " << j << " at " << speed << " mm/s";
+        EXPECT_GE(dense_min_clearance_mm(q, end), config_->procedure.safety_margin_mm)
+            << "point " << j;
+      }
+      // The bound from 16 pieces is within half a piece of the truth.
+      const JointVector full = stop_at(o.tip_speed_mm_s);
+      const double full_mm = safety::tip_travel_bound_mm(q, full);
+      const double need_mm = check_->stop_clearance_needed_mm(full_mm) + 0.01;
+      if (dense_min_clearance_mm(q, full) >= need_mm + full_mm / 16.0 + 0.01) {
+        EXPECT_GE(cap[j], o.tip_speed_mm_s) << "point " << j << " is slowed needlessly";
+      }
+      if (cap[j] < o.tip_speed_mm_s) {
+        ++counts.capped;
+        EXPECT_GE(cap[j], o.floor_speed_mm_s);
+        if (cap[j] > o.floor_speed_mm_s) ++counts.between;
+      } else {
+        ++counts.unlimited;
+      }
+    }
+    return counts;
+  }
+
+  static const testing::AnalyticEye eye_;
+  static SystemConfig* config_;
+  static RobotModel* robot_;
+  static RetinaModel* model_;
+  static safety::SafetyCheck* check_;
+};
+const testing::AnalyticEye StopRoom::eye_{};
+SystemConfig* StopRoom::config_ = nullptr;
+RobotModel* StopRoom::robot_ = nullptr;
+RetinaModel* StopRoom::model_ = nullptr;
+safety::SafetyCheck* StopRoom::check_ = nullptr;
+
+TEST_F(StopRoom, StraightAtTheWallTheCapsFallToTheFloorAndEveryStopKeepsTheMargin) {
+  const std::vector<Eigen::Vector3d> points =
+      path([](double) { return direction(-0.2, 0.1); }, 6.0, 0.75);
+  ASSERT_GT(points.size(), 20u);
+  const Counts counts = expect_caps_hold(points);
+  // Far from the wall the stop fits whole; the last millimetres are slowed.
+  EXPECT_GT(counts.unlimited, 5);
+  EXPECT_GT(counts.between, 3);
+}
+
+TEST_F(StopRoom, AlongTheWallTheStopsKeepTheMarginAndRoomySpansRunAtTheLimit) {
+  const std::vector<Eigen::Vector3d> points =
+      path([](double t) { return direction(-0.25, -0.6 + 1.2 * t); }, 3.0, 0.75);
+  ASSERT_GT(points.size(), 20u);
+  const Counts counts = expect_caps_hold(points);
+  EXPECT_GT(counts.unlimited, 5);
+}
+
+TEST_F(StopRoom, APointRepeatedOrAloneHasNoCap) {
+  const Eigen::Vector3d p = 8.0 * direction(-0.2, 0.1);
+  const std::vector<Eigen::Vector3d> points{p, p};
+  const std::vector<double> cap = stop_room_speed_caps(*check_, points, {0.0, 0.0}, 0.0, options());
+  ASSERT_EQ(cap.size(), 2u);
+  EXPECT_TRUE(std::isinf(cap[0]));
+  EXPECT_TRUE(std::isinf(cap[1]));
+}
+
+}  // namespace
+}  // namespace vitreo::planner
