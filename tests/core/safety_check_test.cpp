@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <limits>
 #include <random>
 
 #include "vitreo/core/geometry.hpp"
@@ -92,6 +93,29 @@ TEST_F(SafetyCheckTest, ShaftLensDistanceWithFcl) {
   const DirectionDepth at_lens =
       to_direction_depth({lens.centre_mm[0], lens.centre_mm[1], lens.centre_mm[2]});
   EXPECT_LE(dut_.shaft_lens_distance_mm({at_lens.phi, at_lens.psi, 0.0, at_lens.depth_mm}), 0.0);
+}
+
+TEST_F(SafetyCheckTest, TheCheapShaftLensBoundNeverExceedsFclsDistanceAndClearsMostPoses) {
+  // Random poses, many of them pointing past the lens (it lies towards +x): the bound is below
+  // FCL's distance wherever that is positive, never positive where the shaft meets the lens, and
+  // clears the margin on its own for most poses that FCL does.
+  std::mt19937 rng(11);
+  std::uniform_real_distribution<double> angle(-1.2, 1.2), depth(3.0, 22.0);
+  const double limit = procedure_.lens.margin_mm;
+  int clear = 0, cleared_by_bound = 0;
+  double closest_gap_mm = std::numeric_limits<double>::infinity();
+  for (int trial = 0; trial < 4000; ++trial) {
+    const JointVector q{angle(rng), angle(rng), 0.0, depth(rng)};
+    const double exact = dut_.shaft_lens_distance_mm(q);
+    const double bound = dut_.shaft_lens_distance_lower_bound_mm(q);
+    // (FCL's negative distances are penetration depths: there the bound only needs to be <= 0.)
+    ASSERT_LE(std::max(bound, 0.0), std::max(exact, 0.0) + 1e-9) << "trial " << trial;
+    if (exact > 0.0) closest_gap_mm = std::min(closest_gap_mm, exact - bound);
+    if (exact >= limit) ++clear;
+    if (bound >= limit) ++cleared_by_bound;
+  }
+  EXPECT_GT(cleared_by_bound, clear / 2) << cleared_by_bound << " of " << clear;
+  EXPECT_LT(closest_gap_mm, 0.05) << "the bound is nowhere tight";
 }
 
 TEST_F(SafetyCheckTest, MotionThroughTheLensConeIsCaughtBetweenSafeEnds) {

@@ -62,6 +62,10 @@ std::string PathReport::describe(int64_t reference_utime) const {
 struct SafetyCheck::Lens {
   std::shared_ptr<fcl::Ellipsoidd> ellipsoid;
   fcl::Transform3d pose = fcl::Transform3d::Identity();
+  // For the cheap bound: the map of the spheroid onto the unit ball about its centre, and its
+  // smallest and largest semi-axes.
+  Eigen::Matrix3d to_unit_ball = Eigen::Matrix3d::Identity();
+  double smallest_semi_axis_mm = 0.0, largest_semi_axis_mm = 0.0;
 };
 
 namespace {
@@ -119,6 +123,11 @@ SafetyCheck::SafetyCheck(const ProcedureConfig& procedure, const SafetyCheckConf
           .toRotationMatrix();
   lens_->pose.translation() =
       Eigen::Vector3d(lens.centre_mm[0], lens.centre_mm[1], lens.centre_mm[2]);
+  const Eigen::Vector3d semi_axes(lens.equatorial_radius_mm, lens.equatorial_radius_mm,
+                                  lens.half_thickness_mm);
+  lens_->to_unit_ball = semi_axes.cwiseInverse().asDiagonal() * lens_->pose.linear().transpose();
+  lens_->smallest_semi_axis_mm = semi_axes.minCoeff();
+  lens_->largest_semi_axis_mm = semi_axes.maxCoeff();
 }
 
 SafetyCheck::~SafetyCheck() = default;
@@ -268,6 +277,24 @@ double SafetyCheck::shaft_lens_distance_mm(const JointVector& q) const {
   return result.min_distance;
 }
 
+double SafetyCheck::shaft_lens_distance_lower_bound_mm(const JointVector& q) const {
+  const Eigen::Vector3d tip = std::max(q[kInsertion], 1e-6) * direction(q[kPhi], q[kPsi]);
+  // Distance from the origin to the segment a -> b.
+  auto nearest = [](const Eigen::Vector3d& a, const Eigen::Vector3d& b) {
+    const Eigen::Vector3d d = b - a;
+    return (a + std::clamp(-a.dot(d) / d.squaredNorm(), 0.0, 1.0) * d).norm();
+  };
+  // The shaft's axis runs from the entry point (the origin) to the tip; seen from the lens's
+  // centre, and in the coordinates that make the lens the unit ball. The lens lies within the
+  // sphere of its largest semi-axis, and a point x with |M (x - c)| = m lies at least
+  // a_min (m - 1) from it.
+  const Eigen::Vector3d from = -lens_->pose.translation(), to = tip - lens_->pose.translation();
+  const double outside_sphere = nearest(from, to) - lens_->largest_semi_axis_mm;
+  const double outside_ball = lens_->smallest_semi_axis_mm *
+                              (nearest(lens_->to_unit_ball * from, lens_->to_unit_ball * to) - 1.0);
+  return std::max(outside_sphere, outside_ball) - procedure_.instrument_radius_mm;
+}
+
 bool SafetyCheck::check_sample(const JointVector& q, double slack_mm, int segment, int64_t utime,
                                PathReport* report) const {
   ++report->samples;
@@ -296,9 +323,11 @@ bool SafetyCheck::check_sample(const JointVector& q, double slack_mm, int segmen
     default:
       return fail(pose.fault, 0.0, 0.0);
   }
-  const double shaft = shaft_lens_distance_mm(q);
-  report->min_shaft_lens_mm = std::min(report->min_shaft_lens_mm, shaft - slack_mm);
+  // FCL's exact distance only where the cheap bound does not keep the shaft clear.
   const double shaft_limit = procedure_.lens.margin_mm + slack_mm;
+  const double shaft_bound = shaft_lens_distance_lower_bound_mm(q);
+  const double shaft = shaft_bound >= shaft_limit ? shaft_bound : shaft_lens_distance_mm(q);
+  report->min_shaft_lens_mm = std::min(report->min_shaft_lens_mm, shaft - slack_mm);
   if (!(shaft >= shaft_limit)) return fail(Fault::kLensShaft, shaft, shaft_limit);
   return true;
 }

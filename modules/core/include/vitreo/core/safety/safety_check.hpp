@@ -78,6 +78,8 @@ struct PathReport {
   double value = 0.0;  // the offending value (clearance, speed, ...)
   double limit = 0.0;  // what it had to respect
   double min_tip_clearance_mm = std::numeric_limits<double>::infinity();  // minus sampling slack
+  // Closest shaft-lens distance seen, minus sampling slack (a lower bound on it where the shaft
+  // kept well clear of the lens).
   double min_shaft_lens_mm = std::numeric_limits<double>::infinity();
   int samples = 0;  // geometric samples checked
   bool ok() const { return fault == Fault::kNone; }
@@ -166,6 +168,10 @@ class SafetyCheck {
   /// Distance from the shaft (a capsule of the instrument radius from the entry point to the
   /// tip) to the nominal lens spheroid, with FCL. Not real-time safe (FCL allocates).
   double shaft_lens_distance_mm(const JointVector& q) const;
+  /// A lower bound on shaft_lens_distance_mm where that is positive (and never positive where
+  /// the shaft meets the lens), without FCL: from the lens's bounding sphere and its smallest
+  /// semi-axis. Real-time safe.
+  double shaft_lens_distance_lower_bound_mm(const JointVector& q) const;
 
   /// A straight joint-space motion from a to b, continuously.
   PathReport check_motion(const JointVector& a, const JointVector& b) const;
