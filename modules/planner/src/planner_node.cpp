@@ -56,6 +56,8 @@ constexpr double kFloorSpeedMmS = 0.05;
 // limit, pushes off the margin (this far either side of the failure), and cuts short of a
 // geometric failure.
 constexpr int kSlowDowns = 8;
+// A trajectory is cut at its horizon only where the whole path would take this much longer.
+constexpr double kHorizonSlackS = 2.0;
 constexpr int kMarginRepairs = 4;
 constexpr int kCuts = 4;
 constexpr double kRepairHalfWidthMm = 1.5;
@@ -769,7 +771,26 @@ bool PlannerNode::publish_from(double lead_s) {
   stop_room.tip_speed_mm_s = config_.procedure.tip_speed_mm_s;
   stop_room.stop_deceleration_fraction = config_.supervisor.stop_deceleration_fraction;
   stop_room.floor_speed_mm_s = kFloorSpeedMmS;
-  std::vector<double> cap = planner::stop_room_speed_caps(check_, points, arc, roll, stop_room);
+  // Only as far as the horizon can reach: a path that even uncapped (and caps only slow it) runs
+  // past horizon_s + kHorizonSlackS is cut before that point, so the caps beyond never count.
+  const planner::TimedPath uncapped =
+      planner::time_parameterize(points, speed0, 0.0, roll, limits_);
+  size_t capped = points.size();
+  for (size_t k = 0; k < uncapped.t_s.size(); ++k) {
+    if (uncapped.t_s[k] > config_.planner.horizon_s + kHorizonSlackS) {
+      capped =
+          std::min(points.size(),
+                   static_cast<size_t>(std::upper_bound(arc.begin(), arc.end(), uncapped.s_mm[k]) -
+                                       arc.begin()) +
+                       1);
+      break;
+    }
+  }
+  std::vector<double> cap = planner::stop_room_speed_caps(
+      check_,
+      std::vector<Eigen::Vector3d>(points.begin(), points.begin() + static_cast<long>(capped)),
+      std::vector<double>(arc.begin(), arc.begin() + static_cast<long>(capped)), roll, stop_room);
+  cap.resize(points.size(), std::numeric_limits<double>::infinity());
   std::vector<double> scale(points.size(), 1.0);
   std::vector<Waypoint> waypoints;
   std::vector<double> plan_s;
@@ -785,8 +806,9 @@ bool PlannerNode::publish_from(double lead_s) {
     const bool to_end = reaches_end && usable == points.size();
     // About horizon_s of it (and still ending at rest).
     bool cut_short = false;
-    const planner::TimedPath timed = planner::time_parameterize_within(
-        used, speed0, roll, limits_, &scale, &cap, config_.planner.horizon_s, 2.0, &cut_short);
+    const planner::TimedPath timed =
+        planner::time_parameterize_within(used, speed0, roll, limits_, &scale, &cap,
+                                          config_.planner.horizon_s, kHorizonSlackS, &cut_short);
     std::vector<double> local_s;
     std::vector<Waypoint> fresh = planner::sample_timed_path(
         timed, t0, period, std::numeric_limits<double>::infinity(), roll, &local_s);
