@@ -114,7 +114,7 @@ planner:                              # the clearing path (docs/planner.md)
   lane_change_mm: 4.0                 # length of the join between complete rings
   corner_trim_mm: 0.5                 # corners of a layer's outer loop are rounded from this far
   path_step_mm: 0.2                   # spacing of the geometric path's points
-  horizon_s: 15.0                     # length of each published trajectory
+  horizon_s: 7.5                      # length of each published trajectory
   waypoint_period_s: 0.05             # time between its waypoints
   refresh_s: 5.0                      # the continuation is published when less than this is left
   splice_lead_s: 0.3                  # a new trajectory takes over this far ahead of now
