@@ -156,9 +156,10 @@ TEST(FullProcedure, CensoredScansCloseTheMappingLoop) {
   // afresh for the deeper bottom, and the cleanup tour visits what they miss. Measured: 69,952
   // A-scans used, 62.7 % cleared, DONE after 754 s, closest true approach 1.234 mm, 5
   // checkpoints missed by the tour (5 at 685 s, 0 at 675 s, 7 at 731 s, 24 before the splices
-  // kept the joint limits). The
+  // kept the joint limits); with 7.5 s trajectories 69,191 A-scans, 64.4 %, 739 s. The
   // run is chaotic: small changes elsewhere have given 8,451-109,229 A-scans, 57-67 %, 502-965 s
-  // and 0-24 checkpoints missed by the tour. It twice never ended: once the robot rested 10 um
+  // and 0-59 checkpoints missed by the tour (59 with the stop-room caps' change while the
+  // trajectories were still 15 s long). It twice never ended: once the robot rested 10 um
   // beyond a bound that had moved in, where every motion failed the check (now sampled finer
   // there); once the last trajectory of the layers, from rest at the plan's very end, was not
   // taken for the phase's last, and its like was re-published every 0.1 s. The bound keeps moving
