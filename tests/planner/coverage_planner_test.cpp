@@ -11,6 +11,8 @@
 #include <cmath>
 
 #include "planner_test_support.hpp"
+#include "vitreo/core/config.hpp"
+#include "vitreo/core/lens_cone.hpp"
 #include "vitreo/core/system_config.hpp"
 #include "vitreo/planner/coverage_grid.hpp"
 
@@ -256,6 +258,36 @@ TEST_F(CoveragePlannerTest, CoverageGridClearsWhatTheTipPasses) {
   grid.remaining(&left, nullptr);
   EXPECT_TRUE(left.empty());
   EXPECT_EQ(grid.mark_missed_by_tour(), 0);
+}
+
+TEST(CoveragePlannerConfig, ALensClearanceThatCoversTheEntryPointIsAnErrorNamingIt) {
+  // 2 mm of the planner's own clearance (the most its range allows) around the default lens
+  // covers the entry point, though the procedure's cone exists: the planner names its key
+  // instead of stopping with "lens cone: ...".
+  SystemConfig config = load_system_config(VITREO_SOURCE_DIR "/config/default.yaml");
+  const double default_clearance_mm = config.planner.lens_clearance_mm;
+  config.planner.lens_clearance_mm = 2.0;
+  auto cone_exists = [&](double extra_mm) {
+    try {
+      LensCone(config.procedure.lens, config.procedure.instrument_radius_mm + extra_mm);
+      return true;
+    } catch (const std::invalid_argument&) {
+      return false;
+    }
+  };
+  ASSERT_TRUE(cone_exists(0.0));
+  ASSERT_FALSE(cone_exists(2.0));
+  const RobotModel robot = RobotModel::load(config.robot_urdf);
+  try {
+    CoveragePlanner planner(config, robot);
+    FAIL() << "no error";
+  } catch (const config::Error& error) {
+    EXPECT_NE(std::string(error.what()).find("planner.lens_clearance_mm"), std::string::npos)
+        << error.what();
+    EXPECT_NE(std::string(error.what()).find("default.yaml"), std::string::npos) << error.what();
+  }
+  config.planner.lens_clearance_mm = default_clearance_mm;
+  EXPECT_NO_THROW(CoveragePlanner(config, robot));
 }
 
 }  // namespace

@@ -8,6 +8,7 @@
 #include <limits>
 #include <map>
 
+#include "vitreo/core/config.hpp"
 #include "vitreo/core/geometry.hpp"
 
 namespace vitreo::planner {
@@ -175,17 +176,34 @@ ModelGeometry::ModelGeometry(const RetinaModel& model, const ProcedureConfig& pr
       cover(model, 0.0, procedure.safety_margin_mm),
       slack_mm(slack) {}
 
+namespace {
+
+// The cone the paths keep out of: the lens inflated by the instrument radius, the planner's own
+// clearance, and what keeps the shaft's axis from the spheroid between the check's samples.
+LensCone path_cone_for(const SystemConfig& config) {
+  const ProcedureConfig& procedure = config.procedure;
+  const double base_mm = procedure.lens.margin_mm + procedure.instrument_radius_mm;
+  try {
+    return LensCone(procedure.lens,
+                    procedure.instrument_radius_mm + config.planner.lens_clearance_mm +
+                        lens_inflation_for(procedure.lens, base_mm,
+                                           base_mm + 0.5 * config.supervisor.check.path_step_mm));
+  } catch (const std::invalid_argument&) {
+    // The procedure's own lens cone exists (the configuration checks it): this one is wider.
+    throw config::Error(config.file +
+                        ": planner.lens_clearance_mm: the lens inflated by it (with "
+                        "procedure.lens.margin_mm and procedure.instrument_radius_mm) covers the "
+                        "entry point; lower it or move procedure.lens.centre_mm away");
+  }
+}
+
+}  // namespace
+
 CoveragePlanner::CoveragePlanner(const SystemConfig& config, const RobotModel& robot)
     : config_(config),
       robot_(robot),
       cone_(config.procedure.lens, config.procedure.instrument_radius_mm),
-      path_cone_(config.procedure.lens,
-                 config.procedure.instrument_radius_mm + config.planner.lens_clearance_mm +
-                     lens_inflation_for(
-                         config.procedure.lens,
-                         config.procedure.lens.margin_mm + config.procedure.instrument_radius_mm,
-                         config.procedure.lens.margin_mm + config.procedure.instrument_radius_mm +
-                             0.5 * config.supervisor.check.path_step_mm)),
+      path_cone_(path_cone_for(config)),
       outline_(path_cone_, 256) {}
 
 LayerPathOptions CoveragePlanner::path_options() const {
