@@ -120,7 +120,8 @@ std::vector<Eigen::Vector3d> straight(const Eigen::Vector3d& a, const Eigen::Vec
 bool joints_valid(const safety::SafetyCheck& check, const JointVector& q) {
   const double shaft_limit =
       check.procedure().lens.margin_mm + 0.5 * check.config().path_step_mm + 0.005;
-  return check.check_pose(q).ok() && check.shaft_lens_distance_mm(q) >= shaft_limit;
+  return check.check_pose(q).ok() &&
+         check.shaft_lens_distance_or_bound_mm(q, shaft_limit) >= shaft_limit;
 }
 
 }  // namespace

@@ -295,6 +295,11 @@ double SafetyCheck::shaft_lens_distance_lower_bound_mm(const JointVector& q) con
   return std::max(outside_sphere, outside_ball) - procedure_.instrument_radius_mm;
 }
 
+double SafetyCheck::shaft_lens_distance_or_bound_mm(const JointVector& q, double enough_mm) const {
+  const double bound = shaft_lens_distance_lower_bound_mm(q);
+  return bound >= enough_mm ? bound : shaft_lens_distance_mm(q);
+}
+
 bool SafetyCheck::check_sample(const JointVector& q, double slack_mm, int segment, int64_t utime,
                                PathReport* report) const {
   ++report->samples;
@@ -323,10 +328,8 @@ bool SafetyCheck::check_sample(const JointVector& q, double slack_mm, int segmen
     default:
       return fail(pose.fault, 0.0, 0.0);
   }
-  // FCL's exact distance only where the cheap bound does not keep the shaft clear.
   const double shaft_limit = procedure_.lens.margin_mm + slack_mm;
-  const double shaft_bound = shaft_lens_distance_lower_bound_mm(q);
-  const double shaft = shaft_bound >= shaft_limit ? shaft_bound : shaft_lens_distance_mm(q);
+  const double shaft = shaft_lens_distance_or_bound_mm(q, shaft_limit);
   report->min_shaft_lens_mm = std::min(report->min_shaft_lens_mm, shaft - slack_mm);
   if (!(shaft >= shaft_limit)) return fail(Fault::kLensShaft, shaft, shaft_limit);
   return true;

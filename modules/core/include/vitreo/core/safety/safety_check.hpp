@@ -172,6 +172,9 @@ class SafetyCheck {
   /// the shaft meets the lens), without FCL: from the lens's bounding sphere and its smallest
   /// semi-axis. Real-time safe.
   double shaft_lens_distance_lower_bound_mm(const JointVector& q) const;
+  /// The lower bound where it is at least enough_mm, else shaft_lens_distance_mm: as good as the
+  /// exact distance for a test against enough_mm, and FCL is asked only near the lens.
+  double shaft_lens_distance_or_bound_mm(const JointVector& q, double enough_mm) const;
 
   /// A straight joint-space motion from a to b, continuously.
   PathReport check_motion(const JointVector& a, const JointVector& b) const;
