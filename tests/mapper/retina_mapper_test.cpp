@@ -106,6 +106,50 @@ TEST(RetinaMapper, OutOfRangeScansRaiseTheBoundOncePerFactAndNeverPastTheFreeDep
   EXPECT_EQ(n.counters().censored, 0);
 }
 
+// With a measurement sigma nine orders below the sensor's and scans that contradict each other
+// by 0.5 mm, rounding costs the information filter its positive definite matrix within a few
+// scans. The mapper restarts it from the prior and counts it: nothing escapes, and the model it
+// then publishes is finite. (Before, the half-folded filter threw on every later scan and
+// flush, and the node never published a model again.)
+TEST(RetinaMapper, AFilterBreakdownRestartsFromThePriorAndTheMapperGoesOn) {
+  MapperConfig c = test_config();
+  c.measurement_sigma_mm = 1e-9;
+  c.gate_sigma = 1e9;  // every contradiction let in
+  c.movement_reset = false;
+  RetinaMapper m(c, test_domain(), kConfidence, 1);
+  m.flush(0.0);
+  const Eigen::VectorXd prior_mean = m.filter().control_points();
+  std::mt19937 rng(1);
+  std::uniform_real_distribution<double> angle(-0.5, 0.5);
+  const int scans = 2000;
+  int used = 0, restarts = 0;
+  for (int i = 0; i < scans; ++i) {
+    const double phi = angle(rng), psi = angle(rng);
+    ScanOutcome outcome = ScanOutcome::kInvalid;
+    ASSERT_NO_THROW(outcome = m.add_scan(1e-3 * i, phi, psi, 10.0 + 0.5 * (i % 2))) << i;
+    if (outcome == ScanOutcome::kUsed) ++used;
+    if (outcome == ScanOutcome::kFilterRestarted) {
+      ++restarts;
+      // Right after the restart the model is the prior, exactly.
+      EXPECT_EQ((m.filter().control_points() - prior_mean).cwiseAbs().maxCoeff(), 0.0) << i;
+    }
+  }
+  EXPECT_GE(restarts, 1);
+  EXPECT_EQ(used + restarts, scans);  // no gate: every scan is used or lost to a restart
+  ASSERT_NO_THROW(m.flush(1e-3 * scans));
+  EXPECT_GE(m.counters().filter_restarts, restarts);
+  EXPECT_LE(m.counters().filter_restarts, restarts + 1);  // the flush's own, if it broke down
+  EXPECT_EQ(m.counters().used, used);
+  EXPECT_TRUE(m.filter().control_points().allFinite());
+  const RetinaModel model = m.model();
+  for (const double phi : {-0.4, 0.0, 0.4}) {
+    for (const double psi : {-0.4, 0.0, 0.4}) {
+      EXPECT_TRUE(std::isfinite(model.mean(phi, psi))) << phi << " " << psi;
+      EXPECT_GT(model.sigma(phi, psi), 0.0) << phi << " " << psi;
+    }
+  }
+}
+
 TEST(RetinaMapper, GateRejectsSpuriousReadingsAndTheyChangeNothing) {
   RetinaMapper clean(test_config(), test_domain(), kConfidence, 1);
   RetinaMapper dirty(test_config(), test_domain(), kConfidence, 1);

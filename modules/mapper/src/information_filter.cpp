@@ -180,7 +180,7 @@ void InformationFilter::fold(double /*t_s*/) {
     chol_->mark_changed(ia);
   }
   if (!chol_->refactorize_changed()) {
-    throw std::logic_error("information filter: information matrix lost positive definiteness");
+    throw FilterBreakdown("information filter: information matrix lost positive definiteness");
   }
 }
 

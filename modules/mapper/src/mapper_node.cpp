@@ -124,7 +124,7 @@ Reason MapperNode::on_scan(const vitreo::oct_scan_t& scan) {
 
 int64_t MapperNode::model_version() const {
   const MapperCounters& n = mapper_->counters();
-  return n.used + n.censored + n.movement_resets;
+  return n.used + n.censored + n.movement_resets + n.filter_restarts;
 }
 
 void MapperNode::publish(int64_t utime, int64_t tick_us) {
@@ -171,6 +171,7 @@ void MapperNode::publish(int64_t utime, int64_t tick_us) {
   status_msg_.movement_resets = n.movement_resets;
   status_msg_.representation_sigma_mm = std::sqrt(mapper_->representation_variance_mm2());
   status_msg_.scans_unconfirmed = confirmer_.unconfirmed();
+  status_msg_.filter_restarts = n.filter_restarts;
   io_.publish(channels::kMapperStatus, status_msg_);
 }
 

@@ -66,7 +66,13 @@ ScanOutcome RetinaMapper::add_scan(double t_s, double phi_rad, double psi_rad, d
     return ScanOutcome::kInvalid;
   }
   const BasisRow h = basis_row(grid_, phi_rad, psi_rad);
-  const ScanInnovation in = filter_->update(h, r_mm, t_s, gate_nis_);
+  ScanInnovation in;
+  try {
+    in = filter_->update(h, r_mm, t_s, gate_nis_);
+  } catch (const FilterBreakdown&) {
+    restart_after_breakdown(t_s);
+    return ScanOutcome::kFilterRestarted;
+  }
   // Movement detector: window of capped NIS over every scan that reached the gate.
   const double capped = std::min(in.nis, config_.nis_cap);
   if (nis_count_ == nis_window_.size()) nis_sum_ -= nis_window_[nis_next_];
@@ -107,7 +113,12 @@ ScanOutcome RetinaMapper::add_out_of_range(double t_s, double phi_rad, double ps
       std::min(h.first_psi, grid_.intervals_psi - 1))];
   if (free_mm < deepest_used_mm + config_.censor_min_advance_mm) return ScanOutcome::kOutOfRange;
   double mean_mm = 0.0, variance_mm2 = 0.0;
-  filter_->predict(h, t_s, &mean_mm, &variance_mm2);
+  try {
+    filter_->predict(h, t_s, &mean_mm, &variance_mm2);
+  } catch (const FilterBreakdown&) {
+    restart_after_breakdown(t_s);
+    return ScanOutcome::kFilterRestarted;
+  }
   // Already known: the safety bound lies beyond the free depth.
   if (mean_mm - lower_bound_sigmas_ * std::sqrt(variance_mm2 + representation_variance_) >=
       free_mm) {
@@ -118,7 +129,12 @@ ScanOutcome RetinaMapper::add_out_of_range(double t_s, double phi_rad, double ps
                     representation_variance_ + filter_->options().measurement_variance_mm2);
   deepest_used_mm = free_mm;
   if (!site.informative) return ScanOutcome::kOutOfRange;
-  filter_->update(h, site.value_mm, t_s, 0.0, site.variance_mm2);
+  try {
+    filter_->update(h, site.value_mm, t_s, 0.0, site.variance_mm2);
+  } catch (const FilterBreakdown&) {
+    restart_after_breakdown(t_s);
+    return ScanOutcome::kFilterRestarted;
+  }
   ++counters_.censored;
   return ScanOutcome::kCensored;
 }
@@ -128,19 +144,36 @@ double RetinaMapper::nis_window_mean() const {
 }
 
 void RetinaMapper::reset_after_movement(double t_s) {
-  filter_->reset(reset_prior_, t_s);
   // What was free before the eye moved is not known to be free now.
-  std::fill(censored_free_mm_.begin(), censored_free_mm_.end(),
-            -std::numeric_limits<double>::infinity());
+  restart_from(reset_prior_, t_s);
   ++counters_.movement_resets;
   last_reset_s_ = t_s;
+}
+
+void RetinaMapper::restart_after_breakdown(double t_s) {
+  // Nothing suggests the eye moved: the prior itself holds it.
+  restart_from(prior_, t_s);
+  ++counters_.filter_restarts;
+}
+
+void RetinaMapper::restart_from(const GaussianPrior& prior, double t_s) {
+  filter_->reset(prior, t_s);
+  // Free depths the filter no longer knows are news again.
+  std::fill(censored_free_mm_.begin(), censored_free_mm_.end(),
+            -std::numeric_limits<double>::infinity());
   scans_since_reset_ = 0;
   // The window restarts: the flag clears only if the new scans agree with the new model.
   nis_next_ = nis_count_ = 0;
   nis_sum_ = 0.0;
 }
 
-void RetinaMapper::flush(double t_s) { filter_->flush(t_s); }
+void RetinaMapper::flush(double t_s) {
+  try {
+    filter_->flush(t_s);
+  } catch (const FilterBreakdown&) {
+    restart_after_breakdown(t_s);
+  }
+}
 
 RetinaModel RetinaMapper::model() const {
   return RetinaModel(BsplineSurface(grid_, filter_->control_points()), filter_->covariance_band(),

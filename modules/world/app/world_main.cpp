@@ -160,10 +160,11 @@ int main(int argc, char** argv) {
       const vitreo::MapperCounters& scans = world.mapper()->mapper().counters();
       std::printf(
           "vitreo-world: mapper: %lld A-scans used, %lld out of range, %lld gated, %lld invalid, "
-          "%lld movement resets\n",
+          "%lld movement resets, %lld filter restarts\n",
           static_cast<long long>(scans.used), static_cast<long long>(scans.out_of_range),
           static_cast<long long>(scans.gated), static_cast<long long>(scans.invalid),
-          static_cast<long long>(scans.movement_resets));
+          static_cast<long long>(scans.movement_resets),
+          static_cast<long long>(scans.filter_restarts));
     }
     if (world.planner() != nullptr && !world.planner()->replan_latencies_ms().empty()) {
       // What the model's changes cost the planner (its CPU time per published re-plan).

@@ -26,6 +26,7 @@
 
 #include <Eigen/Core>
 #include <cstdint>
+#include <stdexcept>
 #include <string>
 #include <vector>
 
@@ -58,6 +59,14 @@ struct FilterOptions {
   // Added to S for the gate and the reported NIS only (not to the gain): the representation
   // variance, so that what the spline cannot fit is not mistaken for outliers.
   double gate_extra_variance_mm2 = 0.0;
+};
+
+/// Thrown by update, predict and flush when rounding has cost the filter its positive definite
+/// matrix (possible only with a measurement variance many orders below the prior's). The filter is
+/// then unusable until reset(): its batch may be half folded.
+class FilterBreakdown : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
 };
 
 /// Outcome of one A-scan.

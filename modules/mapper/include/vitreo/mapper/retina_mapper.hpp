@@ -22,6 +22,10 @@
 //    the model is consistent again at once and re-converges from the new scans; the global
 //    modes come back within a few hundred scans, local detail where it is scanned again
 //    (docs/retina_model.md, "Bad data").
+//  - should rounding cost the filter its positive definite matrix (FilterBreakdown: seen only with
+//    a measurement sigma many orders below the sensor's), the filter restarts from the prior
+//    and the scan is lost; counted in filter_restarts. Left as it was, the half-folded filter
+//    threw on every later scan and flush, and the node published no model again.
 
 #include <array>
 #include <cstdint>
@@ -43,9 +47,10 @@ struct MapperCounters {
   int64_t gated = 0;         // rejected by the innovation gate
   int64_t invalid = 0;       // non-finite or outside the model's domain
   int64_t movement_resets = 0;
+  int64_t filter_restarts = 0;  // from the prior after a FilterBreakdown (the scan lost)
 };
 
-enum class ScanOutcome { kUsed, kOutOfRange, kCensored, kGated, kInvalid };
+enum class ScanOutcome { kUsed, kOutOfRange, kCensored, kGated, kInvalid, kFilterRestarted };
 
 class RetinaMapper {
  public:
@@ -86,6 +91,9 @@ class RetinaMapper {
 
  private:
   void reset_after_movement(double t_s);
+  void restart_after_breakdown(double t_s);
+  // The filter from `prior` at t_s, with every record of what the scans had taught it cleared.
+  void restart_from(const GaussianPrior& prior, double t_s);
 
   MapperConfig config_;
   SplineGrid grid_;
