@@ -256,5 +256,65 @@ TEST_F(NodeIoTest, RejectsAndCountsEachReason) {
   EXPECT_NE(filled.last_reject.find("OCT_SCAN"), std::string::npos);
 }
 
+// A stream numbered from below again (its publisher restarted, or one message carried an absurd
+// number) is taken back after kResyncAfter out-of-order messages in a row that number upwards;
+// a lone late message, or a run that does not count upwards, is not. Without resync_after the
+// gate stays shut for good.
+class NodeIoResyncTest : public NodeIoTest {
+ protected:
+  void subscribe_resyncing(int resync_after) {
+    io_.subscribe<vitreo::oct_scan_t>(
+        "RESYNCING",
+        [this](const vitreo::oct_scan_t&) {
+          ++resyncing_handled_;
+          return Reason::kNone;
+        },
+        SubscribeOptions{100, true, resync_after});
+  }
+  void publish_resyncing(int64_t seq) {
+    const std::vector<uint8_t> bytes = encode(scan(seq));
+    lcm_.publish("RESYNCING", bytes.data(), static_cast<unsigned>(bytes.size()));
+    drain(lcm_);
+  }
+  int resyncing_handled_ = 0;
+};
+
+TEST_F(NodeIoResyncTest, AStreamNumberedFromBelowAgainIsTakenBackAfterARunThatCountsUp) {
+  subscribe_resyncing(kResyncAfter);
+  ASSERT_EQ(kResyncAfter, 3);
+  for (int64_t seq = 1; seq <= 5; ++seq) publish_resyncing(seq);
+  publish_resyncing(3);  // a lone late one
+  publish_resyncing(6);
+  EXPECT_EQ(resyncing_handled_, 6);
+  EXPECT_EQ(io_.health().rejected(Reason::kOutOfOrder), 1);
+  // Not upwards: 2, 2, 1 never make a run of three.
+  for (const int64_t seq : {2, 2, 1}) publish_resyncing(seq);
+  EXPECT_EQ(resyncing_handled_, 6);
+  EXPECT_EQ(io_.health().sequence_resyncs(), 0);
+  // One absurd number; then the stream goes on from 7: 7 and 8 are refused, 9 is taken back.
+  publish_resyncing(int64_t{1} << 60);
+  for (int64_t seq = 7; seq <= 11; ++seq) publish_resyncing(seq);
+  EXPECT_EQ(resyncing_handled_, 7 + 3);  // 9, 10, 11
+  EXPECT_EQ(io_.health().rejected(Reason::kOutOfOrder), 1 + 3 + 2);
+  EXPECT_EQ(io_.health().sequence_resyncs(), 1);
+  // A publisher that restarted from 0.
+  for (int64_t seq = 0; seq <= 3; ++seq) publish_resyncing(seq);
+  EXPECT_EQ(resyncing_handled_, 10 + 2);  // 2, 3
+  EXPECT_EQ(io_.health().sequence_resyncs(), 2);
+  vitreo::node_health_t filled{};
+  io_.health().fill(&filled);
+  EXPECT_EQ(filled.sequence_resyncs, 2);
+}
+
+TEST_F(NodeIoResyncTest, WithoutResyncAStreamLockedOutByAnAbsurdNumberStaysLockedOut) {
+  subscribe_resyncing(0);
+  publish_resyncing(1);
+  publish_resyncing(int64_t{1} << 60);
+  for (int64_t seq = 2; seq <= 50; ++seq) publish_resyncing(seq);
+  EXPECT_EQ(resyncing_handled_, 2);
+  EXPECT_EQ(io_.health().rejected(Reason::kOutOfOrder), 49);
+  EXPECT_EQ(io_.health().sequence_resyncs(), 0);
+}
+
 }  // namespace
 }  // namespace vitreo

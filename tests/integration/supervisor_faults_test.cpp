@@ -606,6 +606,36 @@ TEST_F(SupervisorFaults, MapperStopsThenHoldWithinTheModelTimeoutAndResumes) {
   EXPECT_EQ(sup().reason(), Why::kWaitingForTrajectory);
 }
 
+// A mapper that restarts numbers its models from 0, and one model with an absurd number would
+// shut out every model after it. Either way the supervisor takes the stream back after
+// kResyncAfter models in a row (0.15 s at 20 Hz), well within model_timeout_s: it never holds
+// for a stale model. (Before, it held for good in both cases.)
+TEST_F(SupervisorFaults, AMapperThatNumbersItsModelsFromBelowAgainIsTakenBackWithoutAHold) {
+  go_to_working_pose();
+  const int64_t out_of_order_before = world_->supervisor_status().health.rejected_out_of_order;
+  // 40 models at 20 Hz, never a hold; the supervisor's status names one of the newest (the
+  // first kResyncAfter - 1 are refused, and the status may be a model behind).
+  auto two_seconds_running_on = [&](int64_t first_seq) {
+    for (int i = 0; i < 40; ++i) {
+      world_->run_for(0.05);
+      ASSERT_EQ(sup().state(), State::kRunning) << first_seq << ": " << sup().reason_text();
+    }
+    EXPECT_GE(world_->supervisor_status().model_seq, first_seq + 36);
+    EXPECT_LE(world_->supervisor_status().model_seq, first_seq + 40);
+  };
+  world_->set_next_model_seq(0);  // the mapper restarted
+  two_seconds_running_on(0);
+  const int64_t own = world_->supervisor_status().model_seq + 2;
+  world_->set_next_model_seq(int64_t{1} << 60);
+  world_->run_for(0.1);  // one absurd number, accepted ...
+  EXPECT_EQ(world_->supervisor_status().model_seq, int64_t{1} << 60);
+  world_->set_next_model_seq(own);  // ... then the mapper's own numbers again
+  two_seconds_running_on(own);
+  const vitreo::node_health_t& health = world_->supervisor_status().health;
+  EXPECT_EQ(health.sequence_resyncs, 2);
+  EXPECT_EQ(health.rejected_out_of_order - out_of_order_before, 2 * (kResyncAfter - 1));
+}
+
 TEST_F(SupervisorFaults, OctDropoutOf20msChangesNothing) {
   JointVector target = working_pose();
   const double duration = move_duration(here(), target);
@@ -800,6 +830,29 @@ TEST_F(SupervisorFaults, ReplayedRobotCommandIsRejectedAndCounted) {
   EXPECT_EQ(sup().state(), State::kRunning) << "a replay is rejected, not an emergency";
   EXPECT_GE(world_->robot_state().last_command_seq, robot_last) << "the robot must not go back";
   EXPECT_EQ(sup().io().health().rejected(Reason::kOutOfOrder), 1);
+}
+
+// ROBOT_COMMAND is authenticated: a replayed run of genuine commands, numbered upwards, is never
+// taken for a restarted stream (kResyncAfter), by the robot or by the supervisor.
+TEST_F(SupervisorFaults, AReplayedRunOfGenuineRobotCommandsIsRejectedWholeAndNeverResyncs) {
+  send_move(working_pose());
+  std::vector<std::vector<uint8_t>> recorded;
+  world_->on_channel(channels::kRobotCommand,
+                     [&](const std::string&, const std::vector<uint8_t>& bytes) {
+                       if (recorded.size() < 10) recorded.push_back(bytes);
+                     });
+  world_->run_for(0.5);
+  ASSERT_EQ(recorded.size(), 10u);
+  world_->run_for(1.0);
+  const int64_t robot_out_of_order = world_->sim().io().health().rejected(Reason::kOutOfOrder);
+  const int64_t robot_last = world_->robot_state().last_command_seq;
+  for (const auto& bytes : recorded) world_->inject(channels::kRobotCommand, bytes);
+  world_->step();
+  EXPECT_EQ(world_->sim().io().health().rejected(Reason::kOutOfOrder) - robot_out_of_order, 10);
+  EXPECT_EQ(world_->sim().io().health().sequence_resyncs(), 0);
+  EXPECT_GE(world_->robot_state().last_command_seq, robot_last) << "the robot must not go back";
+  EXPECT_EQ(sup().foreign_commands(), 10);
+  EXPECT_EQ(sup().state(), State::kRunning) << sup().reason_text();
 }
 
 TEST_F(SupervisorFaults, OperatorRequestsWithBadTagsReplaysOrStaleEchoesAreRejected) {

@@ -55,6 +55,7 @@ void InputHealth::fill(vitreo::node_health_t* health) const {
   health->rejected_auth = rejected(Reason::kAuth);
   health->rejected_stale = rejected(Reason::kStale);
   health->sequence_gaps = sequence_gaps_;
+  health->sequence_resyncs = sequence_resyncs_;
   health->last_reject = last_reject_;
 }
 

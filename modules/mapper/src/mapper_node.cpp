@@ -60,7 +60,7 @@ MapperNode::MapperNode(lcm::LCM* lcm, const SystemConfig& config, const RobotMod
           static_cast<int64_t>(std::llround(1e6 / config.mapper.unchanged_model_rate_hz))) {
   io_.subscribe<vitreo::oct_scan_t>(
       channels::kOctScan, [this](const vitreo::oct_scan_t& scan) { return on_scan(scan); },
-      SubscribeOptions{1000, true});
+      SubscribeOptions{1000, true, kResyncAfter});
 }
 
 Eigen::Isometry3d MapperNode::oct_pose_of(const vitreo::oct_scan_t& scan) const {

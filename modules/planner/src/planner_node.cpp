@@ -100,14 +100,14 @@ PlannerNode::PlannerNode(lcm::LCM* lcm, const SystemConfig& config, const RobotM
       std::make_unique<planner::CoverageGrid>(planner::CoverageGrid::for_procedure(config, robot));
   io_.subscribe<vitreo::robot_state_t>(
       channels::kRobotState, [this](const vitreo::robot_state_t& s) { return on_state(s); },
-      SubscribeOptions{10, true});
+      SubscribeOptions{10, true, kResyncAfter});
   io_.subscribe<vitreo::retina_model_t>(
       channels::kRetinaModel, [this](const vitreo::retina_model_t& m) { return on_model(m); },
-      SubscribeOptions{4, true});
+      SubscribeOptions{4, true, kResyncAfter});
   io_.subscribe<vitreo::supervisor_status_t>(
       channels::kSupervisorStatus,
       [this](const vitreo::supervisor_status_t& s) { return on_supervisor(s); },
-      SubscribeOptions{10, true});
+      SubscribeOptions{10, true, kResyncAfter});
   status_msg_.model_seq = -1;
   status_msg_.trajectory_seq = -1;
   // Lines keep what the supervisor's check needs on its own mesh, not only on the spline. On a

@@ -114,20 +114,20 @@ SupervisorNode::SupervisorNode(lcm::LCM* lcm, const SystemConfig& config, const 
 
   io_.subscribe<vitreo::robot_state_t>(
       channels::kRobotState, [this](const vitreo::robot_state_t& s) { return on_state(s); },
-      SubscribeOptions{20, true});
+      SubscribeOptions{20, true, kResyncAfter});
   io_.subscribe<vitreo::retina_model_t>(
       channels::kRetinaModel, [this](const vitreo::retina_model_t& m) { return on_model(m); },
-      SubscribeOptions{4, true});
+      SubscribeOptions{4, true, kResyncAfter});
   io_.subscribe<vitreo::oct_scan_t>(
       channels::kOctScan, [this](const vitreo::oct_scan_t& s) { return on_scan(s); },
-      SubscribeOptions{1000, true});
+      SubscribeOptions{1000, true, kResyncAfter});
   io_.subscribe<vitreo::mapper_status_t>(
       channels::kMapperStatus,
       [this](const vitreo::mapper_status_t& s) { return on_mapper_status(s); },
-      SubscribeOptions{10, true});
+      SubscribeOptions{10, true, kResyncAfter});
   io_.subscribe<vitreo::trajectory_t>(
       channels::kTrajectory, [this](const vitreo::trajectory_t& t) { return on_trajectory(t); },
-      SubscribeOptions{8, true});
+      SubscribeOptions{8, true, kResyncAfter});
   io_.subscribe<vitreo::operator_command_t>(
       channels::kOperator, [this](const vitreo::operator_command_t& r) { return on_operator(r); },
       SubscribeOptions{16, true});

@@ -70,10 +70,12 @@ class InputHealth {
   /// capacity: rejecting does not allocate (a real-time loop may meet bad input).
   void reject(Reason reason, const std::string& channel, const char* detail);
   void add_gap(int64_t missing) { sequence_gaps_ += missing; }
+  void add_resync() { ++sequence_resyncs_; }
   int64_t accepted() const { return accepted_; }
   int64_t rejected(Reason reason) const { return rejected_[static_cast<size_t>(reason)]; }
   int64_t rejected_total() const;
   int64_t sequence_gaps() const { return sequence_gaps_; }
+  int64_t sequence_resyncs() const { return sequence_resyncs_; }
   const std::string& last_reject() const { return last_reject_; }
 
   /// Fills the input part of a node_health_t (loop statistics are left untouched).
@@ -83,6 +85,7 @@ class InputHealth {
   int64_t accepted_ = 0;
   std::array<int64_t, lcm_checks::kReasonCount> rejected_{};
   int64_t sequence_gaps_ = 0;
+  int64_t sequence_resyncs_ = 0;
   static constexpr size_t kLastRejectCapacity = 255;
   std::string last_reject_;
 };
@@ -108,10 +111,20 @@ class SequenceGate {
   int64_t last_ = 0;
 };
 
+/// Out-of-order messages in a row, each numbered above the one before, after which an
+/// unauthenticated stream is taken back (SubscribeOptions::resync_after).
+inline constexpr int kResyncAfter = 3;
+
 /// Options of one input subscription.
 struct SubscribeOptions {
   int queue_capacity = 100;    // LCM drops the newest message when the queue is full
   bool check_sequence = true;  // reject seq <= last accepted (messages must have `seq`)
+  // With check_sequence: after this many out-of-order messages in a row, each numbered above
+  // the one before, the stream is taken to number from below now (its publisher restarted, or
+  // one message carried an absurd number that locked the stream out) and the gate starts again
+  // at the last of them, which goes on to the handler. 0: never. Never on an authenticated
+  // channel: there a replayed run of genuine messages would pass.
+  int resync_after = 0;
 };
 
 /// A node's LCM endpoint: checked typed subscriptions and preallocated publishers.
@@ -177,10 +190,24 @@ class NodeIo {
       }
     }
     virtual void deliver(const void* data, uint32_t size) = 0;
+    // An out-of-order seq: counts the run of them that number upwards; true once it reaches
+    // resync_after (the gate has then started again).
+    bool resynchronized(int64_t seq) {
+      if (options.resync_after <= 0) return false;
+      run_below_ = run_below_ > 0 && seq > run_last_ ? run_below_ + 1 : 1;
+      run_last_ = seq;
+      if (run_below_ < options.resync_after) return false;
+      run_below_ = 0;
+      sequence.reset();
+      io->health_.add_resync();
+      return true;
+    }
     NodeIo* io;
     std::string channel;
     SubscribeOptions options;
     SequenceGate sequence;
+    int run_below_ = 0;     // out-of-order messages in a row, each numbered above the last
+    int64_t run_last_ = 0;  // seq of the newest of them
     lcm::Subscription* subscription = nullptr;
   };
 
@@ -198,12 +225,16 @@ class NodeIo {
       }
       if (options.check_sequence) {
         if (sequence.has_last() && message.seq <= sequence.last()) {
-          char what[64];
-          std::snprintf(what, sizeof(what), "seq %lld not above %lld",
-                        static_cast<long long>(message.seq),
-                        static_cast<long long>(sequence.last()));
-          io->health_.reject(Reason::kOutOfOrder, channel, what);
-          return;
+          if (!resynchronized(message.seq)) {
+            char what[64];
+            std::snprintf(what, sizeof(what), "seq %lld not above %lld",
+                          static_cast<long long>(message.seq),
+                          static_cast<long long>(sequence.last()));
+            io->health_.reject(Reason::kOutOfOrder, channel, what);
+            return;
+          }
+        } else {
+          run_below_ = 0;
         }
       }
       io->reject_detail_ = nullptr;

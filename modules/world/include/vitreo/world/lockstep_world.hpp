@@ -100,6 +100,9 @@ class LockstepWorld {
   // ---- Standing in for nodes. ----
   /// Publishes model as RETINA_MODEL (seq and utime filled in). Returns the seq.
   int64_t inject_model(const RetinaModel& model);
+  /// The seq the next injected model carries; those after it count up from there (a mapper
+  /// that restarted numbers from 0).
+  void set_next_model_seq(int64_t seq) { model_seq_ = seq; }
   void inject_mapper_status(bool patient_movement_suspected);
   /// Publishes waypoints as TRAJECTORY (seq, utime, model_seq filled in). Returns the seq.
   int64_t inject_trajectory(const std::vector<Waypoint>& waypoints,
