@@ -8,6 +8,8 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
+#include <functional>
 #include <map>
 #include <string>
 
@@ -15,6 +17,8 @@
 #include "../support/rejection_count.hpp"
 #include "vitreo/core/channels.hpp"
 #include "vitreo/core/geometry.hpp"
+#include "vitreo/core/safety/safety_check.hpp"
+#include "vitreo/core/trajectory.hpp"
 #include "vitreo/coverage_t.hpp"
 #include "vitreo/operator_command_t.hpp"
 #include "vitreo/planner_status_t.hpp"
@@ -43,6 +47,37 @@ class TrueRetina {
     std::vector<double> band(static_cast<size_t>(grid_.size() * layout.width()), sigma * sigma);
     return RetinaModel(BsplineSurface(grid_, points_), std::move(band), 0.0);
   }
+  // Fully correlated control points with sigma 0.03 mm, except the one of the largest weight at
+  // (phi, psi), whose sigma brings the bound there to bound_mm (k: the bound's multiplier): a
+  // narrow spike of the bound towards the entry point, about a knot wide.
+  RetinaModel model_with_spike(double phi, double psi, double bound_mm, double k) const {
+    const double base = 0.03;
+    const BasisRow h = basis_row(grid_, phi, psi);
+    int peak = 0;
+    for (int i = 1; i < h.count; ++i) {
+      if (h.weight[static_cast<size_t>(i)] > h.weight[static_cast<size_t>(peak)]) peak = i;
+    }
+    const BsplineSurface surface(grid_, points_);
+    const double needed_sigma = (surface.value(phi, psi) - bound_mm) / k;
+    Eigen::VectorXd sigma = Eigen::VectorXd::Constant(grid_.size(), base);
+    sigma[h.index[static_cast<size_t>(peak)]] =
+        base + (needed_sigma - base) / h.weight[static_cast<size_t>(peak)];
+    const CovarianceBand layout(grid_);
+    const size_t width = static_cast<size_t>(layout.width());
+    std::vector<double> band(static_cast<size_t>(grid_.size()) * width, 0.0);
+    for (int i = 0; i < grid_.num_phi(); ++i) {
+      for (int j = 0; j < grid_.num_psi(); ++j) {
+        for (size_t k_slot = 0; k_slot < width; ++k_slot) {
+          const int ii = i + layout.offsets()[k_slot].first;
+          const int jj = j + layout.offsets()[k_slot].second;
+          if (ii < 0 || jj < 0 || ii >= grid_.num_phi() || jj >= grid_.num_psi()) continue;
+          band[static_cast<size_t>(grid_.index(i, j)) * width + k_slot] =
+              sigma[grid_.index(i, j)] * sigma[grid_.index(ii, jj)];
+        }
+      }
+    }
+    return RetinaModel(surface, std::move(band), 0.0);
+  }
 
  private:
   SplineGrid grid_;
@@ -52,11 +87,15 @@ class TrueRetina {
 // The planner in the lockstep world with the fit of the true retina standing in for the mapper
 // (sigma 0.03 mm, a new model at 20 Hz), the procedure started.
 struct StandInWorld {
-  explicit StandInWorld(PlannerNode::Planning planning = PlannerNode::Planning::kInline)
-      : config(load_system_config(std::string(VITREO_SOURCE_DIR) + "/config/default.yaml")),
-        world(config, options(planning)),
-        retina(config, world) {
+  explicit StandInWorld(PlannerNode::Planning planning = PlannerNode::Planning::kInline,
+                        const std::function<void(SystemConfig*)>& adjust = {})
+      : config(default_config(adjust)), world(config, options(planning)), retina(config, world) {
     world.stand_in_mapper(retina.model(0.03), 20.0);
+  }
+  static SystemConfig default_config(const std::function<void(SystemConfig*)>& adjust) {
+    SystemConfig c = load_system_config(std::string(VITREO_SOURCE_DIR) + "/config/default.yaml");
+    if (adjust) adjust(&c);
+    return c;
   }
   static WorldOptions options(PlannerNode::Planning planning) {
     WorldOptions o;
@@ -325,6 +364,70 @@ TEST(PlannerWorld, FastReplansSpliceOnWhatStreamsOverAJointLimitAndOntoAHoldFrom
   EXPECT_GE(planner.later_splices(), 1);
   EXPECT_EQ(continuity.count, 0) << continuity.last;
   EXPECT_GT(world.supervisor_status().trajectories_accepted, accepted_before + 20);
+  stand_in.expect_safe();
+}
+
+// A re-plan copies the streaming trajectory up to its splice point, splice_lead_s ahead, and that
+// prefix was checked on an older model. Here a new model's bound forbids the prefix alone: a
+// spike of it about a knot wide, on the ray through where the tip will be halfway to the splice
+// point, 0.7 mm beyond it (the tip's clearance there 0.45 mm < 0.5). The tip now, at the splice
+// point and past it stays clear. (A lead of 1 s, not 0.3, leaves the tip 1.7 mm apart at those
+// points: a spike narrow enough for 0.3 s at 3.5 mm/s needs finer knots than the model has.)
+// Every TRAJECTORY that goes out on that model must pass its check from its own time on.
+// Measured: 1 refused, then 1 published on the spike, passing. With the prefix left out of the
+// planner's check (checked from the splice point on), none was refused and trajectory 8 went out
+// inside the spike's margin 0.26 s after its start.
+TEST(PlannerWorld, ANewModelThatForbidsOnlyTheCopiedPrefixKeepsTheSpliceFromGoingOut) {
+  const double lead_s = 1.0;
+  StandInWorld stand_in(PlannerNode::Planning::kInline, [&](SystemConfig* c) {
+    c->planner.splice_lead_s = lead_s;
+    // as the configuration requires, above the lead
+    c->supervisor.trajectory_max_age_s = lead_s + 0.2;
+  });
+  LockstepWorld& world = stand_in.world;
+  std::map<int64_t, vitreo::trajectory_t> published;
+  world.on_channel(channels::kTrajectory, [&](const std::string&, const std::vector<uint8_t>& b) {
+    vitreo::trajectory_t t;
+    t.decode(b.data(), 0, static_cast<int>(b.size()));
+    published[t.seq] = t;
+  });
+  ASSERT_TRUE(stand_in.start_onto_the_first_layer()) << world.supervisor().reason_text();
+  world.run_for(10.0);
+  const int64_t streaming = world.supervisor_status().accepted_trajectory_seq;
+  ASSERT_EQ(published.count(streaming), 1u);
+  const RobotModel& robot = world.robot();
+  auto pose_ahead = [&](double ahead_s) {
+    return sample_message(published[streaming], world.utime() + std::llround(ahead_s * 1e6))
+        .position;
+  };
+  const DirectionDepth mid = to_direction_depth(robot.tip_position(pose_ahead(0.5 * lead_s)));
+  const double k = world.supervisor().check().k_sigma();
+  const RetinaModel spike =
+      stand_in.retina.model_with_spike(mid.phi, mid.psi, mid.depth_mm + 0.7, k);
+  safety::SafetyCheck check(stand_in.config.procedure, stand_in.config.supervisor.check, robot);
+  check.set_model(spike);
+  ASSERT_FALSE(check.check_pose(pose_ahead(0.5 * lead_s)).ok());
+  for (const double clear_s : {0.0, lead_s, 1.5 * lead_s}) {
+    ASSERT_TRUE(check.check_pose(pose_ahead(clear_s)).ok())
+        << clear_s << " s ahead: clearance "
+        << check.check_pose(pose_ahead(clear_s)).tip_clearance_mm;
+  }
+  const int64_t spike_seq = 1000000;
+  world.set_next_model_seq(spike_seq);
+  const int failed_before = world.planner()->failed_trajectories();
+  world.stand_in_mapper(spike, 20.0);
+  world.run_for(3.0);
+  int checked = 0;
+  for (const auto& [seq, t] : published) {
+    if (t.model_seq < spike_seq) continue;
+    const safety::PathReport report = check.check_waypoints(waypoints_from_message(t), t.utime);
+    EXPECT_TRUE(report.ok()) << "trajectory " << seq << ": " << report.describe(t.utime);
+    ++checked;
+  }
+  std::printf("%d trajectories published on the spike, %d refused (%s)\n", checked,
+              world.planner()->failed_trajectories() - failed_before,
+              world.planner()->last_message().c_str());
+  EXPECT_GT(world.planner()->failed_trajectories(), failed_before);
   stand_in.expect_safe();
 }
 
