@@ -431,6 +431,38 @@ TEST(PlannerWorld, ANewModelThatForbidsOnlyTheCopiedPrefixKeepsTheSpliceFromGoin
   stand_in.expect_safe();
 }
 
+// A model can leave nothing of the layers: here the bound becomes a sphere of 2.5 mm radius
+// through the entry point while the robot works on the first layer, and no layer has a free part
+// left. The planner goes on to the cleanup tour (nothing is reachable) and the retreat. Before,
+// nothing was ever published from the empty plan and the layers never ended: a whole lockstep
+// run with censored scans waited so on its last layer, the tip withdrawn clear by the
+// supervisor, from 430 s to its limit of 2400 s. Here the supervisor withdraws the tip to the
+// retract depth, still inside the new margin, and waits for the operator; the operator's ABORT
+// ends it, and the planner with it.
+TEST(PlannerWorld, AModelThatLeavesNothingOfTheLayersEndsThemForTheTourAndTheRetreat) {
+  StandInWorld stand_in;
+  LockstepWorld& world = stand_in.world;
+  ASSERT_TRUE(stand_in.start_onto_the_first_layer()) << world.supervisor().reason_text();
+  ASSERT_EQ(world.planner()->phase(), PlannerNode::Phase::kLayers);
+  world.stand_in_mapper(sphere_model(model_grid(stand_in.config, world.robot()), 2.5, 0.03), 20.0);
+  ASSERT_TRUE(
+      world.run_until([&] { return world.planner()->phase() != PlannerNode::Phase::kLayers; }, 5.0))
+      << world.planner()->last_message();
+  EXPECT_NE(world.planner()->last_message().find("nothing of the layers is left"),
+            std::string::npos)
+      << world.planner()->last_message();
+  EXPECT_EQ(world.planner()->phase(), PlannerNode::Phase::kRetreat);
+  EXPECT_EQ(world.planner()->coverage().counts().not_yet_reached, 0);
+  ASSERT_TRUE(world.operator_request(vitreo::operator_command_t::ABORT, 2.0));
+  EXPECT_TRUE(world.run_until(
+      [&] { return world.supervisor_status().state == vitreo::supervisor_status_t::STATE_DONE; },
+      20.0))
+      << world.supervisor().reason_text();
+  world.run_for(0.5);
+  EXPECT_EQ(world.planner()->phase(), PlannerNode::Phase::kComplete);
+  stand_in.expect_safe();
+}
+
 // A trajectory that ends before the splice point is no splice: the next one starts from rest,
 // and only once the robot rests at that end. Here the planner stops (it hears and sends nothing,
 // like a planner starved of its processor) while the streaming trajectory runs on, and comes

@@ -530,6 +530,16 @@ void PlannerNode::finish_plan(double cpu_ms) {
   }
   last_plan_ms_ = planner_.last_plan_ms();
   model_cpu_ms_ = cpu_ms;
+  // The model may leave nothing of the layers: the bound moved in past what was left of them.
+  // Nothing would ever be published from an empty plan, and the phase would never end (a whole
+  // lockstep run with censored scans waited so from 430 s to its limit of 2400 s, withdrawn by
+  // the supervisor on the last layer). What is left is the cleanup tour's.
+  if (phase_ == Phase::kLayers && plan_.size() < 2) {
+    const std::string why = "nothing of the layers is left on model " + std::to_string(model_seq_);
+    phase_final_seq_ = -1;
+    start_cleanup();
+    message_ = why + "; " + message_;
+  }
 }
 
 void PlannerNode::maybe_publish() {
