@@ -122,7 +122,7 @@ planner:                              # the clearing path (docs/planner.md)
   republish_interval_s: 0.1           # at most one trajectory per this (and per confirmation)
   replan_interval_s: 0.5              # at most one re-plan per this; newer models wait for it
   near_layers: 2                      # layers re-planned exactly on every model
-  refresh_layers_per_model: 2         # the other layers refreshed per model, in turn
+  refresh_layers_per_model: 1         # the other layers refreshed per model, in turn
   redesign_depth_change_mm: 0.7       # ... or designed afresh once the deepest feasible depth has moved this far
   status_rate_hz: 10.0                # PLANNER_STATUS rate
   coverage_rate_hz: 2.0               # COVERAGE rate

@@ -49,7 +49,7 @@ struct PlannerConfig {
 
   // Re-planning.
   int near_layers = 2;               // layers re-planned exactly on every model
-  int refresh_layers_per_model = 2;  // other layers refreshed per model, in turn
+  int refresh_layers_per_model = 1;  // other layers refreshed per model, in turn
   // The layers after the near ones are designed afresh once the deepest feasible depth along
   // the centre line has moved this far since they were designed.
   double redesign_depth_change_mm = 0.7;
