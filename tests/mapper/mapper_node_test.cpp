@@ -178,6 +178,7 @@ TEST_F(MapperNodeTest, ScansMapThroughTheKinematicsAndBadOnesAreCounted) {
   send(t + 1429, phi, psi, depth, true, -1.0);        // negative distance: invalid
   send(t + 2858, phi, psi, depth, true, 0.5);         // a spurious peak: no neighbour agrees
   send(t + 3500, phi, psi, depth, false, 0.0, 40.0);  // a range the sensor has not: invalid
+  send(t + 3600, 1.4, psi, depth, true, distance);    // outside the model's domain: invalid
   for (int k = 0; k < 40; ++k) send(t + 4287 + k * 1429, phi, psi, depth, true, distance);
   ASSERT_FALSE(models_.empty());
   std::string error;
@@ -186,15 +187,17 @@ TEST_F(MapperNodeTest, ScansMapThroughTheKinematicsAndBadOnesAreCounted) {
   EXPECT_NEAR(model->mean(phi, psi), depth + distance, 0.01);
   // The status is as of the last publication (20 Hz); the counters are up to date.
   const MapperCounters& n = node_->mapper().counters();
-  EXPECT_EQ(n.invalid, 3);
+  EXPECT_EQ(n.invalid, 4);
   EXPECT_EQ(n.gated, 0);  // it never reached the filter's gate
   EXPECT_EQ(node_->scans_unconfirmed(), 1);
   EXPECT_EQ(n.used, 3040);
-  EXPECT_EQ(status_.scans_invalid, 3);
+  EXPECT_EQ(status_.scans_invalid, 4);
   EXPECT_EQ(status_.scans_gated, 0);
   EXPECT_LE(status_.scans_used, 3040);
   EXPECT_GE(status_.scans_used, 3000);
-  EXPECT_EQ(status_.health.rejected_invalid, 3);
+  EXPECT_EQ(status_.health.rejected_invalid, 4);
+  EXPECT_NE(status_.health.last_reject.find("outside the model's domain"), std::string::npos)
+      << status_.health.last_reject;
   EXPECT_GT(status_.update_time_p99_us, 0.0);
   EXPECT_GE(status_.update_time_p99_us, status_.update_time_p50_us);
   EXPECT_GT(status_.publish_time_ms, 0.0);
@@ -238,6 +241,11 @@ TEST_F(MapperNodeCensorTest, OutOfRangeScansAreUsedAsFreeSpace) {
   EXPECT_EQ(models_.back().scans_used, 1);
   EXPECT_GT(after, before + 0.05);
   EXPECT_LT(after, free_mm);
+  // A free point outside the model's domain is invalid, and rejected on the channel.
+  send(1'200'000, 1.4, 0.0, 7.0, false, 0.0);
+  send(1'300'000, 0.1, 0.0, 7.0, false, 0.0);  // the next status goes out
+  EXPECT_EQ(status_.scans_invalid, 1);
+  EXPECT_EQ(status_.health.rejected_invalid, 1);
 }
 
 }  // namespace

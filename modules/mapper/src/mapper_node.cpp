@@ -69,6 +69,10 @@ Eigen::Isometry3d MapperNode::oct_pose_of(const vitreo::oct_scan_t& scan) const 
   return robot_.oct_pose(q);
 }
 
+namespace {
+constexpr char kOutsideTheDomain[] = "the A-scan's point lies outside the model's domain";
+}  // namespace
+
 Reason MapperNode::on_scan(const vitreo::oct_scan_t& scan) {
   if (first_utime_ < 0) {
     first_utime_ = scan.utime;
@@ -92,9 +96,11 @@ Reason MapperNode::on_scan(const vitreo::oct_scan_t& scan) {
     const Eigen::Isometry3d oct = oct_pose_of(scan);
     const DirectionDepth free =
         to_direction_depth(oct.translation() + scan.range_mm * oct.linear().col(2));
-    if (mapper_->add_out_of_range(t_s, free.phi, free.psi, free.depth_mm) ==
-        ScanOutcome::kCensored) {
-      update_times_.add(elapsed_us(start));
+    const ScanOutcome outcome = mapper_->add_out_of_range(t_s, free.phi, free.psi, free.depth_mm);
+    if (outcome == ScanOutcome::kCensored) update_times_.add(elapsed_us(start));
+    if (outcome == ScanOutcome::kInvalid) {
+      io_.reject_because(kOutsideTheDomain);
+      reason = Reason::kInvalid;
     }
   } else {
     const auto start = std::chrono::steady_clock::now();
@@ -106,13 +112,20 @@ Reason MapperNode::on_scan(const vitreo::oct_scan_t& scan) {
     offered.phi = dd.phi;
     offered.psi = dd.psi;
     offered.depth_mm = dd.depth_mm;
-    mapper::PendingScan confirmed[2];
-    const int n = confirmer_.offer(offered, confirmed);
-    for (int i = 0; i < n; ++i) {
-      mapper_->add_scan(confirmed[i].t_s, confirmed[i].phi, confirmed[i].psi,
-                        confirmed[i].depth_mm);
+    if (!mapper_->grid().contains(dd.phi, dd.psi)) {
+      // Counted where the mapper counts its invalid scans, and rejected on the channel.
+      mapper_->add_invalid();
+      io_.reject_because(kOutsideTheDomain);
+      reason = Reason::kInvalid;
+    } else {
+      mapper::PendingScan confirmed[2];
+      const int n = confirmer_.offer(offered, confirmed);
+      for (int i = 0; i < n; ++i) {
+        mapper_->add_scan(confirmed[i].t_s, confirmed[i].phi, confirmed[i].psi,
+                          confirmed[i].depth_mm);
+      }
+      update_times_.add(elapsed_us(start));
     }
-    update_times_.add(elapsed_us(start));
   }
   if (scan.utime >= next_publish_us_) {
     publish(scan.utime, next_publish_us_);
