@@ -96,6 +96,32 @@ void CoverageGrid::sweep(const Eigen::Vector3d& tip) {
   }
 }
 
+void CoverageGrid::sweep_chord(const Eigen::Vector3d& from, const Eigen::Vector3d& to,
+                               double allowance_mm) {
+  sweep(to);
+  const double r = radius_ - allowance_mm;
+  if (r <= 0.0) return;
+  const Eigen::Vector3d chord = to - from;
+  const double length2 = chord.squaredNorm();
+  int lo[3], hi[3];
+  for (int k = 0; k < 3; ++k) {
+    const double a = std::min(from[k], to[k]) - r, b = std::max(from[k], to[k]) + r;
+    lo[k] = std::max(0, static_cast<int>(std::ceil((a - lo_[k]) / spacing_)));
+    hi[k] = std::min(dims_[k] - 1, static_cast<int>(std::floor((b - lo_[k]) / spacing_)));
+  }
+  for (int i = lo[0]; i <= hi[0]; ++i) {
+    for (int j = lo[1]; j <= hi[1]; ++j) {
+      for (int k = lo[2]; k <= hi[2]; ++k) {
+        const size_t n = index(i, j, k);
+        const Eigen::Vector3d& q = points_[n];
+        const double t =
+            length2 > 0.0 ? std::clamp((q - from).dot(chord) / length2, 0.0, 1.0) : 0.0;
+        if ((from + t * chord - q).squaredNorm() <= r * r) flags_[n] |= kCleared;
+      }
+    }
+  }
+}
+
 int CoverageGrid::mark_missed_by_tour() {
   int missed = 0;
   for (uint8_t& f : flags_) {

@@ -63,6 +63,12 @@ class CoverageGrid {
 
   /// Marks every checkpoint within the cleaning radius of the tip as cleared. Real-time safe.
   void sweep(const Eigen::Vector3d& tip_mm);
+  /// The tip's motion from `from_mm` to `to_mm` between two states: marks cleared every
+  /// checkpoint within the cleaning radius of `to_mm`, and within the radius less
+  /// `allowance_mm` of the chord between them (the allowance bounds how far the path between
+  /// two states may depart from its chord). Real-time safe.
+  void sweep_chord(const Eigen::Vector3d& from_mm, const Eigen::Vector3d& to_mm,
+                   double allowance_mm);
 
   /// After the cleanup tour: what it did not sweep (no transfer found, a leg stopped short)
   /// counts as unreachable from now on, and is not offered to another tour. Returns how many.
