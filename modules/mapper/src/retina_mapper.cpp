@@ -59,6 +59,19 @@ RetinaMapper::RetinaMapper(const MapperConfig& config, const SplineGrid& grid, d
 
 RetinaMapper::~RetinaMapper() = default;
 
+template <typename FilterOperation>
+bool RetinaMapper::survives_breakdown(double t_s, FilterOperation&& operation) {
+  try {
+    operation();
+    return true;
+  } catch (const FilterBreakdown&) {
+    // Nothing suggests the eye moved: the prior itself holds it.
+    restart_from(prior_, t_s);
+    ++counters_.filter_restarts;
+    return false;
+  }
+}
+
 ScanOutcome RetinaMapper::add_scan(double t_s, double phi_rad, double psi_rad, double r_mm) {
   if (!std::isfinite(t_s) || !std::isfinite(phi_rad) || !std::isfinite(psi_rad) ||
       !std::isfinite(r_mm) || !grid_.contains(phi_rad, psi_rad)) {
@@ -67,10 +80,7 @@ ScanOutcome RetinaMapper::add_scan(double t_s, double phi_rad, double psi_rad, d
   }
   const BasisRow h = basis_row(grid_, phi_rad, psi_rad);
   ScanInnovation in;
-  try {
-    in = filter_->update(h, r_mm, t_s, gate_nis_);
-  } catch (const FilterBreakdown&) {
-    restart_after_breakdown(t_s);
+  if (!survives_breakdown(t_s, [&] { in = filter_->update(h, r_mm, t_s, gate_nis_); })) {
     return ScanOutcome::kFilterRestarted;
   }
   // Movement detector: window of capped NIS over every scan that reached the gate.
@@ -113,10 +123,7 @@ ScanOutcome RetinaMapper::add_out_of_range(double t_s, double phi_rad, double ps
       std::min(h.first_psi, grid_.intervals_psi - 1))];
   if (free_mm < deepest_used_mm + config_.censor_min_advance_mm) return ScanOutcome::kOutOfRange;
   double mean_mm = 0.0, variance_mm2 = 0.0;
-  try {
-    filter_->predict(h, t_s, &mean_mm, &variance_mm2);
-  } catch (const FilterBreakdown&) {
-    restart_after_breakdown(t_s);
+  if (!survives_breakdown(t_s, [&] { filter_->predict(h, t_s, &mean_mm, &variance_mm2); })) {
     return ScanOutcome::kFilterRestarted;
   }
   // Already known: the safety bound lies beyond the free depth.
@@ -129,10 +136,8 @@ ScanOutcome RetinaMapper::add_out_of_range(double t_s, double phi_rad, double ps
                     representation_variance_ + filter_->options().measurement_variance_mm2);
   deepest_used_mm = free_mm;
   if (!site.informative) return ScanOutcome::kOutOfRange;
-  try {
-    filter_->update(h, site.value_mm, t_s, 0.0, site.variance_mm2);
-  } catch (const FilterBreakdown&) {
-    restart_after_breakdown(t_s);
+  if (!survives_breakdown(
+          t_s, [&] { filter_->update(h, site.value_mm, t_s, 0.0, site.variance_mm2); })) {
     return ScanOutcome::kFilterRestarted;
   }
   ++counters_.censored;
@@ -150,12 +155,6 @@ void RetinaMapper::reset_after_movement(double t_s) {
   last_reset_s_ = t_s;
 }
 
-void RetinaMapper::restart_after_breakdown(double t_s) {
-  // Nothing suggests the eye moved: the prior itself holds it.
-  restart_from(prior_, t_s);
-  ++counters_.filter_restarts;
-}
-
 void RetinaMapper::restart_from(const GaussianPrior& prior, double t_s) {
   filter_->reset(prior, t_s);
   // Free depths the filter no longer knows are news again.
@@ -168,11 +167,7 @@ void RetinaMapper::restart_from(const GaussianPrior& prior, double t_s) {
 }
 
 void RetinaMapper::flush(double t_s) {
-  try {
-    filter_->flush(t_s);
-  } catch (const FilterBreakdown&) {
-    restart_after_breakdown(t_s);
-  }
+  survives_breakdown(t_s, [&] { filter_->flush(t_s); });
 }
 
 RetinaModel RetinaMapper::model() const {

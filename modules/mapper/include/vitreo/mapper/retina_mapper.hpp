@@ -91,7 +91,10 @@ class RetinaMapper {
 
  private:
   void reset_after_movement(double t_s);
-  void restart_after_breakdown(double t_s);
+  // Runs `operation` on the filter: true, or false after a FilterBreakdown, once the filter has
+  // restarted from the prior (counted).
+  template <typename FilterOperation>
+  bool survives_breakdown(double t_s, FilterOperation&& operation);
   // The filter from `prior` at t_s, with every record of what the scans had taught it cleared.
   void restart_from(const GaussianPrior& prior, double t_s);
 
