@@ -78,29 +78,15 @@ int CoverageGrid::classify(const CoveragePlanner& planner, int budget, const Tar
   return done;
 }
 
-void CoverageGrid::sweep(const Eigen::Vector3d& tip) {
-  const double r2 = radius_ * radius_;
-  int lo[3], hi[3];
-  for (int k = 0; k < 3; ++k) {
-    lo[k] = std::max(0, static_cast<int>(std::ceil((tip[k] - radius_ - lo_[k]) / spacing_)));
-    hi[k] = std::min(dims_[k] - 1,
-                     static_cast<int>(std::floor((tip[k] + radius_ - lo_[k]) / spacing_)));
-  }
-  for (int i = lo[0]; i <= hi[0]; ++i) {
-    for (int j = lo[1]; j <= hi[1]; ++j) {
-      for (int k = lo[2]; k <= hi[2]; ++k) {
-        const size_t n = index(i, j, k);
-        if ((points_[n] - tip).squaredNorm() <= r2) flags_[n] |= kCleared;
-      }
-    }
-  }
-}
+void CoverageGrid::sweep(const Eigen::Vector3d& tip) { sweep_segment(tip, tip, radius_); }
 
 void CoverageGrid::sweep_chord(const Eigen::Vector3d& from, const Eigen::Vector3d& to,
                                double allowance_mm) {
   sweep(to);
-  const double r = radius_ - allowance_mm;
-  if (r <= 0.0) return;
+  if (radius_ - allowance_mm > 0.0) sweep_segment(from, to, radius_ - allowance_mm);
+}
+
+void CoverageGrid::sweep_segment(const Eigen::Vector3d& from, const Eigen::Vector3d& to, double r) {
   const Eigen::Vector3d chord = to - from;
   const double length2 = chord.squaredNorm();
   int lo[3], hi[3];

@@ -86,6 +86,8 @@ class CoverageGrid {
   bool reachable(size_t i) const { return (flags_[i] & kReachable) != 0; }
 
  private:
+  // Marks cleared every checkpoint within r of the segment from `from` to `to` (a point if equal).
+  void sweep_segment(const Eigen::Vector3d& from, const Eigen::Vector3d& to, double r);
   // kCleared and kMissedByTour persist through classification; the others are re-derived.
   enum : uint8_t { kInside = 1, kReachable = 2, kCleared = 4, kClassified = 8, kMissedByTour = 16 };
   // Reachable and neither swept nor given up by the tour: what a tour is offered.
