@@ -46,13 +46,17 @@ add_test(NAME integration.udp_launch
   COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/integration/udp_launch_test.sh ${PROJECT_SOURCE_DIR} ${PROJECT_BINARY_DIR})
 set_tests_properties(integration.udp_launch PROPERTIES LABELS integration TIMEOUT 120 RUN_SERIAL TRUE)
 
-# The log recorder over real UDP multicast, in a private network namespace (needs root).
-add_executable(vitreo_udp_tests ${CMAKE_CURRENT_SOURCE_DIR}/udp/log_recorder_test.cpp)
-target_link_libraries(vitreo_udp_tests PRIVATE vitreo_core GTest::gtest_main)
+# The log recorder and the planner's state queue over real UDP multicast, in a private network
+# namespace (needs root).
+add_executable(vitreo_udp_tests ${CMAKE_CURRENT_SOURCE_DIR}/udp/log_recorder_test.cpp
+  ${CMAKE_CURRENT_SOURCE_DIR}/udp/planner_state_queue_test.cpp)
+target_link_libraries(vitreo_udp_tests PRIVATE vitreo_core vitreo_robot_sim vitreo_planner
+  GTest::gtest_main)
+target_compile_definitions(vitreo_udp_tests PRIVATE VITREO_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 set_target_properties(vitreo_udp_tests PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/tests)
-add_test(NAME integration.udp_log_recorder
+add_test(NAME integration.udp_queues
   COMMAND ${PROJECT_SOURCE_DIR}/scripts/netns-run $<TARGET_FILE:vitreo_udp_tests>)
-set_tests_properties(integration.udp_log_recorder PROPERTIES LABELS integration TIMEOUT 60 RUN_SERIAL TRUE)
+set_tests_properties(integration.udp_queues PROPERTIES LABELS integration TIMEOUT 60 RUN_SERIAL TRUE)
 
 # Every C++ source follows .clang-format.
 add_test(NAME format COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/format_check.sh ${PROJECT_SOURCE_DIR})

@@ -39,6 +39,9 @@ constexpr double kStallProgressMm = 0.5;
 // planned tip acceleration).
 constexpr double kSweepChordGapS = 0.05;
 constexpr double kSweepChordAllowanceMm = 0.05;
+// Robot time the LCM thread can fall behind its states by without losing one. Over UDP at x2 a
+// queue of 10 states lost 3,748 of a run's 431,123, where the logger lost none.
+constexpr double kStateQueueS = 1.0;
 // Progress is located from the measured tip every this many states while a trajectory of an
 // older plan streams, where the tip lies this close to the plan.
 constexpr int kLocateEveryStates = 10;
@@ -106,9 +109,12 @@ PlannerNode::PlannerNode(lcm::LCM* lcm, const SystemConfig& config, const RobotM
       planning_(planning) {
   grid_ =
       std::make_unique<planner::CoverageGrid>(planner::CoverageGrid::for_procedure(config, robot));
+  // Every state sweeps the coverage grid, so none may be lost while this thread is busy (it
+  // times, checks and publishes the trajectories): room for kStateQueueS of them.
   io_.subscribe<vitreo::robot_state_t>(
       channels::kRobotState, [this](const vitreo::robot_state_t& s) { return on_state(s); },
-      SubscribeOptions{10, true, kResyncAfter});
+      SubscribeOptions{static_cast<int>(kStateQueueS * config.robot_sim.control_rate_hz) + 1, true,
+                       kResyncAfter});
   io_.subscribe<vitreo::retina_model_t>(
       channels::kRetinaModel, [this](const vitreo::retina_model_t& m) { return on_model(m); },
       SubscribeOptions{4, true, kResyncAfter});
