@@ -74,7 +74,7 @@ mapper:
   movement_shift_sigma_mm: 0.5        # uncertainty of the eye's rigid shift at that reset
   movement_local_sigma_mm: 0.1        # local uncertainty added at that reset
   movement_holdoff_s: 0.5             # no second reset within this long
-  censor_out_of_range: false          # use "no retina within range" as "the retina lies beyond": closes the mapping loop (docs/retina_model.md); a whole run takes about twice as long
+  censor_out_of_range: false          # use "no retina within range" as "the retina lies beyond": closes the mapping loop (docs/retina_model.md); a whole run takes 1.5-2 times as long
   censor_min_advance_mm: 0.25         # per knot cell, only a free depth this much deeper than the last one used
   anatomical_prior:                   # population of eyes (mean, sd) the prior band covers with no data
     samples: 256                      # eyes drawn (seeded by `seed`) to find the principal modes
