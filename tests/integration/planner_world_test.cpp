@@ -331,7 +331,7 @@ TEST(PlannerWorld, AfterAPauseInTheSupervisorsStatesTheNextTrajectoryStartsWhere
 // once joined where the robot rested, skipping nothing, because the robot's nearest point of the
 // plan is where it rests, and the progress had been left behind the robot while a trajectory of
 // an older plan streamed.
-// Models every 0.25 s whose sigma alternates between 0.03 and 0.2 mm move the lines by ~0.6 mm
+// Models every 0.3 s whose sigma alternates between 0.03 and 0.2 mm move the lines by ~0.6 mm
 // each time, faster than the robot follows a plan. Every re-plan is spliced onto what streams,
 // and the supervisor must reject none of them as not continuing its setpoint:
 // - some splices leave the robot's motion too sharply for a joint's acceleration at the first
@@ -340,19 +340,20 @@ TEST(PlannerWorld, AfterAPauseInTheSupervisorsStatesTheNextTrajectoryStartsWhere
 //   start 0.55 s later), where the splice point's velocity must stay as it was: changed, it bent
 //   the cubic the robot was on, and the supervisor rejected trajectory 29 (insertion off by
 //   2.6 um, 0.1 s into the hold of 28).
-// Measured: 1 trajectory published at a later splice, none failed at every splice point, no
+// Measured: 2 trajectories published at a later splice, none failed at every splice point, no
 // rejection (some when the splice point's velocity is changed within the hold too).
 // Deterministic; a change of the planner's timing may need another rhythm to reproduce both:
-// with 7.5 s trajectories instead of 15 s, models every 0.3 s no longer made a later splice.
+// with 7.5 s trajectories instead of 15 s, models every 0.3 s no longer made a later splice, and
+// with the plan's corners rounded models every 0.25 s no longer did (0.2, 0.3 and 0.35 s do).
 TEST(PlannerWorld, FastReplansSpliceOnWhatStreamsOverAJointLimitAndOntoAHoldFromRest) {
   StandInWorld stand_in;
   LockstepWorld& world = stand_in.world;
   ASSERT_TRUE(stand_in.start_onto_the_first_layer()) << world.supervisor().reason_text();
   RejectionCount continuity = rejections_from_now(world, "does not continue");
   const int64_t accepted_before = world.supervisor_status().trajectories_accepted;
-  for (int k = 0; k < 100; ++k) {  // 25 s
+  for (int k = 0; k < 83; ++k) {  // 25 s
     world.stand_in_mapper(stand_in.retina.model(k % 2 ? 0.03 : 0.2), 20.0);
-    world.run_for(0.25);
+    world.run_for(0.3);
     continuity.observe(world.supervisor_status());
   }
   const PlannerNode& planner = *world.planner();

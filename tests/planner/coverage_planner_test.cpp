@@ -102,6 +102,34 @@ TEST_F(CoveragePlannerTest, LayersAreShellsJoinedSmoothly) {
   }
 }
 
+// Vertices of a path that turn by more than 0.35 rad (the timing stops at them) but less than
+// 2 rad (reversals, which stay stops).
+int sharp_vertices(const TipPath& path) {
+  int sharp = 0;
+  for (size_t i = 1; i + 1 < path.size(); ++i) {
+    const Eigen::Vector3d u = (path[i].p - path[i - 1].p).normalized();
+    const Eigen::Vector3d v = (path[i + 1].p - path[i].p).normalized();
+    const double angle = std::acos(std::clamp(u.dot(v), -1.0, 1.0));
+    if (angle > 0.35 && angle < 2.0) ++sharp;
+  }
+  return sharp;
+}
+
+TEST_F(CoveragePlannerTest, ThePlanRoundsTheCornersOfItsLayers) {
+  // The layers' own paths keep their corners (repaired joins meet their lines at 20-35
+  // degrees); the plan made of them rounds them, each within 0.01 mm of its vertex, except where
+  // the arc would leave the safe part (4 of 86 on this eye, where a join arrives at a layer's
+  // first point). The plan's safety and coverage: the tests around.
+  int in_layers = 0;
+  for (int l = 0; l < planner_->layer_count(); ++l)
+    in_layers += sharp_vertices(planner_->layer(l).path);
+  const TipPath plan = planner_->path_from(0);
+  const int in_plan = sharp_vertices(plan);
+  std::printf("sharp vertices: %d in the layers' paths, %d in the plan\n", in_layers, in_plan);
+  EXPECT_GE(in_layers, 20);            // the premise
+  EXPECT_LE(in_plan, in_layers / 10);  // 4 of 86
+}
+
 TEST_F(CoveragePlannerTest, CoversTheWorkingVolume) {
   // Oracle: points 0.5 mm inside the true sphere, outside the lens cone and deeper than the
   // trocar, within r_c of the path.

@@ -289,16 +289,17 @@ bool CoveragePlanner::segment_clear(const Eigen::Vector3d& a, const Eigen::Vecto
                                     double step) const {
   const int n = std::max(1, static_cast<int>(std::ceil((b - a).norm() / step)));
   for (int i = 0; i <= n; ++i) {
-    const Eigen::Vector3d p = a + (b - a) * (static_cast<double>(i) / n);
-    // Outer lines lie on F = 0 at the root-found headings and within a few um of it between
-    // them (interpolation): tolerate half the boundary slack, which is on top of what the
-    // safety check needs.
-    if (path_cone_.blocks(p) || p.norm() < config_.procedure.trocar_end_depth_mm ||
-        finder_->feasibility_mm(p) < -0.5 * config_.planner.boundary_slack_mm) {
-      return false;
-    }
+    if (!point_clear(a + (b - a) * (static_cast<double>(i) / n))) return false;
   }
   return true;
+}
+
+bool CoveragePlanner::point_clear(const Eigen::Vector3d& p) const {
+  // Outer lines lie on F = 0 at the root-found headings and within a few um of it between them
+  // (interpolation): tolerate half the boundary slack, which is on top of what the safety check
+  // needs.
+  return !path_cone_.blocks(p) && p.norm() >= config_.procedure.trocar_end_depth_mm &&
+         finder_->feasibility_mm(p) >= -0.5 * config_.planner.boundary_slack_mm;
 }
 
 std::vector<Eigen::Vector3d> CoveragePlanner::l_bridge(const Eigen::Vector3d& from,
@@ -731,6 +732,10 @@ TipPath CoveragePlanner::path_from(int first) const {
     if (out.size() >= 2) out.append(join(out, p, l));
     out.append(p);
   }
+  // The timing stops at every sharp vertex (repaired joins meet their lines at 20-35 degrees):
+  // rounded, the tip slows there instead.
+  round_corners(&out, CornerRounding{},
+                [this](const Eigen::Vector3d& x) { return point_clear(x); });
   return out;
 }
 

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <utility>
 
 namespace vitreo::planner {
 
@@ -59,6 +60,67 @@ std::vector<Eigen::Vector3d> hermite_connector(const Eigen::Vector3d& a, const E
     out.push_back(h00 * a + h10 * m * ta + h01 * b + h11 * m * tb);
   }
   return out;
+}
+
+int round_corners(TipPath* path, const CornerRounding& options,
+                  const std::function<bool(const Eigen::Vector3d&)>& allowed) {
+  {  // Repeated points have no direction to round from.
+    TipPath distinct;
+    for (const PathPoint& q : path->points()) {
+      if (distinct.empty() || (q.p - distinct.back()).norm() > 1e-9)
+        distinct.append(q.p, q.layer, q.kind);
+    }
+    *path = std::move(distinct);
+  }
+  if (path->size() < 3) return 0;
+  TipPath out;
+  out.append((*path)[0].p, (*path)[0].layer, (*path)[0].kind);
+  std::vector<Eigen::Vector3d> arc;
+  int rounded = 0;
+  for (size_t i = 1; i + 1 < path->size(); ++i) {
+    const PathPoint& vertex = (*path)[i];
+    const Eigen::Vector3d a = (*path)[i - 1].p, v = vertex.p, b = (*path)[i + 1].p;
+    const double h0 = (v - a).norm(), h1 = (b - v).norm();
+    arc.clear();
+    if (h0 > 1e-9 && h1 > 1e-9) {
+      const Eigen::Vector3d u0 = (v - a) / h0, u1 = (b - v) / h1;
+      const double turn = std::acos(std::clamp(u0.dot(u1), -1.0, 1.0));
+      if (turn > options.from_rad && turn < options.up_to_rad) {
+        // The arc's middle passes 0.5 L sin(turn / 2) from the vertex, L the length it takes
+        // of each leg.
+        const double leg = std::min(options.leg_share * std::min(h0, h1),
+                                    2.0 * options.max_cut_mm / std::sin(0.5 * turn));
+        const Eigen::Vector3d p0 = v - leg * u0, p1 = v + leg * u1;
+        const double depth = v.norm();
+        const bool on_shell =
+            std::abs(a.norm() - depth) < 1e-6 && std::abs(b.norm() - depth) < 1e-6;
+        // The tangent turns fastest at the middle, 2 tan(turn / 2) per unit of the parameter.
+        const int pieces =
+            std::max(2, static_cast<int>(std::ceil(2.0 * std::tan(0.5 * turn) / options.step_rad)));
+        for (int k = 0; k <= pieces; ++k) {
+          const double t = static_cast<double>(k) / pieces;
+          Eigen::Vector3d x = (1 - t) * (1 - t) * p0 + 2 * t * (1 - t) * v + t * t * p1;
+          if (on_shell) x *= depth / x.norm();
+          // The ends lie on the legs, which the path passes anyway.
+          if (k > 0 && k < pieces && !allowed(x)) {
+            arc.clear();
+            break;
+          }
+          arc.push_back(x);
+        }
+      }
+    }
+    if (arc.empty()) {
+      out.append(v, vertex.layer, vertex.kind);
+      continue;
+    }
+    for (const Eigen::Vector3d& x : arc) out.append(x, vertex.layer, vertex.kind);
+    ++rounded;
+  }
+  const PathPoint& last = (*path)[path->size() - 1];
+  out.append(last.p, last.layer, last.kind);
+  *path = std::move(out);
+  return rounded;
 }
 
 }  // namespace vitreo::planner

@@ -95,6 +95,9 @@ class CoveragePlanner {
   bool tip_allowed(const Eigen::Vector3d& p) const;
   /// A straight tip segment that stays feasible (samples every step_mm).
   bool segment_clear(const Eigen::Vector3d& a, const Eigen::Vector3d& b, double step_mm) const;
+  /// A point of such a segment: off the lines' lens cone, below the trocar, and feasible but for
+  /// half the boundary slack.
+  bool point_clear(const Eigen::Vector3d& p) const;
   /// From a robot at rest at `from` onto the plan at `to` (the points after `from`, ending at
   /// `to`, step_mm apart): the axis-first bridge if it is clear, else the shell-first one if it
   /// is clear or keeps farther from the wall. Where the robot rests within the planner's slack

@@ -3,6 +3,7 @@
 
 #include <Eigen/Core>
 #include <cstdint>
+#include <functional>
 #include <vector>
 
 namespace vitreo::planner {
@@ -54,5 +55,24 @@ class TipPath {
 std::vector<Eigen::Vector3d> hermite_connector(const Eigen::Vector3d& a, const Eigen::Vector3d& ta,
                                                const Eigen::Vector3d& b, const Eigen::Vector3d& tb,
                                                double scale, double step_mm);
+
+/// Options of round_corners.
+struct CornerRounding {
+  double from_rad = 0.30;    // vertices that turn more than this are rounded (the timing stops at
+                             // turns over about 0.35 rad) ...
+  double up_to_rad = 2.0;    // ... and less than this (a reversal stays a stop)
+  double max_cut_mm = 0.01;  // how far the arc may pass from the vertex
+  double leg_share = 0.45;   // how much of each leg the arc may take
+  double step_rad = 0.1;     // the arc's turn between consecutive points, at most
+};
+
+/// Rounds the sharp vertices of the path: each becomes a quadratic Bezier arc from a point on
+/// the leg before it to one on the leg after it (through the vertex's control point, so its
+/// tangent is continuous with both legs), sampled so that no point turns by more than step_rad.
+/// A vertex whose neighbours share its distance from the origin (a shell) keeps its arc on that
+/// shell. A vertex keeps its corner if any point of its arc is not allowed. Returns the number of
+/// vertices rounded.
+int round_corners(TipPath* path, const CornerRounding& options,
+                  const std::function<bool(const Eigen::Vector3d&)>& allowed);
 
 }  // namespace vitreo::planner
