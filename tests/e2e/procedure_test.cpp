@@ -87,11 +87,13 @@ bool run_to_done(const SystemConfig& config, double min_cleared_fraction,
   EXPECT_GT(world.truth().cleared_fraction, min_cleared_fraction);
   std::printf(
       "DONE after %.1f s of robot time%s: %.2f %% of the true working volume cleared, "
-      "closest true approach %.3f mm, lens clearance %.3f mm, %lld A-scans used\n",
+      "closest true approach %.3f mm, lens clearance %.3f mm, %lld A-scans used, %d checkpoints "
+      "missed by the tour\n",
       world.time_s(), toured ? " (with a cleanup tour)" : "",
       100.0 * world.truth().cleared_fraction, world.min_truth_distance_mm(),
       world.min_truth_lens_clearance_mm(),
-      static_cast<long long>(world.mapper()->mapper().counters().used));
+      static_cast<long long>(world.mapper()->mapper().counters().used),
+      world.planner()->coverage().counts().missed_by_tour);
   return toured;
 }
 
@@ -153,10 +155,11 @@ TEST(FullProcedure, TheDefaultEyeIsClearedToDoneSafely) {
 TEST(FullProcedure, CensoredScansCloseTheMappingLoop) {
   // "Nothing within range" used as "the retina lies beyond" moves the bound out until the
   // retina comes into range; the readings then narrow the band, the later layers are designed
-  // afresh for the deeper bottom, and the cleanup tour visits what they miss. Measured: 69,952
-  // A-scans used, 62.7 % cleared, DONE after 754 s, closest true approach 1.234 mm, 5
-  // checkpoints missed by the tour (5 at 685 s, 0 at 675 s, 7 at 731 s, 24 before the splices
-  // kept the joint limits); with 7.5 s trajectories 69,191 A-scans, 64.4 %, 739 s. The
+  // afresh for the deeper bottom, and the cleanup tour visits what they miss. Measured: 93,481
+  // A-scans used, 65.6 % cleared, DONE after 797 s, closest true approach 1.235 mm, no
+  // checkpoint missed by the tour (58 at 955 s with the plan's corners rounded, before a stalled
+  // tour was planned afresh; earlier 5 at 754 s, 5 at 685 s, 0 at 675 s, 7 at 731 s, 24 before
+  // the splices kept the joint limits); with 7.5 s trajectories 69,191 A-scans, 64.4 %, 739 s. The
   // run is chaotic: small changes elsewhere have given 8,451-109,229 A-scans, 57-67 %, 502-965 s
   // and 0-59 checkpoints missed by the tour (59 with the stop-room caps' change while the
   // trajectories were still 15 s long). It twice never ended: once the robot rested 10 um
@@ -164,10 +167,11 @@ TEST(FullProcedure, CensoredScansCloseTheMappingLoop) {
   // there); once the last trajectory of the layers, from rest at the plan's very end, was not
   // taken for the phase's last, and its like was re-published every 0.1 s. The bound keeps moving
   // under the tour: a leg that the newest model forbids from its first segment on is retried until
-  // the planner skips it as a stall (30 s), and the checkpoints of the skipped stretch count as
-  // missed by the tour (docs/planner.md). Without censoring, no A-scan is used at all.
-  // Every trajectory continues the robot's setpoint (5 did not before a trajectory from rest
-  // waited for the robot to rest at the end of the last one, three in a row at a time).
+  // the planner, after 30 s, plans the tour afresh on the newest model (twice at most), then skips
+  // stretches of it, whose checkpoints count as missed by the tour (docs/planner.md). Without
+  // censoring, no A-scan is used at all. Every trajectory continues the robot's setpoint (5 did not
+  // before a trajectory from rest waited for the robot to rest at the end of the last one, three in
+  // a row at a time).
   SystemConfig config = load_system_config(std::string(VITREO_SOURCE_DIR) + "/config/default.yaml");
   config.mapper.censor_out_of_range = true;
   // In lockstep nothing is late, so each trajectory rejected as not continuing the setpoint is

@@ -26,6 +26,7 @@ constexpr double kConfirmTimeoutS = 0.5;     // give up waiting for a confirmati
 constexpr double kRetryAfterFailureS = 1.0;  // wait this long after a trajectory failed its check
 constexpr int kFailuresBeforeSkip = 3;       // failed trajectories from rest before a skip ...
 constexpr double kSkipMm = 5.0;              // ... of this much of the plan (doubling in a row)
+constexpr int kTourReplansOnStall = 2;       // a stalled tour is planned afresh this often
 // Trajectories that go out but take the robot less than kStallProgressMm farther along the plan
 // in kStallS of the supervisor taking trajectories are a stall (at the floor speed the robot
 // covers 1.5 mm in that time).
@@ -978,6 +979,17 @@ bool PlannerNode::publish_from(double lead_s) {
 
 void PlannerNode::skip_a_stall() {
   if (!can_skip() || stall_clock_us_ < to_us(kStallS)) return;
+  // The bound keeps moving under the tour: a leg that the newest model forbids is planned
+  // afresh on it, with the checkpoints it classifies afresh, before stretches are skipped (a skip
+  // of 5-10 mm of a tour passes several of its stops).
+  if (phase_ == Phase::kCleanup && tour_replans_ < kTourReplansOnStall) {
+    ++tour_replans_;
+    reset_stall_clock();
+    start_cleanup();
+    message_ = "no progress along the tour for " + std::to_string(static_cast<int>(kStallS)) +
+               " s: " + message_;
+    return;
+  }
   // A whole lockstep run with censored scans once streamed 1 s trajectories for 450 s in its
   // cleanup tour, each repaired to end at rest before the same failing stretch; over UDP, the
   // robot once stood 370 s at rest while every trajectory was dropped in its first hold and

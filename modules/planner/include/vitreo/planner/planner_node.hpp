@@ -243,6 +243,7 @@ class PlannerNode {
   int64_t stall_clock_us_ = 0;      // robot time the supervisor took trajectories since then
   int64_t stall_clock_last_us_ = -1;
   int stall_skips_in_a_row_ = 0;
+  int tour_replans_ = 0;  // tours planned afresh after a stall
 
   // The plan being made: its inputs (set on the LCM thread before it starts) and outputs.
   Planning planning_;
