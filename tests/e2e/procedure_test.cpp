@@ -9,6 +9,7 @@
 #include <cstdio>
 #include <functional>
 #include <string>
+#include <vector>
 
 #include "../support/rejection_count.hpp"
 #include "vitreo/core/channels.hpp"
@@ -181,6 +182,50 @@ TEST(FullProcedure, CensoredScansCloseTheMappingLoop) {
   EXPECT_TRUE(run_to_done(config, 0.55, 5000, 40, {},
                           [&](LockstepWorld& world) { watch_rejections(world, &continuity); }));
   EXPECT_EQ(continuity.count, 0) << continuity.last;
+}
+
+TEST(FullProcedure, AStalledCleanupTourIsPlannedAfreshTwiceBeforeAStretchOfItIsSkipped) {
+  // From the start of the cleanup tour on, every trajectory is rejected (a fault moves its first
+  // point 0.5 mm deeper, so it no longer continues the setpoint): the tour stalls. 30 s later the
+  // planner plans the tour afresh on the newest model, and again 30 s after that; only the third
+  // stall skips a stretch of it.
+  const SystemConfig config =
+      load_system_config(std::string(VITREO_SOURCE_DIR) + "/config/default.yaml");
+  LockstepWorld world(config);
+  world.run_for(0.5);
+  ASSERT_TRUE(world.operator_request(vitreo::operator_command_t::START, 2.0))
+      << world.supervisor_status().reason_text;
+  const PlannerNode& planner = *world.planner();
+  ASSERT_TRUE(
+      world.run_until([&] { return planner.phase() == PlannerNode::Phase::kCleanup; }, 900.0))
+      << planner.last_message();
+  const int skips_before = planner.skips();
+  world.add_fault(channels::kTrajectory, [](Packet* packet, int64_t*) {
+    vitreo::trajectory_t t{};
+    t.decode(packet->bytes.data(), 0, static_cast<int>(packet->bytes.size()));
+    if (t.num_points > 0) t.points[0].joint_position[kInsertion] += 0.5;
+    packet->bytes.resize(static_cast<size_t>(t.getEncodedSize()));
+    t.encode(packet->bytes.data(), 0, static_cast<int>(packet->bytes.size()));
+    return Verdict::kDeliver;
+  });
+  const double fault_s = world.time_s();
+  std::vector<double> replans_s;
+  double skip_s = -1.0;
+  while (world.time_s() < fault_s + 150.0 && skip_s < 0.0) {
+    world.run_for(1.0);
+    if (planner.tour_replans() > static_cast<int>(replans_s.size()))
+      replans_s.push_back(world.time_s());
+    if (planner.skips() > skips_before) skip_s = world.time_s();
+  }
+  ASSERT_EQ(replans_s.size(), 2u) << planner.last_message();
+  EXPECT_GE(replans_s[0] - fault_s, 30.0);
+  EXPECT_GE(replans_s[1] - replans_s[0], 29.0);  // states are looked at once a second here
+  ASSERT_GE(skip_s, 0.0) << "no skip after the tour's second re-plan: " << planner.last_message();
+  EXPECT_GE(skip_s - replans_s[1], 29.0);
+  EXPECT_EQ(planner.phase(), PlannerNode::Phase::kCleanup);
+  EXPECT_GE(world.min_truth_distance_mm(), config.procedure.safety_margin_mm);
+  std::printf("fault at %.1f s; tour planned afresh at %.1f and %.1f s; skip at %.1f s\n", fault_s,
+              replans_s[0], replans_s[1], skip_s);
 }
 
 TEST(FullProcedure, TheCleanupTourClearsWhatTheLayersLeave) {

@@ -88,6 +88,8 @@ class PlannerNode {
   int skips() const { return skips_; }
   /// The plan length those skips passed over [mm].
   double skipped_mm() const { return skipped_mm_; }
+  /// Cleanup tours planned afresh after a stall in the tour (before any stretch of it is skipped).
+  int tour_replans() const { return tour_replans_; }
   /// Trajectories that failed this node's own check after every repair (never published).
   int failed_trajectories() const { return failed_trajectories_; }
   /// Of those, the ones over a joint limit at the splice, at every splice point tried.
