@@ -11,6 +11,7 @@
 #include <string>
 #include <vector>
 
+#include "../support/rejected_trajectories.hpp"
 #include "../support/rejection_count.hpp"
 #include "vitreo/core/channels.hpp"
 #include "vitreo/planner/planner_node.hpp"
@@ -200,14 +201,7 @@ TEST(FullProcedure, AStalledCleanupTourIsPlannedAfreshTwiceBeforeAStretchOfItIsS
       world.run_until([&] { return planner.phase() == PlannerNode::Phase::kCleanup; }, 900.0))
       << planner.last_message();
   const int skips_before = planner.skips();
-  world.add_fault(channels::kTrajectory, [](Packet* packet, int64_t*) {
-    vitreo::trajectory_t t{};
-    t.decode(packet->bytes.data(), 0, static_cast<int>(packet->bytes.size()));
-    if (t.num_points > 0) t.points[0].joint_position[kInsertion] += 0.5;
-    packet->bytes.resize(static_cast<size_t>(t.getEncodedSize()));
-    t.encode(packet->bytes.data(), 0, static_cast<int>(packet->bytes.size()));
-    return Verdict::kDeliver;
-  });
+  world.add_fault(channels::kTrajectory, vitreo::testing::first_point_deeper);
   const double fault_s = world.time_s();
   std::vector<double> replans_s;
   double skip_s = -1.0;

@@ -14,6 +14,7 @@
 #include <string>
 
 #include "../planner/planner_test_support.hpp"
+#include "../support/rejected_trajectories.hpp"
 #include "../support/rejection_count.hpp"
 #include "vitreo/core/channels.hpp"
 #include "vitreo/core/geometry.hpp"
@@ -591,14 +592,7 @@ TEST(PlannerWorld, AStallIsSkippedThoughEveryModelMakesANewPlanButAPauseIsNoStal
   // Every trajectory from now on is rejected.
   const int64_t rejected_before = world.supervisor_status().trajectories_rejected;
   const double fault_s = world.time_s();
-  world.add_fault(channels::kTrajectory, [](Packet* packet, int64_t*) {
-    vitreo::trajectory_t t{};
-    t.decode(packet->bytes.data(), 0, static_cast<int>(packet->bytes.size()));
-    if (t.num_points > 0) t.points[0].joint_position[kInsertion] += 0.5;
-    packet->bytes.resize(static_cast<size_t>(t.getEncodedSize()));
-    t.encode(packet->bytes.data(), 0, static_cast<int>(packet->bytes.size()));
-    return Verdict::kDeliver;
-  });
+  world.add_fault(channels::kTrajectory, vitreo::testing::first_point_deeper);
   run_with_new_models(55.0);
   const auto& s = world.supervisor_status();
   EXPECT_GE(s.trajectories_rejected, rejected_before + 10) << s.last_rejection;
