@@ -9,7 +9,6 @@
 
 #include <algorithm>
 #include <cmath>
-#include <random>
 
 #include "planner_test_support.hpp"
 #include "vitreo/core/config.hpp"
@@ -287,42 +286,6 @@ TEST_F(CoveragePlannerTest, CoverageGridClearsWhatTheTipPasses) {
   grid.remaining(&left, nullptr);
   EXPECT_TRUE(left.empty());
   EXPECT_EQ(grid.mark_missed_by_tour(), 0);
-}
-
-// The tip's motion between two states it received: every checkpoint within the cleaning radius
-// of the newer state, or within the radius less the allowance of the chord, clears, and no
-// other. Oracle: the chord sampled every micrometre.
-TEST(CoverageGridChord, ClearsWhatTheChordPassesLessTheAllowanceAndNothingElse) {
-  const double radius = 1.0, allowance = 0.05;
-  std::mt19937 rng(7);
-  std::uniform_real_distribution<double> coordinate(-3.0, 3.0), length(0.0, 1.5);
-  int cleared = 0, checked = 0;
-  for (int trial = 0; trial < 40; ++trial) {
-    CoverageGrid grid(0.5, radius, Eigen::Vector3d(-5, -5, -5), Eigen::Vector3d(5, 5, 5));
-    const Eigen::Vector3d from(coordinate(rng), coordinate(rng), coordinate(rng));
-    const Eigen::Vector3d to =
-        from + length(rng) *
-                   Eigen::Vector3d(coordinate(rng), coordinate(rng), coordinate(rng)).normalized();
-    grid.sweep_chord(from, to, allowance);
-    const int samples = static_cast<int>(std::ceil((to - from).norm() / 1e-3)) + 1;
-    for (size_t i = 0; i < grid.size(); ++i) {
-      const Eigen::Vector3d& q = grid.point(i);
-      double chord = 1e9;
-      for (int k = 0; k <= samples; ++k) {
-        chord =
-            std::min(chord, (from + (to - from) * (static_cast<double>(k) / samples) - q).norm());
-      }
-      const bool near_boundary = std::abs(chord - (radius - allowance)) < 1e-3 ||
-                                 std::abs((q - to).norm() - radius) < 1e-9;
-      if (near_boundary) continue;
-      const bool expected = (q - to).norm() <= radius || chord <= radius - allowance;
-      EXPECT_EQ(grid.cleared(i), expected) << trial << ": " << q.transpose();
-      cleared += expected;
-      ++checked;
-    }
-  }
-  EXPECT_GT(cleared, 1000);
-  EXPECT_GT(checked - cleared, 1000);  // and as many that must not clear
 }
 
 TEST(CoveragePlannerConfig, ALensClearanceThatCoversTheEntryPointIsAnErrorNamingIt) {

@@ -78,31 +78,19 @@ int CoverageGrid::classify(const CoveragePlanner& planner, int budget, const Tar
   return done;
 }
 
-void CoverageGrid::sweep(const Eigen::Vector3d& tip) { sweep_segment(tip, tip, radius_); }
-
-void CoverageGrid::sweep_chord(const Eigen::Vector3d& from, const Eigen::Vector3d& to,
-                               double allowance_mm) {
-  sweep(to);
-  if (radius_ - allowance_mm > 0.0) sweep_segment(from, to, radius_ - allowance_mm);
-}
-
-void CoverageGrid::sweep_segment(const Eigen::Vector3d& from, const Eigen::Vector3d& to, double r) {
-  const Eigen::Vector3d chord = to - from;
-  const double length2 = chord.squaredNorm();
+void CoverageGrid::sweep(const Eigen::Vector3d& tip) {
+  const double r2 = radius_ * radius_;
   int lo[3], hi[3];
   for (int k = 0; k < 3; ++k) {
-    const double a = std::min(from[k], to[k]) - r, b = std::max(from[k], to[k]) + r;
-    lo[k] = std::max(0, static_cast<int>(std::ceil((a - lo_[k]) / spacing_)));
-    hi[k] = std::min(dims_[k] - 1, static_cast<int>(std::floor((b - lo_[k]) / spacing_)));
+    lo[k] = std::max(0, static_cast<int>(std::ceil((tip[k] - radius_ - lo_[k]) / spacing_)));
+    hi[k] = std::min(dims_[k] - 1,
+                     static_cast<int>(std::floor((tip[k] + radius_ - lo_[k]) / spacing_)));
   }
   for (int i = lo[0]; i <= hi[0]; ++i) {
     for (int j = lo[1]; j <= hi[1]; ++j) {
       for (int k = lo[2]; k <= hi[2]; ++k) {
         const size_t n = index(i, j, k);
-        const Eigen::Vector3d& q = points_[n];
-        const double t =
-            length2 > 0.0 ? std::clamp((q - from).dot(chord) / length2, 0.0, 1.0) : 0.0;
-        if ((from + t * chord - q).squaredNorm() <= r * r) flags_[n] |= kCleared;
+        if ((points_[n] - tip).squaredNorm() <= r2) flags_[n] |= kCleared;
       }
     }
   }

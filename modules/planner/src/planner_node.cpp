@@ -32,14 +32,6 @@ constexpr int kTourReplansOnStall = 2;       // a stalled tour is planned afresh
 // covers 1.5 mm in that time).
 constexpr double kStallS = 30.0;
 constexpr double kStallProgressMm = 0.5;
-// States lost from the node's queue while it computes would leave gaps in the coverage grid's
-// sweep (over UDP at x2 a whole run lost 4618, and the cleanup tour's checkpoints by the wall,
-// which only a short stretch beside a stop reaches, were counted unswept). Between two states
-// at most kSweepChordGapS apart the grid sweeps their chord, kSweepChordAllowanceMm narrower:
-// the tip's path departs from it by at most a dt^2 / 8, 0.031 mm at 100 mm/s^2 (five times the
-// planned tip acceleration).
-constexpr double kSweepChordGapS = 0.05;
-constexpr double kSweepChordAllowanceMm = 0.05;
 // Robot time the LCM thread can fall behind its states by without losing one. Over UDP at x2 a
 // queue of 10 states lost 3,748 of a run's 431,123, where the logger lost none.
 constexpr double kStateQueueS = 1.0;
@@ -242,15 +234,7 @@ Reason PlannerNode::on_state(const vitreo::robot_state_t& state) {
   } else if (resting_since_us_ < 0) {
     resting_since_us_ = state.utime;
   }
-  const Eigen::Vector3d tip = measured_tip();
-  if (swept_utime_ >= 0 && state.utime > swept_utime_ &&
-      state.utime - swept_utime_ <= to_us(kSweepChordGapS)) {
-    grid_->sweep_chord(swept_tip_, tip, kSweepChordAllowanceMm);
-  } else {
-    grid_->sweep(tip);
-  }
-  swept_tip_ = tip;
-  swept_utime_ = state.utime;
+  grid_->sweep(measured_tip());
   track_progress();
   run_stall_clock();
   maybe_publish();

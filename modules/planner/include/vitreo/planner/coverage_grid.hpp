@@ -63,12 +63,6 @@ class CoverageGrid {
 
   /// Marks every checkpoint within the cleaning radius of the tip as cleared. Real-time safe.
   void sweep(const Eigen::Vector3d& tip_mm);
-  /// The tip's motion from `from_mm` to `to_mm` between two states: marks cleared every
-  /// checkpoint within the cleaning radius of `to_mm`, and within the radius less
-  /// `allowance_mm` of the chord between them (the allowance bounds how far the path between
-  /// two states may depart from its chord). Real-time safe.
-  void sweep_chord(const Eigen::Vector3d& from_mm, const Eigen::Vector3d& to_mm,
-                   double allowance_mm);
 
   /// After the cleanup tour: what it did not sweep (no transfer found, a leg stopped short)
   /// counts as unreachable from now on, and is not offered to another tour. Returns how many.
@@ -86,8 +80,6 @@ class CoverageGrid {
   bool reachable(size_t i) const { return (flags_[i] & kReachable) != 0; }
 
  private:
-  // Marks cleared every checkpoint within r of the segment from `from` to `to` (a point if equal).
-  void sweep_segment(const Eigen::Vector3d& from, const Eigen::Vector3d& to, double r);
   // kCleared and kMissedByTour persist through classification; the others are re-derived.
   enum : uint8_t { kInside = 1, kReachable = 2, kCleared = 4, kClassified = 8, kMissedByTour = 16 };
   // Reachable and neither swept nor given up by the tour: what a tour is offered.

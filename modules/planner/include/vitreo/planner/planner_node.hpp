@@ -215,8 +215,6 @@ class PlannerNode {
   int64_t resting_since_us_ = -1;  // utime of the first state of the robot's rest, -1 moving
   std::deque<Published> published_;
   int64_t last_publish_us_ = -1;
-  Eigen::Vector3d swept_tip_ = Eigen::Vector3d::Zero();  // of the last state swept
-  int64_t swept_utime_ = -1;
   int64_t failed_publish_us_ = -1;  // robot time of the last trajectory that failed its check
   int64_t awaiting_seq_ = -1;       // published, not yet confirmed by SUPERVISOR_STATUS
   int64_t rejections_seen_ = 0;
