@@ -280,26 +280,24 @@ bool CoveragePlanner::lens_or_trocar(const Eigen::Vector3d& p) const {
   return cone_.blocks(p) || p.norm() < config_.procedure.trocar_end_depth_mm;
 }
 
-bool CoveragePlanner::tip_allowed(const Eigen::Vector3d& p) const {
+bool CoveragePlanner::tip_allowed(const Eigen::Vector3d& p, double tolerance_mm) const {
   return finder_ && !path_cone_.blocks(p) && p.norm() >= config_.procedure.trocar_end_depth_mm &&
-         finder_->feasibility_mm(p) >= 0.0;
+         finder_->feasibility_mm(p) >= -tolerance_mm;
 }
 
 bool CoveragePlanner::segment_clear(const Eigen::Vector3d& a, const Eigen::Vector3d& b,
                                     double step) const {
   const int n = std::max(1, static_cast<int>(std::ceil((b - a).norm() / step)));
   for (int i = 0; i <= n; ++i) {
-    if (!point_clear(a + (b - a) * (static_cast<double>(i) / n))) return false;
+    if (!tip_allowed(a + (b - a) * (static_cast<double>(i) / n), join_tolerance_mm())) return false;
   }
   return true;
 }
 
-bool CoveragePlanner::point_clear(const Eigen::Vector3d& p) const {
+double CoveragePlanner::join_tolerance_mm() const {
   // Outer lines lie on F = 0 at the root-found headings and within a few um of it between them
-  // (interpolation): tolerate half the boundary slack, which is on top of what the safety check
-  // needs.
-  return !path_cone_.blocks(p) && p.norm() >= config_.procedure.trocar_end_depth_mm &&
-         finder_->feasibility_mm(p) >= -0.5 * config_.planner.boundary_slack_mm;
+  // (interpolation): half the boundary slack, which is on top of what the safety check needs.
+  return 0.5 * config_.planner.boundary_slack_mm;
 }
 
 std::vector<Eigen::Vector3d> CoveragePlanner::l_bridge(const Eigen::Vector3d& from,
@@ -735,7 +733,7 @@ TipPath CoveragePlanner::path_from(int first) const {
   // The timing stops at every sharp vertex (repaired joins meet their lines at 20-35 degrees):
   // rounded, the tip slows there instead.
   round_corners(&out, CornerRounding{},
-                [this](const Eigen::Vector3d& x) { return point_clear(x); });
+                [this](const Eigen::Vector3d& x) { return tip_allowed(x, join_tolerance_mm()); });
   return out;
 }
 

@@ -90,14 +90,15 @@ class CoveragePlanner {
   /// with no slack, and whether the lens cone or the trocar forbid the point.
   double wall_feasibility_mm(const Eigen::Vector3d& p) const;
   bool lens_or_trocar(const Eigen::Vector3d& p) const;
-  /// Where the planner puts the tip: feasible with its slack, off the lines' lens cone (the
-  /// shaft keeps the lens margin the safety check demands) and below the trocar.
-  bool tip_allowed(const Eigen::Vector3d& p) const;
-  /// A straight tip segment that stays feasible (samples every step_mm).
+  /// Where the planner puts the tip: feasible with its slack (but for tolerance_mm), off the
+  /// lines' lens cone (the shaft keeps the lens margin the safety check demands) and below the
+  /// trocar.
+  bool tip_allowed(const Eigen::Vector3d& p, double tolerance_mm = 0.0) const;
+  /// A straight tip segment that stays allowed but for join_tolerance_mm (samples every step_mm).
   bool segment_clear(const Eigen::Vector3d& a, const Eigen::Vector3d& b, double step_mm) const;
-  /// A point of such a segment: off the lines' lens cone, below the trocar, and feasible but for
-  /// half the boundary slack.
-  bool point_clear(const Eigen::Vector3d& p) const;
+  /// What joins (and the arcs that round corners) may lack of feasibility: half the boundary
+  /// slack.
+  double join_tolerance_mm() const;
   /// From a robot at rest at `from` onto the plan at `to` (the points after `from`, ending at
   /// `to`, step_mm apart): the axis-first bridge if it is clear, else the shell-first one if it
   /// is clear or keeps farther from the wall. Where the robot rests within the planner's slack
