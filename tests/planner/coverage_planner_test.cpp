@@ -83,7 +83,7 @@ TEST_F(CoveragePlannerTest, LayersAreShellsJoinedSmoothly) {
       if (i > 0 && i + 1 < layer.path.size()) {
         const Eigen::Vector3d u = layer.path[i].p - layer.path[i - 1].p;
         const Eigen::Vector3d v = layer.path[i + 1].p - layer.path[i].p;
-        const double angle = std::acos(std::clamp(u.normalized().dot(v.normalized()), -1.0, 1.0));
+        const double angle = testing::turn_rad(layer.path, i);
         if (angle > 0.35) ++corners;  // > 20 degrees at one point: a tight join
         const bool line = layer.path[i - 1].kind == PathKind::kLine &&
                           layer.path[i].kind == PathKind::kLine &&
@@ -106,9 +106,7 @@ TEST_F(CoveragePlannerTest, LayersAreShellsJoinedSmoothly) {
 int sharp_vertices(const TipPath& path) {
   int sharp = 0;
   for (size_t i = 1; i + 1 < path.size(); ++i) {
-    const Eigen::Vector3d u = (path[i].p - path[i - 1].p).normalized();
-    const Eigen::Vector3d v = (path[i + 1].p - path[i].p).normalized();
-    const double angle = std::acos(std::clamp(u.dot(v), -1.0, 1.0));
+    const double angle = testing::turn_rad(path, i);
     if (angle > 0.35 && angle < 2.0) ++sharp;
   }
   return sharp;

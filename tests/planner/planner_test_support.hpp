@@ -6,6 +6,7 @@
 // collocation matrix per axis), with a uniform control-point variance.
 
 #include <Eigen/Dense>
+#include <algorithm>
 #include <cmath>
 #include <functional>
 #include <map>
@@ -78,6 +79,13 @@ struct AnalyticEye {
     return q.squaredNorm() <= 1.0 ? best : -best;
   }
 };
+
+/// The angle [rad] by which the path turns at its interior point i.
+inline double turn_rad(const TipPath& path, size_t i) {
+  const Eigen::Vector3d u = (path[i].p - path[i - 1].p).normalized();
+  const Eigen::Vector3d v = (path[i + 1].p - path[i].p).normalized();
+  return std::acos(std::clamp(u.dot(v), -1.0, 1.0));
+}
 
 /// The reachable grid of the default configuration: 1 mm knots on the nominal globe over the
 /// joint limits +-1.35 rad.

@@ -9,6 +9,7 @@
 #include <limits>
 #include <vector>
 
+#include "planner_test_support.hpp"
 #include "vitreo/planner/timing.hpp"
 
 namespace vitreo::planner {
@@ -24,11 +25,8 @@ TipPath right_angle() {
 
 double largest_turn_rad(const TipPath& path) {
   double largest = 0.0;
-  for (size_t i = 1; i + 1 < path.size(); ++i) {
-    const Eigen::Vector3d u = (path[i].p - path[i - 1].p).normalized();
-    const Eigen::Vector3d v = (path[i + 1].p - path[i].p).normalized();
-    largest = std::max(largest, std::acos(std::clamp(u.dot(v), -1.0, 1.0)));
-  }
+  for (size_t i = 1; i + 1 < path.size(); ++i)
+    largest = std::max(largest, testing::turn_rad(path, i));
   return largest;
 }
 
