@@ -55,16 +55,16 @@ TEST(MapperCensor, AWiderLocalPriorLeavesTheModelConsistentOnTheMyopicEye) {
   const SplineGrid grid = reachable_grid(config, robot);
   const robot_sim::EyeModel eye =
       robot_sim::EyeModel::load(std::string(VITREO_SOURCE_DIR) + "/config/eyes/myopic_long.yaml");
-  const testing::DescentResult r = testing::descend(config, grid, eye, false, 4.0, false);
+  const testing::DescentResult r = testing::descend(config, grid, eye, false, 4.5, false);
   std::printf(
-      "layers 3.5-4.0 mm: in range %lld, gated %lld, resets %lld, truth - bound min %.3f mm"
+      "layers 3.5-4.5 mm: in range %lld, gated %lld, resets %lld, truth - bound min %.3f mm"
       " (wall beside the entry %.3f mm)\n",
       static_cast<long long>(r.in_range), static_cast<long long>(r.gated),
       static_cast<long long>(r.movement_resets), r.min_gap_mm, r.shallow_min_gap_mm);
   EXPECT_GT(r.in_range, 400);
   EXPECT_EQ(r.gated, 0);
   EXPECT_EQ(r.movement_resets, 0);
-  EXPECT_GT(r.min_gap_mm, 0.2);  // 0.28 mm
+  EXPECT_GT(r.min_gap_mm, 0.2);  // 0.24 mm
   EXPECT_TRUE(std::isfinite(r.mean_final_gap_mm));
 }
 

@@ -8,6 +8,7 @@
 #include <random>
 #include <stdexcept>
 #include <string>
+#include <vector>
 
 #include "vitreo/core/geometry.hpp"
 #include "vitreo/core/retina_model.hpp"
@@ -143,6 +144,18 @@ TEST(Population, NominalSphereSeenFromItsSurface) {
   // The lens side is +x: the anterior pole of the nominal eye lies at x > 0.
   const PopulationEye nominal = nominal_population_eye(AnatomicalPriorConfig{});
   EXPECT_GT(nominal.centre_mm.z(), 10.0);
+}
+
+// The prior's population comes from the core generator, which is specified bit for bit, not
+// from std:: distributions, whose values differ between standard libraries: the same seed must
+// give the same prior (and so the same bound) on every platform. The values are this sample's
+// (with std::normal_distribution on libstdc++ they were 21.881, 21.137 and 20.602 mm).
+TEST(Population, TheSampleOfASeedIsTheSameOnEveryStandardLibrary) {
+  const std::vector<PopulationEye> eyes = sample_population(AnatomicalPriorConfig{}, 3, 1);
+  const Eigen::Vector3d d = direction(0.1, -0.2);
+  EXPECT_NEAR(eyes[0].range_mm(d), 21.069156773360, 1e-9);
+  EXPECT_NEAR(eyes[1].range_mm(d), 21.857927091988, 1e-9);
+  EXPECT_NEAR(eyes[2].range_mm(d), 21.363426328744, 1e-9);
 }
 
 TEST(AnatomicalPrior, BandContainsFreshEyesOfThePopulation) {

@@ -4,17 +4,19 @@
 #include <Eigen/Geometry>
 #include <algorithm>
 #include <cmath>
-#include <random>
 #include <stdexcept>
 #include <string>
 
 #include "vitreo/core/geometry.hpp"
+#include "vitreo/core/random.hpp"
 #include "vitreo/mapper/supernodal_cholesky.hpp"
 
 namespace vitreo {
 namespace {
 
 constexpr double kDeg = M_PI / 180.0;
+// The population sample's stream of the core generator (vitreo::Rng).
+constexpr uint64_t kPopulationStream = 0x5eed0fa11e5ull;
 
 double energy_at(int degree, double tp, double ts) {
   const AxisWeights a = uniform_basis_weights(degree, tp);
@@ -261,22 +263,22 @@ PopulationEye nominal_population_eye(const AnatomicalPriorConfig& config) {
 
 std::vector<PopulationEye> sample_population(const AnatomicalPriorConfig& c, int count,
                                              uint64_t seed) {
-  std::mt19937_64 rng(seed ^ 0x5eed0fa11e5ull);
-  std::normal_distribution<double> normal(0.0, 1.0);
-  std::uniform_real_distribution<double> clock(0.0, 2.0 * M_PI);
+  // The core generator, not std:: distributions: the prior (and so every bound the stack keeps
+  // from the retina) must be the same for a seed on every standard library.
+  Rng rng(seed, kPopulationStream);
   std::vector<PopulationEye> eyes;
   eyes.reserve(static_cast<size_t>(count));
   for (int k = 0; k < count; ++k) {
     EyeParameters p = mean_parameters(c);
-    p.ax += c.horizontal_semi_axis_mm[1] * normal(rng);
-    p.ay += c.vertical_semi_axis_mm[1] * normal(rng);
-    p.az += c.axial_semi_axis_mm[1] * normal(rng);
-    p.limbus += c.limbus_radius_mm[1] * normal(rng);
-    p.behind += c.behind_limbus_mm[1] * normal(rng);
-    p.clock = clock(rng);
-    p.mis_x = c.misalignment_sd_deg * kDeg * normal(rng);
-    p.mis_y = c.misalignment_sd_deg * kDeg * normal(rng);
-    for (int i = 0; i < 3; ++i) p.entry_offset[i] = c.entry_offset_sd_mm * normal(rng);
+    p.ax += c.horizontal_semi_axis_mm[1] * rng.normal();
+    p.ay += c.vertical_semi_axis_mm[1] * rng.normal();
+    p.az += c.axial_semi_axis_mm[1] * rng.normal();
+    p.limbus += c.limbus_radius_mm[1] * rng.normal();
+    p.behind += c.behind_limbus_mm[1] * rng.normal();
+    p.clock = rng.uniform(0.0, 2.0 * M_PI);
+    p.mis_x = c.misalignment_sd_deg * kDeg * rng.normal();
+    p.mis_y = c.misalignment_sd_deg * kDeg * rng.normal();
+    for (int i = 0; i < 3; ++i) p.entry_offset[i] = c.entry_offset_sd_mm * rng.normal();
     eyes.push_back(build_eye(p, c.wall_thickness_mm));
   }
   return eyes;
