@@ -159,13 +159,18 @@ TEST(LayerBoundary, TrackingANewModelFindsTheSameRoots) {
 
 TEST(LayerBoundary, ASecondCheckPullsTheLineInUntilItHolds) {
   // The second check is a surface 0.2 mm further in (as the safety mesh is where sigma changes
-  // fast): every outer end keeps it, and lies at most a few um inside its own root.
+  // fast): every outer end keeps it, lies within 1 um inside where it starts to hold, and is
+  // found in a few checks (each a distance query on the safety mesh in the node).
   AnalyticEye eye;
   const RetinaModel model = fitted_model(eye, 0.0);
   const SafeSurface surface(model, kK, kMargin);
   const SafeSurface stricter = surface.with_margin(kMargin + 0.2);
   BoundaryOptions with_check;
-  with_check.verify = [&](const Eigen::Vector3d& p) { return stricter.clearance_mm(p); };
+  long checks = 0;
+  with_check.verify = [&](const Eigen::Vector3d& p) {
+    ++checks;
+    return stricter.clearance_mm(p);
+  };
   const BoundaryFinder plain(surface, robot(), default_frame(), BoundaryOptions{});
   const BoundaryFinder checked(surface, robot(), default_frame(), with_check);
   const BoundaryFinder oracle(stricter, robot(), default_frame(), BoundaryOptions{});
@@ -181,9 +186,13 @@ TEST(LayerBoundary, ASecondCheckPullsTheLineInUntilItHolds) {
           0.0);
       EXPECT_LT(layer.outer_alpha[j], free.outer_alpha[j] - 0.1 / depth);
       EXPECT_LE(layer.outer_alpha[j], truth.outer_alpha[j] + 1e-9);
-      EXPECT_GT(layer.outer_alpha[j] * depth, truth.outer_alpha[j] * depth - 0.01) << depth;
+      // Within the pull's tolerance (1 um) of where the check starts to hold.
+      EXPECT_GT(layer.outer_alpha[j] * depth, truth.outer_alpha[j] * depth - 0.0011) << depth;
     }
   }
+  // Each of the 72 ends takes the check at its own root, a step or two in, and about two
+  // probes about the secant's root: 384 checks (bisecting the last step took 864).
+  EXPECT_LE(checks, 6 * 3 * 24);
 }
 
 // A groove along phi = 0 pulls the back of the eye in by 3 mm: deep layers split in two

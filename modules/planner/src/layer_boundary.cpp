@@ -217,8 +217,31 @@ void BoundaryFinder::tighten(double depth, double theta, Intervals* intervals) c
   // Moves `end` towards `other` until verify holds (to within kToleranceMm of where it starts
   // to); false if it gets to `other` first.
   constexpr double kToleranceMm = 1e-3;
-  auto holds = [&](double alpha) {
-    return options_.verify(depth * frame_.direction(alpha, theta)) >= 0.0;
+  // Closes the bracket [failing, passing] to within kToleranceMm; returns its passing end. The
+  // check is a clearance, close to linear over such a bracket: probes just past and just short
+  // of the secant's root close it in about two checks where bisection took five to eight (a
+  // re-plan with the mapping under way pulled about 1,000 ends in). Bisection if that stalls.
+  auto close_bracket = [&](double failing, double v_failing, double passing, double v_passing) {
+    const double tolerance = kToleranceMm / depth;
+    for (int probe = 0; std::abs(passing - failing) > tolerance; ++probe) {
+      const double lo = std::min(failing, passing), hi = std::max(failing, passing);
+      double x = 0.5 * (failing + passing);
+      if (probe < 4) {
+        const double past = probe % 2 == 0 ? 0.45 * tolerance : -0.45 * tolerance;
+        const double secant = failing + (passing - failing) * v_failing / (v_failing - v_passing) +
+                              (passing > failing ? past : -past);
+        if (secant > lo && secant < hi) x = secant;
+      }
+      const double v_x = options_.verify(depth * frame_.direction(x, theta));
+      if (v_x >= 0.0) {
+        passing = x;
+        v_passing = v_x;
+      } else {
+        failing = x;
+        v_failing = v_x;
+      }
+    }
+    return passing;
   };
   auto pull = [&](double* end, double other) {
     const double towards = other > *end ? 1.0 : -1.0;
@@ -233,12 +256,7 @@ void BoundaryFinder::tighten(double depth, double theta, Intervals* intervals) c
       if ((other - next) * towards <= 0.0) return false;
       const double v_next = options_.verify(depth * frame_.direction(next, theta));
       if (v_next >= 0.0) {
-        double passing = next;
-        while (std::abs(passing - failing) * depth > kToleranceMm) {
-          const double mid = 0.5 * (passing + failing);
-          (holds(mid) ? passing : failing) = mid;
-        }
-        *end = passing;
+        *end = close_bracket(failing, v, next, v_next);
         return true;
       }
       failing = next;
