@@ -469,6 +469,9 @@ void CoveragePlanner::build_layer(PlannedLayer* layer, const LayerBoundary* prev
 int CoveragePlanner::repair(TipPath* path) const {
   // A join that leaves the safe part (a U-turn bulging past a small cap's wall) is replaced by
   // the great circle between its ends on their shell, where that is clear.
+  // Join points found clear here (outside the cone and inside the wall) need no second test
+  // below: most joins are clear, and each test is a global closest-point query.
+  std::vector<char> known_clear;
   {
     TipPath rebuilt;
     const auto& pts = path->points();
@@ -476,6 +479,7 @@ int CoveragePlanner::repair(TipPath* path) const {
     while (i < pts.size()) {
       if (pts[i].kind == PathKind::kLine || i == 0) {
         rebuilt.append(pts[i].p, pts[i].layer, pts[i].kind);
+        known_clear.push_back(0);
         ++i;
         continue;
       }
@@ -506,13 +510,18 @@ int CoveragePlanner::repair(TipPath* path) const {
           arc.push_back(x);
         }
         if (clear) {
-          for (const Eigen::Vector3d& x : arc)
+          for (const Eigen::Vector3d& x : arc) {
             rebuilt.append(x, pts[i].layer, PathKind::kConnector);
+            known_clear.push_back(1);
+          }
           i = j;
           continue;
         }
       }
-      for (size_t k = i; k < j; ++k) rebuilt.append(pts[k].p, pts[k].layer, pts[k].kind);
+      for (size_t k = i; k < j; ++k) {
+        rebuilt.append(pts[k].p, pts[k].layer, pts[k].kind);
+        known_clear.push_back(bad ? 0 : 1);
+      }
       i = j;
     }
     *path = std::move(rebuilt);
@@ -546,7 +555,7 @@ int CoveragePlanner::repair(TipPath* path) const {
     }
     // Lines lie inside their layer's outer line by construction (the feasible part of each ray
     // starts at c): only the joins between them need the wall test.
-    if ((*path)[i].kind != PathKind::kLine && finder_->feasibility_mm(p) < 0.0) {
+    if ((*path)[i].kind != PathKind::kLine && !known_clear[i] && finder_->feasibility_mm(p) < 0.0) {
       double alpha, theta;
       frame_.to_polar(p, &alpha, &theta);
       double lo = 0.0, hi = alpha;  // feasible at lo (the centre), not at hi
