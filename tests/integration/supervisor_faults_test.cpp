@@ -929,6 +929,37 @@ TEST_F(SupervisorFaults, ANewModelPastTheRestingTipWithdrawsUntilClearThenWaits)
   move_and_settle(back);
 }
 
+// A model moves the bound in next to the resting tip, not past it: the tip keeps the margin,
+// but by less than the tracking allowance every setpoint must keep, so no trajectory could
+// ever start from there (its first setpoint, at the tip, is blocked). Before, the robot held
+// there for good (a whole lockstep run with censored scans on the hyperopic eye: "setpoint
+// blocked: margin (clearance 0.505 mm, needs 0.510 mm)", the planner skipping ahead in vain).
+TEST_F(SupervisorFaults, ATipLeftAtRestWithinTheTrackingAllowanceWithdrawsAndMovesOn) {
+  go_to_working_pose();
+  safety::SafetyCheck check(config_.procedure, config_.supervisor.check, world_->robot());
+  check.set_model(*model_);
+  const double margin = config_.procedure.safety_margin_mm;
+  const RetinaModel tighter = move_bound_in(check.tip_clearance_mm(measured()) - margin - 0.005);
+  check.set_model(tighter);
+  world_->step();
+  const double left = check.tip_clearance_mm(measured());
+  ASSERT_GT(left, margin);
+  ASSERT_LT(left, margin + 0.01);
+  ASSERT_TRUE(world_->run_until([&] { return sup().state() == State::kRetract; }, 0.2))
+      << sup().reason_text();
+  EXPECT_EQ(sup().reason(), Why::kModelOvertook) << sup().reason_text();
+  ASSERT_TRUE(world_->run_until([&] { return sup().state() == State::kRunning; }, 5.0))
+      << sup().reason_text();
+  EXPECT_GE(check.tip_clearance_mm(measured()), margin + 0.1);
+  EXPECT_LT(check.tip_clearance_mm(measured()), margin + 0.3);
+  // And a trajectory from there streams: nothing blocked.
+  const int64_t blocked = sup().setpoints_blocked();
+  JointVector back = measured();
+  back[kInsertion] -= 0.5;
+  move_and_settle(back);
+  EXPECT_EQ(sup().setpoints_blocked(), blocked);
+}
+
 TEST_F(SupervisorFaults, PatientMovementDuringAWithdrawalFromABoundTakesItAllTheWayOut) {
   // A withdrawal from a bound that overtook the tip would stop once clear of it; suspected
   // patient movement on the way makes it the movement's: out to the retract depth, and back to

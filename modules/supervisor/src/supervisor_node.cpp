@@ -517,6 +517,20 @@ Reason SupervisorNode::on_state(const vitreo::robot_state_t& state) {
                     "stopped %.3f mm beyond the tightened margin, too close to start again",
                     clearance - check_.margin_mm());
       enter_retract(SupervisorReason::kModelOvertook, text_.data());
+    } else if ((state_ == SupervisorState::kRunning || state_ == SupervisorState::kHold) &&
+               motion_ == Motion::kHold &&
+               clearance < check_.margin_mm() + 2.0 * kTrackingAllowanceMm &&
+               check_.tip_clearance_mm(setpoint_.position, check_.margin_mm() + 1.0) <
+                   check_.margin_mm() + kTrackingAllowanceMm) {
+      // At rest outside the margin but closer to it than any setpoint may come: every
+      // trajectory is blocked at its first setpoint, here, and a resting robot gets no readings
+      // that could move the bound back. A whole lockstep run with censored scans (hyperopic
+      // eye) held so for good, 5 um inside the allowance, after a model moved the bound in
+      // next to the resting tip. Withdraw, as from a bound that overtook the tip.
+      std::snprintf(text_.data(), text_.size(),
+                    "at rest %.3f mm beyond the margin, closer than a setpoint may come",
+                    clearance - check_.margin_mm());
+      enter_retract(SupervisorReason::kModelOvertook, text_.data());
     } else if (clearance < check_.margin_mm()) {
       // Where the robot was told to be: a tracking error shows as a distance to the setpoint.
       const double off_mm =
