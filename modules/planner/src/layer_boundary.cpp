@@ -9,6 +9,17 @@
 namespace vitreo::planner {
 namespace {
 
+// A bracket's end on x's side of the root replaced by x (f >= 0: the feasible side).
+void narrow(double x, double fx, double* in, double* f_in, double* out, double* f_out) {
+  if (fx >= 0.0) {
+    *in = x;
+    *f_in = fx;
+  } else {
+    *out = x;
+    *f_out = fx;
+  }
+}
+
 // Below this |F| a ray step is short enough to stay in the closest point's basin.
 constexpr double kLocalQueryMm = 0.3;
 
@@ -124,24 +135,12 @@ double BoundaryFinder::refine_root(double depth, double theta, double alpha_in, 
       fb = f;
       x = 0.5 * (a + b);
       fx = feasibility_slope(depth, x, theta, hint, &slope);
-      if (fx >= 0.0) {
-        a = x;
-        fa = fx;
-      } else {
-        b = x;
-        fb = fx;
-      }
+      narrow(x, fx, &a, &fa, &b, &fb);
       continue;
     }
     x = next;
     fx = feasibility_slope(depth, x, theta, hint, &slope);
-    if (fx >= 0.0) {
-      a = x;
-      fa = fx;
-    } else {
-      b = x;
-      fb = fx;
-    }
+    narrow(x, fx, &a, &fa, &b, &fb);
   }
   return a;  // the feasible end of the final bracket: the root itself is feasible
 }
@@ -232,14 +231,8 @@ void BoundaryFinder::tighten(double depth, double theta, Intervals* intervals) c
                               (passing > failing ? past : -past);
         if (secant > lo && secant < hi) x = secant;
       }
-      const double v_x = options_.verify(depth * frame_.direction(x, theta));
-      if (v_x >= 0.0) {
-        passing = x;
-        v_passing = v_x;
-      } else {
-        failing = x;
-        v_failing = v_x;
-      }
+      narrow(x, options_.verify(depth * frame_.direction(x, theta)), &passing, &v_passing, &failing,
+             &v_failing);
     }
     return passing;
   };
