@@ -517,12 +517,14 @@ Reason SupervisorNode::on_state(const vitreo::robot_state_t& state) {
                     "stopped %.3f mm beyond the tightened margin, too close to start again",
                     clearance - check_.margin_mm());
       enter_retract(SupervisorReason::kModelOvertook, text_.data());
-    } else if ((state_ == SupervisorState::kRunning || state_ == SupervisorState::kHold) &&
-               motion_ == Motion::kHold &&
+    } else if ((state_ == SupervisorState::kRunning ||
+                (state_ == SupervisorState::kHold && !is_watchdog(reason_))) &&
+               motion_ == Motion::kHold && clearance >= check_.margin_mm() &&
                clearance < check_.margin_mm() + 2.0 * kTrackingAllowanceMm &&
                check_.tip_clearance_mm(setpoint_.position, check_.margin_mm() + 1.0) <
                    check_.margin_mm() + kTrackingAllowanceMm) {
-      // At rest outside the margin but closer to it than any setpoint may come: every
+      // At rest outside the margin (inside it is the emergency stop below, or a withdrawal
+      // from a bound that overtook the tip) but closer to it than any setpoint may come: every
       // trajectory is blocked at its first setpoint, here, and a resting robot gets no readings
       // that could move the bound back. A whole lockstep run with censored scans (hyperopic
       // eye) held so for good, 5 um inside the allowance, after a model moved the bound in
