@@ -960,6 +960,48 @@ TEST_F(SupervisorFaults, ATipLeftAtRestWithinTheTrackingAllowanceWithdrawsAndMov
   EXPECT_EQ(sup().setpoints_blocked(), blocked);
 }
 
+// The same at rest shallower than the retract depth: the withdrawal has no room, so it ends
+// where it began. It must say so and wait (for a model that clears the tip, or ABORT), not flip
+// between RUNNING and RETRACT on every state.
+TEST_F(SupervisorFaults, ATipLeftWithinTheAllowanceWithNoRoomToWithdrawWaitsInRetract) {
+  JointVector shallow = working_pose();
+  shallow[kInsertion] = config_.supervisor.retract_depth_mm - 0.2;
+  move_and_settle(shallow);
+  safety::SafetyCheck check(config_.procedure, config_.supervisor.check, world_->robot());
+  const double margin = config_.procedure.safety_margin_mm;
+  // So near the entry the bound's shift does not carry over one to one: bisect it.
+  auto clearance_after = [&](double shift_mm) {
+    check.set_model(sphere_model(grid_, config_.procedure.nominal_globe_radius_mm,
+                                 sigma_mm_ + shift_mm / k_sigma_));
+    return check.tip_clearance_mm(measured());
+  };
+  double lo = 0.0, hi = 40.0;  // clearance above, below the target
+  for (int i = 0; i < 40; ++i) {
+    const double mid = 0.5 * (lo + hi);
+    (clearance_after(mid) > margin + 0.005 ? lo : hi) = mid;
+  }
+  move_bound_in(lo);
+  const double left = clearance_after(lo);
+  ASSERT_GT(left, margin);
+  ASSERT_LT(left, margin + 0.01);
+  world_->step();
+  ASSERT_TRUE(world_->run_until([&] { return sup().state() == State::kRetract; }, 0.2))
+      << sup().reason_text();
+  int changes = 0;
+  State last = sup().state();
+  for (int tick = 0; tick < 1000; ++tick) {
+    world_->step();
+    if (sup().state() != last) ++changes;
+    last = sup().state();
+  }
+  EXPECT_EQ(changes, 0) << sup().reason_text();
+  EXPECT_EQ(sup().state(), State::kRetract);
+  EXPECT_NE(std::string(sup().reason_text()).find("waiting for a model that clears it, or ABORT"),
+            std::string::npos)
+      << sup().reason_text();
+  EXPECT_NEAR(measured()[kInsertion], shallow[kInsertion], 1e-3);
+}
+
 TEST_F(SupervisorFaults, PatientMovementDuringAWithdrawalFromABoundTakesItAllTheWayOut) {
   // A withdrawal from a bound that overtook the tip would stop once clear of it; suspected
   // patient movement on the way makes it the movement's: out to the retract depth, and back to

@@ -211,7 +211,9 @@ void SupervisorNode::run_watchdogs() {
     static constexpr char kAtRetractDepth[] =
         "withdrawn to the retract depth, still inside the new margin: waiting for a model that "
         "clears it, or ABORT";
-    if (check_.check_pose(setpoint_.position).ok()) {
+    // Clear by the tracking allowance too: closer, no trajectory could start, and resting
+    // there would withdraw again at once (where the withdrawal has no room, for ever).
+    if (check_.check_pose(setpoint_.position, kTrackingAllowanceMm).ok()) {
       enter(SupervisorState::kRunning, SupervisorReason::kWaitingForTrajectory,
             "withdrawn clear of the new bound; waiting for a trajectory");
     } else if (setpoint_.position[kInsertion] > retract_depth_mm()) {
