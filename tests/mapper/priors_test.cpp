@@ -146,9 +146,10 @@ TEST(Population, NominalSphereSeenFromItsSurface) {
   EXPECT_GT(nominal.centre_mm.z(), 10.0);
 }
 
-// The prior's population comes from the core generator, which is specified bit for bit, not
-// from std:: distributions, whose values differ between standard libraries: the same seed must
-// give the same prior (and so the same bound) on every platform. The values are this sample's
+// The prior's population comes from the core generator, whose sequence is specified, not from
+// std:: distributions, whose values differ between standard libraries: the same seed must give
+// the same prior (and so the same bound) on every platform, to the last bits of std::log and
+// the trigonometry. The values are this sample's
 // (with std::normal_distribution on libstdc++ they were 21.881, 21.137 and 20.602 mm).
 TEST(Population, TheSampleOfASeedIsTheSameOnEveryStandardLibrary) {
   const std::vector<PopulationEye> eyes = sample_population(AnatomicalPriorConfig{}, 3, 1);

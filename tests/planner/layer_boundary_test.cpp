@@ -185,7 +185,9 @@ TEST(LayerBoundary, ASecondCheckPullsTheLineInUntilItHolds) {
           stricter.clearance_mm(depth * default_frame().direction(layer.outer_alpha[j], theta)),
           0.0);
       EXPECT_LT(layer.outer_alpha[j], free.outer_alpha[j] - 0.1 / depth);
-      EXPECT_LE(layer.outer_alpha[j], truth.outer_alpha[j] + 1e-9);
+      // Never beyond where the check starts to hold (the oracle's own root, to its tolerance).
+      EXPECT_LE(layer.outer_alpha[j],
+                truth.outer_alpha[j] + BoundaryOptions{}.root_tolerance_mm / depth);
       // Within the pull's tolerance (1 um) of where the check starts to hold.
       EXPECT_GT(layer.outer_alpha[j] * depth, truth.outer_alpha[j] * depth - 0.0011) << depth;
     }
