@@ -501,6 +501,27 @@ Reason SupervisorNode::on_state(const vitreo::robot_state_t& state) {
     const bool model_overtook = model_changed_since_state || stopped_on_older_model;
     const bool tightened_stop =
         state_ == SupervisorState::kHold && reason_ == SupervisorReason::kModelTightened;
+    // At rest where no trajectory can start: a resting robot gets no readings that could move
+    // the bound back, so it would wait there for ever. Withdraw, as from a bound that overtook
+    // the tip.
+    //  - After a stop on a tightened model, within kOvertookClearanceMm of the margin: a
+    //    trajectory's first samples need room beyond it.
+    //  - Otherwise (RUNNING, or a HOLD that is not a watchdog's), outside the margin (inside it
+    //    is the emergency stop below) with the resting setpoint within the tracking allowance
+    //    every setpoint must keep: the first setpoint of any trajectory is blocked. A whole
+    //    lockstep run with censored scans (hyperopic eye) held so for good, 5 um inside the
+    //    allowance, after a model moved the bound in next to the resting tip.
+    const auto stuck_at_rest = [&] {
+      const bool resting =
+          motion_ == Motion::kHold && (state_ == SupervisorState::kRunning ||
+                                       (state_ == SupervisorState::kHold && !is_watchdog(reason_)));
+      if (!resting) return false;
+      if (tightened_stop) return clearance < check_.margin_mm() + kOvertookClearanceMm;
+      return clearance >= check_.margin_mm() &&
+             clearance < check_.margin_mm() + 2.0 * kTrackingAllowanceMm &&
+             check_.tip_clearance_mm(setpoint_.position, check_.margin_mm() + 1.0) <
+                 check_.margin_mm() + kTrackingAllowanceMm;
+    };
     if (clearance < check_.margin_mm() && model_overtook) {
       // The robot did not move into it: a new model moved the bound past the tip (uncertainty
       // grows where the OCT has not looked, or readings pin the shape nearer). Withdraw along
@@ -509,31 +530,16 @@ Reason SupervisorNode::on_state(const vitreo::robot_state_t& state) {
                     "a new model puts the tip inside the margin (clearance %.3f mm < %.3f mm)",
                     clearance, check_.margin_mm());
       enter_retract(SupervisorReason::kModelOvertook, text_.data());
-    } else if (tightened_stop && motion_ == Motion::kHold &&
-               clearance < check_.margin_mm() + kOvertookClearanceMm) {
-      // The stop ended just outside the tightened bound's margin: no trajectory can start
-      // from there (its first samples need room beyond the margin), and a resting robot gets
-      // no readings that could move the bound back, so it would wait for ever. Withdraw, as
-      // from a bound that overtook the tip.
-      std::snprintf(text_.data(), text_.size(),
-                    "stopped %.3f mm beyond the tightened margin, too close to start again",
-                    clearance - check_.margin_mm());
-      enter_retract(SupervisorReason::kModelOvertook, text_.data());
-    } else if ((state_ == SupervisorState::kRunning ||
-                (state_ == SupervisorState::kHold && !is_watchdog(reason_))) &&
-               motion_ == Motion::kHold && clearance >= check_.margin_mm() &&
-               clearance < check_.margin_mm() + 2.0 * kTrackingAllowanceMm &&
-               check_.tip_clearance_mm(setpoint_.position, check_.margin_mm() + 1.0) <
-                   check_.margin_mm() + kTrackingAllowanceMm) {
-      // At rest outside the margin (inside it is the emergency stop below, or a withdrawal
-      // from a bound that overtook the tip) but closer to it than any setpoint may come: every
-      // trajectory is blocked at its first setpoint, here, and a resting robot gets no readings
-      // that could move the bound back. A whole lockstep run with censored scans (hyperopic
-      // eye) held so for good, 5 um inside the allowance, after a model moved the bound in
-      // next to the resting tip. Withdraw, as from a bound that overtook the tip.
-      std::snprintf(text_.data(), text_.size(),
-                    "at rest %.3f mm beyond the margin, closer than a setpoint may come",
-                    clearance - check_.margin_mm());
+    } else if (stuck_at_rest()) {
+      if (tightened_stop) {
+        std::snprintf(text_.data(), text_.size(),
+                      "stopped %.3f mm beyond the tightened margin, too close to start again",
+                      clearance - check_.margin_mm());
+      } else {
+        std::snprintf(text_.data(), text_.size(),
+                      "at rest %.3f mm beyond the margin, closer than a setpoint may come",
+                      clearance - check_.margin_mm());
+      }
       enter_retract(SupervisorReason::kModelOvertook, text_.data());
     } else if (clearance < check_.margin_mm()) {
       // Where the robot was told to be: a tracking error shows as a distance to the setpoint.
