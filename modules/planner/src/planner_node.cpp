@@ -503,6 +503,7 @@ bool PlannerNode::collect_plan(bool wait) {
 }
 
 void PlannerNode::finish_plan(double cpu_ms) {
+  const double finish_cpu0 = thread_cpu_ms();  // the path is rebuilt here: part of the latency
   if (!job_.error.empty() && job_.kind == PlanJob::Kind::kTour) {
     // No tour: what the layers left is counted as missed by it, and the retreat follows.
     message_ = "planning the cleanup tour failed: " + job_.error;
@@ -536,7 +537,7 @@ void PlannerNode::finish_plan(double cpu_ms) {
     replan_due_ = true;
   }
   last_plan_ms_ = planner_.last_plan_ms();
-  model_cpu_ms_ = cpu_ms;
+  model_cpu_ms_ = cpu_ms + thread_cpu_ms() - finish_cpu0;
   // The model may leave nothing of the layers: the bound moved in past what was left of them.
   // Nothing would ever be published from an empty plan, and the phase would never end (a whole
   // lockstep run with censored scans waited so from 430 s to its limit of 2400 s, withdrawn by
