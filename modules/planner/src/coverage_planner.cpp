@@ -280,16 +280,20 @@ bool CoveragePlanner::lens_or_trocar(const Eigen::Vector3d& p) const {
   return cone_.blocks(p) || p.norm() < config_.procedure.trocar_end_depth_mm;
 }
 
-bool CoveragePlanner::tip_allowed(const Eigen::Vector3d& p, double tolerance_mm) const {
-  return finder_ && !path_cone_.blocks(p) && p.norm() >= config_.procedure.trocar_end_depth_mm &&
-         finder_->feasibility_mm(p) >= -tolerance_mm;
+bool CoveragePlanner::tip_allowed(const Eigen::Vector3d& p, double tolerance_mm,
+                                  FeasibilityChain* chain) const {
+  if (!finder_ || path_cone_.blocks(p) || p.norm() < config_.procedure.trocar_end_depth_mm)
+    return false;
+  return chain ? chain->at_least(p, -tolerance_mm) : finder_->feasibility_mm(p) >= -tolerance_mm;
 }
 
 bool CoveragePlanner::segment_clear(const Eigen::Vector3d& a, const Eigen::Vector3d& b,
                                     double step) const {
   const int n = std::max(1, static_cast<int>(std::ceil((b - a).norm() / step)));
+  FeasibilityChain chain(*finder_);
   for (int i = 0; i <= n; ++i) {
-    if (!tip_allowed(a + (b - a) * (static_cast<double>(i) / n), join_tolerance_mm())) return false;
+    if (!tip_allowed(a + (b - a) * (static_cast<double>(i) / n), join_tolerance_mm(), &chain))
+      return false;
   }
   return true;
 }
@@ -454,6 +458,7 @@ void CoveragePlanner::build_layer(PlannedLayer* layer, const LayerBoundary* prev
     layer->spec.wall_loops[k] = ShellOutline::from_boundary(layer->walls.back());
   }
   layer->path.clear();
+  layer->rounded.clear();
   if (!layer->boundary.centre_feasible) return;  // islands only: left to the tour
   // Wall loops whose own centre is not feasible are dropped for this build.
   LayerSpec spec = layer->spec;
@@ -464,6 +469,17 @@ void CoveragePlanner::build_layer(PlannedLayer* layer, const LayerBoundary* prev
   layer->path =
       build_layer_path(frame_, path_cone_, outline_, spec, !layer->outward, path_options());
   repair(&layer->path);
+  layer->rounded = layer->path;
+  round_allowed_corners(&layer->rounded);
+}
+
+void CoveragePlanner::round_allowed_corners(TipPath* path, const std::vector<char>* only) const {
+  // The timing stops at every sharp vertex (repaired joins meet their lines at 20-35 degrees):
+  // rounded, the tip slows there instead. An arc's points lie within 0.02 mm of each other.
+  FeasibilityChain chain(*finder_);
+  round_corners(
+      path, CornerRounding{},
+      [&](const Eigen::Vector3d& x) { return tip_allowed(x, join_tolerance_mm(), &chain); }, only);
 }
 
 int CoveragePlanner::repair(TipPath* path) const {
@@ -485,8 +501,9 @@ int CoveragePlanner::repair(TipPath* path) const {
       }
       size_t j = i;
       bool bad = false;
+      FeasibilityChain chain(*finder_);
       while (j < pts.size() && pts[j].kind != PathKind::kLine) {
-        bad = bad || path_cone_.blocks(pts[j].p) || finder_->feasibility_mm(pts[j].p) < 0.0;
+        bad = bad || path_cone_.blocks(pts[j].p) || !chain.at_least(pts[j].p, 0.0);
         ++j;
       }
       if (bad && j < pts.size()) {
@@ -506,7 +523,7 @@ int CoveragePlanner::repair(TipPath* path) const {
                                     std::sin(angle))
                   : ua;
           const Eigen::Vector3d x = ((1 - t) * a.norm() + t * b.norm()) * d;
-          clear = clear && !path_cone_.blocks(x) && finder_->feasibility_mm(x) >= 0.0;
+          clear = clear && !path_cone_.blocks(x) && chain.at_least(x, 0.0);
           arc.push_back(x);
         }
         if (clear) {
@@ -732,17 +749,25 @@ TipPath CoveragePlanner::transfer(int l) const {
 }
 
 TipPath CoveragePlanner::path_from(int first) const {
+  // The layers come rounded (build_layer); what is left to round is where they meet their
+  // joins: the joins' points and the layers' ends.
   TipPath out;
+  std::vector<char> meets;  // per point of out
   for (int l = std::max(0, first); l < layer_count(); ++l) {
-    const TipPath& p = layers_[static_cast<size_t>(l)].path;
+    const TipPath& p = layers_[static_cast<size_t>(l)].rounded;
     if (p.size() < 2) continue;
-    if (out.size() >= 2) out.append(join(out, p, l));
+    if (out.size() >= 2) {
+      out.append(join(out, p, l));
+      meets.resize(out.size(), 1);
+    }
+    if (!meets.empty()) meets.back() = 1;
+    const size_t start = out.size();
     out.append(p);
+    meets.resize(out.size(), 0);
+    if (start < out.size()) meets[start] = 1;
+    meets.back() = 1;
   }
-  // The timing stops at every sharp vertex (repaired joins meet their lines at 20-35 degrees):
-  // rounded, the tip slows there instead.
-  round_corners(&out, CornerRounding{},
-                [this](const Eigen::Vector3d& x) { return tip_allowed(x, join_tolerance_mm()); });
+  round_allowed_corners(&out, &meets);
   return out;
 }
 

@@ -68,6 +68,18 @@ double BoundaryFinder::feasibility_mm(const Eigen::Vector3d& p, ClosestPoint* hi
   return std::min(surface_->clearance_mm(p, kCapMm, hint), joint) - options_.slack_mm;
 }
 
+bool FeasibilityChain::at_least(const Eigen::Vector3d& x, double threshold_mm) {
+  if (queried_) {
+    const double reach = kLipschitz * (x - last_).norm();
+    if (last_mm_ - reach >= threshold_mm) return true;
+    if (last_mm_ + reach < threshold_mm) return false;
+  }
+  last_ = x;
+  last_mm_ = finder_->feasibility_mm(x);
+  queried_ = true;
+  return last_mm_ >= threshold_mm;
+}
+
 double BoundaryFinder::scan_limit(double theta) const {
   // The joint box seen from c is left once along a ray: bisect its exit.
   double lo = 0.0, hi = M_PI;

@@ -63,12 +63,17 @@ std::vector<Eigen::Vector3d> hermite_connector(const Eigen::Vector3d& a, const E
 }
 
 int round_corners(TipPath* path, const CornerRounding& options,
-                  const std::function<bool(const Eigen::Vector3d&)>& allowed) {
+                  const std::function<bool(const Eigen::Vector3d&)>& allowed,
+                  const std::vector<char>* only) {
+  std::vector<char> considered;
   {  // Repeated points have no direction to round from.
     TipPath distinct;
-    for (const PathPoint& q : path->points()) {
-      if (distinct.empty() || (q.p - distinct.back()).norm() > 1e-9)
+    for (size_t i = 0; i < path->size(); ++i) {
+      const PathPoint& q = (*path)[i];
+      if (distinct.empty() || (q.p - distinct.back()).norm() > 1e-9) {
         distinct.append(q.p, q.layer, q.kind);
+        considered.push_back(only ? (*only)[i] : 1);
+      }
     }
     *path = std::move(distinct);
   }
@@ -82,7 +87,7 @@ int round_corners(TipPath* path, const CornerRounding& options,
     const Eigen::Vector3d a = (*path)[i - 1].p, v = vertex.p, b = (*path)[i + 1].p;
     const double h0 = (v - a).norm(), h1 = (b - v).norm();
     arc.clear();
-    if (h0 > 1e-9 && h1 > 1e-9) {
+    if (considered[i] && h0 > 1e-9 && h1 > 1e-9) {
       const Eigen::Vector3d u0 = (v - a) / h0, u1 = (b - v) / h1;
       const double turn = std::acos(std::clamp(u0.dot(u1), -1.0, 1.0));
       if (turn > options.from_rad && turn < options.up_to_rad) {

@@ -38,6 +38,9 @@ struct PlannedLayer {
   std::vector<LayerBoundary> walls;  // of spec.wall_loops
   bool outward = false;              // runs from c to the wall
   TipPath path;
+  // The path with its corners rounded on the model it was built on: plans are made of these,
+  // so that a re-plan rounds only the layers it rebuilds.
+  TipPath rounded;
 };
 
 /// The geometry of one model that the planner plans on.
@@ -93,7 +96,9 @@ class CoveragePlanner {
   /// Where the planner puts the tip: feasible with its slack (but for tolerance_mm), off the
   /// lines' lens cone (the shaft keeps the lens margin the safety check demands) and below the
   /// trocar.
-  bool tip_allowed(const Eigen::Vector3d& p, double tolerance_mm = 0.0) const;
+  /// `chain`: the feasibility tests of nearby points before this one, to save queries.
+  bool tip_allowed(const Eigen::Vector3d& p, double tolerance_mm = 0.0,
+                   FeasibilityChain* chain = nullptr) const;
   /// A straight tip segment that stays allowed but for join_tolerance_mm (samples every step_mm).
   bool segment_clear(const Eigen::Vector3d& a, const Eigen::Vector3d& b, double step_mm) const;
   /// What joins (and the arcs that round corners) may lack of feasibility: half the boundary
@@ -126,6 +131,8 @@ class CoveragePlanner {
   /// Designs the layers below the first `keep` (all of them for 0) on the newest model.
   void design_layers(int keep);
   void build_layer(PlannedLayer* layer, const LayerBoundary* previous);
+  /// Rounds the path's corners whose arcs stay allowed (round_corners), `only` those flagged.
+  void round_allowed_corners(TipPath* path, const std::vector<char>* only = nullptr) const;
   LayerPathOptions path_options() const;
   /// A point through which two straight pieces join p and q clear of everything, if any.
   std::optional<Eigen::Vector3d> clear_via(const Eigen::Vector3d& p, const Eigen::Vector3d& q,

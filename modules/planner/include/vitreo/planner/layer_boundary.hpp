@@ -143,6 +143,23 @@ class BoundaryFinder {
   double joint_scale_;    // cos(largest |phi| limit): makes joint margins 1-Lipschitz in mm
 };
 
+/// Feasibility tests of a chain of nearby points (a sampled segment, a corner's arc) with fewer
+/// surface queries. F changes by at most about 1 mm per mm (the header comment; the joint term
+/// is scaled for it), so within (F(q) - threshold) / kLipschitz of the last point q queried the
+/// answer is known without a query. Decides as feasibility_mm(x) >= threshold does.
+class FeasibilityChain {
+ public:
+  explicit FeasibilityChain(const BoundaryFinder& finder) : finder_(&finder) {}
+  bool at_least(const Eigen::Vector3d& x, double threshold_mm);
+
+ private:
+  static constexpr double kLipschitz = 1.5;  // above F's own, for the joint term's radial part
+  const BoundaryFinder* finder_;
+  bool queried_ = false;
+  Eigen::Vector3d last_ = Eigen::Vector3d::Zero();
+  double last_mm_ = 0.0;
+};
+
 /// Connected components of the feasible set of a layer from its per-ray intervals (intervals of
 /// neighbouring rays that overlap belong together; the rays wrap around). Returns the component
 /// index of every interval, per heading, and the number of components.

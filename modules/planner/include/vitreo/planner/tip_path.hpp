@@ -70,9 +70,11 @@ struct CornerRounding {
 /// the leg before it to one on the leg after it (through the vertex's control point, so its
 /// tangent is continuous with both legs), sampled so that no point turns by more than step_rad.
 /// A vertex whose neighbours share its distance from the origin (a shell) keeps its arc on that
-/// shell. A vertex keeps its corner if any point of its arc is not allowed. Returns the number of
-/// vertices rounded.
+/// shell. A vertex keeps its corner if any point of its arc is not allowed. With `only` (one
+/// flag per point of the path), only the flagged vertices are considered: the others are
+/// already rounded or were kept. Returns the number of vertices rounded.
 int round_corners(TipPath* path, const CornerRounding& options,
-                  const std::function<bool(const Eigen::Vector3d&)>& allowed);
+                  const std::function<bool(const Eigen::Vector3d&)>& allowed,
+                  const std::vector<char>* only = nullptr);
 
 }  // namespace vitreo::planner
