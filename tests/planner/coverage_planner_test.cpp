@@ -162,6 +162,41 @@ TEST_F(CoveragePlannerTest, ReplanTracksANewModel) {
   }
 }
 
+bool same_points(const TipPath& a, const TipPath& b) {
+  if (a.size() != b.size()) return false;
+  for (size_t i = 0; i < a.size(); ++i) {
+    if (a[i].p != b[i].p) return false;
+  }
+  return true;
+}
+
+TEST_F(CoveragePlannerTest, AReplanInTwoPartsBuildsWhatTheWholeReplanBuilds) {
+  // The node re-plans the current layer, publishes, then refreshes the rest on the same model.
+  CoveragePlanner whole(*config_, *robot_), parts(*config_, *robot_);
+  const RetinaModel first = fitted_model(AnalyticEye{}, 0.02);
+  whole.plan(first, 0.05);
+  parts.plan(first, 0.05);
+  const RetinaModel tighter = fitted_model(AnalyticEye{}, 0.005);
+  const int current = 3;
+  whole.replan(tighter, current, 0.05);
+  parts.replan_near(tighter, current, 0.05, true);
+  ASSERT_TRUE(parts.refresh_pending());
+  // Only the current layer so far: the next one is still the first model's.
+  EXPECT_TRUE(same_points(parts.layer(current).path, whole.layer(current).path));
+  EXPECT_FALSE(same_points(parts.layer(current + 1).path, whole.layer(current + 1).path));
+  parts.refresh_later();
+  EXPECT_FALSE(parts.refresh_pending());
+  ASSERT_EQ(parts.layer_count(), whole.layer_count());
+  for (int l = 0; l < whole.layer_count(); ++l)
+    EXPECT_TRUE(same_points(parts.layer(l).rounded, whole.layer(l).rounded)) << "layer " << l;
+  EXPECT_TRUE(same_points(parts.path_from(current), whole.path_from(current)));
+  // A plan from scratch leaves none pending.
+  parts.replan_near(first, current, 0.05, true);
+  ASSERT_TRUE(parts.refresh_pending());
+  parts.plan(first, 0.05);
+  EXPECT_FALSE(parts.refresh_pending());
+}
+
 TEST_F(CoveragePlannerTest, ReplanDesignsTheLaterLayersAfreshWhenTheBottomMoves) {
   // First readings narrow a wide band: the deepest feasible point moves out by ~2 mm.
   CoveragePlanner planner(*config_, *robot_);

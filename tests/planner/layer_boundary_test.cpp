@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <random>
 
 #include "planner_test_support.hpp"
 #include "vitreo/core/geometry.hpp"
@@ -113,6 +114,41 @@ TEST(LayerBoundary, OuterLineMatchesTheSphere) {
         std::acos((depth * depth + 2 * r * kMargin - kMargin * kMargin) / (2 * depth * r));
     for (double a : layer.outer_alpha) EXPECT_NEAR(a * depth, alpha * depth, 3e-3) << depth;
   }
+}
+
+TEST(FeasibilityChain, DecidesAsTheQueryOfEveryPointDoes) {
+  // Chains of nearby points (steps of 0.005-0.2 mm, as along arcs and sampled segments) that
+  // wander across the wall and the joint limits, tested against thresholds about F's values.
+  AnalyticEye eye;
+  const RetinaModel model = fitted_model(eye, 0.0);
+  const SafeSurface surface(model, kK, kMargin);
+  BoundaryOptions options;
+  options.slack_mm = 0.1;
+  const BoundaryFinder finder(surface, robot(), default_frame(), options);
+  std::mt19937 rng(7);  // test data only
+  std::uniform_real_distribution<double> unit(-1.0, 1.0);
+  int tests = 0, near_threshold = 0, mismatches = 0;
+  for (int chain_index = 0; chain_index < 200; ++chain_index) {
+    FeasibilityChain chain(finder);
+    const double threshold = 0.05 * unit(rng);
+    // Starts near the outer line of a random layer and heading.
+    const double depth = 6.0 + 8.0 * (0.5 + 0.5 * unit(rng));
+    const double theta = M_PI * unit(rng);
+    const LayerBoundary layer = finder.layer(depth, 8);
+    const double alpha0 =
+        layer.outer_alpha.empty() || layer.outer_alpha[0] < 0.0 ? 0.6 : layer.outer_alpha[0];
+    Eigen::Vector3d x = depth * finder.frame().direction(alpha0, theta);
+    const double step = chain_index % 2 == 0 ? 0.005 : 0.2;
+    for (int k = 0; k < 60; ++k) {
+      x += step * Eigen::Vector3d(unit(rng), unit(rng), unit(rng)).normalized();
+      const double f = finder.feasibility_mm(x);
+      ++tests;
+      if (std::abs(f - threshold) < 0.02) ++near_threshold;
+      if (chain.at_least(x, threshold) != (f >= threshold)) ++mismatches;
+    }
+  }
+  EXPECT_EQ(mismatches, 0) << "of " << tests;
+  EXPECT_GT(near_threshold, 500);  // the premise: many points decided close to the threshold
 }
 
 TEST(LayerBoundary, RootsMatchDenseSamplingWithinOneMicron) {

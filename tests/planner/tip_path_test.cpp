@@ -101,6 +101,21 @@ TEST(RoundCorners, KeepsACornerWhoseArcIsNotAllowedAReversalAndDropsRepeatedPoin
   EXPECT_EQ(back_and_forth.size(), 11u);
 }
 
+TEST(RoundCorners, OnlyTheFlaggedVerticesAreConsidered) {
+  // A plan made of rounded layers rounds only where they meet: its other vertices were
+  // rounded, or kept, on the model their layer was built on.
+  TipPath path = right_angle();
+  std::vector<char> only(path.size(), 1);
+  only[5] = 0;  // the corner
+  EXPECT_EQ(round_corners(&path, CornerRounding{}, kAnywhere, &only), 0);
+  EXPECT_EQ(path.size(), right_angle().size());
+  only.assign(path.size(), 0);
+  only[5] = 1;
+  EXPECT_EQ(round_corners(&path, CornerRounding{}, kAnywhere, &only), 1);
+  EXPECT_GT(path.size(), right_angle().size());
+  EXPECT_LT(largest_turn_rad(path), 0.11);
+}
+
 TEST(RoundCorners, TheTipSlowsThroughARoundedCornerInsteadOfStopping) {
   const RobotModel robot = RobotModel::load(VITREO_SOURCE_DIR "/config/robot.urdf");
   const TimingLimits limits = TimingLimits::from(robot, 5.0, 20.0);

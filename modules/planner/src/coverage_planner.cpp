@@ -473,6 +473,12 @@ void CoveragePlanner::build_layer(PlannedLayer* layer, const LayerBoundary* prev
   round_allowed_corners(&layer->rounded);
 }
 
+void CoveragePlanner::rebuild_layer(int l) {
+  PlannedLayer& layer = layers_[static_cast<size_t>(l)];
+  const LayerBoundary previous = layer.boundary;
+  build_layer(&layer, &previous);
+}
+
 void CoveragePlanner::round_allowed_corners(TipPath* path, const std::vector<char>* only) const {
   // The timing stops at every sharp vertex (repaired joins meet their lines at 20-35 degrees):
   // rounded, the tip slows there instead. An arc's points lie within 0.02 mm of each other.
@@ -626,21 +632,42 @@ void CoveragePlanner::plan(const RetinaModel& model, double extra_slack_mm) {
   design_layers(0);
   for (PlannedLayer& layer : layers_) build_layer(&layer, nullptr);
   refresh_cursor_ = 0;
+  refresh_from_ = -1;
   last_plan_ms_ =
       std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
 }
 
 void CoveragePlanner::replan(const RetinaModel& model, int current, double extra_slack_mm) {
+  replan_near(model, current, extra_slack_mm);
+  const double near_ms = last_plan_ms_;
+  refresh_later();
+  last_plan_ms_ += near_ms;
+}
+
+void CoveragePlanner::replan_near(const RetinaModel& model, int current, double extra_slack_mm,
+                                  bool current_only) {
   const auto start = std::chrono::steady_clock::now();  // for the report only
+  // A refresh still pending from the model before is dropped: the layers it would refresh
+  // come round again, and the bottom's move is measured again on this model.
   build_geometry(model, extra_slack_mm);
   const int n = layer_count();
   current = std::clamp(current, 0, std::max(0, n - 1));
   const int near_end = std::min(n, current + config_.planner.near_layers);
-  for (int l = current; l < near_end; ++l) {
-    PlannedLayer& layer = layers_[static_cast<size_t>(l)];
-    const LayerBoundary previous = layer.boundary;
-    build_layer(&layer, &previous);
-  }
+  const int built_end = current_only ? std::min(near_end, current + 1) : near_end;
+  for (int l = current; l < built_end; ++l) rebuild_layer(l);
+  refresh_from_ = built_end;
+  refresh_near_end_ = near_end;
+  last_plan_ms_ =
+      std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
+}
+
+void CoveragePlanner::refresh_later() {
+  if (refresh_from_ < 0) return;
+  const auto start = std::chrono::steady_clock::now();  // for the report only
+  const int near_end = refresh_near_end_;
+  for (int l = refresh_from_; l < near_end; ++l) rebuild_layer(l);
+  refresh_from_ = -1;
+  const int n = layer_count();
   // Readings moved the bottom (typically out, as the band narrows from the prior's): the
   // layers after the near ones were designed for another depth range. Design them afresh.
   if (std::abs(bottom_mm_ - design_bottom_mm_) > config_.planner.redesign_depth_change_mm) {
@@ -652,10 +679,7 @@ void CoveragePlanner::replan(const RetinaModel& model, int current, double extra
   } else {
     const int far = n - near_end;
     for (int k = 0; k < std::min(far, config_.planner.refresh_layers_per_model); ++k) {
-      const int l = near_end + (refresh_cursor_++ % far);
-      PlannedLayer& layer = layers_[static_cast<size_t>(l)];
-      const LayerBoundary previous = layer.boundary;
-      build_layer(&layer, &previous);
+      rebuild_layer(near_end + (refresh_cursor_++ % far));
     }
   }
   last_plan_ms_ =

@@ -62,6 +62,8 @@ constexpr double kFloorSpeedMmS = 0.05;
 constexpr int kSlowDowns = 8;
 // A trajectory is cut at its horizon only where the whole path would take this much longer.
 constexpr double kHorizonSlackS = 2.0;
+// Room beyond what a trajectory can reach in which the plan must be the newest model's [s].
+constexpr double kReachSlackS = 2.0;
 constexpr int kMarginRepairs = 4;
 constexpr int kCuts = 4;
 constexpr double kRepairHalfWidthMm = 1.5;
@@ -380,6 +382,30 @@ void PlannerNode::rebuild_plan_path() {
   }
 }
 
+void PlannerNode::refresh_plan_tail(double refresh_cpu_ms) {
+  planner::TipPath fresh = planner_.path_from(plan_first_layer_);
+  size_t same = 0;
+  while (same < fresh.size() && same < plan_.size() && fresh[same].p == plan_[same].p &&
+         fresh[same].layer == plan_[same].layer && fresh[same].kind == plan_[same].kind)
+    ++same;
+  const double same_mm = same > 0 ? plan_.arc_mm(same - 1) : -1.0;
+  bool reached = plan_progress_s_ > same_mm;
+  for (const Published& p : published_) {
+    if (p.plan_version != plan_version_) continue;
+    for (const double s : p.plan_s) reached = reached || s > same_mm;
+  }
+  if (reached) {
+    // A trajectory out there runs into what changed (a short near layer): the next one goes
+    // out on the whole re-plan, which its latency then counts.
+    rebuild_plan_path();
+    replan_due_ = true;
+    model_cpu_ms_ += refresh_cpu_ms;
+    return;
+  }
+  plan_ = std::move(fresh);
+  profile_version_ = -1;  // timed again
+}
+
 double PlannerNode::locate_on_plan(const Eigen::Vector3d& p, double expected_s,
                                    bool not_behind) const {
   // Nearest point of the plan within a window about the expected arc length (the plan's
@@ -447,6 +473,17 @@ void PlannerNode::plan_on_newest_model(double cpu_start_ms) {
   job_.first = !has_plan_;
   job_.layer = job_.first ? 0 : current_layer();
   job_.extra_mm = check_extra_mm();
+  // The trajectory that goes out next reaches at most this far along the plan (at the speed
+  // limit, to its horizon and the slack of its cut, from the splice point; and some room): where
+  // the current layer goes on beyond it, the next layer is rebuilt after it is out.
+  const double reach_mm =
+      (config_.planner.splice_lead_s + config_.planner.horizon_s + kHorizonSlackS + kReachSlackS) *
+      config_.procedure.tip_speed_mm_s;
+  double layer_end_mm = -1.0;
+  for (size_t i = 0; i < plan_.size(); ++i) {
+    if (plan_[i].layer == job_.layer) layer_end_mm = plan_.arc_mm(i);
+  }
+  job_.current_only = !job_.first && layer_end_mm - plan_progress_s_ > reach_mm;
   start_job(cpu_start_ms);
 }
 
@@ -470,6 +507,12 @@ void PlannerNode::start_job(double cpu_start_ms) {
   });
 }
 
+void PlannerNode::start_refresh() {
+  if (!planner_.refresh_pending() || model_ != job_.model || plan_in_flight_) return;
+  job_.kind = PlanJob::Kind::kRefresh;
+  start_job(thread_cpu_ms());
+}
+
 void PlannerNode::run_plan_job_caught() {
   try {
     run_plan_job();
@@ -481,6 +524,10 @@ void PlannerNode::run_plan_job_caught() {
 }
 
 void PlannerNode::run_plan_job() {
+  if (job_.kind == PlanJob::Kind::kRefresh) {
+    planner_.refresh_later();  // on the model (and line check) of the re-plan it completes
+    return;
+  }
   if (line_check_) line_check_->set_model(*job_.model);
   if (job_.kind == PlanJob::Kind::kTour) {
     const safety::SafetyCheck& check = line_check_ ? *line_check_ : check_;
@@ -489,7 +536,7 @@ void PlannerNode::run_plan_job() {
   } else if (job_.first) {
     planner_.plan(*job_.model, job_.extra_mm);
   } else {
-    planner_.replan(*job_.model, job_.layer, job_.extra_mm);
+    planner_.replan_near(*job_.model, job_.layer, job_.extra_mm, job_.current_only);
   }
 }
 
@@ -524,7 +571,9 @@ void PlannerNode::finish_plan(double cpu_ms) {
   }
   has_plan_ = planner_.has_plan();
   layer_count_ = planner_.layer_count();
-  if (job_.first) {
+  if (job_.kind == PlanJob::Kind::kRefresh) {
+    if (phase_ == Phase::kLayers) refresh_plan_tail(cpu_ms);
+  } else if (job_.first) {
     first_plan_ms_ = planner_.last_plan_ms();
     phase_ = Phase::kLayers;
     rebuild_plan_path();
@@ -534,11 +583,19 @@ void PlannerNode::finish_plan(double cpu_ms) {
     message_ = "planned " + std::to_string(planner_.layer_count()) + " layers";
   } else {
     rebuild_plan_path();
+    // Where the near layers leave nothing, what the later ones hold decides (below).
+    if (plan_.size() < 2 && planner_.refresh_pending()) {
+      planner_.refresh_later();
+      rebuild_plan_path();
+    }
     replan_due_ = true;
   }
-  last_plan_ms_ = planner_.last_plan_ms();
-  model_cpu_ms_ = cpu_ms + thread_cpu_ms() - finish_cpu0;
-  // The model may leave nothing of the layers: the bound moved in past what was left of them.
+  if (job_.kind != PlanJob::Kind::kRefresh) {
+    last_plan_ms_ = planner_.last_plan_ms();
+    model_cpu_ms_ = cpu_ms + thread_cpu_ms() - finish_cpu0;
+  }
+  // The model may leave nothing of the layers (found by the re-plan, or by the refresh that
+  // follows its trajectory's check): the bound moved in past what was left of them.
   // Nothing would ever be published from an empty plan, and the phase would never end (a whole
   // lockstep run with censored scans waited so from 430 s to its limit of 2400 s, withdrawn by
   // the supervisor on the last layer). What is left is the cleanup tour's.
@@ -635,6 +692,7 @@ void PlannerNode::maybe_publish() {
       message_ += "; " + skip_ahead(&skips_in_a_row_);
     }
   }
+  if (replanned) start_refresh();
 }
 
 bool PlannerNode::runs_past_splice(const Published& trajectory, double lead_s) const {

@@ -13,7 +13,9 @@
 // be cleared (the current one and the next) and rebuilds their paths with the same ring
 // offsets; the later layers are refreshed a few per model, in turn, or designed afresh when
 // the deepest feasible depth has moved by more than planner.redesign_depth_change_mm (the
-// band narrowing from the prior's as readings arrive).
+// band narrowing from the prior's as readings arrive). The node runs a re-plan in two parts
+// (replan_near, refresh_later): what its next trajectory reaches first, the rest after that
+// trajectory is out.
 
 #include <functional>
 #include <memory>
@@ -60,8 +62,19 @@ class CoveragePlanner {
   /// Plans from scratch on the model (the first plan also fixes the frame). `extra_slack_mm`:
   /// what the safety check needs on top of the margin (mesh chord bound, sampling).
   void plan(const RetinaModel& model, double extra_slack_mm = 0.0);
-  /// Re-plans on a newer model from layer `current` on (see the header comment).
+  /// Re-plans on a newer model from layer `current` on (see the header comment): replan_near,
+  /// then refresh_later.
   void replan(const RetinaModel& model, int current, double extra_slack_mm = 0.0);
+  /// The part of a re-plan that the next trajectory needs: the near layers on the new model,
+  /// or only the current one with `current_only` (the trajectory ends within it). The rest is
+  /// then pending: a trajectory can go out first.
+  void replan_near(const RetinaModel& model, int current, double extra_slack_mm = 0.0,
+                   bool current_only = false);
+  /// The rest of the re-plan: the near layers not yet rebuilt, then a few later layers
+  /// refreshed on the same model, or all of them designed afresh when the bottom has moved.
+  /// Nothing if none is pending.
+  void refresh_later();
+  bool refresh_pending() const { return refresh_from_ >= 0; }
   /// A conservative clearance [mm] (>= 0: allowed) that the lines must keep besides the
   /// spline's: the node passes the shared safety check's mesh (BoundaryOptions::verify).
   void set_line_check(std::function<double(const Eigen::Vector3d&)> check) {
@@ -121,6 +134,7 @@ class CoveragePlanner {
   /// Volume of the design's meridian section swept about c (without the lens) [mm^3].
   double design_volume_mm3() const { return design_.volume_mm3; }
 
+  /// Wall time of the last plan, re-plan or refresh [ms] (for the report only).
   double last_plan_ms() const { return last_plan_ms_; }
   /// Re-plans that designed the later layers afresh (the bottom had moved).
   int redesigns() const { return redesigns_; }
@@ -131,6 +145,8 @@ class CoveragePlanner {
   /// Designs the layers below the first `keep` (all of them for 0) on the newest model.
   void design_layers(int keep);
   void build_layer(PlannedLayer* layer, const LayerBoundary* previous);
+  /// build_layer of layer l on the newest model, tracking its previous boundary.
+  void rebuild_layer(int l);
   /// Rounds the path's corners whose arcs stay allowed (round_corners), `only` those flagged.
   void round_allowed_corners(TipPath* path, const std::vector<char>* only = nullptr) const;
   LayerPathOptions path_options() const;
@@ -156,6 +172,8 @@ class CoveragePlanner {
   bool thesis_layout_ = false;
   std::vector<PlannedLayer> layers_;
   int refresh_cursor_ = 0;
+  int refresh_from_ = -1;     // the first layer of the pending refresh, -1 none
+  int refresh_near_end_ = 0;  // ... and the end of the near layers it rebuilds first
   double bottom_mm_ = 0.0;
   double design_bottom_mm_ = 0.0;  // bottom_mm_ when the layers were last designed
   int redesigns_ = 0;

@@ -142,6 +142,10 @@ class PlannerNode {
   void plan_on_newest_model(double cpu_start_ms);
   /// Runs job_ at once (kInline) or starts it on the planning thread (kBackground).
   void start_job(double cpu_start_ms);
+  /// After a re-plan's trajectory went out (or failed): the rest of that re-plan, the later
+  /// layers' refresh (CoveragePlanner::refresh_later), as a job of its own. Dropped if a newer
+  /// model has come meanwhile (its re-plan drops it too).
+  void start_refresh();
   /// The plan itself, on the planning thread in kBackground: only it uses planner_ and
   /// line_check_ meanwhile.
   void run_plan_job();
@@ -157,6 +161,10 @@ class PlannerNode {
   /// What the shared check needs beyond the margin: its mesh's chord bound and sampling slack.
   double check_extra_mm() const;
   void rebuild_plan_path();
+  /// After a refresh of the later layers: the plan with them, under the same version where no
+  /// published trajectory reaches past the part that stayed the same (else rebuild_plan_path,
+  /// and a trajectory on it is due). refresh_cpu_ms: what the refresh took.
+  void refresh_plan_tail(double refresh_cpu_ms);
   /// The plan's arc length nearest p, within a window about expected_s (not before it if
   /// not_behind).
   double locate_on_plan(const Eigen::Vector3d& p, double expected_s, bool not_behind = false) const;
@@ -248,10 +256,11 @@ class PlannerNode {
   // The plan being made: its inputs (set on the LCM thread before it starts) and outputs.
   Planning planning_;
   struct PlanJob {
-    enum class Kind { kLayers, kTour } kind = Kind::kLayers;
+    enum class Kind { kLayers, kRefresh, kTour } kind = Kind::kLayers;
     std::shared_ptr<const RetinaModel> model;
     bool first = false;  // from scratch (else a re-plan from `layer` on)
     int layer = 0;
+    bool current_only = false;  // the next trajectory stays within that layer
     double extra_mm = 0.0;
     // The tour: from start through the checkpoints left (and their tip targets).
     Eigen::Vector3d start = Eigen::Vector3d::Zero();
