@@ -206,6 +206,52 @@ TEST(PlannerWorld, StreamsSplicesAndClearsSafely) {
   EXPECT_FALSE(world.tip_entered_trocar());
 }
 
+// A re-plan's trajectory goes out after the layers it reaches; the rest of the re-plan (the next
+// layer where it waited, a later layer's refresh) follows on the same model before the next state
+// is handled, and the splices go on from the plan it leaves.
+// On the planning thread too, where a newer model comes during nearly every re-plan.
+class PlannerWorldModes : public ::testing::TestWithParam<PlannerNode::Planning> {};
+
+TEST_P(PlannerWorldModes, TheRestOfAReplanFollowsItsTrajectory) {
+  StandInWorld stand_in(GetParam());
+  LockstepWorld& world = stand_in.world;
+  const bool inline_planning = GetParam() == PlannerNode::Planning::kInline;
+  ASSERT_TRUE(stand_in.start_onto_the_first_layer()) << world.supervisor().reason_text();
+  // The planner is the planning thread's while a plan runs.
+  ASSERT_TRUE(world.run_until([&] { return !world.planner()->plan_running(); }, 2.0));
+  const planner::CoveragePlanner& planner = world.planner()->planner();
+  const int layers = planner.layer_count();
+  std::vector<std::vector<double>> outer_before;
+  for (int l = 0; l < layers; ++l) outer_before.push_back(planner.layer(l).boundary.outer_alpha);
+  RejectionCount continuity = rejections_from_now(world, "does not continue");
+  const size_t replans_before = world.planner()->replan_latencies_ms().size();
+  for (int k = 0; k < 120; ++k) {
+    // A new model every 0.1 s, as from the mapper, each with a new sigma: every layer refreshed
+    // moves.
+    world.stand_in_mapper(stand_in.retina.model(0.03 + 0.0002 * (k + 1)), 20.0);
+    world.run_for(0.1);
+    continuity.observe(world.supervisor_status());
+    if (inline_planning && k % 10 == 9) {
+      EXPECT_FALSE(planner.refresh_pending()) << "t " << world.time_s();
+    }
+  }
+  ASSERT_TRUE(world.run_until([&] { return !world.planner()->plan_running(); }, 2.0));
+  EXPECT_GE(world.planner()->replan_latencies_ms().size(), replans_before + 10);
+  // The far layers (the first ones are near, or cleared) are refreshed one per re-plan, in turn.
+  ASSERT_EQ(planner.layer_count(), layers);
+  int refreshed = 0;
+  for (int l = 4; l < layers; ++l) {
+    if (planner.layer(l).boundary.outer_alpha != outer_before[static_cast<size_t>(l)]) ++refreshed;
+  }
+  EXPECT_GE(refreshed, std::min(layers - 4, 8));
+  EXPECT_EQ(continuity.count, 0) << continuity.last;
+  stand_in.expect_safe();
+}
+
+INSTANTIATE_TEST_SUITE_P(Planning, PlannerWorldModes,
+                         ::testing::Values(PlannerNode::Planning::kInline,
+                                           PlannerNode::Planning::kBackground));
+
 // With the planner on its own thread (as the process runs it), the world goes on while a plan
 // is made: the planner keeps taking states and publishing its status, and each trajectory goes
 // out from the state current when its plan is done, which the supervisor accepts.

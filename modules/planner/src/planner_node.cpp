@@ -508,7 +508,10 @@ void PlannerNode::start_job(double cpu_start_ms) {
 }
 
 void PlannerNode::start_refresh() {
-  if (!planner_.refresh_pending() || model_ != job_.model || plan_in_flight_) return;
+  // Also where a newer model has come meanwhile (its re-plan is not due yet): on the planning
+  // thread one comes during nearly every re-plan, and the later layers would never be refreshed
+  // nor designed afresh. The refresh is the re-plan's own model's.
+  if (!planner_.refresh_pending() || plan_in_flight_) return;
   job_.kind = PlanJob::Kind::kRefresh;
   start_job(thread_cpu_ms());
 }

@@ -143,8 +143,8 @@ class PlannerNode {
   /// Runs job_ at once (kInline) or starts it on the planning thread (kBackground).
   void start_job(double cpu_start_ms);
   /// After a re-plan's trajectory went out (or failed): the rest of that re-plan, the later
-  /// layers' refresh (CoveragePlanner::refresh_later), as a job of its own. Dropped if a newer
-  /// model has come meanwhile (its re-plan drops it too).
+  /// layers' refresh (CoveragePlanner::refresh_later), as a job of its own, on the re-plan's
+  /// model.
   void start_refresh();
   /// The plan itself, on the planning thread in kBackground: only it uses planner_ and
   /// line_check_ meanwhile.
