@@ -289,6 +289,7 @@ bool CoveragePlanner::tip_allowed(const Eigen::Vector3d& p, double tolerance_mm,
 
 bool CoveragePlanner::segment_clear(const Eigen::Vector3d& a, const Eigen::Vector3d& b,
                                     double step) const {
+  if (!finder_) return false;  // no model yet
   const int n = std::max(1, static_cast<int>(std::ceil((b - a).norm() / step)));
   FeasibilityChain chain(*finder_);
   for (int i = 0; i <= n; ++i) {
@@ -482,6 +483,7 @@ void CoveragePlanner::rebuild_layer(int l) {
 void CoveragePlanner::round_allowed_corners(TipPath* path, const std::vector<char>* only) const {
   // The timing stops at every sharp vertex (repaired joins meet their lines at 20-35 degrees):
   // rounded, the tip slows there instead. An arc's points lie within 0.02 mm of each other.
+  if (!finder_) return;  // no model yet
   FeasibilityChain chain(*finder_);
   round_corners(
       path, CornerRounding{},
