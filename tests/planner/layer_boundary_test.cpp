@@ -233,6 +233,54 @@ TEST(LayerBoundary, ASecondCheckPullsTheLineInUntilItHolds) {
   EXPECT_LE(checks, 6 * 3 * 24);
 }
 
+TEST(LayerBoundary, TheModelBeforePredictsEachPull) {
+  // On the next model each end's pull starts from where the check crossed zero on the one
+  // before: two checks where the check has not moved, and where it has (4 um either way), ends
+  // as exact as those pulled from the spline's root.
+  AnalyticEye eye;
+  const RetinaModel model = fitted_model(eye, 0.0);
+  const SafeSurface surface(model, kK, kMargin);
+  const SafeSurface* stricter = nullptr;
+  BoundaryOptions with_check;
+  long checks = 0;
+  with_check.verify = [&](const Eigen::Vector3d& p) {
+    ++checks;
+    return stricter->clearance_mm(p);
+  };
+  const BoundaryFinder checked(surface, robot(), default_frame(), with_check);
+  const SafeSurface before = surface.with_margin(kMargin + 0.2);
+  for (double depth : {8.0, 12.0, 17.0}) {
+    stricter = &before;
+    const LayerBoundary first = checked.layer(depth, 24);
+    ASSERT_TRUE(first.centre_feasible);
+    checks = 0;
+    const LayerBoundary same = checked.layer(depth, 24, &first);
+    EXPECT_EQ(checks, 2 * 24) << depth;
+    for (size_t j = 0; j < same.outer_alpha.size(); ++j) {
+      EXPECT_NEAR(same.outer_alpha[j] * depth, first.outer_alpha[j] * depth, 0.001) << depth;
+    }
+    for (double moved_mm : {0.004, -0.004}) {
+      const SafeSurface now = surface.with_margin(kMargin + 0.2 + moved_mm);
+      const BoundaryFinder oracle(now, robot(), default_frame(), BoundaryOptions{});
+      const LayerBoundary truth = oracle.layer(depth, 24);
+      stricter = &now;
+      checks = 0;
+      const LayerBoundary next = checked.layer(depth, 24, &first);
+      // No more than from the spline's root (384 checks for 72 ends, above): five or six.
+      EXPECT_LE(checks, 6 * 24) << depth << " " << moved_mm;
+      for (size_t j = 0; j < next.outer_alpha.size(); ++j) {
+        const Eigen::Vector3d end =
+            depth * default_frame().direction(next.outer_alpha[j], next.headings[j]);
+        EXPECT_GE(now.clearance_mm(end), 0.0);
+        EXPECT_LE(next.outer_alpha[j],
+                  truth.outer_alpha[j] + BoundaryOptions{}.root_tolerance_mm / depth);
+        EXPECT_GT(next.outer_alpha[j] * depth, truth.outer_alpha[j] * depth - 0.0011)
+            << depth << " " << moved_mm;
+      }
+    }
+  }
+}
+
 // A groove along phi = 0 pulls the back of the eye in by 3 mm: deep layers split in two
 // halves, and neither contains the centre direction. sigma_mm: on every control point alone.
 RetinaModel groove_model(double sigma_mm) {

@@ -221,45 +221,60 @@ Intervals BoundaryFinder::scan_ray(double depth, double theta) const {
   return out;
 }
 
-void BoundaryFinder::tighten(double depth, double theta, Intervals* intervals) const {
+void BoundaryFinder::tighten(double depth, double theta, Intervals* intervals,
+                             const Intervals& predicted, Intervals* from_spline,
+                             Intervals* pulls) const {
+  pulls->assign(intervals->size(), {0.0, 0.0});
+  *from_spline = *intervals;
   if (!options_.verify) return;
+  from_spline->clear();
   constexpr int kMaxSteps = 40;
   constexpr double kMinStepMm = 0.002;
   // Moves `end` towards `other` until verify holds (to within kToleranceMm of where it starts
   // to); false if it gets to `other` first.
   constexpr double kToleranceMm = 1e-3;
+  const double tolerance = kToleranceMm / depth;
+  auto check = [&](double alpha) {
+    return options_.verify(depth * frame_.direction(alpha, theta));
+  };
+  // Where the check crosses zero in the last bracket closed (its secant root): the pull there
+  // predicts the next model's.
+  double zero = 0.0;
+  auto secant_root = [](double failing, double v_failing, double passing, double v_passing) {
+    return v_failing < v_passing
+               ? failing + (passing - failing) * v_failing / (v_failing - v_passing)
+               : 0.5 * (failing + passing);
+  };
   // Closes the bracket [failing, passing] to within kToleranceMm; returns its passing end. The
   // check is a clearance, close to linear over such a bracket: probes just past and just short
   // of the secant's root close it in about two checks where bisection took five to eight (a
   // re-plan with the mapping under way pulled about 1,000 ends in). Bisection if that stalls.
   auto close_bracket = [&](double failing, double v_failing, double passing, double v_passing) {
-    const double tolerance = kToleranceMm / depth;
     for (int probe = 0; std::abs(passing - failing) > tolerance; ++probe) {
       const double lo = std::min(failing, passing), hi = std::max(failing, passing);
       double x = 0.5 * (failing + passing);
       if (probe < 4) {
         const double past = probe % 2 == 0 ? 0.45 * tolerance : -0.45 * tolerance;
-        const double secant = failing + (passing - failing) * v_failing / (v_failing - v_passing) +
+        const double secant = secant_root(failing, v_failing, passing, v_passing) +
                               (passing > failing ? past : -past);
         if (secant > lo && secant < hi) x = secant;
       }
-      narrow(x, options_.verify(depth * frame_.direction(x, theta)), &passing, &v_passing, &failing,
-             &v_failing);
+      narrow(x, check(x), &passing, &v_passing, &failing, &v_failing);
     }
+    zero = secant_root(failing, v_failing, passing, v_passing);
     return passing;
   };
-  auto pull = [&](double* end, double other) {
-    const double towards = other > *end ? 1.0 : -1.0;
-    double failing = *end, step_mm = kMinStepMm;
-    double v = options_.verify(depth * frame_.direction(failing, theta));
-    if (v >= 0.0) return true;
+  // From a failing point, steps towards `other` until the check holds, then closes the bracket.
+  auto step_in = [&](double* end, double failing, double v, double other) {
+    const double towards = other > failing ? 1.0 : -1.0;
+    double step_mm = kMinStepMm;
     for (int i = 0; i < kMaxSteps; ++i) {
       // The clearance grows by at most the distance moved; the wall may meet the shell at a
       // slant, so the step grows while it does not hold.
       step_mm = std::max({-v, kMinStepMm, 1.5 * step_mm});
       const double next = failing + towards * step_mm / depth;
       if ((other - next) * towards <= 0.0) return false;
-      const double v_next = options_.verify(depth * frame_.direction(next, theta));
+      const double v_next = check(next);
       if (v_next >= 0.0) {
         *end = close_bracket(failing, v, next, v_next);
         return true;
@@ -269,13 +284,56 @@ void BoundaryFinder::tighten(double depth, double theta, Intervals* intervals) c
     }
     return false;
   };
-  Intervals kept;
-  for (auto iv : *intervals) {
-    if (!pull(&iv.second, iv.first)) continue;
-    if (iv.first > 0.0 && !pull(&iv.first, iv.second)) continue;
+  // Pulls *end in; `expected`: the pull to where the check crossed zero on the model before.
+  auto pull = [&](double* end, double other, double expected) {
+    const double towards = other > *end ? 1.0 : -1.0;
+    zero = *end;
+    if (expected > 0.0) {
+      // A new model moves the pull little: a bracket of 0.9 tolerance about the expected
+      // zero closes in two checks where it holds.
+      const double inside = *end + towards * (expected + 0.45 * tolerance);
+      const double outside = *end + towards * std::max(0.0, expected - 0.45 * tolerance);
+      if ((other - inside) * towards > 0.0) {
+        const double v_inside = check(inside);
+        if (v_inside < 0.0) return step_in(end, inside, v_inside, other);  // pulled further
+        const double v_outside = check(outside);
+        if (v_outside < 0.0) {
+          *end = close_bracket(outside, v_outside, inside, v_inside);
+          return true;
+        }
+        // Pulled less far: past the secant's root outwards, else from the end found.
+        const double x = std::clamp(
+            secant_root(inside, v_inside, outside, v_outside) - towards * 0.45 * tolerance,
+            std::min(*end, outside), std::max(*end, outside));
+        const double v_x = check(x);
+        if (v_x < 0.0) {
+          *end = close_bracket(x, v_x, outside, v_outside);
+          return true;
+        }
+        const double v_end = x == *end ? v_x : check(*end);
+        if (v_end < 0.0) *end = close_bracket(*end, v_end, x, v_x);
+        return true;
+      }
+    }
+    const double v = check(*end);
+    return v >= 0.0 || step_in(end, *end, v, other);
+  };
+  Intervals kept, made;
+  for (size_t i = 0; i < intervals->size(); ++i) {
+    auto iv = (*intervals)[i];
+    const auto spline = iv;
+    const auto expected = i < predicted.size() ? predicted[i] : std::make_pair(0.0, 0.0);
+    if (!pull(&iv.second, iv.first, expected.second)) continue;
+    const double second_zero = zero;
+    if (iv.first > 0.0 && !pull(&iv.first, iv.second, expected.first)) continue;
+    const double first_zero = iv.first > 0.0 ? zero : 0.0;
     kept.push_back(iv);
+    from_spline->push_back(spline);
+    made.emplace_back(std::max(0.0, first_zero - spline.first),
+                      std::max(0.0, spline.second - second_zero));
   }
   *intervals = std::move(kept);
+  *pulls = std::move(made);
 }
 
 double BoundaryFinder::track_end(double depth, double theta, double previous, bool inside_above,
@@ -393,6 +451,30 @@ int label_components(const std::vector<Intervals>& intervals,
   return count;
 }
 
+// The pulls the model before made at the ends of `previous`'s ray `ray` nearest to the ends of
+// `spline` (an interval as this model's spline has it), where they lie within a few hundredths
+// of a mm (a new model moves an end less than that); 0 where none does.
+static std::pair<double, double> expected_pulls(const LayerBoundary& previous, size_t ray,
+                                                const std::pair<double, double>& spline) {
+  constexpr double kNearMm = 0.05;
+  const double near = kNearMm / previous.depth_mm;
+  std::pair<double, double> expected{0.0, 0.0}, distance{near, near};
+  const Intervals& ends = previous.spline_intervals[ray];
+  const Intervals& pulls = previous.pulls[ray];
+  for (size_t i = 0; i < ends.size() && i < pulls.size(); ++i) {
+    const auto [first, second] = ends[i];
+    if (std::abs(first - spline.first) < distance.first) {
+      distance.first = std::abs(first - spline.first);
+      expected.first = pulls[i].first;
+    }
+    if (std::abs(second - spline.second) < distance.second) {
+      distance.second = std::abs(second - spline.second);
+      expected.second = pulls[i].second;
+    }
+  }
+  return expected;
+}
+
 LayerBoundary BoundaryFinder::layer(double depth, int headings,
                                     const LayerBoundary* previous) const {
   LayerBoundary out;
@@ -403,6 +485,8 @@ LayerBoundary BoundaryFinder::layer(double depth, int headings,
   ClosestPoint unknown;
   unknown.phi = std::nan("");
   out.outer_hint.assign(static_cast<size_t>(headings), unknown);
+  out.spline_intervals.resize(static_cast<size_t>(headings));
+  out.pulls.resize(static_cast<size_t>(headings));
   const bool same_rays = previous && previous->depth_mm == depth &&
                          previous->headings.size() == static_cast<size_t>(headings);
   const bool track = same_rays && previous->centre_feasible;
@@ -428,7 +512,17 @@ LayerBoundary BoundaryFinder::layer(double depth, int headings,
                !track_intervals(*this, depth, theta, previous->intervals[uj], &out.intervals[uj])) {
       out.intervals[uj] = scan_ray(depth, theta);
     }
-    tighten(depth, theta, &out.intervals[uj]);
+    Intervals expected(out.intervals[uj].size(), {0.0, 0.0});
+    if (same_rays && uj < previous->pulls.size() && uj < previous->spline_intervals.size()) {
+      for (size_t i = 0; i < expected.size(); ++i) {
+        // Tracked layers keep the inner intervals as they were pulled: only their outer end
+        // comes from this model's spline.
+        const bool from_spline = !track || (i == 0 && out.intervals[uj][0].first == 0.0);
+        if (!from_spline) continue;
+        expected[i] = expected_pulls(*previous, uj, out.intervals[uj][i]);
+      }
+    }
+    tighten(depth, theta, &out.intervals[uj], expected, &out.spline_intervals[uj], &out.pulls[uj]);
     const Intervals& iv = out.intervals[uj];
     if (!iv.empty() && iv[0].first == 0.0) out.outer_alpha[uj] = iv[0].second;
   }

@@ -77,6 +77,11 @@ struct LayerBoundary {
   std::vector<double> outer_alpha;
   /// The closest surface point at each outer end (where known): tracking starts from it.
   std::vector<ClosestPoint> outer_hint;
+  /// The intervals as the spline has them, before the second check pulled their ends in, and
+  /// how far in (alpha) the check crosses zero from each end: per heading, aligned with
+  /// `intervals`. The next model's pull starts there.
+  std::vector<Intervals> spline_intervals;
+  std::vector<Intervals> pulls;
   bool centre_feasible = false;
   int components = 0;               // connected feasible components found
   std::vector<BoundaryLine> lines;  // their boundary lines
@@ -133,8 +138,11 @@ class BoundaryFinder {
  private:
   double joint_margin_rad(const Eigen::Vector3d& d) const;
   /// Pulls the ends of the intervals of one ray inward until options_.verify holds there;
-  /// drops intervals that vanish.
-  void tighten(double depth_mm, double theta, Intervals* intervals) const;
+  /// drops intervals that vanish. `predicted`: a pull per end expected from the model before
+  /// (0: none), aligned with *intervals; `from_spline` gets the kept intervals as they were
+  /// and `pulls` the pulls to where the check crosses zero.
+  void tighten(double depth_mm, double theta, Intervals* intervals, const Intervals& predicted,
+               Intervals* from_spline, Intervals* pulls) const;
 
   const SafeSurface* surface_;
   PolarFrame frame_;
