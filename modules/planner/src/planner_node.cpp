@@ -355,17 +355,7 @@ void PlannerNode::rebuild_plan_path() {
   // The remaining layered path from the current layer on; progress re-located on it.
   const Eigen::Vector3d here = plan_.empty() ? Eigen::Vector3d::Zero() : plan_.at(plan_progress_s_);
   const int layer = current_layer();
-  double fraction = 0.0;
-  if (!plan_.empty()) {
-    double begin = plan_.length_mm(), end = 0.0;
-    for (size_t i = 0; i < plan_.size(); ++i) {
-      if (plan_[i].layer == layer) {
-        begin = std::min(begin, plan_.arc_mm(i));
-        end = std::max(end, plan_.arc_mm(i));
-      }
-    }
-    if (end > begin) fraction = std::clamp((plan_progress_s_ - begin) / (end - begin), 0.0, 1.0);
-  }
+  const double fraction = progress_in_layer(layer);
   const bool had = !plan_.empty();
   previous_plan_ = std::move(plan_);
   previous_version_ = plan_version_;
@@ -374,12 +364,14 @@ void PlannerNode::rebuild_plan_path() {
   ++plan_version_;
   plan_progress_s_ = 0.0;
   if (had && !plan_.empty()) {
-    double end = 0.0;
-    for (size_t i = 0; i < plan_.size(); ++i) {
-      if (plan_[i].layer == layer) end = std::max(end, plan_.arc_mm(i));
-    }
-    plan_progress_s_ = locate_on_plan(here, fraction * end);
+    plan_progress_s_ =
+        locate_on_plan(here, fraction * std::max(0.0, plan_.layer_span_mm(layer).second));
   }
+}
+
+double PlannerNode::progress_in_layer(int layer) const {
+  const auto [begin, end] = plan_.layer_span_mm(layer);
+  return end > begin ? std::clamp((plan_progress_s_ - begin) / (end - begin), 0.0, 1.0) : 0.0;
 }
 
 void PlannerNode::refresh_plan_tail(double refresh_cpu_ms) {
@@ -479,11 +471,8 @@ void PlannerNode::plan_on_newest_model(double cpu_start_ms) {
   const double reach_mm =
       (config_.planner.splice_lead_s + config_.planner.horizon_s + kHorizonSlackS + kReachSlackS) *
       config_.procedure.tip_speed_mm_s;
-  double layer_end_mm = -1.0;
-  for (size_t i = 0; i < plan_.size(); ++i) {
-    if (plan_[i].layer == job_.layer) layer_end_mm = plan_.arc_mm(i);
-  }
-  job_.current_only = !job_.first && layer_end_mm - plan_progress_s_ > reach_mm;
+  job_.current_only =
+      !job_.first && plan_.layer_span_mm(job_.layer).second - plan_progress_s_ > reach_mm;
   start_job(cpu_start_ms);
 }
 
@@ -1155,17 +1144,7 @@ void PlannerNode::publish_status() {
   const int layer = current_layer();
   status_msg_.layer_index = phase_ == Phase::kLayers ? layer + 1 : 0;
   status_msg_.layer_count = layer_count_;
-  double begin = plan_.length_mm(), end = 0.0;
-  for (size_t i = 0; i < plan_.size(); ++i) {
-    if (plan_[i].layer == layer) {
-      begin = std::min(begin, plan_.arc_mm(i));
-      end = std::max(end, plan_.arc_mm(i));
-    }
-  }
-  status_msg_.layer_progress =
-      phase_ == Phase::kLayers && end > begin
-          ? std::clamp((plan_progress_s_ - begin) / (end - begin), 0.0, 1.0)
-          : 0.0;
+  status_msg_.layer_progress = phase_ == Phase::kLayers ? progress_in_layer(layer) : 0.0;
   status_msg_.path_length_mm = phase_length_mm_;
   status_msg_.remaining_length_mm = std::max(0.0, plan_.length_mm() - plan_progress_s_);
   status_msg_.expected_duration_s = profile_.remaining_s(plan_progress_s_);  // timed in on_state

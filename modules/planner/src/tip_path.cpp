@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <utility>
 
 namespace vitreo::planner {
@@ -23,6 +24,17 @@ size_t TipPath::index_at(double s) const {
   const auto it = std::lower_bound(arc_mm_.begin(), arc_mm_.end(), s);
   return std::min(static_cast<size_t>(it - arc_mm_.begin()),
                   points_.empty() ? 0 : points_.size() - 1);
+}
+
+std::pair<double, double> TipPath::layer_span_mm(int32_t layer) const {
+  std::pair<double, double> span{std::numeric_limits<double>::infinity(),
+                                 -std::numeric_limits<double>::infinity()};
+  for (size_t i = 0; i < points_.size(); ++i) {
+    if (points_[i].layer != layer) continue;
+    span.first = std::min(span.first, arc_mm_[i]);
+    span.second = std::max(span.second, arc_mm_[i]);
+  }
+  return span;
 }
 
 Eigen::Vector3d TipPath::at(double s, size_t* segment) const {

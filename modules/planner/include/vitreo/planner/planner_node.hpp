@@ -161,6 +161,8 @@ class PlannerNode {
   /// What the shared check needs beyond the margin: its mesh's chord bound and sampling slack.
   double check_extra_mm() const;
   void rebuild_plan_path();
+  /// How far along the plan's stretch of `layer` the progress is, 0 to 1 (0 if it has none).
+  double progress_in_layer(int layer) const;
   /// After a refresh of the later layers: the plan with them, under the same version where no
   /// published trajectory reaches past the part that stayed the same (else rebuild_plan_path,
   /// and a trajectory on it is due). refresh_cpu_ms: what the refresh took.

@@ -4,6 +4,7 @@
 #include <Eigen/Core>
 #include <cstdint>
 #include <functional>
+#include <utility>
 #include <vector>
 
 namespace vitreo::planner {
@@ -44,6 +45,8 @@ class TipPath {
   Eigen::Vector3d at(double s_mm, size_t* segment = nullptr) const;
   /// Index of the first point at or after arc length s.
   size_t index_at(double s_mm) const;
+  /// Arc lengths of the first and last points of `layer`; first > last where it has none.
+  std::pair<double, double> layer_span_mm(int32_t layer) const;
 
  private:
   std::vector<PathPoint> points_;
