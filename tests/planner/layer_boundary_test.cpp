@@ -233,6 +233,46 @@ TEST(LayerBoundary, ASecondCheckPullsTheLineInUntilItHolds) {
   EXPECT_LE(checks, 6 * 3 * 24);
 }
 
+TEST(LayerBoundary, ARayLeavesTheJointBoxWhereDenseSamplingSaysItDoes) {
+  // The scan's limit (closed form) against the first sample of the ray, 1e-4 rad apart,
+  // whose (phi, psi) leaves the box shrunk by the joint margin, refined by bisection.
+  AnalyticEye eye;
+  const RetinaModel model = fitted_model(eye, 0.0);
+  const SafeSurface surface(model, kK, kMargin);
+  BoundaryOptions options;
+  options.joint_margin_rad = 0.05;
+  const double m = options.joint_margin_rad;
+  const JointLimits phi = robot().limits(kPhi), psi = robot().limits(kPsi);
+  auto inside = [&](const Eigen::Vector3d& d) {
+    const double a = std::asin(d.x()), b = std::atan2(d.y(), d.z());
+    return a >= phi.lower + m && a <= phi.upper - m && b >= psi.lower + m && b <= psi.upper - m;
+  };
+  int rays = 0;
+  for (const Eigen::Vector3d& centre :
+       {Eigen::Vector3d(0, 0, 1), Eigen::Vector3d(0.3, -0.2, 1), Eigen::Vector3d(-0.4, 0.5, 1)}) {
+    const PolarFrame frame = PolarFrame::about(centre, Eigen::Vector3d(5.78, 0.0, 5.84));
+    const BoundaryFinder finder(surface, robot(), frame, options);
+    for (int j = 0; j < 64; ++j) {
+      const double theta = 2.0 * M_PI * j / 64;
+      double lo = 0.0, hi = M_PI;
+      for (double alpha = 0.0; alpha <= M_PI; alpha += 1e-4) {
+        if (!inside(frame.direction(alpha, theta))) {
+          hi = alpha;
+          break;
+        }
+        lo = alpha;
+      }
+      for (int k = 0; k < 40; ++k) {
+        const double mid = 0.5 * (lo + hi);
+        (inside(frame.direction(mid, theta)) ? lo : hi) = mid;
+      }
+      EXPECT_NEAR(finder.scan_limit(theta), lo, 1e-9) << j;
+      ++rays;
+    }
+  }
+  EXPECT_EQ(rays, 3 * 64);
+}
+
 TEST(LayerBoundary, TheModelBeforePredictsEachPull) {
   // On the next model each end's pull starts from where the check crossed zero on the one
   // before: two checks where the check has not moved, and where it has (4 um either way), ends

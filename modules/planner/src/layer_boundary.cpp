@@ -81,17 +81,32 @@ bool FeasibilityChain::at_least(const Eigen::Vector3d& x, double threshold_mm) {
 }
 
 double BoundaryFinder::scan_limit(double theta) const {
-  // The joint box seen from c is left once along a ray: bisect its exit.
-  double lo = 0.0, hi = M_PI;
-  if (joint_margin_rad(frame_.direction(0.0, theta)) < 0.0) return 0.0;
-  for (int i = 0; i < 50; ++i) {
-    const double mid = 0.5 * (lo + hi);
-    if (joint_margin_rad(frame_.direction(mid, theta)) >= 0.0)
-      lo = mid;
-    else
-      hi = mid;
+  // The joint box seen from c is left once along a ray. Each of its four sides is a half-space
+  // of directions, g(d) = n . d - s >= 0: phi >= lo is d.x >= sin(lo), and psi >= lo (the box
+  // spans less than pi in psi) is d.y cos(lo) - d.z sin(lo) >= 0. Along the ray g is a sinusoid
+  // in alpha, so where it turns negative is closed form (a re-plan asked for about 1,000 exits;
+  // bisecting each took 50 evaluations of the margin).
+  const Eigen::Vector3d radial = std::cos(theta) * frame_.e1 + std::sin(theta) * frame_.e2;
+  if (joint_margin_rad(frame_.centre) < 0.0) return 0.0;
+  const double m = options_.joint_margin_rad;
+  const double phi_lo = lo_[0] + m, phi_hi = hi_[0] - m, psi_lo = lo_[1] + m, psi_hi = hi_[1] - m;
+  const std::pair<Eigen::Vector3d, double> sides[4] = {
+      {Eigen::Vector3d(1.0, 0.0, 0.0), std::sin(phi_lo)},
+      {Eigen::Vector3d(-1.0, 0.0, 0.0), -std::sin(phi_hi)},
+      {Eigen::Vector3d(0.0, std::cos(psi_lo), -std::sin(psi_lo)), 0.0},
+      {Eigen::Vector3d(0.0, -std::cos(psi_hi), std::sin(psi_hi)), 0.0}};
+  double limit = M_PI;
+  for (const auto& [normal, offset] : sides) {
+    // g(alpha) = a cos(alpha) + b sin(alpha) - offset = r cos(alpha - phase) - offset, which
+    // falls through zero at phase + acos(offset / r).
+    const double a = normal.dot(frame_.centre), b = normal.dot(radial);
+    const double r = std::hypot(a, b);
+    if (r <= std::abs(offset)) continue;  // never crosses zero
+    double exit = std::atan2(b, a) + std::acos(offset / r);
+    exit = std::fmod(exit + 4.0 * M_PI, 2.0 * M_PI);
+    limit = std::min(limit, exit);
   }
-  return lo;
+  return std::max(0.0, limit - 1e-12);  // inside the box (the bisection's side of the exit)
 }
 
 double BoundaryFinder::feasibility_slope(double depth, double alpha, double theta,
