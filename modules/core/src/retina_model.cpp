@@ -111,6 +111,7 @@ double RetinaModel::variance(double phi, double psi) const {
   for (int a = 0; a < row.count; ++a) {
     const int a_phi = row.first_phi + a / n, a_psi = row.first_psi + a % n;
     const double wa = row.weight[static_cast<size_t>(a)];
+    if (wa == 0.0) continue;  // at a knot a cubic's row is 9 of 16: a third of the pairs
     for (int b = a; b < row.count; ++b) {
       const int b_phi = row.first_phi + b / n, b_psi = row.first_psi + b % n;
       v += (a == b ? 1.0 : 2.0) * wa * row.weight[static_cast<size_t>(b)] *
