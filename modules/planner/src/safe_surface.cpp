@@ -418,18 +418,36 @@ ClosestPoint SafeSurface::closest_on_surface(const Eigen::Vector3d& p, double ph
     }
     if (step.lpNorm<1>() < 1e-12) break;  // converged (f cannot decrease any further)
     // Backtracking line search on f within the box; the accepted sample is the next iterate.
+    // A step this short is the last of the quadratic convergence: its gain in f is below
+    // f's rounding, and the search would halve it some 20 times before giving up. It is
+    // taken as it is.
+    const bool last = step.lpNorm<1>() < 1e-7;
     double t = 1.0;
     double trial[2] = {u[0], u[1]};
     bool moved = false;
     BoundSample bt;
     DirectionJet jt;
     Eigen::Vector3d et;
+    // Where the Hessian was shifted far from S a step can be thousands of radians: its first
+    // trials all clamp to the same corner of the box (on the prior, 7 of a plan's 10 million
+    // surface samples were such repeats). The corner is sampled once.
+    bool corner_rejected = false;
     for (int ls = 0; ls < 30; ++ls) {
-      for (int k = 0; k < 2; ++k) trial[k] = std::clamp(u[k] + t * step[k], lo[k], hi[k]);
+      bool corner = true;
+      for (int k = 0; k < 2; ++k) {
+        const double x = u[k] + t * step[k];
+        corner = corner && (x <= lo[k] || x >= hi[k]);
+        trial[k] = std::clamp(x, lo[k], hi[k]);
+      }
+      if (corner && corner_rejected) {
+        t *= 0.5;
+        continue;
+      }
+      corner_rejected = corner;
       bt = bound_sample(trial[0], trial[1]);
       jt = direction_jet(trial[0], trial[1]);
       et = bt.r * jt.d - p;
-      if (0.5 * et.squaredNorm() <= f * (1.0 + 1e-15)) {
+      if (last || 0.5 * et.squaredNorm() <= f * (1.0 + 1e-15)) {
         moved = true;
         break;
       }
@@ -444,7 +462,7 @@ ClosestPoint SafeSurface::closest_on_surface(const Eigen::Vector3d& p, double ph
     j = jt;
     e = et;
     f = 0.5 * e.squaredNorm();
-    if (change < 1e-12) break;
+    if (last || change < 1e-12) break;
   }
   ClosestPoint out;
   out.phi = u[0];
