@@ -245,8 +245,8 @@ void BoundaryFinder::tighten(double depth, double theta, Intervals* intervals,
   from_spline->clear();
   constexpr int kMaxSteps = 40;
   constexpr double kMinStepMm = 0.002;
-  // Moves `end` towards `other` until verify holds (to within kToleranceMm of where it starts
-  // to); false if it gets to `other` first.
+  // Each end moves towards the interval's other end until verify holds, to within
+  // kToleranceMm of where it starts to; the interval is dropped if it gets there first.
   constexpr double kToleranceMm = 1e-3;
   const double tolerance = kToleranceMm / depth;
   auto check = [&](double alpha) {

@@ -429,8 +429,8 @@ ClosestPoint SafeSurface::closest_on_surface(const Eigen::Vector3d& p, double ph
     DirectionJet jt;
     Eigen::Vector3d et;
     // Where the Hessian was shifted far from S a step can be thousands of radians: its first
-    // trials all clamp to the same corner of the box (on the prior, 7 of a plan's 10 million
-    // surface samples were such repeats). The corner is sampled once.
+    // trials all clamp to the same corner of the box (on the prior, 7 million of a plan's 10
+    // million surface samples were such repeats). The corner is sampled once.
     bool corner_rejected = false;
     for (int ls = 0; ls < 30; ++ls) {
       bool corner = true;
