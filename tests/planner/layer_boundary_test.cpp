@@ -25,6 +25,13 @@ const RobotModel& robot() {
   return model;
 }
 
+// The analytic eye's exact fit and its safe surface, built once: most tests here use them.
+const SafeSurface& analytic_surface() {
+  static const RetinaModel model = fitted_model(AnalyticEye{}, 0.0);
+  static const SafeSurface surface(model, kK, kMargin);
+  return surface;
+}
+
 PolarFrame default_frame() {
   return PolarFrame::about(Eigen::Vector3d(0, 0, 1), Eigen::Vector3d(5.78, 0.0, 5.84));
 }
@@ -99,11 +106,9 @@ RetinaModel bumpy_model() {
 }
 
 TEST(LayerBoundary, OuterLineMatchesTheSphere) {
-  AnalyticEye eye;
-  const RetinaModel model = fitted_model(eye, 0.0);
-  const SafeSurface surface(model, kK, kMargin);
+  const SafeSurface& surface = analytic_surface();
   const BoundaryFinder dut(surface, robot(), default_frame(), BoundaryOptions{});
-  const double r = eye.semi_axes.x();
+  const double r = AnalyticEye{}.semi_axes.x();
   for (double depth : {8.0, 12.0, 17.0}) {
     const LayerBoundary layer = dut.layer(depth, 24);
     ASSERT_TRUE(layer.centre_feasible);
@@ -119,9 +124,7 @@ TEST(LayerBoundary, OuterLineMatchesTheSphere) {
 TEST(FeasibilityChain, DecidesAsTheQueryOfEveryPointDoes) {
   // Chains of nearby points (steps of 0.005-0.2 mm, as along arcs and sampled segments) that
   // wander across the wall and the joint limits, tested against thresholds about F's values.
-  AnalyticEye eye;
-  const RetinaModel model = fitted_model(eye, 0.0);
-  const SafeSurface surface(model, kK, kMargin);
+  const SafeSurface& surface = analytic_surface();
   BoundaryOptions options;
   options.slack_mm = 0.1;
   const BoundaryFinder finder(surface, robot(), default_frame(), options);
@@ -197,9 +200,7 @@ TEST(LayerBoundary, ASecondCheckPullsTheLineInUntilItHolds) {
   // The second check is a surface 0.2 mm further in (as the safety mesh is where sigma changes
   // fast): every outer end keeps it, lies within 1 um inside where it starts to hold, and is
   // found in a few checks (each a distance query on the safety mesh in the node).
-  AnalyticEye eye;
-  const RetinaModel model = fitted_model(eye, 0.0);
-  const SafeSurface surface(model, kK, kMargin);
+  const SafeSurface& surface = analytic_surface();
   const SafeSurface stricter = surface.with_margin(kMargin + 0.2);
   BoundaryOptions with_check;
   long checks = 0;
@@ -236,9 +237,7 @@ TEST(LayerBoundary, ASecondCheckPullsTheLineInUntilItHolds) {
 TEST(LayerBoundary, ARayLeavesTheJointBoxWhereDenseSamplingSaysItDoes) {
   // The scan's limit (closed form) against the first sample of the ray, 1e-4 rad apart,
   // whose (phi, psi) leaves the box shrunk by the joint margin, refined by bisection.
-  AnalyticEye eye;
-  const RetinaModel model = fitted_model(eye, 0.0);
-  const SafeSurface surface(model, kK, kMargin);
+  const SafeSurface& surface = analytic_surface();
   BoundaryOptions options;
   options.joint_margin_rad = 0.05;
   const double m = options.joint_margin_rad;
@@ -277,9 +276,7 @@ TEST(LayerBoundary, TheModelBeforePredictsEachPull) {
   // On the next model each end's pull starts from where the check crossed zero on the one
   // before: two checks where the check has not moved, and where it has (4 um either way), ends
   // as exact as those pulled from the spline's root.
-  AnalyticEye eye;
-  const RetinaModel model = fitted_model(eye, 0.0);
-  const SafeSurface surface(model, kK, kMargin);
+  const SafeSurface& surface = analytic_surface();
   const SafeSurface* stricter = nullptr;
   BoundaryOptions with_check;
   long checks = 0;
