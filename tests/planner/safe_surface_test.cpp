@@ -144,6 +144,36 @@ TEST(SafeSurface, ClosestPointMatchesDenseSampling) {
   }
 }
 
+TEST(SafeSurface, ACappedQueryIsExactWithinItsCapAndALowerBoundBeyond) {
+  // Points on both sides of S, from near it to far beyond the cap: within the cap the capped
+  // query is the distance; beyond it, at least the cap and never more than the distance (the
+  // search is skipped where no seed lies within the cap and the seeds' cover).
+  const RetinaModel model = correlated_model();
+  const SafeSurface dut(model, 3.719, 0.75);
+  constexpr double kCapMm = 1.5;
+  std::mt19937 rng(19);  // test data only
+  std::uniform_real_distribution<double> angle(-1.1, 1.1), gap(-5.0, 6.0);
+  int within = 0, beyond = 0;
+  for (int trial = 0; trial < 48; ++trial) {
+    const double phi = angle(rng), psi = angle(rng);
+    const double r = dut.bound_radius_mm(phi, psi);
+    const Eigen::Vector3d p = (r - gap(rng)) * direction(phi, psi);
+    const ClosestPoint c = dut.closest(p, kCapMm);
+    if (c.on_fan) continue;
+    const double oracle = dense_distance(dut, p);
+    EXPECT_LE(c.distance_mm, oracle + 1e-9) << "p = " << p.transpose();
+    if (oracle < kCapMm - 1e-6) {
+      EXPECT_NEAR(c.distance_mm, oracle, 1e-6) << "p = " << p.transpose();
+      ++within;
+    } else {
+      EXPECT_GE(c.distance_mm, kCapMm - 1e-9) << "p = " << p.transpose();
+      ++beyond;
+    }
+  }
+  EXPECT_GE(within, 5);
+  EXPECT_GE(beyond, 20);
+}
+
 TEST(SafeSurface, SignedDistanceMatchesTheSphere) {
   AnalyticEye eye;
   const RetinaModel model = fitted_model(eye, 0.0);

@@ -567,32 +567,40 @@ ClosestPoint SafeSurface::closest(const Eigen::Vector3d& p, double cap_mm,
                                   ClosestPoint* hint) const {
   const bool warm = hint && !hint->on_fan && std::isfinite(hint->phi);
   const bool global = !warm || hint->start_only;
+  // The nearest seed within cap + cover, looked up first: with none, every point of S is at
+  // least cap away, and the Newton search is not needed at all (in a scan of a ray, most
+  // queries away from the wall; a plan on the prior made 240,000 searches).
+  const Seed* seed = global ? nearest_seed(p, cap_mm + d_->seed_cover_mm) : nullptr;
+  if (global && !seed) {
+    ClosestPoint capped;
+    capped.phi = capped.psi = std::nan("");
+    capped.distance_mm = cap_mm;
+    if (hint) *hint = capped;
+    fan_closest(p, &capped);
+    return capped;
+  }
   ClosestPoint best =
       closest_on_surface(p, warm ? hint->phi : std::nan(""), warm ? hint->psi : std::nan(""));
   if (global) {
     // Another basin can only hold a nearer point if a seed lies within best + cover; basins
     // can be less than a knot apart where the bound folds, so try the nearest seed's unless
-    // it is the same point.
+    // it is the same point. (The nearest within cap + cover is the nearest within that.)
     const double search = std::min(best.distance_mm, cap_mm) + d_->seed_cover_mm;
-    if (const Seed* seed = nearest_seed(p, search)) {
+    if ((seed->point - p).squaredNorm() < search * search) {
       const double knot = grid().spacing_phi_rad;
       if (std::abs(seed->phi - best.phi) + std::abs(seed->psi - best.psi) > 0.05 * knot) {
         const ClosestPoint other = closest_on_surface(p, seed->phi, seed->psi);
         if (other.distance_mm < best.distance_mm) best = other;
       }
     } else if (best.distance_mm > cap_mm) {
-      // No seed within cap + cover: every point of S is at least cap away.
       best.distance_mm = cap_mm;
     }
   }
   if (hint) *hint = best;
-  if (best.distance_mm > cap_mm) {
-    ClosestPoint capped = best;
-    capped.distance_mm = cap_mm;
-    fan_closest(p, &capped);
-    if (capped.on_fan) return capped;
-    return best;
-  }
+  // Beyond the cap only the cap is returned: two starts of the search may both miss the
+  // nearest basin, and a distance past the cap is then a few um too long (up to 7 um at
+  // 1.6-4 mm on a bumpy bound), where the cap is a lower bound.
+  best.distance_mm = std::min(best.distance_mm, cap_mm);
   fan_closest(p, &best);
   return best;
 }
