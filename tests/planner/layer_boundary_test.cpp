@@ -320,6 +320,46 @@ TEST(LayerBoundary, TheModelBeforePredictsEachPull) {
 
 // A groove along phi = 0 pulls the back of the eye in by 3 mm: deep layers split in two
 // halves, and neither contains the centre direction. sigma_mm: on every control point alone.
+TEST(LayerBoundary, BeyondTheBoundAScanStepIsSafeWithoutASearch) {
+  // Along rays that cross the wall of the bumpy model: inside S the scan's value is F itself;
+  // beyond S it is -(margin + slack), no less than F, and F stays negative (dense samples)
+  // over the whole step it allows.
+  const RetinaModel model = bumpy_model();
+  const SafeSurface surface(model, kK, kMargin);
+  BoundaryOptions options;
+  options.slack_mm = 0.05;
+  const BoundaryFinder dut(surface, robot(), default_frame(), options);
+  const double beyond_mm = -(kMargin + options.slack_mm);
+  int inside = 0, skipped = 0;
+  for (double depth : {7.0, 12.0, 17.0}) {
+    for (int j = 0; j < 5; ++j) {
+      const double theta = 2 * M_PI * (j + 0.21) / 5;
+      const double limit = dut.scan_limit(theta);
+      for (double alpha = 0.0; alpha < limit; alpha += 0.04) {
+        const Eigen::Vector3d p = depth * dut.frame().direction(alpha, theta);
+        const double f = dut.feasibility_mm(p);
+        const double scan = dut.feasibility_or_beyond_mm(p, nullptr);
+        if (surface.inside(p)) {
+          EXPECT_EQ(scan, f) << "depth " << depth << " alpha " << alpha;
+          ++inside;
+          continue;
+        }
+        // F itself beyond the joint limits (no surface query there either).
+        EXPECT_TRUE(scan == beyond_mm || scan == f) << "depth " << depth << " alpha " << alpha;
+        EXPECT_GE(scan, f);
+        if (scan == beyond_mm) ++skipped;
+        const double step = -scan / depth;
+        for (int k = 1; k <= 20 && alpha + step * k / 20 < limit; ++k) {
+          EXPECT_LT(dut.feasibility_at(depth, alpha + step * k / 20, theta), 0.0)
+              << "depth " << depth << " alpha " << alpha << " k " << k;
+        }
+      }
+    }
+  }
+  EXPECT_GT(inside, 50);
+  EXPECT_GT(skipped, 50);
+}
+
 RetinaModel groove_model(double sigma_mm) {
   AnalyticEye eye;
   const SplineGrid grid = testing::default_grid();

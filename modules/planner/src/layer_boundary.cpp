@@ -59,13 +59,28 @@ double BoundaryFinder::joint_margin_rad(const Eigen::Vector3d& d) const {
          options_.joint_margin_rad;
 }
 
+double BoundaryFinder::depth_joint_mm(const Eigen::Vector3d& p) const {
+  return p.norm() * joint_scale_ * joint_margin_rad(p);
+}
+
 double BoundaryFinder::feasibility_mm(const Eigen::Vector3d& p, ClosestPoint* hint) const {
-  const double depth = p.norm();
-  const double joint = depth * joint_scale_ * joint_margin_rad(p);
+  const double joint = depth_joint_mm(p);
   if (joint < 0.0) return joint - options_.slack_mm;  // outside the limits: no surface query
   // Beyond a few mm only the sign and a lower bound matter (the step size): cap the search.
   constexpr double kCapMm = 2.0;
   return std::min(surface_->clearance_mm(p, kCapMm, hint), joint) - options_.slack_mm;
+}
+
+double BoundaryFinder::feasibility_or_beyond_mm(const Eigen::Vector3d& p,
+                                                ClosestPoint* hint) const {
+  // Beyond S the signed distance is negative, so F <= -(margin + slack) and, F being
+  // 1-Lipschitz, it stays negative for at least that far: a step of a scan needs no more
+  // than one bound value there.
+  if (depth_joint_mm(p) >= 0.0 && !surface_->inside(p)) {
+    if (hint) hint->phi = std::nan("");
+    return -(surface_->margin_mm() + options_.slack_mm);
+  }
+  return feasibility_mm(p, hint);
 }
 
 bool FeasibilityChain::at_least(const Eigen::Vector3d& x, double threshold_mm) {
@@ -208,7 +223,10 @@ Intervals BoundaryFinder::scan_ray(double depth, double theta) const {
   ClosestPoint hint;
   hint.phi = std::nan("");
   double alpha = 0.0;
-  double f = feasibility_at(depth, alpha, theta, &hint);
+  auto scan_at = [&](double a) {
+    return feasibility_or_beyond_mm(depth * frame_.direction(a, theta), &hint);
+  };
+  double f = scan_at(alpha);
   bool in = f >= 0.0;
   double start = 0.0;
   while (alpha < limit) {
@@ -217,7 +235,7 @@ Intervals BoundaryFinder::scan_ray(double depth, double theta) const {
     // A hinted (local) query is only an upper bound of |F|: use it for short steps near the
     // surface, where the basin cannot change, and a global query for long ones.
     if (std::abs(f) > kLocalQueryMm) hint.phi = std::nan("");
-    const double f_next = feasibility_at(depth, next, theta, &hint);
+    const double f_next = scan_at(next);
     const bool in_next = f_next >= 0.0;
     if (in_next != in) {
       const double root = in ? verified_root(depth, theta, alpha, next, &hint)

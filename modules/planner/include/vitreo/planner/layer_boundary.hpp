@@ -102,6 +102,9 @@ class BoundaryFinder {
                         ClosestPoint* hint = nullptr) const {
     return feasibility_mm(depth_mm * frame_.direction(alpha, theta), hint);
   }
+  /// F(p), except beyond S (F < -margin there): then -(margin + slack), which is all a scan's
+  /// step needs, without a closest-point search.
+  double feasibility_or_beyond_mm(const Eigen::Vector3d& p, ClosestPoint* hint) const;
   /// F and dF/dalpha along the ray (slope NaN where it is not known).
   double feasibility_slope(double depth_mm, double alpha, double theta, ClosestPoint* hint,
                            double* slope) const;
@@ -137,6 +140,8 @@ class BoundaryFinder {
 
  private:
   double joint_margin_rad(const Eigen::Vector3d& d) const;
+  /// The joint limits' term of F [mm] (before the slack).
+  double depth_joint_mm(const Eigen::Vector3d& p) const;
   /// Pulls the ends of the intervals of one ray inward until options_.verify holds there;
   /// drops intervals that vanish. `predicted`: a pull per end expected from the model before
   /// (0: none), aligned with *intervals; `from_spline` gets the kept intervals as they were
