@@ -1,5 +1,6 @@
 #include "vitreo/planner/ring_design.hpp"
 
+#include <Eigen/Core>
 #include <algorithm>
 #include <cmath>
 #include <cstdlib>
@@ -18,6 +19,9 @@ double half_width(double r, double z, double radius) {
   return std::acos(std::clamp(c, -1.0, 1.0));
 }
 
+// Rounding allowance of the triangle inequality that lets the wall scans jump [mm].
+constexpr double kJumpSlackMm = 1e-6;
+
 // Samples of one section, h apart.
 struct Samples {
   double h = 0.05;
@@ -30,7 +34,6 @@ struct Samples {
   std::vector<char> dead;         // no site can cover it
 
   int rows() const { return static_cast<int>(row_r.size()); }
-  double alpha_of(int row, int k) const { return (k + 0.5) * h / row_r[static_cast<size_t>(row)]; }
 
   // Calls fn(index) for every sample within `radius` of the site (z, a_site) or of the mirror
   // site (z, -a_mirror) of the opposite section.
@@ -42,17 +45,29 @@ struct Samples {
       const double r = row_r[static_cast<size_t>(i)];
       const double delta = half_width(r, z, radius);
       if (!std::isfinite(delta)) continue;
-      const double lo = std::max(0.0, std::min(a_site - delta, -a_mirror - delta));
-      const double hi = std::max(a_site + delta, delta - a_mirror);
-      const int k0 = std::max(0, static_cast<int>(std::floor(lo * r / h - 0.5)));
-      const int k1 = std::min(row_count[static_cast<size_t>(i)] - 1,
-                              static_cast<int>(std::ceil(hi * r / h - 0.5)));
-      for (int k = k0; k <= k1; ++k) {
-        const double ak = alpha_of(i, k);
-        if (std::abs(ak - a_site) <= delta || std::abs(ak + a_mirror) <= delta) {
-          fn(static_cast<size_t>(row_first[static_cast<size_t>(i)] + k));
+      // The samples within delta of the site's angle, and those within delta of the mirror's
+      // (-a_mirror: only near the axis), in increasing angle: two index ranges, each a little
+      // wider than its interval (a single range from the axis made most of a design's cost).
+      const int last = row_count[static_cast<size_t>(i)] - 1;
+      const auto index_below = [&](double a) {
+        return std::max(0, static_cast<int>(std::floor(a * r / h - 0.5)));
+      };
+      const auto index_above = [&](double a) {
+        return std::min(last, static_cast<int>(std::ceil(a * r / h - 0.5)));
+      };
+      const int first = row_first[static_cast<size_t>(i)];
+      int k = 0;
+      const auto visit = [&](int k1) {
+        for (; k <= k1; ++k) {
+          const double ak = a[static_cast<size_t>(first + k)];
+          if (std::abs(ak - a_site) <= delta || std::abs(ak + a_mirror) <= delta) {
+            fn(static_cast<size_t>(first + k));
+          }
         }
-      }
+      };
+      if (delta > a_mirror) visit(index_above(delta - a_mirror));
+      k = std::max(k, index_below(a_site - delta));
+      visit(index_above(a_site + delta));
     }
   }
 };
@@ -82,11 +97,18 @@ class Sections {
         radius_(radius),
         needless_(needless_alpha),
         samples_(walls.size()),
-        table_(walls.size()) {
+        table_(walls.size()),
+        along_(walls.size()) {
     for (size_t k = 0; k < walls.size(); ++k) {
       for (double w = top; w <= bottom + kTableStepMm; w += kTableStepMm) {
         const double alpha = walls[k].alpha_at(w);
-        table_[k].push_back({alpha, std::cos(alpha), std::sin(alpha)});
+        const double depth = top + kTableStepMm * static_cast<double>(table_[k].size());
+        const WallPoint point{alpha, std::cos(alpha), std::sin(alpha), depth};
+        along_[k].push_back(table_[k].empty()
+                                ? 0.0
+                                : along_[k].back() +
+                                      (point.in_section() - table_[k].back().in_section()).norm());
+        table_[k].push_back(point);
       }
     }
     const double weight_scale = 1.0 / static_cast<double>(walls.size());
@@ -132,8 +154,24 @@ class Sections {
   static constexpr double kTableStepMm = 0.01;
   struct WallPoint {
     double alpha, cos_alpha, sin_alpha;
+    double depth_mm;
+    Eigen::Vector2d in_section() const { return depth_mm * Eigen::Vector2d(cos_alpha, sin_alpha); }
   };
   size_t table_size() const { return table_.front().size(); }
+  // The first tabulated point after t at least length_mm along section k's wall from it, and
+  // the last one before t (at least t + 1 and at most t - 1).
+  size_t ahead(size_t k, size_t t, double length_mm) const {
+    const std::vector<double>& along = along_[k];
+    const auto from = along.begin() + static_cast<std::ptrdiff_t>(t + 1);
+    return static_cast<size_t>(std::lower_bound(from, along.end(), along[t] + length_mm) -
+                               along.begin());
+  }
+  size_t behind(size_t k, size_t t, double length_mm) const {
+    const std::vector<double>& along = along_[k];
+    const auto to = along.begin() + static_cast<std::ptrdiff_t>(t);
+    const auto after = std::upper_bound(along.begin(), to, along[t] - length_mm);
+    return after == along.begin() ? 0 : static_cast<size_t>(after - along.begin()) - 1;
+  }
   const WallPoint& tabulated(size_t k, size_t i) const { return table_[k][i]; }
   double alpha(size_t k, const Site& site) const { return site.f * alpha(k, site.z); }
   double widest(double z) const {
@@ -192,6 +230,7 @@ class Sections {
   std::vector<std::pair<double, double>> needless_;
   std::vector<Samples> samples_;
   std::vector<std::vector<WallPoint>> table_;
+  std::vector<std::vector<double>> along_;  // length of the tabulated wall up to each point
 };
 
 // Fills the design's uncovered volume, ring length and line shares from its sites.
@@ -352,15 +391,21 @@ CoverageDesign design_rings(const std::vector<MeridianWall>& walls, double top, 
           const double cos_gap = cos_a * wall.cos_alpha + sin_a * wall.sin_alpha;
           return r * r + w * w - 2.0 * r * w * cos_gap <= rd * rd;
         };
-        // The admissible depths run from the first wall point within rd to the last.
+        // The admissible depths run from the first wall point within rd to the last. A point
+        // at distance d from the sample is followed along the wall by none within rd for
+        // d - rd of the wall's length (the triangle inequality): the scans jump that far.
+        const Eigen::Vector2d x = r * Eigen::Vector2d(cos_a, sin_a);
+        auto jump_mm = [&](size_t t) {
+          return (sections.tabulated(k, t).in_section() - x).norm() - rd - kJumpSlackMm;
+        };
         size_t first = t0;
-        while (first <= t1 && !within(first)) ++first;
+        while (first <= t1 && !within(first)) first = sections.ahead(k, first, jump_mm(first));
         if (first > t1) {
           s.dead[idx] = 1;
           continue;
         }
         size_t last = t1;
-        while (!within(last)) --last;
+        while (!within(last)) last = std::max(first, sections.behind(k, last, jump_mm(last)));
         const double lo = top + step * static_cast<double>(first);
         const double hi = top + step * static_cast<double>(last);
         needs.push_back({lo, hi});
