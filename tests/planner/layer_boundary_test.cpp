@@ -395,6 +395,52 @@ TEST(LayerBoundary, FindsSeveralComponents) {
   EXPECT_EQ(dut.layer(8.0, 32).components, 1);
 }
 
+TEST(LayerBoundary, AScanFindsEverySignChangeThatDenseSamplingFinds) {
+  // The scan's long steps (over-relaxed, and through the margin's band by the ball about a
+  // point of S) must not step over a crossing: every sign change of F between 1500 samples
+  // along a ray is an end of the scan's intervals, and every end lies at one.
+  const RetinaModel groove = groove_model(0.0);
+  const RetinaModel bumpy = bumpy_model();
+  int ends = 0, several = 0;
+  for (const RetinaModel* model : {&groove, &bumpy}) {
+    const SafeSurface surface(*model, kK, kMargin);
+    BoundaryOptions options;
+    options.slack_mm = 0.05;
+    const BoundaryFinder dut(surface, robot(), default_frame(), options);
+    for (double depth : {9.0, 15.0, 19.0}) {
+      for (int j = 0; j < 4; ++j) {
+        const double theta = 2 * M_PI * (j + 0.4) / 4;
+        const double limit = dut.scan_limit(theta);
+        const Intervals scan = dut.scan_ray(depth, theta);
+        std::vector<double> scan_ends;
+        for (const auto& [a, b] : scan) {
+          if (a > 0.0) scan_ends.push_back(a);
+          if (b < limit) scan_ends.push_back(b);
+        }
+        constexpr int kSamples = 1500;
+        const double step = limit / kSamples;
+        std::vector<double> crossings;  // the middle of each gap where F changes sign
+        bool in = dut.feasibility_at(depth, 0.0, theta) >= 0.0;
+        for (int k = 1; k <= kSamples; ++k) {
+          const bool in_k = dut.feasibility_at(depth, std::min(k * step, limit), theta) >= 0.0;
+          if (in_k != in) crossings.push_back((k - 0.5) * step);
+          in = in_k;
+        }
+        ASSERT_EQ(scan_ends.size(), crossings.size()) << "depth " << depth << " theta " << theta;
+        for (size_t i = 0; i < crossings.size(); ++i) {
+          EXPECT_NEAR(scan_ends[i], crossings[i], 0.5 * step + 1e-9)
+              << "depth " << depth << " theta " << theta;
+        }
+        ends += static_cast<int>(scan_ends.size());
+        if (scan_ends.size() >= 2) ++several;
+      }
+    }
+  }
+  // The premise: rays that cross the wall, some of them more than once.
+  EXPECT_GE(ends, 24);
+  EXPECT_GE(several, 2);
+}
+
 TEST(LayerBoundary, TrackingALayerWithoutItsCentreFindsEveryEndOfEveryInterval) {
   // The groove layer (two components, centre infeasible) on a model whose bound tightens: the
   // inner and outer ends of every interval, tracked from the old layer, equal a fresh scan's.
