@@ -64,11 +64,15 @@ double BoundaryFinder::depth_joint_mm(const Eigen::Vector3d& p) const {
 }
 
 double BoundaryFinder::feasibility_mm(const Eigen::Vector3d& p, ClosestPoint* hint) const {
-  const double joint = depth_joint_mm(p);
-  if (joint < 0.0) return joint - options_.slack_mm;  // outside the limits: no surface query
+  return feasibility_with_joint_mm(p, depth_joint_mm(p), hint);
+}
+
+double BoundaryFinder::feasibility_with_joint_mm(const Eigen::Vector3d& p, double joint_mm,
+                                                 ClosestPoint* hint) const {
+  if (joint_mm < 0.0) return joint_mm - options_.slack_mm;  // outside the limits: no query
   // Beyond a few mm only the sign and a lower bound matter (the step size): cap the search.
   constexpr double kCapMm = 2.0;
-  return std::min(surface_->clearance_mm(p, kCapMm, hint), joint) - options_.slack_mm;
+  return std::min(surface_->clearance_mm(p, kCapMm, hint), joint_mm) - options_.slack_mm;
 }
 
 double BoundaryFinder::feasibility_or_beyond_mm(const Eigen::Vector3d& p,
@@ -76,11 +80,12 @@ double BoundaryFinder::feasibility_or_beyond_mm(const Eigen::Vector3d& p,
   // Beyond S the signed distance is negative, so F <= -(margin + slack) and, F being
   // 1-Lipschitz, it stays negative for at least that far: a step of a scan needs no more
   // than one bound value there.
-  if (depth_joint_mm(p) >= 0.0 && !surface_->inside(p)) {
+  const double joint_mm = depth_joint_mm(p);
+  if (joint_mm >= 0.0 && !surface_->inside(p)) {
     if (hint) hint->phi = std::nan("");
     return -(surface_->margin_mm() + options_.slack_mm);
   }
-  return feasibility_mm(p, hint);
+  return feasibility_with_joint_mm(p, joint_mm, hint);
 }
 
 bool FeasibilityChain::at_least(const Eigen::Vector3d& x, double threshold_mm) {

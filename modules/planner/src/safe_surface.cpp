@@ -568,8 +568,8 @@ ClosestPoint SafeSurface::closest(const Eigen::Vector3d& p, double cap_mm,
   const bool warm = hint && !hint->on_fan && std::isfinite(hint->phi);
   const bool global = !warm || hint->start_only;
   // The nearest seed within cap + cover, looked up first: with none, every point of S is at
-  // least cap away, and the Newton search is not needed at all (in a scan of a ray, most
-  // queries away from the wall; a plan on the prior made 240,000 searches).
+  // least cap away, and the Newton search is not needed at all (queries away from the wall:
+  // 7 % of a plan on the prior).
   const Seed* seed = global ? nearest_seed(p, cap_mm + d_->seed_cover_mm) : nullptr;
   if (global && !seed) {
     ClosestPoint capped;

@@ -142,6 +142,9 @@ class BoundaryFinder {
   double joint_margin_rad(const Eigen::Vector3d& d) const;
   /// The joint limits' term of F [mm] (before the slack).
   double depth_joint_mm(const Eigen::Vector3d& p) const;
+  /// F(p) with that term already known.
+  double feasibility_with_joint_mm(const Eigen::Vector3d& p, double joint_mm,
+                                   ClosestPoint* hint) const;
   /// Pulls the ends of the intervals of one ray inward until options_.verify holds there;
   /// drops intervals that vanish. `predicted`: a pull per end expected from the model before
   /// (0: none), aligned with *intervals; `from_spline` gets the kept intervals as they were
