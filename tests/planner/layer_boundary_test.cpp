@@ -318,8 +318,6 @@ TEST(LayerBoundary, TheModelBeforePredictsEachPull) {
   }
 }
 
-// A groove along phi = 0 pulls the back of the eye in by 3 mm: deep layers split in two
-// halves, and neither contains the centre direction. sigma_mm: on every control point alone.
 TEST(LayerBoundary, BeyondTheBoundAScanStepIsSafeWithoutASearch) {
   // Along rays that cross the wall of the bumpy model: inside S the scan's value is F itself;
   // beyond S it is -(margin + slack), no less than F, and F stays negative (dense samples)
@@ -360,6 +358,8 @@ TEST(LayerBoundary, BeyondTheBoundAScanStepIsSafeWithoutASearch) {
   EXPECT_GT(skipped, 50);
 }
 
+// A groove along phi = 0 pulls the back of the eye in by 3 mm: deep layers split in two
+// halves, and neither contains the centre direction. sigma_mm: on every control point alone.
 RetinaModel groove_model(double sigma_mm) {
   AnalyticEye eye;
   const SplineGrid grid = testing::default_grid();
@@ -396,9 +396,9 @@ TEST(LayerBoundary, FindsSeveralComponents) {
 }
 
 TEST(LayerBoundary, AScanFindsEverySignChangeThatDenseSamplingFinds) {
-  // The scan's long steps (over-relaxed, and through the margin's band by the ball about a
-  // point of S) must not step over a crossing: every sign change of F between 1500 samples
-  // along a ray is an end of the scan's intervals, and every end lies at one.
+  // The scan's steps (sphere tracing, and the cheap ones beyond S) must not step over a
+  // crossing: every sign change of F between 1500 samples along a ray is an end of the scan's
+  // intervals, and every end lies at one.
   const RetinaModel groove = groove_model(0.0);
   const RetinaModel bumpy = bumpy_model();
   int ends = 0, several = 0;

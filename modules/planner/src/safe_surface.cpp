@@ -592,8 +592,6 @@ ClosestPoint SafeSurface::closest(const Eigen::Vector3d& p, double cap_mm,
         const ClosestPoint other = closest_on_surface(p, seed->phi, seed->psi);
         if (other.distance_mm < best.distance_mm) best = other;
       }
-    } else if (best.distance_mm > cap_mm) {
-      best.distance_mm = cap_mm;
     }
   }
   if (hint) *hint = best;
