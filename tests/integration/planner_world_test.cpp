@@ -664,5 +664,49 @@ TEST(PlannerWorld, AStallIsSkippedThoughEveryModelMakesANewPlanButAPauseIsNoStal
   EXPECT_FALSE(world.tip_entered_trocar());
 }
 
+// A skip that reaches the plan's end ends the phase: there is nothing of it left to go on to.
+// Here, on a bound that is a sphere of 4 mm radius through the entry point (a short plan), every
+// trajectory is rejected once the robot is on the first layer, so the stall skips (every 30 s,
+// each twice as long) reach the end of the layers and then of the tour. Before, the next
+// trajectory went to the plan's end again: a lockstep run with censored scans could not reach
+// the tour's last stop from 1,150 s on and skipped nothing every 30 s for ever. Once the
+// retreat is due the trajectories get through, and the procedure ends.
+TEST(PlannerWorld, ASkipToThePlansEndEndsTheLayersAndTheTour) {
+  StandInWorld stand_in;
+  LockstepWorld& world = stand_in.world;
+  world.stand_in_mapper(sphere_model(model_grid(stand_in.config, world.robot()), 4.0, 0.03), 20.0);
+  ASSERT_TRUE(stand_in.start_onto_the_first_layer()) << world.supervisor().reason_text();
+  const PlannerNode& planner = *world.planner();
+  ASSERT_EQ(planner.phase(), PlannerNode::Phase::kLayers);
+  const int64_t accepted = world.supervisor_status().trajectories_accepted;
+  const int fault = world.add_fault(channels::kTrajectory, vitreo::testing::first_point_deeper);
+  // The skips made while the layers went on, and by the step that ended them (the message that
+  // names the skip is overwritten by the next rejection in the same step).
+  int skips_in_layers = 0, skips_at_their_end = -1;
+  ASSERT_TRUE(world.run_until(
+      [&] {
+        if (planner.phase() == PlannerNode::Phase::kLayers) {
+          skips_in_layers = planner.skips();
+        } else if (skips_at_their_end < 0) {
+          skips_at_their_end = planner.skips();
+        }
+        return planner.phase() == PlannerNode::Phase::kRetreat;
+      },
+      600.0))
+      << "phase " << static_cast<int>(planner.phase()) << ": " << planner.last_message();
+  EXPECT_EQ(skips_at_their_end, skips_in_layers + 1) << "the layers did not end on a skip";
+  EXPECT_GE(skips_in_layers, 1);
+  // A stalled tour is planned afresh twice before any of it is skipped.
+  EXPECT_EQ(planner.tour_replans(), 2);
+  EXPECT_GT(planner.skips(), skips_at_their_end) << "the tour did not end on a skip";
+  EXPECT_EQ(world.supervisor_status().trajectories_accepted, accepted);
+  world.remove_fault(fault);
+  EXPECT_TRUE(world.run_until(
+      [&] { return world.supervisor_status().state == vitreo::supervisor_status_t::STATE_DONE; },
+      30.0))
+      << world.supervisor().reason_text() << "; planner: " << planner.last_message();
+  stand_in.expect_safe();
+}
+
 }  // namespace
 }  // namespace vitreo::world

@@ -681,10 +681,10 @@ void PlannerNode::maybe_publish() {
     if (!active && ++failures_at_rest_ >= kFailuresBeforeSkip && can_skip()) {
       failures_at_rest_ = 0;
       restart_from_rest_ = true;
-      message_ += "; " + skip_ahead(&skips_in_a_row_);
+      skip_ahead(&skips_in_a_row_, message_ + "; ");
     }
   }
-  if (replanned) start_refresh();
+  if (replanned && phase_ == Phase::kLayers) start_refresh();
 }
 
 bool PlannerNode::runs_past_splice(const Published& trajectory, double lead_s) const {
@@ -1029,13 +1029,13 @@ void PlannerNode::skip_a_stall() {
   // cleanup tour, each repaired to end at rest before the same failing stretch; over UDP, the
   // robot once stood 370 s at rest while every trajectory was dropped in its first hold and
   // each re-plan made a new plan version.
-  message_ = "no progress along the plan for " + std::to_string(static_cast<int>(kStallS)) +
-             " s: " + skip_ahead(&stall_skips_in_a_row_);
+  skip_ahead(&stall_skips_in_a_row_, "no progress along the plan for " +
+                                         std::to_string(static_cast<int>(kStallS)) + " s: ");
 }
 
 bool PlannerNode::can_skip() const { return phase_ == Phase::kLayers || phase_ == Phase::kCleanup; }
 
-std::string PlannerNode::skip_ahead(int* skips_in_a_row) {
+void PlannerNode::skip_ahead(int* skips_in_a_row, const std::string& why) {
   // Each skip in a row goes twice as far: a whole run once failed the same way, a few mm from
   // the robot, after every skip of 5 mm.
   const double skip_mm = kSkipMm * static_cast<double>(1 << std::min(*skips_in_a_row, 6));
@@ -1051,8 +1051,22 @@ std::string PlannerNode::skip_ahead(int* skips_in_a_row) {
   // at rest was followed by a stall skip at once, for the time those failures had taken).
   stall_progress_mm_ = 0.0;
   stall_clock_us_ = 0;
-  return "skipped " + std::to_string(static_cast<int>(skip_mm)) + " mm of the plan" +
-         (phase_ == Phase::kLayers ? " (left to the cleanup tour)" : "");
+  const std::string what = why + "skipped " + std::to_string(static_cast<int>(skip_mm)) +
+                           " mm of the plan" +
+                           (phase_ == Phase::kLayers ? " (left to the cleanup tour)" : "");
+  message_ = what;
+  // A skip to the plan's end leaves nothing to go on to: the phase is over. Before, the next
+  // trajectory went to that end again, and a lockstep run with censored scans failed to reach
+  // the tour's last stop from 1,150 s on, skipping "320 mm" of nothing every 30 s for ever.
+  if (plan_progress_s_ >= plan_.length_mm() - 1e-9) {
+    phase_final_seq_ = -1;
+    if (phase_ == Phase::kLayers) {
+      start_cleanup();
+    } else {
+      start_retreat();
+    }
+    message_ = what + ", to its end; " + message_;
+  }
 }
 
 void PlannerNode::start_cleanup() {

@@ -179,8 +179,8 @@ class PlannerNode {
   /// Only the layers and the tour skip what fails (what the layers skip is left to the tour).
   bool can_skip() const;
   /// Moves progress kSkipMm ahead, doubled for each skip in a row (*skips_in_a_row counts
-  /// them); returns what it did, for the message.
-  std::string skip_ahead(int* skips_in_a_row);
+  /// them), and says so in the message after `why`. A skip to the plan's end ends the phase.
+  void skip_ahead(int* skips_in_a_row, const std::string& why);
   /// Classifies the coverage grid and plans the tour through what is left (a job).
   void start_cleanup();
   void finish_cleanup(double cpu_ms);
