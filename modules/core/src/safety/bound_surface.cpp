@@ -890,15 +890,18 @@ class BoundSurface::Impl::DistanceNode final
       : surface_(surface), p_(p) {
     this->model1 = surface.bvh.get();
     this->result = result;
-    // The query point as a degenerate RSS: a rectangle of size 0 and radius 0 at p.
-    this->model2_bv.axis.setIdentity();
-    this->model2_bv.To = p;
-    this->model2_bv.l[0] = this->model2_bv.l[1] = 0.0;
-    this->model2_bv.r = 0.0;
   }
+  // The distance from the query point to the node's RSS: FCL's rectangle [0, l0] x [0, l1] in
+  // its axes at To, swept by a sphere of radius r. RSS::distance against the point as a
+  // degenerate RSS gives the same, through the general rectangle-to-rectangle case, which was
+  // 40 % of a query's time.
   double BVTesting(int b1, int) const override {
-    return this->model1->getBV(b1).bv.distance(this->model2_bv) -
-           surface_.node_chord[static_cast<size_t>(b1)];
+    const fcl::RSSd& bv = this->model1->getBV(b1).bv;
+    const Eigen::Vector3d t = bv.axis.transpose() * (p_ - bv.To);
+    const double dx = t.x() - std::clamp(t.x(), 0.0, bv.l[0]);
+    const double dy = t.y() - std::clamp(t.y(), 0.0, bv.l[1]);
+    const double to_rss = std::max(std::sqrt(dx * dx + dy * dy + t.z() * t.z()) - bv.r, 0.0);
+    return to_rss - surface_.node_chord[static_cast<size_t>(b1)];
   }
   void leafTesting(int b1, int) const override {
     const int k = this->model1->getBV(b1).primitiveId();
