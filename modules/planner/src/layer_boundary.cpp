@@ -22,6 +22,10 @@ void narrow(double x, double fx, double* in, double* f_in, double* out, double* 
 
 // Below this |F| a ray step is short enough to stay in the closest point's basin.
 constexpr double kLocalQueryMm = 0.3;
+// Largest over-relaxation of the scans' steps (1: plain sphere tracing).
+constexpr double kMaxRelax = 1.9;
+// How much the margin's ball about a point of S is shrunk against rounding [mm].
+constexpr double kBallShrinkMm = 1e-9;
 
 }  // namespace
 
@@ -231,20 +235,71 @@ Intervals BoundaryFinder::scan_ray(double depth, double theta) const {
   auto scan_at = [&](double a) {
     return feasibility_or_beyond_mm(depth * frame_.direction(a, theta), &hint);
   };
-  double f = scan_at(alpha);
+  // Where F < 0 a point c of S certifies more than the ball |F| about alpha: every point
+  // within margin + slack of c is infeasible, and the ray meets that ball in one arc
+  // (|x(alpha) - c|^2 is a sinusoid in alpha). Returns where the arc about `a` ends (`a` if
+  // it is not inside). Beyond the wall, in the margin's band, plain steps start from nothing at
+  // the root: 44 % of a plan's searches were there.
+  const Eigen::Vector3d radial = std::cos(theta) * frame_.e1 + std::sin(theta) * frame_.e2;
+  const double ball_mm = surface_->margin_mm() + options_.slack_mm - kBallShrinkMm;
+  auto ball_exit = [&](double a, const Eigen::Vector3d& c) {
+    const double along = c.dot(frame_.centre), across = c.dot(radial);
+    const double r = std::hypot(along, across);
+    if (r <= 0.0 || (depth * frame_.direction(a, theta) - c).norm() >= ball_mm) return a;
+    // along cos(x) + across sin(x) = r cos(x - phase) >= k inside the ball.
+    const double k = (depth * depth + c.squaredNorm() - ball_mm * ball_mm) / (2.0 * depth);
+    const double phase = std::atan2(across, along);
+    const double half = std::acos(std::clamp(k / r, -1.0, 1.0));
+    // The arc [phase - half, phase + half] (mod 2 pi) that holds a.
+    const double centre = phase + 2.0 * M_PI * std::round((a - phase) / (2.0 * M_PI));
+    return std::max(a, centre + half - 1e-12);
+  };
+  Eigen::Vector3d surface_point = Eigen::Vector3d::Zero();
+  bool have_point = false;
+  auto keep_point = [&]() {
+    if (std::isfinite(hint.phi)) {  // a search ran: its point is on S
+      surface_point = hint.point;
+      have_point = true;
+    }
+  };
+  auto query = [&](double a) {
+    const double value = scan_at(a);
+    keep_point();
+    return value;
+  };
+  double f = query(alpha);
   bool in = f >= 0.0;
   double start = 0.0;
+  double rate = 1.0;  // the fall of |F| per mm of the last step (1: as if head on)
   while (alpha < limit) {
-    const double step = std::max(std::abs(f) / depth, min_step);
-    const double next = std::min(alpha + step, limit);
     // A hinted (local) query is only an upper bound of |F|: use it for short steps near the
     // surface, where the basin cannot change, and a global query for long ones.
-    if (std::abs(f) > kLocalQueryMm) hint.phi = std::nan("");
-    const double f_next = scan_at(next);
+    const bool local = std::abs(f) <= kLocalQueryMm;
+    if (!local) hint.phi = std::nan("");
+    // Over-relaxed sphere tracing (after Keinert et al., "Enhanced sphere tracing", 2014): a
+    // step of w |F| stands where F keeps its sign and the balls of radius |F| about its two ends
+    // still cover it; else the plain step |F| is taken instead. Along a wall met at a grazing
+    // angle plain steps shrink or grow by little each: most of a plan's queries were there.
+    // Where |F| fell by a share `rate` of the last step, F linear would keep the cover up to
+    // w = 2 / (1 + rate): a little less than that, from 1 (head on) to kMaxRelax.
+    const double plain = std::max(std::abs(f) / depth, min_step);
+    const double certified = f < 0.0 && have_point ? ball_exit(alpha, surface_point) : alpha;
+    const double w = std::clamp(0.9 * 2.0 / (1.0 + rate), 1.0, kMaxRelax);
+    const double relaxed = w * std::abs(f) / depth;
+    double next = std::min(std::max(alpha + std::max(plain, relaxed), certified), limit);
+    double f_next = query(next);
+    if (relaxed > plain && next > certified &&
+        ((f_next >= 0.0) != in || (next - alpha) * depth > std::abs(f) + std::abs(f_next))) {
+      if (!local) hint.phi = std::nan("");
+      next = std::min(std::max(alpha + plain, certified), limit);
+      f_next = query(next);
+    }
+    rate = (std::abs(f) - std::abs(f_next)) / ((next - alpha) * depth);
     const bool in_next = f_next >= 0.0;
     if (in_next != in) {
       const double root = in ? verified_root(depth, theta, alpha, next, &hint)
                              : verified_root(depth, theta, next, alpha, &hint);
+      keep_point();
       if (in) {
         out.emplace_back(start, root);
       } else {
