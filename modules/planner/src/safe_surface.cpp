@@ -14,14 +14,18 @@ constexpr double kMinVariance = 1e-14;  // mm^2; keeps sigma's derivatives finit
 constexpr int kFanSamplesPerInterval = 8;
 constexpr size_t kFanBlock = 8;  // samples per block of the nearest-sample search
 
-// Value and derivatives (d/dtp, d/dts, second) of sum c[i * side + j] tp^i ts^j.
-void eval_polynomial(const double* c, int side, double tp, double ts, double out[6]) {
+// Value and derivatives (d/dtp, d/dts, second) of sum c[i * side + j] tp^i ts^j, with the
+// side fixed at compile time where kSide > 0 (the loops then unroll: the surface samples of
+// a plan on the prior were a third of its instructions), else `side`.
+template <int kSide>
+void eval_polynomial_sized(const double* c, int side, double tp, double ts, double out[6]) {
+  const int n = kSide > 0 ? kSide : side;
   double v = 0.0, vp = 0.0, vs = 0.0, vpp = 0.0, vps = 0.0, vss = 0.0;
-  for (int i = side - 1; i >= 0; --i) {
+  for (int i = n - 1; i >= 0; --i) {
     // The row polynomial in ts and its derivatives (Horner).
     double r = 0.0, rs = 0.0, rss = 0.0;
-    const double* row = c + i * side;
-    for (int j = side - 1; j >= 0; --j) {
+    const double* row = c + i * n;
+    for (int j = n - 1; j >= 0; --j) {
       rss = rss * ts + 2.0 * rs;
       rs = rs * ts + r;
       r = r * ts + row[j];
@@ -42,16 +46,50 @@ void eval_polynomial(const double* c, int side, double tp, double ts, double out
   out[5] = vss;
 }
 
-// The value alone of sum c[i * side + j] tp^i ts^j.
-double eval_polynomial_value(const double* c, int side, double tp, double ts) {
+// The value alone.
+template <int kSide>
+double eval_polynomial_value_sized(const double* c, int side, double tp, double ts) {
+  const int n = kSide > 0 ? kSide : side;
   double v = 0.0;
-  for (int i = side - 1; i >= 0; --i) {
-    const double* row = c + i * side;
+  for (int i = n - 1; i >= 0; --i) {
+    const double* row = c + i * n;
     double r = 0.0;
-    for (int j = side - 1; j >= 0; --j) r = r * ts + row[j];
+    for (int j = n - 1; j >= 0; --j) r = r * ts + row[j];
     v = v * tp + r;
   }
   return v;
+}
+
+// The sides of degree 2 and 3 splines' mean (degree + 1) and variance (2 degree + 1)
+// polynomials are unrolled; the same operations in the same order, so the same values.
+void eval_polynomial(const double* c, int side, double tp, double ts, double out[6]) {
+  switch (side) {
+    case 3:
+      return eval_polynomial_sized<3>(c, side, tp, ts, out);
+    case 4:
+      return eval_polynomial_sized<4>(c, side, tp, ts, out);
+    case 5:
+      return eval_polynomial_sized<5>(c, side, tp, ts, out);
+    case 7:
+      return eval_polynomial_sized<7>(c, side, tp, ts, out);
+    default:
+      return eval_polynomial_sized<0>(c, side, tp, ts, out);
+  }
+}
+
+double eval_polynomial_value(const double* c, int side, double tp, double ts) {
+  switch (side) {
+    case 3:
+      return eval_polynomial_value_sized<3>(c, side, tp, ts);
+    case 4:
+      return eval_polynomial_value_sized<4>(c, side, tp, ts);
+    case 5:
+      return eval_polynomial_value_sized<5>(c, side, tp, ts);
+    case 7:
+      return eval_polynomial_value_sized<7>(c, side, tp, ts);
+    default:
+      return eval_polynomial_value_sized<0>(c, side, tp, ts);
+  }
 }
 
 // d(phi, psi) and its derivatives.
