@@ -231,10 +231,13 @@ const SafeSurface::Seed* SafeSurface::nearest_seed(const Eigen::Vector3d& p,
   const Seed* best = nullptr;
   double best_d2 = radius_mm * radius_mm;
   const int max_ring = std::max({d_->buckets[0], d_->buckets[1], d_->buckets[2]}) + 1;
-  auto visit = [&](int i, int j, int k) {
-    const int b = (i * d_->buckets[1] + j) * d_->buckets[2] + k;
-    for (int s = d_->bucket_start[static_cast<size_t>(b)];
-         s < d_->bucket_start[static_cast<size_t>(b + 1)]; ++s) {
+  // The buckets (i, j, k_first..k_last): a column's buckets are consecutive, so their seeds are
+  // one run of seed_order (a face of the shell in one loop rather than bucket by bucket, where
+  // most buckets are empty: the buckets cover a volume, the seeds a sheet).
+  auto visit = [&](int i, int j, int k_first, int k_last) {
+    const int b = (i * d_->buckets[1] + j) * d_->buckets[2];
+    for (int s = d_->bucket_start[static_cast<size_t>(b + k_first)];
+         s < d_->bucket_start[static_cast<size_t>(b + k_last + 1)]; ++s) {
       const Seed& seed = d_->seeds[static_cast<size_t>(d_->seed_order[static_cast<size_t>(s)])];
       const double d2 = (seed.point - p).squaredNorm();
       if (d2 < best_d2) {
@@ -259,10 +262,10 @@ const SafeSurface::Seed* SafeSurface::nearest_seed(const Eigen::Vector3d& p,
       const bool i_face = std::abs(i - centre[0]) == ring;
       for (int j = j0; j <= j1; ++j) {
         if (i_face || std::abs(j - centre[1]) == ring) {
-          for (int k = k0; k <= k1; ++k) visit(i, j, k);
+          if (k0 <= k1) visit(i, j, k0, k1);
         } else {
           for (const int k : {centre[2] - ring, centre[2] + ring}) {
-            if (k >= 0 && k < d_->buckets[2]) visit(i, j, k);  // p may lie outside the box
+            if (k >= 0 && k < d_->buckets[2]) visit(i, j, k, k);  // p may lie outside the box
           }
         }
       }
