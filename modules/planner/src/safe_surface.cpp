@@ -473,6 +473,7 @@ ClosestPoint SafeSurface::closest_on_surface(const Eigen::Vector3d& p, double ph
     // trials all clamp to the same corner of the box (on the prior, 7 million of a plan's 10
     // million surface samples were such repeats). The corner is sampled once.
     bool corner_rejected = false;
+    bool sampled = false;  // a trial of this line search has been sampled
     for (int ls = 0; ls < 30; ++ls) {
       bool corner = true;
       for (int k = 0; k < 2; ++k) {
@@ -485,10 +486,16 @@ ClosestPoint SafeSurface::closest_on_surface(const Eigen::Vector3d& p, double ph
         continue;
       }
       corner_rejected = corner;
-      bt = bound_sample(trial[0], trial[1]);
+      // The first trial with the bound's derivatives (near S it is nearly always taken); after
+      // a rejection the value alone decides (bound_sample's value, computed the same way), and
+      // the derivatives follow for the trial taken: on the prior 64 % of all trials were not.
+      const bool full = !sampled;
+      sampled = true;
       jt = direction_jet(trial[0], trial[1]);
-      et = bt.r * jt.d - p;
+      if (full) bt = bound_sample(trial[0], trial[1]);
+      et = (full ? bt.r : bound_value(trial[0], trial[1])) * jt.d - p;
       if (last || 0.5 * et.squaredNorm() <= f * (1.0 + 1e-15)) {
+        if (!full) bt = bound_sample(trial[0], trial[1]);
         moved = true;
         break;
       }
