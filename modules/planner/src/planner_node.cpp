@@ -217,12 +217,7 @@ Reason PlannerNode::on_supervisor(const vitreo::supervisor_status_t& s) {
   if (s.state == vitreo::supervisor_status_t::STATE_RUNNING &&
       s.reason_code == kReasonWaitingForTrajectory && phase_final_seq_ >= 0 &&
       s.accepted_trajectory_seq == phase_final_seq_) {
-    phase_final_seq_ = -1;
-    if (phase_ == Phase::kLayers) {
-      start_cleanup();
-    } else if (phase_ == Phase::kCleanup) {
-      start_retreat();
-    }
+    end_phase();
   }
   return Reason::kNone;
 }
@@ -593,8 +588,7 @@ void PlannerNode::finish_plan(double cpu_ms) {
   // the supervisor on the last layer). What is left is the cleanup tour's.
   if (phase_ == Phase::kLayers && plan_.size() < 2) {
     const std::string why = "nothing of the layers is left on model " + std::to_string(model_seq_);
-    phase_final_seq_ = -1;
-    start_cleanup();
+    end_phase();
     message_ = why + "; " + message_;
   }
 }
@@ -1059,13 +1053,17 @@ void PlannerNode::skip_ahead(int* skips_in_a_row, const std::string& why) {
   // trajectory went to that end again, and a lockstep run with censored scans failed to reach
   // the tour's last stop from 1,150 s on, skipping "320 mm" of nothing every 30 s for ever.
   if (plan_progress_s_ >= plan_.length_mm() - 1e-9) {
-    phase_final_seq_ = -1;
-    if (phase_ == Phase::kLayers) {
-      start_cleanup();
-    } else {
-      start_retreat();
-    }
+    end_phase();
     message_ = what + ", to its end; " + message_;
+  }
+}
+
+void PlannerNode::end_phase() {
+  phase_final_seq_ = -1;
+  if (phase_ == Phase::kLayers) {
+    start_cleanup();
+  } else if (phase_ == Phase::kCleanup) {
+    start_retreat();
   }
 }
 

@@ -181,6 +181,8 @@ class PlannerNode {
   /// Moves progress kSkipMm ahead, doubled for each skip in a row (*skips_in_a_row counts
   /// them), and says so in the message after `why`. A skip to the plan's end ends the phase.
   void skip_ahead(int* skips_in_a_row, const std::string& why);
+  /// The layers go on to the cleanup tour, the tour to the retreat.
+  void end_phase();
   /// Classifies the coverage grid and plans the tour through what is left (a job).
   void start_cleanup();
   void finish_cleanup(double cpu_ms);
