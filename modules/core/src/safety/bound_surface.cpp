@@ -121,7 +121,11 @@ class BernsteinBounds {
 // [0, 1] (part j in out[j]): de Casteljau splits off one part at a time, and one pass gives both
 // sides of a split (the first and last points of its levels).
 constexpr int kMaxParts = 16;  // BoundSurfaceOptions::subdivision <= 16
-void bernstein_parts(const double* in, int n, int parts, double (*out)[kMaxPoly]) {
+// kN > 0 fixes the degree at compile time (the loops unroll; the same operations in the same
+// order), 0 takes it from n.
+template <int kN>
+void bernstein_parts_of(const double* in, int n_runtime, int parts, double (*out)[kMaxPoly]) {
+  const int n = kN > 0 ? kN : n_runtime;
   double w[kMaxPoly];
   for (int k = 0; k <= n; ++k) w[k] = in[k];
   for (int j = 0; j + 1 < parts; ++j) {
@@ -135,6 +139,17 @@ void bernstein_parts(const double* in, int n, int parts, double (*out)[kMaxPoly]
     for (int k = 0; k <= n; ++k) w[k] = right[k];
   }
   for (int k = 0; k <= n; ++k) out[parts - 1][k] = w[k];
+}
+
+void bernstein_parts(const double* in, int n, int parts, double (*out)[kMaxPoly]) {
+  switch (n) {  // 2 x the spline's degree
+    case 4:
+      return bernstein_parts_of<4>(in, n, parts, out);
+    case 6:
+      return bernstein_parts_of<6>(in, n, parts, out);
+    default:
+      return bernstein_parts_of<0>(in, n, parts, out);
+  }
 }
 
 // Closest distance from p to triangle abc (Ericson, Real-Time Collision Detection, 5.1.5).
