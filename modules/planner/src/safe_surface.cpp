@@ -296,6 +296,12 @@ const double* SafeSurface::cell_polynomials(int cell) const {
     for (int k = 0; k < m; ++k) c += basis_of[k][q] * cp[index[k]];
     out[q] = c;
   }
+  // The variance only matters with a bound below the mean: the margin surface (k_sigma 0) keeps
+  // zeros there, and its sigma is the floor's, times 0.
+  if (d->k_sigma == 0.0) {
+    d->poly_ready[static_cast<size_t>(cell)] = 1;
+    return out;
+  }
   // Variance: h^T C h with h = basis_of tau (tau the monomials), so its coefficients are those
   // of basis_of^T C basis_of gathered by the sum of the exponents.
   double cov[kMaxPatchSize][kMaxPatchSize];
@@ -383,7 +389,8 @@ double SafeSurface::sampled_bound_mm(double phi, double psi) const {
   // The model's own basis sums: one query at a point costs far less this way than building
   // the cell's polynomials, which the seeds and the fan samples, one or a few per cell of the
   // whole domain, would otherwise force for every cell.
-  return std::max(0.0, d_->model.lower_bound(phi, psi, d_->k_sigma));
+  return std::max(0.0, d_->k_sigma == 0.0 ? d_->model.mean(phi, psi)
+                                          : d_->model.lower_bound(phi, psi, d_->k_sigma));
 }
 
 double SafeSurface::bound_radius_mm(double phi, double psi) const {
