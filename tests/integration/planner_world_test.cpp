@@ -562,8 +562,8 @@ TEST(PlannerWorld, AStallIsSkippedThoughEveryModelMakesANewPlanButAPauseIsNoStal
   const SystemConfig& config = stand_in.config;
   LockstepWorld& world = stand_in.world;
   ASSERT_TRUE(start_procedure(world)) << world.supervisor().reason_text();
-  // Skips of the plan are the planner's own count (a status message naming one is soon
-  // overwritten by the next rejection).
+  // Skips of the plan are the planner's own count (its message is soon replaced by the next
+  // rejection's; the next PLANNER_STATUS names the skip all the same, below).
   const PlannerNode& planner = *world.planner();
   double first_stall_s = -1.0, last_moving_s = 0.0;
   int k = 0;
@@ -593,9 +593,12 @@ TEST(PlannerWorld, AStallIsSkippedThoughEveryModelMakesANewPlanButAPauseIsNoStal
   // After the skip, the next trajectory from rest joins the plan past the skipped 5 mm, not at
   // the robot's own point of it (which the nearest point of the plan is: it rests on it).
   vitreo::planner_status_t status{};
+  int statuses_naming_the_skip = 0;
   world.on_channel(channels::kPlannerStatus,
                    [&](const std::string&, const std::vector<uint8_t>& b) {
                      status.decode(b.data(), 0, static_cast<int>(b.size()));
+                     if (status.message.find("skipped 5 mm of the plan") != std::string::npos)
+                       ++statuses_naming_the_skip;
                    });
   int after_skip = 0;  // trajectories seen once the skip was made
   double rest_s = -1.0, join_s = -1.0;
@@ -654,8 +657,10 @@ TEST(PlannerWorld, AStallIsSkippedThoughEveryModelMakesANewPlanButAPauseIsNoStal
   EXPECT_GE(first_stall_s - last_moving_s, 19.0);
   EXPECT_LE(first_stall_s - last_moving_s, 32.0);
   EXPECT_EQ(planner.skips(), 1) << "the next skip comes 30 s after the first";
-  // The status keeps the count and the length, long after the message naming the skip is gone.
+  // The status keeps the count and the length, long after the message naming the skip is gone;
+  // the status after the skip names it once, though the next rejection came in the same step.
   EXPECT_EQ(status.stretches_skipped, 1) << status.message;
+  EXPECT_EQ(statuses_naming_the_skip, 1);
   EXPECT_NEAR(status.skipped_length_mm, 5.0, 1e-9);
   ASSERT_GE(rest_s, 0.0) << "no trajectory after the skip";
   ASSERT_GE(join_s, 0.0) << "the trajectory after the skip never reaches the plan";

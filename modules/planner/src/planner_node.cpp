@@ -1056,6 +1056,7 @@ void PlannerNode::skip_ahead(int* skips_in_a_row, const std::string& why) {
     end_phase();
     message_ = what + ", to its end; " + message_;
   }
+  skip_message_ = message_;
 }
 
 void PlannerNode::end_phase() {
@@ -1166,7 +1167,10 @@ void PlannerNode::publish_status() {
   status_msg_.stretches_skipped = skips_;
   status_msg_.skipped_length_mm = skipped_mm_;
   status_msg_.trajectories_failed = failed_trajectories_;
-  status_msg_.message = message_;
+  status_msg_.message = skip_message_.empty() || skip_message_ == message_
+                            ? message_
+                            : skip_message_ + "; then " + message_;
+  skip_message_.clear();
   io_.publish(channels::kPlannerStatus, status_msg_);
 }
 

@@ -288,6 +288,9 @@ class PlannerNode {
   vitreo::planner_status_t status_msg_{};
   vitreo::coverage_t coverage_msg_{};
   std::string message_;
+  // The newest skip's message, until a PLANNER_STATUS has carried it: the next rejection, often
+  // in the same step, replaces message_.
+  std::string skip_message_;
   double first_plan_length_mm_ = 0.0, first_plan_ms_ = 0.0, last_plan_ms_ = 0.0;
   std::vector<double> replan_latencies_ms_;
 };
