@@ -16,14 +16,16 @@
 // mapper stood in for by the fit of the default eye with a sigma that changes on every
 // publication (20 Hz), so every model is a re-plan; reports the node's latency from a model's
 // arrival to the published trajectory (CPU time of the planner's handlers) over S seconds of
-// robot time.
+// robot time. With --planning-thread the node plans on its own thread, as in its process (its
+// latency then includes what the planning thread does for the re-plan; the world is no longer
+// deterministic).
 //
 // With --tour: the cleanup tour the node would plan after the layers (the coverage grid on the
 // model, swept along the layered path), and the true coverage of the layers and the tour.
 //
 //   build/bin/vitreo-bench-planner [--config FILE] [--eye FILE] [--sigma MM] [--prior] [--tour]
-//                                  [--plans N] [--replans N] [--world S] [--design-slack MM]
-//                                  [--thesis-layout]
+//                                  [--plans N] [--replans N] [--world S] [--planning-thread]
+//                                  [--design-slack MM] [--thesis-layout]
 // --design-slack -0.1 leaves the cleanup tour a few hundred checkpoints (its cost figures).
 // --thesis-layout plans the thesis's layout instead (layers and rings r_c apart from the outer
 // line inwards): the baseline the issue's "spacing = r_c is about 3x" refers to.
@@ -325,10 +327,12 @@ Row run(const std::string& eye_file, const vitreo::SystemConfig& config,
 
 }  // namespace
 
-void run_world(const vitreo::SystemConfig& config, double seconds, double sigma) {
+void run_world(const vitreo::SystemConfig& config, double seconds, double sigma,
+               bool planning_thread) {
   using namespace vitreo;
   world::WorldOptions options;
   options.run_mapper = false;
+  if (planning_thread) options.planning = PlannerNode::Planning::kBackground;
   world::LockstepWorld w(config, options);
   const SplineGrid grid = world::model_grid(config, w.robot());
   const robot_sim::EyeModel eye = robot_sim::EyeModel::load(config.robot_sim.eye_file);
@@ -381,6 +385,7 @@ int bench_main(int argc, char** argv) {
   cli.option("plans", "fresh full plans per eye (their median time)", "5");
   cli.option("replans", "re-plans per eye on tightening models", "40");
   cli.option("world", "instead: the planner node in the lockstep world for S s of robot time", "0");
+  cli.flag("planning-thread", "with --world: plan on the node's own thread, as in its process");
   cli.option("design-slack", "override planner.design_slack_mm [mm]", "");
   cli.flag("thesis-layout", "the thesis's layout (layers and rings r_c apart)");
   cli.check_number("sigma", vitreo::NumberRule::at_least(0.0));
@@ -407,7 +412,7 @@ int bench_main(int argc, char** argv) {
   if (!std::isnan(design_slack_mm)) config.planner.design_slack_mm = design_slack_mm;
   const vitreo::RobotModel robot = vitreo::RobotModel::load(config.robot_urdf);
   if (world_s > 0.0) {
-    run_world(config, world_s, sigma);
+    run_world(config, world_s, sigma, cli.is_set("planning-thread"));
     return 0;
   }
   std::vector<std::string> eyes;

@@ -457,6 +457,7 @@ void PlannerNode::plan_on_newest_model(double cpu_start_ms) {
   last_plan_us_ = now_us_;
   job_.kind = PlanJob::Kind::kLayers;
   job_.model = model_;
+  job_.surface = check_.shared_surface();
   job_.first = !has_plan_;
   job_.layer = job_.first ? 0 : current_layer();
   job_.extra_mm = check_extra_mm();
@@ -515,7 +516,7 @@ void PlannerNode::run_plan_job() {
     planner_.refresh_later();  // on the model (and line check) of the re-plan it completes
     return;
   }
-  if (line_check_) line_check_->set_model(*job_.model);
+  if (line_check_) line_check_->set_surface(job_.surface);
   if (job_.kind == PlanJob::Kind::kTour) {
     const safety::SafetyCheck& check = line_check_ ? *line_check_ : check_;
     job_.tour = planner::plan_cleanup_tour(planner_, check, robot_, job_.start, job_.points,
@@ -1077,6 +1078,7 @@ void PlannerNode::start_cleanup() {
   });
   job_.kind = PlanJob::Kind::kTour;
   job_.model = model_;
+  job_.surface = check_.shared_surface();
   grid_->remaining(&job_.points, &job_.targets);
   job_.start = measured_tip();
   // On the planning thread (kBackground): OMPL's transfers between up to max_stops stops take

@@ -262,6 +262,9 @@ class PlannerNode {
   struct PlanJob {
     enum class Kind { kLayers, kRefresh, kTour } kind = Kind::kLayers;
     std::shared_ptr<const RetinaModel> model;
+    // check_'s mesh for `model`, built on the LCM thread: the planning thread's line check shares
+    // it (the mesh is immutable) instead of building its own.
+    std::shared_ptr<const safety::BoundSurface> surface;
     bool first = false;  // from scratch (else a re-plan from `layer` on)
     int layer = 0;
     bool current_only = false;  // the next trajectory stays within that layer
