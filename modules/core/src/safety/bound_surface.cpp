@@ -298,6 +298,10 @@ struct BoundSurface::Impl {
   int vertex_index(int iu, int iv) const { return iu * (cells_v + 1) + iv; }
 
   void build_vertices_and_chords();
+  // kDegree > 0 fixes the spline's degree at compile time (the loops over a patch unroll; the
+  // same operations in the same order), 0 takes it from the grid.
+  template <int kDegree>
+  void build_vertices_and_chords_of();
   void build_wall();
   void build_hierarchy();
   void refit();
@@ -405,8 +409,20 @@ struct BoundSurface::Impl {
 };
 
 void BoundSurface::Impl::build_vertices_and_chords() {
+  switch (model.grid().degree) {
+    case 2:
+      return build_vertices_and_chords_of<2>();
+    case 3:
+      return build_vertices_and_chords_of<3>();
+    default:
+      return build_vertices_and_chords_of<0>();
+  }
+}
+
+template <int kDegree>
+void BoundSurface::Impl::build_vertices_and_chords_of() {
   const SplineGrid& g = model.grid();
-  const int d = g.degree;
+  const int d = kDegree > 0 ? kDegree : g.degree;
   const int n = d + 1;   // weights per axis
   const int np = 2 * d;  // degree of q per axis
   const int s = subdivision;
@@ -578,6 +594,25 @@ void BoundSurface::Impl::build_vertices_and_chords() {
     }
   }
 
+  // The directions of the mesh's grid lines (each vertex and hull corner is on one of each):
+  // the same values as direction(phi, psi) at each, with one sine and cosine per line.
+  std::vector<double> sin_u(static_cast<size_t>(cells_u + 1)), cos_u(sin_u.size());
+  std::vector<double> sin_v(static_cast<size_t>(cells_v + 1)), cos_v(sin_v.size());
+  for (int iu = 0; iu <= cells_u; ++iu) {
+    const double phi = g.phi_min_rad + iu * cell_du;
+    sin_u[static_cast<size_t>(iu)] = std::sin(phi);
+    cos_u[static_cast<size_t>(iu)] = std::cos(phi);
+  }
+  for (int iv = 0; iv <= cells_v; ++iv) {
+    const double psi = g.psi_min_rad + iv * cell_dv;
+    sin_v[static_cast<size_t>(iv)] = std::sin(psi);
+    cos_v[static_cast<size_t>(iv)] = std::cos(psi);
+  }
+  auto grid_direction = [&](int iu, int iv) {
+    const double cp = cos_u[static_cast<size_t>(iu)];
+    return Eigen::Vector3d(sin_u[static_cast<size_t>(iu)], sin_v[static_cast<size_t>(iv)] * cp,
+                           cos_v[static_cast<size_t>(iv)] * cp);
+  };
   // Vertices: sigma-bar = the largest sigma bound of the mesh cells around the vertex, so that
   // on every triangle the linear interpolant of sigma-bar is >= sigma.
   vertex_sigma.assign(vertices.size(), 0.0);
@@ -595,7 +630,7 @@ void BoundSurface::Impl::build_vertices_and_chords() {
       const size_t v = static_cast<size_t>(vertex_index(iu, iv));
       vertex_sigma[v] = sigma_bar;
       const double r = std::max(vertex_mean[v] - k_sigma * sigma_bar, 0.0);
-      vertices[v] = r * direction(g.phi_min_rad + iu * cell_du, g.psi_min_rad + iv * cell_dv);
+      vertices[v] = r * grid_direction(iu, iv);
     }
   }
   // Chords of the meshed surface r~ = mean - k sigma~ (sigma~ linear on each triangle).
@@ -627,18 +662,15 @@ void BoundSurface::Impl::build_vertices_and_chords() {
         const int corner[4][2] = {{0, 0}, {1, 0}, {1, 1}, {0, 1}};
         for (int k = 0; k < 4; ++k) {
           h.points[static_cast<size_t>(k + 1)] =
-              r_hi * direction(g.phi_min_rad + (cu + corner[k][0]) * cell_du,
-                               g.psi_min_rad + (cv + corner[k][1]) * cell_dv);
+              r_hi * grid_direction(cu + corner[k][0], cv + corner[k][1]);
         }
         Eigen::Vector3d axis = Eigen::Vector3d::Zero();
         for (int k = 0; k < 4; ++k) {
-          axis += direction(g.phi_min_rad + (cu + corner[k][0]) * cell_du,
-                            g.psi_min_rad + (cv + corner[k][1]) * cell_dv);
+          axis += grid_direction(cu + corner[k][0], cv + corner[k][1]);
         }
         h.axis = axis.normalized();
         for (int k = 0; k < 4; ++k) {
-          const Eigen::Vector3d dk = direction(g.phi_min_rad + (cu + corner[k][0]) * cell_du,
-                                               g.psi_min_rad + (cv + corner[k][1]) * cell_dv);
+          const Eigen::Vector3d dk = grid_direction(cu + corner[k][0], cv + corner[k][1]);
           // The sector's edges bulge beyond the corners by less than R^2: pad the angle.
           h.half_angle =
               std::max(h.half_angle, std::acos(std::clamp(h.axis.dot(dk), -1.0, 1.0)) + circum2);
