@@ -400,6 +400,10 @@ int bench_main(int argc, char** argv) {
   const int plans = static_cast<int>(cli.get_whole("plans"));
   const int replans = static_cast<int>(cli.get_whole("replans"));
   const double world_s = cli.get_number("world");
+  if (cli.is_set("planning-thread") && world_s <= 0.0) {
+    std::fprintf(stderr, "vitreo-bench-planner: --planning-thread needs --world S\n");
+    return 2;
+  }
   const bool prior = cli.is_set("prior");
   const bool tour = cli.is_set("tour");
   const bool thesis_layout = cli.is_set("thesis-layout");
