@@ -36,6 +36,31 @@ RetinaModel correlated_model() {
   return RetinaModel(base.surface(), band, 1e-6);
 }
 
+TEST(LineDistanceBound, NeverExceedsTheDistanceToTheLineAndIsCloseNearby) {
+  // Oracle: the distance from p to the line through the origin along d, |p|^2 - (p . d)^2.
+  std::mt19937 rng(7);
+  std::uniform_real_distribution<double> unit(-1.0, 1.0);
+  int near = 0;
+  for (int trial = 0; trial < 200000; ++trial) {
+    const Eigen::Vector3d p = (1.0 + 29.0 * std::abs(unit(rng))) *
+                              Eigen::Vector3d(unit(rng), unit(rng), unit(rng)).normalized();
+    const double phi = 0.5 * M_PI * unit(rng), psi = M_PI * unit(rng);
+    const Eigen::Vector3d d = direction(phi, psi);
+    const double exact = std::max(0.0, p.squaredNorm() - std::pow(p.dot(d), 2));
+    const double bound = LineDistanceBound(p).squared_at_least_mm2(phi, psi);
+    ASSERT_GE(bound, 0.0);
+    ASSERT_LE(bound, exact * (1.0 + 1e-12) + 1e-12 * p.squaredNorm())
+        << "p = " << p.transpose() << " phi " << phi << " psi " << psi;
+    // Within 0.5 rad of p's direction (where the search's trials are) it gives away little.
+    const double angle = std::acos(std::clamp(p.normalized().dot(d), -1.0, 1.0));
+    if (angle < 0.5) {
+      ++near;
+      EXPECT_GE(bound, 0.9 * exact) << "angle " << angle;
+    }
+  }
+  EXPECT_GT(near, 1000);
+}
+
 TEST(SafeSurface, BoundMatchesTheModelForEveryDegree) {
   // The bound is evaluated from per-cell polynomials; the model evaluates the basis directly.
   for (int degree = 1; degree <= 3; ++degree) {

@@ -110,6 +110,45 @@ DirectionJet direction_jet(double phi, double psi) {
 
 }  // namespace
 
+LineDistanceBound::LineDistanceBound(const Eigen::Vector3d& p) {
+  const DirectionDepth dd = to_direction_depth(p);
+  phi_ = dd.phi;
+  psi_ = dd.psi;
+  norm2_ = p.squaredNorm();
+  cos_phi_ = norm2_ > 0.0 ? std::sqrt((p.y() * p.y() + p.z() * p.z()) / norm2_) : 0.0;
+}
+
+double LineDistanceBound::squared_at_least_mm2(double phi, double psi) const {
+  // phi is the latitude from the plane x = 0 and psi the longitude about x, so the haversine
+  // formula hav(angle) = hav(phi - phi_p) + cos(phi) cos(phi_p) hav(psi - psi_p) holds exactly,
+  // and the distance from p to the line along d is |p| sin(angle). The Taylor polynomials of
+  // sin and cos that end in a negative term are below them, those that end in a positive term
+  // above (for x >= 0); so hav has bounds, and sin^2(angle) = 4 hav (1 - hav) is concave in hav:
+  // its least over them is at an end.
+  auto sin_bounds = [](double x, double* low, double* high) {  // for x in [0, pi]
+    const double y = std::min(x, M_PI - x), y2 = y * y;
+    *high = y * (1.0 - y2 / 6.0 * (1.0 - y2 / 20.0));
+    *low = *high - y * y2 * y2 * y2 / 5040.0;
+  };
+  double lat_low, lat_high, lon_low, lon_high;
+  sin_bounds(0.5 * std::abs(phi - phi_), &lat_low, &lat_high);
+  sin_bounds(0.5 * std::abs(psi - psi_), &lon_low, &lon_high);
+  const double x2 = phi * phi;
+  const double cos_low = 1.0 - x2 / 2.0 * (1.0 - x2 / 12.0 * (1.0 - x2 / 30.0));
+  const double hav_low = lat_low * lat_low + cos_phi_ * std::max(0.0, cos_low) * lon_low * lon_low;
+  const double hav_high = std::min(1.0, lat_high * lat_high + cos_phi_ * lon_high * lon_high);
+  return norm2_ * 4.0 * std::min(hav_low * (1.0 - hav_low), hav_high * (1.0 - hav_high));
+}
+
+bool LineDistanceBound::beyond(double phi, double psi, double distance2_mm2) const {
+  // The bound is below |p|^2 ((phi - phi_p)^2 + (psi - psi_p)^2): near p's direction, where most
+  // trials are, that decides without it.
+  const double d_phi = phi - phi_, d_psi = psi - psi_;
+  if (norm2_ * (d_phi * d_phi + d_psi * d_psi) <= distance2_mm2) return false;
+  // With room for the rounding of the bound and of p's angles (1e-16 rad, times |p|^2 pi).
+  return squared_at_least_mm2(phi, psi) > distance2_mm2 * (1.0 + 1e-9) + 1e-14 * norm2_;
+}
+
 SafeSurface::SafeSurface(const RetinaModel& model, double k_sigma, double margin_mm)
     : d_(std::make_shared<Data>(model)), margin_(margin_mm) {
   Data* d = d_.get();
@@ -426,6 +465,7 @@ ClosestPoint SafeSurface::closest_on_surface(const Eigen::Vector3d& p, double ph
   }
   for (int k = 0; k < 2; ++k) u[k] = std::clamp(u[k], lo[k], hi[k]);
 
+  const LineDistanceBound line(p);
   BoundSample b = bound_sample(u[0], u[1]);
   DirectionJet j = direction_jet(u[0], u[1]);
   Eigen::Vector3d e = b.r * j.d - p;
@@ -493,9 +533,17 @@ ClosestPoint SafeSurface::closest_on_surface(const Eigen::Vector3d& p, double ph
         continue;
       }
       corner_rejected = corner;
+      // A trial whose direction alone puts every point of its line farther than the iterate
+      // would be rejected: no sample needed (on the prior, 40 % of the trials left by the corner).
+      if (!last && line.beyond(trial[0], trial[1], 2.0 * f * (1.0 + 1e-15))) {
+        t *= 0.5;
+        if (t * step.lpNorm<1>() < 1e-13) break;
+        continue;
+      }
       // The first trial with the bound's derivatives (near S it is nearly always taken); after
       // a rejection the value alone decides (bound_sample's value, computed the same way), and
-      // the derivatives follow for the trial taken: on the prior 64 % of all trials were not.
+      // the derivatives follow for the trial taken: on the prior 40 % of the trials sampled
+      // were not.
       const bool full = !sampled;
       sampled = true;
       jt = direction_jet(trial[0], trial[1]);

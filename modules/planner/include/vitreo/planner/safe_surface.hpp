@@ -48,6 +48,19 @@ struct ClosestPoint {
   bool start_only = false;
 };
 
+/// A lower bound of |r d(phi, psi) - p|^2 over every real r, from the angles alone (no
+/// trigonometry): the closest-point search rejects a line-search trial with it unsampled.
+class LineDistanceBound {
+ public:
+  explicit LineDistanceBound(const Eigen::Vector3d& p);
+  double squared_at_least_mm2(double phi, double psi) const;
+  /// True if every point of the line is farther from p than sqrt(distance2_mm2).
+  bool beyond(double phi, double psi, double distance2_mm2) const;
+
+ private:
+  double phi_ = 0.0, psi_ = 0.0, cos_phi_ = 0.0, norm2_ = 0.0;  // of p
+};
+
 class SafeSurface {
  public:
   /// k_sigma: multiplier of sigma for the one-sided bound; margin_mm: safety margin plus the
