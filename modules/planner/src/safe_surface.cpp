@@ -99,7 +99,7 @@ struct DirectionJet {
 DirectionJet direction_jet(double phi, double psi) {
   const double sp = std::sin(phi), cp = std::cos(phi), ss = std::sin(psi), cs = std::cos(psi);
   DirectionJet j;
-  j.d = {sp, ss * cp, cs * cp};
+  j.d = direction_of(sp, cp, ss, cs);
   j.d_p = {cp, -ss * sp, -cs * sp};
   j.d_s = {0.0, cs * cp, -ss * cp};
   j.d_pp = -j.d;

@@ -609,9 +609,8 @@ void BoundSurface::Impl::build_vertices_and_chords_of() {
     cos_v[static_cast<size_t>(iv)] = std::cos(psi);
   }
   auto grid_direction = [&](int iu, int iv) {
-    const double cp = cos_u[static_cast<size_t>(iu)];
-    return Eigen::Vector3d(sin_u[static_cast<size_t>(iu)], sin_v[static_cast<size_t>(iv)] * cp,
-                           cos_v[static_cast<size_t>(iv)] * cp);
+    const auto u = static_cast<size_t>(iu), v = static_cast<size_t>(iv);
+    return direction_of(sin_u[u], cos_u[u], sin_v[v], cos_v[v]);
   };
   // Vertices: sigma-bar = the largest sigma bound of the mesh cells around the vertex, so that
   // on every triangle the linear interpolant of sigma-bar is >= sigma.

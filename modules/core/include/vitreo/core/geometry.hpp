@@ -12,10 +12,15 @@
 
 namespace vitreo {
 
+/// d(phi, psi) from the angles' sines and cosines (for callers that have them already).
+inline Eigen::Vector3d direction_of(double sin_phi, double cos_phi, double sin_psi,
+                                    double cos_psi) {
+  return {sin_phi, sin_psi * cos_phi, cos_psi * cos_phi};
+}
+
 /// Instrument direction d(phi, psi), a unit vector.
 inline Eigen::Vector3d direction(double phi, double psi) {
-  const double cp = std::cos(phi);
-  return {std::sin(phi), std::sin(psi) * cp, std::cos(psi) * cp};
+  return direction_of(std::sin(phi), std::cos(phi), std::sin(psi), std::cos(psi));
 }
 
 /// Tip position for direction angles and insertion depth z [mm].
