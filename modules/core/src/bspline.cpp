@@ -149,7 +149,10 @@ BsplineSurface::BsplineSurface(const SplineGrid& grid, Eigen::VectorXd control_p
 }
 
 double BsplineSurface::value(double phi, double psi) const {
-  const BasisRow row = basis_row(grid_, phi, psi);
+  return value(basis_row(grid_, phi, psi));
+}
+
+double BsplineSurface::value(const BasisRow& row) const {
   double v = 0.0;
   for (int k = 0; k < row.count; ++k) {
     v += row.weight[static_cast<size_t>(k)] * control_points_[row.index[static_cast<size_t>(k)]];

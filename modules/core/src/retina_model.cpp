@@ -103,10 +103,11 @@ std::optional<RetinaModel> RetinaModel::from_message(const vitreo::retina_model_
                      msg.representation_variance_mm2);
 }
 
-double RetinaModel::variance(double phi, double psi) const {
-  const SplineGrid& g = grid();
-  const BasisRow row = basis_row(g, phi, psi);
-  const int n = g.degree + 1;
+namespace {
+
+// The variance at the point whose basis row this is (a bound needs the row for the mean too).
+double row_variance(const RetinaModel& model, const BasisRow& row) {
+  const int n = model.grid().degree + 1;
   double v = 0.0;
   for (int a = 0; a < row.count; ++a) {
     const int a_phi = row.first_phi + a / n, a_psi = row.first_psi + a % n;
@@ -115,20 +116,28 @@ double RetinaModel::variance(double phi, double psi) const {
     for (int b = a; b < row.count; ++b) {
       const int b_phi = row.first_phi + b / n, b_psi = row.first_psi + b % n;
       v += (a == b ? 1.0 : 2.0) * wa * row.weight[static_cast<size_t>(b)] *
-           covariance_mm2(a_phi, a_psi, b_phi, b_psi);
+           model.covariance_mm2(a_phi, a_psi, b_phi, b_psi);
     }
   }
-  return std::max(0.0, v) + representation_variance_;
+  return std::max(0.0, v) + model.representation_variance_mm2();
+}
+
+}  // namespace
+
+double RetinaModel::variance(double phi, double psi) const {
+  return row_variance(*this, basis_row(grid(), phi, psi));
 }
 
 double RetinaModel::sigma(double phi, double psi) const { return std::sqrt(variance(phi, psi)); }
 
 double RetinaModel::lower_bound(double phi, double psi, double k_sigma) const {
-  return mean(phi, psi) - k_sigma * sigma(phi, psi);
+  const BasisRow row = basis_row(grid(), phi, psi);
+  return surface_.value(row) - k_sigma * std::sqrt(row_variance(*this, row));
 }
 
 double RetinaModel::upper_bound(double phi, double psi, double k_sigma) const {
-  return mean(phi, psi) + k_sigma * sigma(phi, psi);
+  const BasisRow row = basis_row(grid(), phi, psi);
+  return surface_.value(row) + k_sigma * std::sqrt(row_variance(*this, row));
 }
 
 void fill_model_message(const SplineGrid& g, const double* control_points_mm, int band_width,

@@ -100,6 +100,8 @@ class BsplineSurface {
   Eigen::VectorXd& mutable_control_points() { return control_points_; }
 
   double value(double phi, double psi) const;
+  /// The value at the point whose basis row this is.
+  double value(const BasisRow& row) const;
   SurfaceSample sample(double phi, double psi) const;
   BasisRow basis(double phi, double psi) const { return basis_row(grid_, phi, psi); }
 
