@@ -113,14 +113,24 @@ Piece sample_blended_arc(const Ring& outer_line, double theta0, double span, dou
 std::vector<std::pair<double, double>> free_runs(const Ring& ring, const LensCone& cone,
                                                  double clearance_mm, double min_alpha_mm) {
   constexpr int kSamples = 1440;
+  // The samples' headings are the same for every ring: their cosines and sines once.
+  static const std::vector<std::pair<double, double>> kCosSin = [] {
+    std::vector<std::pair<double, double>> out(kSamples);
+    for (int i = 0; i < kSamples; ++i) {
+      const double theta = kTwoPi * i / kSamples;
+      out[static_cast<size_t>(i)] = {std::cos(theta), std::sin(theta)};
+    }
+    return out;
+  }();
   const double z = ring.outer->depth_mm;
   std::vector<char> ok(kSamples);
   double mean_radius = 0.0;
   for (int i = 0; i < kSamples; ++i) {
     const double theta = kTwoPi * i / kSamples;
     const double a = ring.alpha(theta);
+    const auto [cos_theta, sin_theta] = kCosSin[static_cast<size_t>(i)];
     ok[static_cast<size_t>(i)] =
-        a * z >= min_alpha_mm && !cone.blocks(ring.frame->direction(a, theta));
+        a * z >= min_alpha_mm && !cone.blocks(ring.frame->direction(a, cos_theta, sin_theta));
     mean_radius += z * std::sin(std::max(a, 0.0)) / kSamples;
   }
   if (std::all_of(ok.begin(), ok.end(), [](char c) { return c != 0; })) return {{0.0, kTwoPi}};
@@ -361,9 +371,18 @@ double ShellOutline::at(double theta) const {
   const int n = static_cast<int>(alpha_rad.size());
   if (n == 0) return -1.0;
   const double u = wrap(theta) / kTwoPi * n;
-  const int i = static_cast<int>(std::floor(u)) % n;
-  const double t = u - std::floor(u);
-  auto a = [&](int k) { return alpha_rad[static_cast<size_t>(((k % n) + n) % n)]; };
+  const double cell = std::floor(u);
+  int i = static_cast<int>(cell);
+  if (i >= n) i -= n;  // u rounded up to n
+  const double t = u - cell;
+  // Round the ring from k in [-1, n + 1] (the samples next to i): integer divisions made most
+  // of this function's cost, which the free runs' 1440 samples per ring pay.
+  auto a = [&](int k) {
+    if (k < 0) k += n;
+    if (k >= n) k -= n;
+    if (k >= n) k %= n;  // n = 1
+    return alpha_rad[static_cast<size_t>(k)];
+  };
   const double p0 = a(i - 1), p1 = a(i), p2 = a(i + 1), p3 = a(i + 2);
   if (p0 < 0 || p1 < 0 || p2 < 0 || p3 < 0) return (1 - t) * p1 + t * p2;
   const double spline = 0.5 * ((2 * p1) + (-p0 + p2) * t + (2 * p0 - 5 * p1 + 4 * p2 - p3) * t * t +

@@ -4,6 +4,7 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <optional>
 
 #include "vitreo/core/geometry.hpp"
 
@@ -452,6 +453,9 @@ bool SafeSurface::inside(const Eigen::Vector3d& p) const {
   return dd.depth_mm < bound_value(dd.phi, dd.psi);
 }
 
+// A line-search step longer than this is checked against the line bound from its first trial.
+constexpr double kLongStepRad = 0.01;
+
 ClosestPoint SafeSurface::closest_on_surface(const Eigen::Vector3d& p, double phi0,
                                              double psi0) const {
   const SplineGrid& g = grid();
@@ -465,7 +469,9 @@ ClosestPoint SafeSurface::closest_on_surface(const Eigen::Vector3d& p, double ph
   }
   for (int k = 0; k < 2; ++k) u[k] = std::clamp(u[k], lo[k], hi[k]);
 
-  const LineDistanceBound line(p);
+  // Built at the first long or rejected trial: near S (most searches) none is needed, and its
+  // angles of p cost an asin and an atan2.
+  std::optional<LineDistanceBound> line;
   BoundSample b = bound_sample(u[0], u[1]);
   DirectionJet j = direction_jet(u[0], u[1]);
   Eigen::Vector3d e = b.r * j.d - p;
@@ -535,10 +541,13 @@ ClosestPoint SafeSurface::closest_on_surface(const Eigen::Vector3d& p, double ph
       corner_rejected = corner;
       // A trial whose direction alone puts every point of its line farther than the iterate
       // would be rejected: no sample needed (on the prior, 40 % of the trials left by the corner).
-      if (!last && line.beyond(trial[0], trial[1], 2.0 * f * (1.0 + 1e-15))) {
-        t *= 0.5;
-        if (t * step.lpNorm<1>() < 1e-13) break;
-        continue;
+      if (!last && (ls > 0 || step.lpNorm<1>() > kLongStepRad)) {
+        if (!line) line.emplace(p);
+        if (line->beyond(trial[0], trial[1], 2.0 * f * (1.0 + 1e-15))) {
+          t *= 0.5;
+          if (t * step.lpNorm<1>() < 1e-13) break;
+          continue;
+        }
       }
       // The first trial with the bound's derivatives (near S it is nearly always taken); after
       // a rejection the value alone decides (bound_sample's value, computed the same way), and

@@ -40,8 +40,11 @@ struct PolarFrame {
   /// Frame about `centre` with e1 along the part of `towards` perpendicular to it.
   static PolarFrame about(const Eigen::Vector3d& centre, const Eigen::Vector3d& towards);
   Eigen::Vector3d direction(double alpha, double theta) const {
-    return std::cos(alpha) * centre +
-           std::sin(alpha) * (std::cos(theta) * e1 + std::sin(theta) * e2);
+    return direction(alpha, std::cos(theta), std::sin(theta));
+  }
+  /// The same from theta's cosine and sine (for callers with a table of them).
+  Eigen::Vector3d direction(double alpha, double cos_theta, double sin_theta) const {
+    return std::cos(alpha) * centre + std::sin(alpha) * (cos_theta * e1 + sin_theta * e2);
   }
   /// alpha in [0, pi], theta in (-pi, pi].
   void to_polar(const Eigen::Vector3d& d, double* alpha, double* theta) const;
