@@ -259,6 +259,55 @@ TEST_F(SafetyCheckTest, AcceptedPathsHoldTheMarginWhereASlowSegmentMeetsAFastOne
   EXPECT_GT(accepted, 30);
 }
 
+// Clearances are 1-Lipschitz in the tip's position, so a sample the one before it proves clear
+// (its clearance less the tip's travel between them) is not queried. Far from the wall most
+// samples are proven that way; a dip into the margin between far stretches is still found, in
+// its own segment, and what is reported as the least clearance never exceeds the dense one.
+TEST_F(SafetyCheckTest, SamplesProvenByTheOneBeforeNeedNoQueryAndADipIsStillFound) {
+  auto sweep = [&](double dip_gap_mm) {
+    std::vector<Waypoint> w(13);
+    for (size_t i = 0; i < w.size(); ++i) {
+      const double phi = -0.5 + 0.05 * static_cast<double>(i);
+      const double gap_mm = i == 7 ? dip_gap_mm : 1.6;
+      w[i].utime = static_cast<int64_t>(i) * 500000;
+      w[i].position = {phi, 0.05, 0.0, depth_for_axial_gap(phi, 0.05, gap_mm)};
+    }
+    for (size_t i = 1; i + 1 < w.size(); ++i) {  // Catmull-Rom velocities, at rest at the ends
+      for (int j = 0; j < kNumJoints; ++j) {
+        const auto u = static_cast<size_t>(j);
+        w[i].velocity[u] = (w[i + 1].position[u] - w[i - 1].position[u]) / 1.0;
+      }
+    }
+    return w;
+  };
+  const std::vector<Waypoint> far = sweep(1.6);
+  const PathReport clear = dut_.check_waypoints(far);
+  ASSERT_TRUE(clear.ok()) << clear.describe();
+  EXPECT_GT(clear.samples, 200);
+  EXPECT_LT(clear.distance_queries, clear.samples / 4);
+  EXPECT_GE(dense_min_clearance_mm(far) + 1e-9, clear.min_tip_clearance_mm);
+  // The dip: 1.6 mm clear everywhere but at waypoint 7, 0.45 mm (inside the 0.5 mm margin).
+  const std::vector<Waypoint> dipping = sweep(0.45);
+  ASSERT_LT(dense_min_clearance_mm(dipping), dut_.margin_mm());
+  const PathReport dip = dut_.check_waypoints(dipping);
+  EXPECT_EQ(dip.fault, Fault::kMargin);
+  EXPECT_TRUE(dip.segment == 6 || dip.segment == 7) << dip.describe();
+  // Just clear of it at the waypoint (0.55 mm): accepted, and the dense resampling agrees.
+  const std::vector<Waypoint> close = sweep(0.55);
+  const PathReport near = dut_.check_waypoints(close);
+  EXPECT_TRUE(near.ok()) << near.describe();
+  EXPECT_GE(dense_min_clearance_mm(close), dut_.margin_mm());
+  EXPECT_GT(near.distance_queries, clear.distance_queries);
+  // A straight motion far from the wall, and one into it.
+  const JointVector from{-0.2, 0.05, 0.0, depth_for_axial_gap(-0.2, 0.05, 1.6)};
+  const JointVector to{0.2, 0.05, 0.0, depth_for_axial_gap(0.2, 0.05, 1.6)};
+  const PathReport straight = dut_.check_motion(from, to);
+  ASSERT_TRUE(straight.ok()) << straight.describe();
+  EXPECT_LT(straight.distance_queries, straight.samples / 4);
+  const JointVector into{0.2, 0.05, 0.0, depth_for_axial_gap(0.2, 0.05, 0.3)};
+  EXPECT_EQ(dut_.check_motion(from, into).fault, Fault::kMargin);
+}
+
 // A motion from a pose 4 um beyond the margin: its first sample is clear of the margin but
 // not of the margin plus the sampling slack (half the travel to the next sample, 45 um here).
 // That part of the segment is sampled again, finer. Away from the bound the motion is

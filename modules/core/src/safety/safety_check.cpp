@@ -141,6 +141,16 @@ std::shared_ptr<const BoundSurface> SafetyCheck::make_surface(const RetinaModel&
 void SafetyCheck::set_model(const RetinaModel& model) { surface_ = make_surface(model); }
 
 PoseReport SafetyCheck::check_pose(const JointVector& q, double extra_clearance_mm) const {
+  PoseReport r =
+      check_pose_knowing(q, extra_clearance_mm, -std::numeric_limits<double>::infinity());
+  // Where the surface was asked (the direction is in the model's domain).
+  if (r.fault == Fault::kNone || r.fault == Fault::kMargin)
+    r.sigma_mm = surface_->sigma_mm(q[kPhi], q[kPsi]);
+  return r;
+}
+
+PoseReport SafetyCheck::check_pose_knowing(const JointVector& q, double extra_clearance_mm,
+                                           double known_tip_mm) const {
   PoseReport r;
   r.required_clearance_mm = procedure_.safety_margin_mm + extra_clearance_mm;
   for (double v : q) {
@@ -174,7 +184,10 @@ PoseReport SafetyCheck::check_pose(const JointVector& q, double extra_clearance_
     r.fault = Fault::kOutsideModel;
     return r;
   }
-  r.sigma_mm = surface_->sigma_mm(q[kPhi], q[kPsi]);
+  if (known_tip_mm >= r.required_clearance_mm) {
+    r.tip_clearance_mm = known_tip_mm;
+    return r;
+  }
   // The answer saturates 2 mm above what is asked: enough to pass, cheap far from the retina.
   r.tip_clearance_mm = surface_->sphere_clearance_mm(r.tip_mm, procedure_.instrument_radius_mm,
                                                      r.required_clearance_mm + kClearanceCapMm);
@@ -301,9 +314,11 @@ double SafetyCheck::shaft_lens_distance_or_bound_mm(const JointVector& q, double
 }
 
 bool SafetyCheck::check_sample(const JointVector& q, double slack_mm, int segment, int64_t utime,
-                               PathReport* report) const {
+                               PathReport* report, SampleFloors* floors) const {
   ++report->samples;
-  const PoseReport pose = check_pose(q, slack_mm);
+  const double known_tip_mm = floors ? floors->tip_mm : -std::numeric_limits<double>::infinity();
+  if (!(known_tip_mm >= procedure_.safety_margin_mm + slack_mm)) ++report->distance_queries;
+  const PoseReport pose = check_pose_knowing(q, slack_mm, known_tip_mm);
   if (std::isfinite(pose.tip_clearance_mm)) {
     report->min_tip_clearance_mm =
         std::min(report->min_tip_clearance_mm, pose.tip_clearance_mm - slack_mm);
@@ -329,9 +344,12 @@ bool SafetyCheck::check_sample(const JointVector& q, double slack_mm, int segmen
       return fail(pose.fault, 0.0, 0.0);
   }
   const double shaft_limit = procedure_.lens.margin_mm + slack_mm;
-  const double shaft = shaft_lens_distance_or_bound_mm(q, shaft_limit);
+  const double shaft = floors && floors->shaft_mm >= shaft_limit
+                           ? floors->shaft_mm
+                           : shaft_lens_distance_or_bound_mm(q, shaft_limit);
   report->min_shaft_lens_mm = std::min(report->min_shaft_lens_mm, shaft - slack_mm);
   if (!(shaft >= shaft_limit)) return fail(Fault::kLensShaft, shaft, shaft_limit);
+  if (floors) *floors = {pose.tip_clearance_mm, shaft};
   return true;
 }
 
@@ -350,6 +368,7 @@ PathReport SafetyCheck::check_motion(const JointVector& a, const JointVector& b)
   const double step = config_.path_step_mm;
   const int n = std::max(1, static_cast<int>(std::ceil(length / step)));
   const double slack = 0.5 * std::min(step, length / n);
+  SampleFloors floors;
   for (int k = 0; k <= n; ++k) {
     const double s = static_cast<double>(k) / n;
     JointVector q;
@@ -357,7 +376,8 @@ PathReport SafetyCheck::check_motion(const JointVector& a, const JointVector& b)
       const auto u = static_cast<size_t>(j);
       q[u] = a[u] + s * (b[u] - a[u]);
     }
-    if (!check_sample(q, slack, 0, 0, &report)) return report;
+    floors.travel(2.0 * slack);  // the tip's travel from the sample before at most
+    if (!check_sample(q, slack, 0, 0, &report, &floors)) return report;
   }
   return report;
 }
@@ -398,6 +418,7 @@ PathReport SafetyCheck::check_waypoints(const std::vector<Waypoint>& w, int64_t 
     check_sample(last.position, 0.0, static_cast<int>(w.size()) - 1, last.utime, &report);
     return report;
   }
+  SampleFloors floors;
   for (size_t i = 0; i + 1 < w.size(); ++i) {
     const Waypoint& p = w[i];
     const Waypoint& n = w[i + 1];
@@ -439,12 +460,12 @@ PathReport SafetyCheck::check_waypoints(const std::vector<Waypoint>& w, int64_t 
     const double length = tip_speed * h * (1.0 - s0);
     const int count = std::max(1, static_cast<int>(std::ceil(length / step)));
     const double slack = 0.5 * length / count;
-    auto sample = [&](double s, double slack_mm) {
+    auto sample = [&](double s, double slack_mm, SampleFloors* carried = nullptr) {
       JointVector q;
       for (int j = 0; j < kNumJoints; ++j) q[static_cast<size_t>(j)] = cubic[j].at(s);
       const int64_t t =
           p.utime + static_cast<int64_t>(std::llround(s * static_cast<double>(n.utime - p.utime)));
-      return check_sample(q, slack_mm, seg, t, &report);
+      return check_sample(q, slack_mm, seg, t, &report, carried);
     };
     // Every segment's first sample too, though the segment before ended there: it must clear
     // the margin by this segment's slack, and a short slow segment's end cleared only its own
@@ -452,7 +473,10 @@ PathReport SafetyCheck::check_waypoints(const std::vector<Waypoint>& w, int64_t 
     const double ds = (1.0 - s0) / count;
     for (int k = 0; k <= count; ++k) {
       const double s = s0 + ds * k;
-      if (sample(s, slack)) continue;
+      // At most length / count of tip travel from the sample before; the first is where the
+      // segment before ended (up to rounding).
+      floors.travel(k == 0 ? 1e-9 : 2.0 * slack);
+      if (sample(s, slack, &floors)) continue;
       // A sample clear of the margin itself but not of the margin plus its slack (half the
       // travel to its neighbours): check its part of the segment again, m samples finer. A robot
       // resting 10 um beyond a bound that moved in could otherwise not leave it at all: the
@@ -467,6 +491,7 @@ PathReport SafetyCheck::check_waypoints(const std::vector<Waypoint>& w, int64_t 
         if (!sample(a + (b - a) * (i + 0.5) / m, 0.5 * width_mm / m)) return report;
       }
       report.fault = Fault::kNone;
+      floors = SampleFloors();  // s itself proves nothing beyond its finer samples
     }
   }
   return report;

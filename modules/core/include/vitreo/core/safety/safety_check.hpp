@@ -16,7 +16,9 @@
 // no farther apart than path_step_mm of tip travel (a proven bound on the tip's speed along the
 // segment), each with path_step_mm / 2 of extra clearance, since clearance is 1-Lipschitz in the
 // tip's position. The shaft is also checked against the lens spheroid with FCL (capsule vs
-// ellipsoid) at those samples.
+// ellipsoid) at those samples. The shaft's distance is 1-Lipschitz in the tip's position too
+// (the shaft runs from the fixed entry point to the tip), so a sample whose two distances the
+// sample before already proves (its own, less the tip's travel between them) needs no query.
 //
 // Kinematics: the margin check assumes the RCM robot of config/robot.urdf, whose tip lies on
 // the instrument axis at the insertion depth (checked at construction).
@@ -77,11 +79,13 @@ struct PathReport {
   int64_t utime = 0;   // robot time of the failure (trajectories)
   double value = 0.0;  // the offending value (clearance, speed, ...)
   double limit = 0.0;  // what it had to respect
-  double min_tip_clearance_mm = std::numeric_limits<double>::infinity();  // minus sampling slack
+  // Minus sampling slack; a lower bound where a sample was proven by the one before it.
+  double min_tip_clearance_mm = std::numeric_limits<double>::infinity();
   // Closest shaft-lens distance seen, minus sampling slack (a lower bound on it where the shaft
   // kept well clear of the lens).
   double min_shaft_lens_mm = std::numeric_limits<double>::infinity();
-  int samples = 0;  // geometric samples checked
+  int samples = 0;           // geometric samples checked
+  int distance_queries = 0;  // of them, those whose tip clearance was queried (not proven)
   bool ok() const { return fault == Fault::kNone; }
   /// One line for status messages, e.g. "margin at t+0.840 s (segment 42): 0.213 < 0.525 mm".
   std::string describe(int64_t reference_utime = 0) const;
@@ -187,8 +191,24 @@ class SafetyCheck {
                               int64_t from_utime = std::numeric_limits<int64_t>::min()) const;
 
  private:
+  // Lower bounds of the tip clearance and the shaft-lens distance, carried from one sample of a
+  // path to the next: less the tip's travel between them, they prove the next sample where they
+  // suffice (then it makes no distance query); each sample checked leaves its own.
+  struct SampleFloors {
+    double tip_mm = -std::numeric_limits<double>::infinity();
+    double shaft_mm = -std::numeric_limits<double>::infinity();
+    void travel(double tip_travel_mm) {
+      tip_mm -= tip_travel_mm;
+      shaft_mm -= tip_travel_mm;
+    }
+  };
+  /// check_pose, with a tip clearance already proven to be at least known_tip_mm: where that
+  /// suffices it is reported as the clearance and the surface is not queried. Without the
+  /// model's sigma (a path's samples do not report it).
+  PoseReport check_pose_knowing(const JointVector& q, double extra_clearance_mm,
+                                double known_tip_mm) const;
   bool check_sample(const JointVector& q, double slack_mm, int segment, int64_t utime,
-                    PathReport* report) const;
+                    PathReport* report, SampleFloors* floors = nullptr) const;
 
   ProcedureConfig procedure_;
   SafetyCheckConfig config_;
