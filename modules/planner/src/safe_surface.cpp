@@ -173,7 +173,13 @@ SafeSurface::SafeSurface(const RetinaModel& model, double k_sigma, double margin
     d->basis[a][2] = 0.5 * w0.d2[ua];
     d->basis[a][3] = (w1.d2[ua] - w0.d2[ua]) / 6.0;
   }
-  // The closing fan: dense samples of the four edges of the domain.
+  // The closing fan and the seeds are built on first use: a re-plan never asks the margin
+  // surface (only a design does): 6 % of the instructions of a re-plan's near part.
+}
+
+void SafeSurface::build_fan(Data* d) const {
+  const SplineGrid& g = grid();
+  // Dense samples of the four edges of the domain.
   const double phi_lo = g.phi_min_rad, phi_hi = g.phi_max_rad();
   const double psi_lo = g.psi_min_rad, psi_hi = g.psi_max_rad();
   auto make_edge = [&](bool varies_psi, double fixed, double lo, double hi, int intervals) {
@@ -201,7 +207,15 @@ SafeSurface::SafeSurface(const RetinaModel& model, double k_sigma, double margin
   d->fan.push_back(make_edge(true, phi_hi, psi_lo, psi_hi, g.intervals_psi));
   d->fan.push_back(make_edge(false, psi_lo, phi_lo, phi_hi, g.intervals_phi));
   d->fan.push_back(make_edge(false, psi_hi, phi_lo, phi_hi, g.intervals_phi));
-  build_seeds(d);
+  d->fan_ready = true;
+}
+
+void SafeSurface::ensure_fan() const {
+  if (!d_->fan_ready) build_fan(d_.get());
+}
+
+void SafeSurface::ensure_seeds() const {
+  if (!d_->seeds_ready) build_seeds(d_.get());
 }
 
 void SafeSurface::build_seeds(Data* d) const {
@@ -259,10 +273,12 @@ void SafeSurface::build_seeds(Data* d) const {
     d->seed_order[static_cast<size_t>(fill[static_cast<size_t>(bucket_of[s])]++)] =
         static_cast<int>(s);
   }
+  d->seeds_ready = true;
 }
 
 const SafeSurface::Seed* SafeSurface::nearest_seed(const Eigen::Vector3d& p,
                                                    double radius_mm) const {
+  ensure_seeds();
   // Search cubic shells of buckets around p's bucket until the shell is farther than the best.
   int centre[3];
   for (int k = 0; k < 3; ++k) {
@@ -596,6 +612,7 @@ double SafeSurface::edge_angle_lower_bound(const FanEdge& edge, const Eigen::Vec
 }
 
 void SafeSurface::fan_closest(const Eigen::Vector3d& p, ClosestPoint* best) const {
+  ensure_fan();
   const double depth = p.norm();
   if (depth <= 0.0) {
     best->distance_mm = 0.0;
@@ -679,6 +696,7 @@ ClosestPoint SafeSurface::closest(const Eigen::Vector3d& p, double cap_mm,
                                   ClosestPoint* hint) const {
   const bool warm = hint && !hint->on_fan && std::isfinite(hint->phi);
   const bool global = !warm || hint->start_only;
+  if (global) ensure_seeds();
   // The nearest seed within cap + cover, looked up first: with none, every point of S is at
   // least cap away, and the Newton search is not needed at all (queries away from the wall:
   // 7 % of a plan on the prior).

@@ -110,11 +110,15 @@ class SafeSurface {
                       double cap_mm = std::numeric_limits<double>::infinity(),
                       ClosestPoint* hint = nullptr, Eigen::Vector3d* gradient = nullptr) const;
   /// Largest distance from a point of S to its nearest seed sample [mm].
-  double seed_cover_mm() const { return d_->seed_cover_mm; }
+  double seed_cover_mm() const {
+    ensure_seeds();
+    return d_->seed_cover_mm;
+  }
 
  private:
   // The knot cell's mean and variance as polynomials in its (t_phi, t_psi): (d+1)^2 then
-  // (2d+1)^2 monomial coefficients, built on first use (so a surface is not thread-safe).
+  // (2d+1)^2 monomial coefficients, built on first use (so a surface is not thread-safe; nor
+  // are the closing fan and the seeds, also built on first use).
   const double* cell_polynomials(int cell) const;
   /// The polynomials of the cell holding (phi, psi), and where in it (phi, psi) lies.
   const double* polynomials_at(double phi, double psi, PatchLocation* at) const;
@@ -150,7 +154,8 @@ class SafeSurface {
     std::vector<char> poly_ready;
     std::vector<FanEdge> fan;
     std::vector<Seed> seeds;
-    std::vector<int> bucket_start;  // CSR over buckets into seed_order
+    bool fan_ready = false, seeds_ready = false;  // both built on first use
+    std::vector<int> bucket_start;                // CSR over buckets into seed_order
     std::vector<int> seed_order;
     Eigen::Vector3d bucket_origin = Eigen::Vector3d::Zero();
     double bucket_size_mm = 1.0;
@@ -158,7 +163,10 @@ class SafeSurface {
     double seed_cover_mm = 0.0;
   };
   SafeSurface(std::shared_ptr<Data> data, double margin) : d_(std::move(data)), margin_(margin) {}
+  void build_fan(Data* d) const;
   void build_seeds(Data* d) const;
+  void ensure_fan() const;
+  void ensure_seeds() const;
   /// bound_radius_mm for one-off samples (seeds, fan edges): from the model directly.
   double sampled_bound_mm(double phi, double psi) const;
 
