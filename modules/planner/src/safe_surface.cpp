@@ -174,7 +174,8 @@ SafeSurface::SafeSurface(const RetinaModel& model, double k_sigma, double margin
     d->basis[a][3] = (w1.d2[ua] - w0.d2[ua]) / 6.0;
   }
   // The closing fan and the seeds are built on first use: a re-plan never asks the margin
-  // surface (only a design does): 6 % of the instructions of a re-plan's near part.
+  // surface (only a design and the coverage grid do), and building them for it was 6 % of the
+  // instructions of a re-plan's near part.
 }
 
 void SafeSurface::build_fan(Data* d) const {
