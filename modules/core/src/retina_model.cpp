@@ -122,6 +122,13 @@ double row_variance(const RetinaModel& model, const BasisRow& row) {
   return std::max(0.0, v) + model.representation_variance_mm2();
 }
 
+// mean + sigmas * sigma from one basis row (sigmas < 0 for a lower bound; the same arithmetic
+// as mean - k sigma).
+double mean_plus_sigmas(const RetinaModel& model, double phi, double psi, double sigmas) {
+  const BasisRow row = basis_row(model.grid(), phi, psi);
+  return model.surface().value(row) + sigmas * std::sqrt(row_variance(model, row));
+}
+
 }  // namespace
 
 double RetinaModel::variance(double phi, double psi) const {
@@ -131,13 +138,11 @@ double RetinaModel::variance(double phi, double psi) const {
 double RetinaModel::sigma(double phi, double psi) const { return std::sqrt(variance(phi, psi)); }
 
 double RetinaModel::lower_bound(double phi, double psi, double k_sigma) const {
-  const BasisRow row = basis_row(grid(), phi, psi);
-  return surface_.value(row) - k_sigma * std::sqrt(row_variance(*this, row));
+  return mean_plus_sigmas(*this, phi, psi, -k_sigma);
 }
 
 double RetinaModel::upper_bound(double phi, double psi, double k_sigma) const {
-  const BasisRow row = basis_row(grid(), phi, psi);
-  return surface_.value(row) + k_sigma * std::sqrt(row_variance(*this, row));
+  return mean_plus_sigmas(*this, phi, psi, k_sigma);
 }
 
 void fill_model_message(const SplineGrid& g, const double* control_points_mm, int band_width,

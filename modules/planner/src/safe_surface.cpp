@@ -279,7 +279,6 @@ void SafeSurface::build_seeds(Data* d) const {
 
 const SafeSurface::Seed* SafeSurface::nearest_seed(const Eigen::Vector3d& p,
                                                    double radius_mm) const {
-  ensure_seeds();
   // Search cubic shells of buckets around p's bucket until the shell is farther than the best.
   int centre[3];
   for (int k = 0; k < 3; ++k) {

@@ -138,7 +138,8 @@ class SafeSurface {
     Eigen::Vector3d point;
     double phi, psi;
   };
-  /// Nearest seed within radius_mm of p, or null (then no seed is that close).
+  /// Nearest seed within radius_mm of p, or null (then no seed is that close). The seeds must
+  /// be built (ensure_seeds: closest() does, as it reads their cover first).
   const Seed* nearest_seed(const Eigen::Vector3d& p, double radius_mm) const;
   double edge_angle_lower_bound(const FanEdge& edge, const Eigen::Vector3d& dir) const;
   void fan_closest(const Eigen::Vector3d& p, ClosestPoint* best) const;
