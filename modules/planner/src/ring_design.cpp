@@ -35,10 +35,11 @@ struct Samples {
 
   int rows() const { return static_cast<int>(row_r.size()); }
 
-  // Calls fn(index) for every sample within `radius` of the site (z, a_site) or of the mirror
-  // site (z, -a_mirror) of the opposite section.
-  template <typename Fn>
-  void for_each_in_disc(double z, double a_site, double a_mirror, double radius, Fn fn) const {
+  // Whether pred(index) holds for some sample within `radius` of the site (z, a_site) or of the
+  // mirror site (z, -a_mirror) of the opposite section; they are visited row by row, in
+  // increasing angle, up to the first that it holds for.
+  template <typename Pred>
+  bool any_in_disc(double z, double a_site, double a_mirror, double radius, Pred pred) const {
     const int i0 = std::max(0, static_cast<int>(std::floor((z - radius - top) / h)) - 1);
     const int i1 = std::min(rows() - 1, static_cast<int>(std::ceil((z + radius - top) / h)) + 1);
     for (int i = i0; i <= i1; ++i) {
@@ -60,15 +61,18 @@ struct Samples {
       const auto visit = [&](int k1) {
         for (; k <= k1; ++k) {
           const double ak = a[static_cast<size_t>(first + k)];
-          if (std::abs(ak - a_site) <= delta || std::abs(ak + a_mirror) <= delta) {
-            fn(static_cast<size_t>(first + k));
+          if ((std::abs(ak - a_site) <= delta || std::abs(ak + a_mirror) <= delta) &&
+              pred(static_cast<size_t>(first + k))) {
+            return true;
           }
         }
+        return false;
       };
-      if (delta > a_mirror) visit(index_above(delta - a_mirror));
+      if (delta > a_mirror && visit(index_above(delta - a_mirror))) return true;
       k = std::max(k, index_below(a_site - delta));
-      visit(index_above(a_site + delta));
+      if (visit(index_above(a_site + delta))) return true;
     }
+    return false;
   }
 };
 
@@ -183,8 +187,13 @@ class Sections {
 
   void mark(const Site& site) { add(site, 1); }
   void unmark(const Site& site) { add(site, -1); }
-  // True if every sample the site covers is covered by another site too.
-  bool redundant(const Site& site) const { return unique_volume_mm3(site) == 0.0; }
+  // True if every sample the site covers is covered by another site too: unique_volume_mm3 is
+  // 0 (its weights are >= 0), found at the first sample only this site covers.
+  bool redundant(const Site& site) const {
+    return !any_covered(site, [&](size_t k, size_t i) {
+      return samples_[k].covered[i] == 1 && samples_[k].weight[i] > 0.0;
+    });
+  }
   // Volume of the samples only this site covers (swept, averaged over the sections).
   double unique_volume_mm3(const Site& site) const {
     double v = 0.0;
@@ -216,10 +225,21 @@ class Sections {
   // Calls fn(section, sample) for every sample the site covers, in every section.
   template <typename Fn>
   void for_each_covered(const Site& site, Fn fn) const {
+    any_covered(site, [&](size_t k, size_t i) {
+      fn(k, i);
+      return false;
+    });
+  }
+  // Whether pred(section, sample) holds for some sample the site covers (the first ends it).
+  template <typename Pred>
+  bool any_covered(const Site& site, Pred pred) const {
     for (size_t k = 0; k < count(); ++k) {
-      samples_[k].for_each_in_disc(site.z, alpha(k, site), alpha(mirror(k), site), radius_,
-                                   [&](size_t i) { fn(k, i); });
+      if (samples_[k].any_in_disc(site.z, alpha(k, site), alpha(mirror(k), site), radius_,
+                                  [&](size_t i) { return pred(k, i); })) {
+        return true;
+      }
     }
+    return false;
   }
   void add(const Site& site, int delta) {
     for_each_covered(site, [&](size_t k, size_t i) { samples_[k].covered[i] += delta; });
