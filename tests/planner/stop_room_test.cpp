@@ -154,6 +154,39 @@ TEST_F(StopRoom, AlongTheWallTheStopsKeepTheMarginAndRoomySpansRunAtTheLimit) {
   EXPECT_GT(counts.unlimited, 5);
 }
 
+TEST_F(StopRoom, BoundsFromTheLineBeforeGiveTheCapsOfQueriesAloneWithFewerQueries) {
+  // Along the wall closing in, straight at it, and weaving 1.4 mm from it (points 0.1 mm apart):
+  // the caps are the same to the bit, with 40 % fewer queries (450 of 772 when written).
+  const std::vector<std::vector<Eigen::Vector3d>> paths{
+      path([](double t) { return direction(-0.25, -0.6 + 1.2 * t); }, 3.0, 0.75),
+      path([](double) { return direction(-0.2, 0.1); }, 6.0, 0.75),
+      path([](double t) { return direction(-0.3 + 0.5 * t, 0.2 * std::sin(6.0 * t)); }, 1.4, 1.4,
+           0.1)};
+  int with_total = 0, alone_total = 0, capped = 0;
+  for (const std::vector<Eigen::Vector3d>& points : paths) {
+    const std::vector<double> arc = arc_of(points);
+    StopRoomOptions alone = options();
+    alone.bound_from_line_before = false;
+    int with_queries = 0, alone_queries = 0;
+    const std::vector<double> with =
+        stop_room_speed_caps(*check_, points, arc, 0.0, options(), &with_queries);
+    const std::vector<double> reference =
+        stop_room_speed_caps(*check_, points, arc, 0.0, alone, &alone_queries);
+    ASSERT_EQ(with.size(), reference.size());
+    for (size_t j = 0; j < with.size(); ++j) {
+      EXPECT_EQ(with[j], reference[j]) << "point " << j;
+      capped += with[j] < options().tip_speed_mm_s;
+    }
+    EXPECT_LE(with_queries, alone_queries);
+    with_total += with_queries;
+    alone_total += alone_queries;
+  }
+  EXPECT_GT(capped, 10);  // where the bounds from the line before fall short
+  // Queries alone: at least two per point.
+  EXPECT_GE(alone_total, 2 * static_cast<int>(paths[0].size() + paths[1].size()));
+  EXPECT_LT(with_total, 0.7 * alone_total) << with_total << " of " << alone_total;
+}
+
 TEST_F(StopRoom, APointRepeatedOrAloneHasNoCap) {
   const Eigen::Vector3d p = 8.0 * direction(-0.2, 0.1);
   const std::vector<Eigen::Vector3d> points{p, p};

@@ -1,6 +1,8 @@
 #include "vitreo/planner/stop_room.hpp"
 
 #include <algorithm>
+#include <bitset>
+#include <cstdint>
 #include <limits>
 
 #include "vitreo/planner/timing.hpp"
@@ -13,13 +15,30 @@ constexpr int kPieces = 16;  // the full stop's line is bounded from samples k /
 // Increasing: the bound only falls and the need only grows as the stop gets longer.
 constexpr double kSpeedShares[] = {0.05, 0.1, 0.2, 0.3, 0.4, 0.55, 0.7, 0.85};
 
-// The stop line from full speed at one point, its clearance queried where a bound needs it.
+// The clearances known at a stop line's samples k / kPieces: queried, or bounded from below.
+struct LineSamples {
+  uint32_t known = 0, queried = 0;  // bit k: clearance_mm[k] is a lower bound / exact
+  JointVector at[kPieces + 1];
+  double clearance_mm[kPieces + 1];
+};
+
+// The stop line from full speed at one point, its clearance queried where a bound needs it. The
+// line of the point before lies close by (the path's points are 0.1-0.3 mm apart), and the
+// clearance is 1-Lipschitz in the tip's position, so its clearance at sample k less the tip's
+// travel from there bounds this line's at k: a span settled on such bounds needs no query, and
+// one that is not is decided again on queried values, so the caps are those of queries alone.
 class StopLine {
  public:
-  StopLine(const safety::SafetyCheck& check, const JointVector& from, const JointVector& to)
-      : check_(check), from_(from), to_(to), full_mm_(safety::tip_travel_bound_mm(from, to)) {}
+  StopLine(const safety::SafetyCheck& check, const JointVector& from, const JointVector& to,
+           const LineSamples& before)
+      : check_(check),
+        from_(from),
+        to_(to),
+        full_mm_(safety::tip_travel_bound_mm(from, to)),
+        before_(before) {}
 
   double full_mm() const { return full_mm_; }
+  const LineSamples& samples() const { return samples_; }
 
   /// Whether the clearance along the line's first `reach` pieces (0 < reach <= kPieces) is at
   /// least need_mm for sure: the bound on a span from its ends, halved where it does not suffice.
@@ -33,12 +52,19 @@ class StopLine {
     while (size > 0) {
       const Span span = stack[--size];
       if (span.from >= reach) continue;
-      const double c_from = clearance_mm(span.from), c_to = clearance_mm(span.to);
-      double bound = safety::clearance_between_mm(
-          c_from, c_to, safety::tip_travel_bound_mm(at_[span.from], at_[span.to]));
-      // Up to reach only: the travel along a part of the line is at most its share of the whole.
-      if (span.to > reach)
-        bound = std::max(bound, c_from - (reach - span.from) * full_mm_ / kPieces);
+      auto bound_from = [&](double c_from, double c_to) {
+        double bound = safety::clearance_between_mm(
+            c_from, c_to,
+            safety::tip_travel_bound_mm(samples_.at[span.from], samples_.at[span.to]));
+        // Up to reach only: the travel along a part of the line is at most its share of the
+        // whole.
+        if (span.to > reach)
+          bound = std::max(bound, c_from - (reach - span.from) * full_mm_ / kPieces);
+        return bound;
+      };
+      double bound = bound_from(lower_mm(span.from), lower_mm(span.to));
+      if (bound < need_mm && !(queried(span.from) && queried(span.to)))
+        bound = bound_from(clearance_mm(span.from), clearance_mm(span.to));
       if (bound >= need_mm) continue;
       if (span.to - span.from == 1) return false;
       const int mid = (span.from + span.to) / 2;
@@ -49,22 +75,39 @@ class StopLine {
   }
 
  private:
+  bool queried(int k) const { return samples_.queried & (1u << k); }
+  void place(int k) {
+    if (samples_.known & (1u << k)) return;
+    const double t = static_cast<double>(k) / kPieces;
+    JointVector& at = samples_.at[k];
+    for (size_t u = 0; u < at.size(); ++u) at[u] = from_[u] + t * (to_[u] - from_[u]);
+  }
+  // The clearance at sample k, queried.
   double clearance_mm(int k) {
-    if (!(queried_ & (1u << k))) {
-      const double t = static_cast<double>(k) / kPieces;
-      for (size_t u = 0; u < at_[k].size(); ++u) at_[k][u] = from_[u] + t * (to_[u] - from_[u]);
-      clearance_mm_[k] = check_.tip_clearance_mm(at_[k], 2.0);
-      queried_ |= 1u << k;
+    if (!queried(k)) {
+      place(k);
+      samples_.clearance_mm[k] = check_.tip_clearance_mm(samples_.at[k], 2.0);
+      samples_.known |= 1u << k;
+      samples_.queried |= 1u << k;
     }
-    return clearance_mm_[k];
+    return samples_.clearance_mm[k];
+  }
+  // A lower bound of the clearance at sample k: from the line before where it knows one there.
+  double lower_mm(int k) {
+    if (samples_.known & (1u << k)) return samples_.clearance_mm[k];
+    if (!(before_.known & (1u << k))) return clearance_mm(k);
+    place(k);
+    samples_.clearance_mm[k] =
+        before_.clearance_mm[k] - safety::tip_travel_bound_mm(before_.at[k], samples_.at[k]);
+    samples_.known |= 1u << k;
+    return samples_.clearance_mm[k];
   }
 
   const safety::SafetyCheck& check_;
   const JointVector from_, to_;
   const double full_mm_;
-  uint32_t queried_ = 0;
-  JointVector at_[kPieces + 1];
-  double clearance_mm_[kPieces + 1];
+  const LineSamples& before_;
+  LineSamples samples_;
 };
 
 }  // namespace
@@ -72,7 +115,7 @@ class StopLine {
 std::vector<double> stop_room_speed_caps(const safety::SafetyCheck& check,
                                          const std::vector<Eigen::Vector3d>& points,
                                          const std::vector<double>& arc_mm, double roll_rad,
-                                         const StopRoomOptions& options) {
+                                         const StopRoomOptions& options, int* queries) {
   std::vector<double> cap(points.size(), std::numeric_limits<double>::infinity());
   const double f = options.stop_deceleration_fraction;
   const double vmax = options.tip_speed_mm_s;
@@ -80,6 +123,8 @@ std::vector<double> stop_room_speed_caps(const safety::SafetyCheck& check,
   // What check_stop is sure to pass, and 0.01 mm because the waypoints' velocity is not exactly
   // the tangent.
   auto need = [&](double length_mm) { return check.stop_clearance_needed_mm(length_mm) + 0.01; };
+  if (queries) *queries = 0;
+  LineSamples before;  // of the last point's stop line
   for (size_t j = 0; j < points.size(); ++j) {
     const size_t a = j == 0 ? 0 : j - 1, b = std::min(points.size() - 1, j + 1);
     const double ds = arc_mm[b] - arc_mm[a];
@@ -92,7 +137,7 @@ std::vector<double> stop_room_speed_caps(const safety::SafetyCheck& check,
     // duration and its line scale with v), both on the same joint line.
     JointVector velocity{};
     for (size_t u = 0; u < velocity.size(); ++u) velocity[u] = vmax * (qb[u] - qa[u]) / ds;
-    StopLine line(check, q, check.stop_reach(q, velocity, f));
+    StopLine line(check, q, check.stop_reach(q, velocity, f), before);
     const double half_stop_s = 0.5 * check.stop_duration_s(velocity, f);
     auto reached = [&](double share) {  // fraction of the full speed's line
       return share * (coast_s + share * half_stop_s) / (coast_s + half_stop_s);
@@ -103,13 +148,16 @@ std::vector<double> stop_room_speed_caps(const safety::SafetyCheck& check,
     // Most stops fit whole, even near the wall; otherwise the fastest share that fits.
     if (fits(1.0)) {
       cap[j] = vmax;
-      continue;
+    } else {
+      cap[j] = options.floor_speed_mm_s;
+      for (const double share : kSpeedShares) {
+        if (!fits(share)) break;
+        cap[j] = share * vmax;
+      }
     }
-    cap[j] = options.floor_speed_mm_s;
-    for (const double share : kSpeedShares) {
-      if (!fits(share)) break;
-      cap[j] = share * vmax;
-    }
+    if (queries)
+      *queries += static_cast<int>(std::bitset<kPieces + 1>(line.samples().queried).count());
+    if (options.bound_from_line_before) before = line.samples();
   }
   return cap;
 }
