@@ -275,6 +275,23 @@ TEST(SafetyBoundSurface, HierarchyEqualsExhaustiveWithRayHullsAndWall) {
   }
 }
 
+TEST(SafetyBoundSurface, ASurfaceBuiltAfterAnotherAnswersAsOneBuiltAlone) {
+  // The earlier surface: a prior-like model (ray hulls at the rim) on the same grid, then one on
+  // another grid, whose layout differs (its hierarchy is built afresh).
+  const RetinaModel model = make_model(1.0, 0.3, 0.05, 0.4, 11);
+  const BoundSurface alone(model, kSigmaK);
+  const BoundSurface same_layout(make_model(1.0, 0.1, 0.05, 1.2, 3), kSigmaK);
+  const BoundSurface other_layout(make_model(2.0, 0.1, 0.05, 0.2, 3), kSigmaK);
+  for (const BoundSurface* earlier : {&same_layout, &other_layout}) {
+    const BoundSurface after(model, kSigmaK, {}, earlier);
+    ASSERT_EQ(after.vertices().size(), alone.vertices().size());
+    for (const Eigen::Vector3d& p : probe_points(400, 12)) {
+      EXPECT_EQ(after.distance(p).distance_mm, alone.distance(p).distance_mm) << p.transpose();
+      EXPECT_EQ(after.distance(p, 0.8).distance_mm, alone.distance(p, 0.8).distance_mm);
+    }
+  }
+}
+
 TEST(SafetyBoundSurface, SideOfTheSurface) {
   const RetinaModel model = make_model(1.0, 0.0, 0.05, 0.05, 1);
   const BoundSurface dut(model, kSigmaK);

@@ -303,7 +303,9 @@ struct BoundSurface::Impl {
   template <int kDegree>
   void build_vertices_and_chords_of();
   void build_wall();
-  void build_hierarchy();
+  // The hierarchy's shape depends only on the mesh's layout (its cells and wall): `earlier`, a
+  // surface with the same layout, lends its own, and only the boxes are fitted.
+  void build_hierarchy(const Impl* earlier);
   void refit();
   class DistanceNode;
   double query(const Eigen::Vector3d& p, double cap) const;
@@ -705,11 +707,24 @@ void BoundSurface::Impl::build_vertices_and_chords_of() {
   mean_chord = surface_triangles > 0 ? chord_sum / surface_triangles : 0.0;
 }
 
-void BoundSurface::Impl::build_hierarchy() {
+void BoundSurface::Impl::build_hierarchy(const Impl* earlier) {
   blocks_u = (cells_u + kLeafCells - 1) / kLeafCells;
   blocks_v = (cells_v + kLeafCells - 1) / kLeafCells;
   blocks = blocks_u * blocks_v;
   const int total = blocks + static_cast<int>(triangles.size()) - surface_triangles;
+  if (earlier && earlier->cells_u == cells_u && earlier->cells_v == cells_v &&
+      earlier->surface_triangles == surface_triangles &&
+      earlier->triangles.size() == triangles.size() &&
+      earlier->vertices.size() == vertices.size()) {
+    leaf_item = earlier->leaf_item;
+    leaf_code = earlier->leaf_code;
+    bvh = std::make_unique<fcl::BVHModel<fcl::RSSd>>(*earlier->bvh);
+    // FCL's copy of the vertices (which the queries never read) is this mesh's, too.
+    std::copy(vertices.begin(), vertices.end(), bvh->vertices);
+    bvh->computeLocalAABB();
+    refit();
+    return;
+  }
   // Leaves: the blocks in Morton order (walk the codes of the enclosing power-of-two square and
   // skip the rest), then the wall triangles in order around the domain.
   leaf_item.resize(static_cast<size_t>(total));
@@ -986,7 +1001,7 @@ double BoundSurface::Impl::query(const Eigen::Vector3d& p, double cap) const {
 }
 
 BoundSurface::BoundSurface(const RetinaModel& model, double k_sigma,
-                           const BoundSurfaceOptions& options)
+                           const BoundSurfaceOptions& options, const BoundSurface* earlier)
     : impl_(std::make_unique<Impl>(model, k_sigma)) {
   if (options.subdivision < 1 || options.subdivision > 16) {
     throw std::invalid_argument("bound surface: subdivision must be in [1, 16]");
@@ -997,7 +1012,7 @@ BoundSurface::BoundSurface(const RetinaModel& model, double k_sigma,
   impl_->subdivision = options.subdivision;
   impl_->build_vertices_and_chords();
   if (options.close_domain) impl_->build_wall();
-  impl_->build_hierarchy();
+  impl_->build_hierarchy(earlier ? earlier->impl_.get() : nullptr);
 }
 
 BoundSurface::~BoundSurface() = default;

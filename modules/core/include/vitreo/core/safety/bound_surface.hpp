@@ -49,7 +49,9 @@
 // rectangle of blocks; then each node's RSS is fitted, children first, to the exact extents of
 // its block's vertices (and ray-hull points) along axes from the block's corners. No eigen-
 // decomposition: FCL's own build and refit (BVHModel::endModel, endUpdateModel) take 25-90 ms on
-// this mesh, this 1-3 ms. The query does not allocate: the traversal node lives on the stack.
+// this mesh, this 1-3 ms. The splits depend only on the mesh's layout, so a surface built after
+// one of the same layout copies its hierarchy and fits only the boxes. The query does not
+// allocate: the traversal node lives on the stack.
 
 #include <Eigen/Core>
 #include <cstdint>
@@ -76,8 +78,12 @@ struct SurfaceDistance {
 class BoundSurface {
  public:
   /// k_sigma: multiplier of sigma (sigma_multiplier(confidence, kOneSided) for the safety bound).
+  /// `earlier`: a surface of an earlier model, or null. The hierarchy's shape depends only on the
+  /// mesh's layout, so where the layout is the same its shape is copied and only the boxes are
+  /// fitted (the same surface and answers, for about a seventh less work).
   /// Throws std::invalid_argument if the options are invalid.
-  BoundSurface(const RetinaModel& model, double k_sigma, const BoundSurfaceOptions& options = {});
+  BoundSurface(const RetinaModel& model, double k_sigma, const BoundSurfaceOptions& options = {},
+               const BoundSurface* earlier = nullptr);
   ~BoundSurface();
   BoundSurface(const BoundSurface&) = delete;
   BoundSurface& operator=(const BoundSurface&) = delete;
