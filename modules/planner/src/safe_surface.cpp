@@ -543,6 +543,11 @@ ClosestPoint SafeSurface::closest_on_surface(const Eigen::Vector3d& p, double ph
     // million surface samples were such repeats). The corner is sampled once.
     bool corner_rejected = false;
     bool sampled = false;  // a trial of this line search has been sampled
+    // Halves the step after a rejected trial; false where what is left of it is negligible.
+    auto halve = [&] {
+      t *= 0.5;
+      return !(t * step.lpNorm<1>() < 1e-13);
+    };
     for (int ls = 0; ls < 30; ++ls) {
       bool corner = true;
       for (int k = 0; k < 2; ++k) {
@@ -560,8 +565,7 @@ ClosestPoint SafeSurface::closest_on_surface(const Eigen::Vector3d& p, double ph
       if (!last && (ls > 0 || step.lpNorm<1>() > kLongStepRad)) {
         if (!line) line.emplace(p);
         if (line->beyond(trial[0], trial[1], 2.0 * f * (1.0 + 1e-15))) {
-          t *= 0.5;
-          if (t * step.lpNorm<1>() < 1e-13) break;
+          if (!halve()) break;
           continue;
         }
       }
@@ -579,8 +583,7 @@ ClosestPoint SafeSurface::closest_on_surface(const Eigen::Vector3d& p, double ph
         moved = true;
         break;
       }
-      t *= 0.5;
-      if (t * step.lpNorm<1>() < 1e-13) break;
+      if (!halve()) break;
     }
     if (!moved) break;
     const double change = std::abs(trial[0] - u[0]) + std::abs(trial[1] - u[1]);
