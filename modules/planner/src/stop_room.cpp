@@ -23,7 +23,7 @@ struct LineSamples {
 };
 
 // The stop line from full speed at one point, its clearance queried where a bound needs it. The
-// line of the point before lies close by (the path's points are 0.1-0.3 mm apart), and the
+// line of the point before lies close by (the path's points are about 0.2 mm apart), and the
 // clearance is 1-Lipschitz in the tip's position, so its clearance at sample k less the tip's
 // travel from there bounds this line's at k: a span settled on such bounds needs no query, and
 // one that is not is decided again on queried values, so the caps are those of queries alone.

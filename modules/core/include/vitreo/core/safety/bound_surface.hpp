@@ -80,7 +80,7 @@ class BoundSurface {
   /// k_sigma: multiplier of sigma (sigma_multiplier(confidence, kOneSided) for the safety bound).
   /// `earlier`: a surface of an earlier model, or null. The hierarchy's shape depends only on the
   /// mesh's layout, so where the layout is the same its shape is copied and only the boxes are
-  /// fitted (the same surface and answers, for about a seventh less work).
+  /// fitted (the same surface and answers, for about a tenth less work).
   /// Throws std::invalid_argument if the options are invalid.
   BoundSurface(const RetinaModel& model, double k_sigma, const BoundSurfaceOptions& options = {},
                const BoundSurface* earlier = nullptr);
