@@ -20,6 +20,8 @@ struct LineSamples {
   uint32_t known = 0, queried = 0;  // bit k: clearance_mm[k] is a lower bound / exact
   JointVector at[kPieces + 1];
   double clearance_mm[kPieces + 1];
+  bool known_at(int k) const { return known & (1u << k); }
+  bool queried_at(int k) const { return queried & (1u << k); }
 };
 
 // The stop line from full speed at one point, its clearance queried where a bound needs it. The
@@ -63,7 +65,7 @@ class StopLine {
         return bound;
       };
       double bound = bound_from(lower_mm(span.from), lower_mm(span.to));
-      if (bound < need_mm && !(queried(span.from) && queried(span.to)))
+      if (bound < need_mm && !(samples_.queried_at(span.from) && samples_.queried_at(span.to)))
         bound = bound_from(clearance_mm(span.from), clearance_mm(span.to));
       if (bound >= need_mm) continue;
       if (span.to - span.from == 1) return false;
@@ -75,16 +77,15 @@ class StopLine {
   }
 
  private:
-  bool queried(int k) const { return samples_.queried & (1u << k); }
   void place(int k) {
-    if (samples_.known & (1u << k)) return;
+    if (samples_.known_at(k)) return;
     const double t = static_cast<double>(k) / kPieces;
     JointVector& at = samples_.at[k];
     for (size_t u = 0; u < at.size(); ++u) at[u] = from_[u] + t * (to_[u] - from_[u]);
   }
   // The clearance at sample k, queried.
   double clearance_mm(int k) {
-    if (!queried(k)) {
+    if (!samples_.queried_at(k)) {
       place(k);
       samples_.clearance_mm[k] = check_.tip_clearance_mm(samples_.at[k], 2.0);
       samples_.known |= 1u << k;
@@ -94,8 +95,8 @@ class StopLine {
   }
   // A lower bound of the clearance at sample k: from the line before where it knows one there.
   double lower_mm(int k) {
-    if (samples_.known & (1u << k)) return samples_.clearance_mm[k];
-    if (!(before_.known & (1u << k))) return clearance_mm(k);
+    if (samples_.known_at(k)) return samples_.clearance_mm[k];
+    if (!before_.known_at(k)) return clearance_mm(k);
     place(k);
     samples_.clearance_mm[k] =
         before_.clearance_mm[k] - safety::tip_travel_bound_mm(before_.at[k], samples_.at[k]);
