@@ -26,6 +26,18 @@ vitreo_add_test_dir(planner unit vitreo_planner)
 vitreo_add_test_dir(supervisor unit vitreo_supervisor vitreo_world)
 
 vitreo_add_test_dir(integration integration vitreo_robot_sim vitreo_mapper vitreo_planner vitreo_supervisor vitreo_world)
+
+# Under ThreadSanitizer scripts/test runs only the planning-thread test: an executable of its
+# own file spares building the other integration tests with the sanitizer.
+if(VITREO_TSAN)
+  add_executable(vitreo_planning_thread_tests integration/planner_world_test.cpp)
+  target_link_libraries(vitreo_planning_thread_tests PRIVATE vitreo_robot_sim vitreo_mapper
+    vitreo_planner vitreo_supervisor vitreo_world GTest::gtest_main)
+  target_compile_definitions(vitreo_planning_thread_tests PRIVATE
+    VITREO_SOURCE_DIR="${PROJECT_SOURCE_DIR}" VITREO_BINARY_DIR="${PROJECT_BINARY_DIR}")
+  set_target_properties(vitreo_planning_thread_tests PROPERTIES
+    RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/tests)
+endif()
 vitreo_add_test_dir(e2e e2e vitreo_robot_sim vitreo_mapper vitreo_planner vitreo_supervisor vitreo_world)
 
 # Benchmarks: every tests/bench/<name>_bench.cpp is bin/vitreo-bench-<name>, a Google Benchmark
