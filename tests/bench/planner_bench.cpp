@@ -46,6 +46,7 @@
 #include "../planner/planner_test_support.hpp"
 #include "vitreo/core/node_cli.hpp"
 #include "vitreo/core/node_runtime.hpp"
+#include "vitreo/core/parallel.hpp"
 #include "vitreo/core/safety/safety_check.hpp"
 #include "vitreo/core/system_config.hpp"
 #include "vitreo/mapper/retina_mapper.hpp"
@@ -60,9 +61,13 @@ namespace {
 
 using vitreo::planner::CoveragePlanner;
 
-double cpu_now() {
+// CPU time [s] along this thread's critical path (a layer's rays run on planner.threads
+// threads, counted by the slowest).
+double cpu_now() { return 1e-3 * vitreo::critical_path_cpu_ms(); }
+
+double wall_now() {
   timespec ts{};
-  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+  clock_gettime(CLOCK_MONOTONIC, &ts);
   return static_cast<double>(ts.tv_sec) + 1e-9 * static_cast<double>(ts.tv_nsec);
 }
 
@@ -161,18 +166,23 @@ Row run(const std::string& eye_file, const vitreo::SystemConfig& config,
   // The full plan from scratch, `plans` times on fresh planners (no cache carries over): the
   // median, since the machine's noise only ever adds.
   std::unique_ptr<CoveragePlanner> fresh;
-  std::vector<double> plan_ms;
+  std::vector<double> plan_ms, plan_wall_ms;
   for (int k = 0; k < std::max(1, plans); ++k) {
     fresh = std::make_unique<CoveragePlanner>(config, robot);
     fresh->set_thesis_layout(thesis_layout);
-    const double t0 = cpu_now();
+    const double t0 = cpu_now(), wall0 = wall_now();
     fresh->plan(model, extra);
     plan_ms.push_back((cpu_now() - t0) * 1e3);
+    plan_wall_ms.push_back((wall_now() - wall0) * 1e3);
   }
   std::sort(plan_ms.begin(), plan_ms.end());
+  std::sort(plan_wall_ms.begin(), plan_wall_ms.end());
   row.plan_ms = plan_ms[plan_ms.size() / 2];
-  std::fprintf(stderr, "%s: %zu full plans: %.0f to %.0f ms\n", eye.name().c_str(), plan_ms.size(),
-               plan_ms.front(), plan_ms.back());
+  std::fprintf(stderr,
+               "%s: %zu full plans on %d threads: %.0f to %.0f ms of CPU along the critical path, "
+               "%.0f to %.0f ms of wall time\n",
+               eye.name().c_str(), plan_ms.size(), config.planner.threads, plan_ms.front(),
+               plan_ms.back(), plan_wall_ms.front(), plan_wall_ms.back());
   // Once more (untimed) with the design's line shares measured, for the report below.
   fresh->set_measure_line_shares(true);
   fresh->plan(model, extra);
@@ -366,7 +376,7 @@ void run_world(const vitreo::SystemConfig& config, double seconds, double sigma,
   std::printf(
       "world: %.0f s robot time, %zu re-plans published (%d after the model's handler): model "
       "arrival to published trajectory p50 %.1f ms, p99 %.1f ms, max %.1f ms (planner CPU "
-      "time); min true clearance %.3f mm\n",
+      "time along the critical path); min true clearance %.3f mm\n",
       w.time_s(), t.size(), w.planner()->deferred_replans(), t[t.size() / 2],
       t[std::min(t.size() - 1, static_cast<size_t>(0.99 * t.size()))], t.back(),
       w.min_truth_distance_mm());
@@ -388,11 +398,13 @@ int bench_main(int argc, char** argv) {
   cli.flag("planning-thread", "with --world: plan on the node's own thread, as in its process");
   cli.option("design-slack", "override planner.design_slack_mm [mm]", "");
   cli.flag("thesis-layout", "the thesis's layout (layers and rings r_c apart)");
+  cli.option("threads", "override planner.threads (a layer's rays on this many threads)", "");
   cli.check_number("sigma", vitreo::NumberRule::at_least(0.0));
   cli.check_number("plans", vitreo::NumberRule::whole_number(1.0, 1e6));
   cli.check_number("replans", vitreo::NumberRule::whole_number(0.0, 1e6));
   cli.check_number("world", vitreo::NumberRule::at_least(0.0));
   cli.check_number("design-slack", vitreo::NumberRule{});  // any finite number
+  cli.check_number("threads", vitreo::NumberRule::whole_number(1.0, 64.0));
   if (!cli.parse(argc, argv)) return cli.exit_code();
   const std::string only = cli.get("eye");
   const std::string config_file = cli.get("config");
@@ -414,6 +426,8 @@ int bench_main(int argc, char** argv) {
   // Negative (outside the configuration's range): lines designed for a wider cleaning radius
   // than the real one leave gaps between them for the cleanup tour, as in the tour's tests.
   if (!std::isnan(design_slack_mm)) config.planner.design_slack_mm = design_slack_mm;
+  if (!cli.get("threads").empty())
+    config.planner.threads = static_cast<int>(cli.get_whole("threads"));
   const vitreo::RobotModel robot = vitreo::RobotModel::load(config.robot_urdf);
   if (world_s > 0.0) {
     run_world(config, world_s, sigma, cli.is_set("planning-thread"));

@@ -9,6 +9,8 @@
 
 #include <algorithm>
 #include <cmath>
+#include <memory>
+#include <vector>
 
 #include "planner_test_support.hpp"
 #include "vitreo/core/config.hpp"
@@ -242,6 +244,48 @@ TEST_F(CoveragePlannerTest, ReplanDesignsTheLaterLayersAfreshWhenTheBottomMoves)
                  });
   ASSERT_GT(cover.inside, 5000);
   EXPECT_GT(cover.fraction(), 0.995) << cover.covered << " of " << cover.inside;
+}
+
+TEST_F(CoveragePlannerTest, PlansAreTheSameOnAnyNumberOfThreads) {
+  // A layer's rays, and the layers' lines, run on planner.threads threads, each writing its
+  // own results: the plan, a re-plan in two parts and a redesign of the later layers come out
+  // the same to the bit. The line check (the node's is the shared safety check) is called from
+  // every thread; here it is the true sphere's, 0.1 mm inward, so that it pulls ends in.
+  const AnalyticEye eye;
+  std::vector<std::unique_ptr<CoveragePlanner>> planners;
+  for (const int threads : {1, 2, 3}) {
+    SystemConfig config = *config_;
+    config.planner.threads = threads;
+    planners.push_back(std::make_unique<CoveragePlanner>(config, *robot_));
+    planners.back()->set_line_check([&](const Eigen::Vector3d& tip) {
+      return eye.distance_inside(tip) - config_->procedure.instrument_radius_mm -
+             config_->procedure.safety_margin_mm - 0.1;
+    });
+  }
+  auto expect_same = [&](const char* when) {
+    const CoveragePlanner& one = *planners[0];
+    ASSERT_GT(one.layer_count(), 5) << when;
+    for (size_t k = 1; k < planners.size(); ++k) {
+      const CoveragePlanner& other = *planners[k];
+      ASSERT_EQ(other.layer_count(), one.layer_count()) << when << ", " << k + 1 << " threads";
+      for (int l = 0; l < one.layer_count(); ++l) {
+        EXPECT_EQ(other.layer(l).boundary.outer_alpha, one.layer(l).boundary.outer_alpha)
+            << when << ", layer " << l << ", " << k + 1 << " threads";
+        EXPECT_EQ(other.layer(l).boundary.intervals, one.layer(l).boundary.intervals)
+            << when << ", layer " << l << ", " << k + 1 << " threads";
+        EXPECT_TRUE(same_points(other.layer(l).rounded, one.layer(l).rounded))
+            << when << ", layer " << l << ", " << k + 1 << " threads";
+      }
+    }
+  };
+  // A wide band first, as on the prior; readings then move the bottom out (a redesign).
+  for (auto& planner : planners) planner->plan(fitted_model(eye, 0.3), 0.05);
+  expect_same("the plan");
+  for (auto& planner : planners) planner->replan_near(fitted_model(eye, 0.0004), 2, 0.05, false);
+  expect_same("the near layers of a re-plan");
+  for (auto& planner : planners) planner->refresh_later();
+  ASSERT_EQ(planners[0]->redesigns(), 1);
+  expect_same("the rest of the re-plan, with a redesign");
 }
 
 TEST_F(CoveragePlannerTest, ABridgeFromRestByTheWallGoesAlongTheShellNotThroughTheWall) {

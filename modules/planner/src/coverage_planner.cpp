@@ -7,9 +7,11 @@
 #include <functional>
 #include <limits>
 #include <map>
+#include <stdexcept>
 
 #include "vitreo/core/config.hpp"
 #include "vitreo/core/geometry.hpp"
+#include "vitreo/core/parallel.hpp"
 
 namespace vitreo::planner {
 namespace {
@@ -250,8 +252,10 @@ void CoveragePlanner::build_geometry(const RetinaModel& model, double extra_slac
   BoundaryOptions bo;
   bo.slack_mm = geometry_->slack_mm;
   bo.verify = line_check_;
+  bo.threads = config_.planner.threads;
   finder_ = std::make_unique<BoundaryFinder>(geometry_->safe, robot_, frame_, bo);
   BoundaryOptions co;
+  co.threads = config_.planner.threads;
   cover_finder_ = std::make_unique<BoundaryFinder>(geometry_->cover, robot_, frame_, co);
   // The deepest feasible point along c.
   const double top = config_.procedure.trocar_end_depth_mm;
@@ -401,8 +405,21 @@ void CoveragePlanner::design_layers(int keep) {
     o.layer_spacing_mm = config_.procedure.cleaning_radius_mm;
   }
   o.needless_alpha_rad = lens_cut_;
-  design_ = design_rings(site_walls, top, bottom_mm_, o, &cover_walls);
+  // The rings are designed on one thread while the layers' outer lines, which depend only on
+  // their depths, are found on another (each layer's rays in order then).
+  const std::vector<double> rows = design_rows(top, bottom_mm_, o);
+  std::vector<LayerBoundary> outer_lines(rows.size());
+  parallel_for(2, config_.planner.threads, [&](int task) {
+    if (task == 0) {
+      design_ = design_rings(site_walls, top, bottom_mm_, o, &cover_walls);
+      return;
+    }
+    for (size_t j = 0; j < rows.size(); ++j)
+      outer_lines[j] = finder_->layer(rows[j], config_.planner.headings, nullptr);
+  });
 
+  if (design_.rows.size() != rows.size())
+    throw std::logic_error("design_layers: the design's rows are not design_rows");
   for (size_t j = 0; j < design_.rows.size(); ++j) {
     const RowDesign& row = design_.rows[j];
     PlannedLayer layer;
@@ -426,7 +443,8 @@ void CoveragePlanner::design_layers(int keep) {
       layer.spec.ring_fractions.erase(layer.spec.ring_fractions.begin());
     }
     layer.spec.centre = row.centre_site;
-    layer.spec.outer.depth_mm = row.depth_mm;
+    layer.boundary = std::move(outer_lines[j]);
+    layer.spec.outer = ShellOutline::from_boundary(layer.boundary);
     // Wall rings of the slab above this layer belong to it (see the header).
     if (j > 0) {
       for (double w : design_.wall_rings[j - 1]) {
@@ -448,9 +466,25 @@ void CoveragePlanner::design_layers(int keep) {
 }
 
 void CoveragePlanner::build_layer(PlannedLayer* layer, const LayerBoundary* previous) {
-  const int headings = config_.planner.headings;
-  layer->boundary = finder_->layer(layer->spec.outer.depth_mm, headings, previous);
+  find_boundaries(layer, previous);
+  build_lines(layer);
+}
+
+void CoveragePlanner::build_layers_from(int first) {
+  for (size_t l = static_cast<size_t>(first); l < layers_.size(); ++l) find_wall_loops(&layers_[l]);
+  // Each layer's lines from its own boundaries: the layers share only what is read.
+  parallel_for(static_cast<int>(layers_.size()) - first, config_.planner.threads,
+               [&](int k) { build_lines(&layers_[static_cast<size_t>(first + k)]); });
+}
+
+void CoveragePlanner::find_boundaries(PlannedLayer* layer, const LayerBoundary* previous) {
+  layer->boundary = finder_->layer(layer->spec.outer.depth_mm, config_.planner.headings, previous);
   layer->spec.outer = ShellOutline::from_boundary(layer->boundary);
+  find_wall_loops(layer);
+}
+
+void CoveragePlanner::find_wall_loops(PlannedLayer* layer) {
+  const int headings = config_.planner.headings;
   std::vector<LayerBoundary> old_walls = std::move(layer->walls);
   layer->walls.clear();
   for (size_t k = 0; k < layer->spec.wall_loops.size(); ++k) {
@@ -458,6 +492,9 @@ void CoveragePlanner::build_layer(PlannedLayer* layer, const LayerBoundary* prev
     layer->walls.push_back(finder_->layer(layer->spec.wall_loops[k].depth_mm, headings, prev));
     layer->spec.wall_loops[k] = ShellOutline::from_boundary(layer->walls.back());
   }
+}
+
+void CoveragePlanner::build_lines(PlannedLayer* layer) const {
   layer->path.clear();
   layer->rounded.clear();
   if (!layer->boundary.centre_feasible) return;  // islands only: left to the tour
@@ -632,7 +669,7 @@ void CoveragePlanner::plan(const RetinaModel& model, double extra_slack_mm) {
   const auto start = std::chrono::steady_clock::now();  // for the report only
   build_geometry(model, extra_slack_mm);
   design_layers(0);
-  for (PlannedLayer& layer : layers_) build_layer(&layer, nullptr);
+  build_layers_from(0);
   refresh_cursor_ = 0;
   refresh_from_ = -1;
   last_plan_ms_ =
@@ -674,8 +711,7 @@ void CoveragePlanner::refresh_later() {
   // layers after the near ones were designed for another depth range. Design them afresh.
   if (std::abs(bottom_mm_ - design_bottom_mm_) > config_.planner.redesign_depth_change_mm) {
     design_layers(near_end);
-    for (size_t l = static_cast<size_t>(near_end); l < layers_.size(); ++l)
-      build_layer(&layers_[l], nullptr);
+    build_layers_from(near_end);
     refresh_cursor_ = 0;
     ++redesigns_;
   } else {

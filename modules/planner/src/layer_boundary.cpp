@@ -5,6 +5,7 @@
 #include <cmath>
 
 #include "vitreo/core/geometry.hpp"
+#include "vitreo/core/parallel.hpp"
 
 namespace vitreo::planner {
 namespace {
@@ -583,7 +584,8 @@ LayerBoundary BoundaryFinder::layer(double depth, int headings,
   const bool same_rays = previous && previous->depth_mm == depth &&
                          previous->headings.size() == static_cast<size_t>(headings);
   const bool track = same_rays && previous->centre_feasible;
-  for (int j = 0; j < headings; ++j) {
+  // Each ray writes only its own slots.
+  parallel_for(headings, options_.threads, [&](int j) {
     const auto uj = static_cast<size_t>(j);
     const double theta = 2.0 * M_PI * j / headings;
     out.headings[uj] = theta;
@@ -618,7 +620,7 @@ LayerBoundary BoundaryFinder::layer(double depth, int headings,
     tighten(depth, theta, &out.intervals[uj], expected, &out.spline_intervals[uj], &out.pulls[uj]);
     const Intervals& iv = out.intervals[uj];
     if (!iv.empty() && iv[0].first == 0.0) out.outer_alpha[uj] = iv[0].second;
-  }
+  });
   out.centre_feasible = std::all_of(out.outer_alpha.begin(), out.outer_alpha.end(),
                                     [](double a) { return a >= 0.0; });
   std::vector<std::vector<int>> labels;

@@ -1,7 +1,5 @@
 #include "vitreo/planner/planner_node.hpp"
 
-#include <time.h>
-
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
@@ -10,6 +8,7 @@
 
 #include "vitreo/core/channels.hpp"
 #include "vitreo/core/geometry.hpp"
+#include "vitreo/core/parallel.hpp"
 #include "vitreo/planner/cleanup_tour.hpp"
 #include "vitreo/planner/stop_room.hpp"
 
@@ -70,13 +69,6 @@ constexpr double kRepairHalfWidthMm = 1.5;
 constexpr const char* kSpliceCubicMessage = "a cubic at the splice exceeds a joint limit";
 
 int64_t to_us(double s) { return static_cast<int64_t>(std::llround(s * 1e6)); }
-
-// CPU time of this thread [ms] (the latency report only).
-double thread_cpu_ms() {
-  timespec ts{};
-  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
-  return static_cast<double>(ts.tv_sec) * 1e3 + static_cast<double>(ts.tv_nsec) * 1e-6;
-}
 
 Eigen::Vector3d tip_of(const JointVector& q) { return q[kInsertion] * direction(q[kPhi], q[kPsi]); }
 
@@ -141,7 +133,7 @@ PlannerNode::~PlannerNode() {
 // Inputs.
 
 Reason PlannerNode::on_model(const vitreo::retina_model_t& msg) {
-  const double cpu0 = thread_cpu_ms();
+  const double cpu0 = critical_path_cpu_ms();
   // An unchanged surface (the mapper republishes when no scan was used) changes nothing.
   if (have_model_ && msg.degree == last_model_.degree && msg.num_phi == last_model_.num_phi &&
       msg.num_psi == last_model_.num_psi && msg.phi_min_rad == last_model_.phi_min_rad &&
@@ -478,16 +470,16 @@ void PlannerNode::start_job(double cpu_start_ms) {
     // As on the planning thread: a failed job is handled by finish_plan (a failed tour goes
     // on to the retreat), not thrown out of the handler with the phase half changed.
     run_plan_job_caught();
-    finish_plan(thread_cpu_ms() - cpu_start_ms);
+    finish_plan(critical_path_cpu_ms() - cpu_start_ms);
     return;
   }
-  job_.handler_cpu_ms = thread_cpu_ms() - cpu_start_ms;
+  job_.handler_cpu_ms = critical_path_cpu_ms() - cpu_start_ms;
   plan_in_flight_ = true;
   plan_done_.store(false, std::memory_order_relaxed);
   plan_thread_ = std::thread([this] {
-    const double cpu0 = thread_cpu_ms();
+    const double cpu0 = critical_path_cpu_ms();
     run_plan_job_caught();
-    job_.cpu_ms = thread_cpu_ms() - cpu0;
+    job_.cpu_ms = critical_path_cpu_ms() - cpu0;
     plan_done_.store(true, std::memory_order_release);
   });
 }
@@ -498,7 +490,7 @@ void PlannerNode::start_refresh() {
   // nor designed afresh. The refresh is the re-plan's own model's.
   if (!planner_.refresh_pending() || plan_in_flight_) return;
   job_.kind = PlanJob::Kind::kRefresh;
-  start_job(thread_cpu_ms());
+  start_job(critical_path_cpu_ms());
 }
 
 void PlannerNode::run_plan_job_caught() {
@@ -538,7 +530,8 @@ bool PlannerNode::collect_plan(bool wait) {
 }
 
 void PlannerNode::finish_plan(double cpu_ms) {
-  const double finish_cpu0 = thread_cpu_ms();  // the path is rebuilt here: part of the latency
+  // The path is rebuilt here: part of the latency.
+  const double finish_cpu0 = critical_path_cpu_ms();
   if (!job_.error.empty() && job_.kind == PlanJob::Kind::kTour) {
     // No tour: what the layers left is counted as missed by it, and the retreat follows.
     message_ = "planning the cleanup tour failed: " + job_.error;
@@ -580,7 +573,7 @@ void PlannerNode::finish_plan(double cpu_ms) {
   }
   if (job_.kind != PlanJob::Kind::kRefresh) {
     last_plan_ms_ = planner_.last_plan_ms();
-    model_cpu_ms_ = cpu_ms + thread_cpu_ms() - finish_cpu0;
+    model_cpu_ms_ = cpu_ms + critical_path_cpu_ms() - finish_cpu0;
   }
   // The model may leave nothing of the layers (found by the re-plan, or by the refresh that
   // follows its trajectory's check): the bound moved in past what was left of them.
@@ -601,7 +594,7 @@ void PlannerNode::maybe_publish() {
   // A finished plan goes out before the next one starts (which would hold it up).
   if (plan_pending_ && (phase_ == Phase::kWaiting || phase_ == Phase::kLayers) &&
       planning_allowed() && !(planning_ == Planning::kBackground && replan_due_)) {
-    plan_on_newest_model(thread_cpu_ms());
+    plan_on_newest_model(critical_path_cpu_ms());
     if (plan_in_flight_) return;
   }
   if (phase_ != Phase::kLayers && phase_ != Phase::kCleanup && phase_ != Phase::kRetreat) return;
@@ -638,7 +631,7 @@ void PlannerNode::maybe_publish() {
     return;
   }
   if (phase_final_seq_ >= 0 && active && active->seq == phase_final_seq_ && !replan_due_) return;
-  const double cpu0 = thread_cpu_ms();
+  const double cpu0 = critical_path_cpu_ms();
   const bool replanned = replan_due_;
   const std::string message_before = message_;
   bool published = publish_from(config_.planner.splice_lead_s);
@@ -661,7 +654,7 @@ void PlannerNode::maybe_publish() {
     skips_in_a_row_ = 0;
     skip_a_stall();
     if (replanned) {
-      replan_latencies_ms_.push_back(model_cpu_ms_ + thread_cpu_ms() - cpu0);
+      replan_latencies_ms_.push_back(model_cpu_ms_ + critical_path_cpu_ms() - cpu0);
       if (!in_model_handler_) ++deferred_replans_;
     }
   } else {
@@ -1070,7 +1063,7 @@ void PlannerNode::end_phase() {
 }
 
 void PlannerNode::start_cleanup() {
-  const double cpu0 = thread_cpu_ms();
+  const double cpu0 = critical_path_cpu_ms();
   update_check();
   collect_plan(true);  // the tour needs the planner (a re-plan of the layers is moot now)
   grid_->classify_all(planner_, [this](const Eigen::Vector3d& tip) {

@@ -303,6 +303,17 @@ CoverageDesign design_rings(const MeridianWall& wall, double top, double bottom,
   return design_rings(walls, top, bottom, options, &covers);
 }
 
+std::vector<double> design_rows(double top, double bottom, const DesignOptions& options) {
+  std::vector<double> rows;
+  const double first = top + options.first_row_below_top_mm;
+  const double last = bottom - options.last_row_above_bottom_mm;
+  const int gaps =
+      std::max(0, static_cast<int>(std::ceil((last - first) / options.layer_spacing_mm - 1e-9)));
+  for (int l = 0; l <= gaps; ++l)
+    rows.push_back(gaps > 0 ? first + (last - first) * l / gaps : first);
+  return rows;
+}
+
 CoverageDesign design_rings(const std::vector<MeridianWall>& walls, double top, double bottom,
                             const DesignOptions& options, const std::vector<MeridianWall>* covers) {
   if (walls.empty() || (walls.size() > 1 && walls.size() % 2 != 0) ||
@@ -311,16 +322,7 @@ CoverageDesign design_rings(const std::vector<MeridianWall>& walls, double top, 
         "design_rings: the sections must be one or an even number of uniform headings, with "
         "one cover per wall");
   }
-  // Uniform layers, no more than layer_spacing apart, the last one near the bottom.
-  std::vector<double> rows;
-  {
-    const double first = top + options.first_row_below_top_mm;
-    const double last = bottom - options.last_row_above_bottom_mm;
-    const int gaps =
-        std::max(0, static_cast<int>(std::ceil((last - first) / options.layer_spacing_mm - 1e-9)));
-    for (int l = 0; l <= gaps; ++l)
-      rows.push_back(gaps > 0 ? first + (last - first) * l / gaps : first);
-  }
+  const std::vector<double> rows = design_rows(top, bottom, options);
   const double rd = options.design_radius_mm;
   Sections sections(walls, covers, top, bottom, options.sample_mm, rd, options.needless_alpha_rad);
   const size_t n_sections = sections.count();

@@ -5,6 +5,7 @@
 #include <cmath>
 #include <limits>
 #include <optional>
+#include <thread>
 
 #include "vitreo/core/geometry.hpp"
 
@@ -14,6 +15,8 @@ namespace {
 constexpr double kMinVariance = 1e-14;  // mm^2; keeps sigma's derivatives finite
 constexpr int kFanSamplesPerInterval = 8;
 constexpr size_t kFanBlock = 8;  // samples per block of the nearest-sample search
+// A cell's polynomials: not built, being built by one thread, or ready to read.
+constexpr unsigned char kCellEmpty = 0, kCellBuilding = 1, kCellReady = 2;
 
 // Value and derivatives (d/dtp, d/dts, second) of sum c[i * side + j] tp^i ts^j, with the
 // side fixed at compile time where kSide > 0 (the loops then unroll: the surface samples of
@@ -161,7 +164,8 @@ SafeSurface::SafeSurface(const RetinaModel& model, double k_sigma, double margin
   const int cells = g.intervals_phi * g.intervals_psi;
   d->poly_stride = n * n + d->var_side * d->var_side;
   d->polys.assign(static_cast<size_t>(cells * d->poly_stride), 0.0);
-  d->poly_ready.assign(static_cast<size_t>(cells), 0);
+  d->poly_state = std::make_unique<std::atomic<unsigned char>[]>(static_cast<size_t>(cells));
+  for (int c = 0; c < cells; ++c) d->poly_state[static_cast<size_t>(c)] = kCellEmpty;
   // Monomial coefficients of the uniform basis: B_a(t) = sum_e basis[a][e] t^e (degree <= 3,
   // so the second derivative is linear).
   const AxisWeights w0 = uniform_basis_weights(g.degree, 0.0);
@@ -208,15 +212,14 @@ void SafeSurface::build_fan(Data* d) const {
   d->fan.push_back(make_edge(true, phi_hi, psi_lo, psi_hi, g.intervals_psi));
   d->fan.push_back(make_edge(false, psi_lo, phi_lo, phi_hi, g.intervals_phi));
   d->fan.push_back(make_edge(false, psi_hi, phi_lo, phi_hi, g.intervals_phi));
-  d->fan_ready = true;
 }
 
 void SafeSurface::ensure_fan() const {
-  if (!d_->fan_ready) build_fan(d_.get());
+  std::call_once(d_->fan_once, [this] { build_fan(d_.get()); });
 }
 
 void SafeSurface::ensure_seeds() const {
-  if (!d_->seeds_ready) build_seeds(d_.get());
+  std::call_once(d_->seeds_once, [this] { build_seeds(d_.get()); });
 }
 
 void SafeSurface::build_seeds(Data* d) const {
@@ -274,7 +277,6 @@ void SafeSurface::build_seeds(Data* d) const {
     d->seed_order[static_cast<size_t>(fill[static_cast<size_t>(bucket_of[s])]++)] =
         static_cast<int>(s);
   }
-  d->seeds_ready = true;
 }
 
 const SafeSurface::Seed* SafeSurface::nearest_seed(const Eigen::Vector3d& p,
@@ -334,7 +336,21 @@ const double* SafeSurface::cell_polynomials(int cell) const {
   // Built on first use: most cells are never queried by a plan.
   Data* d = d_.get();
   double* out = d->polys.data() + static_cast<size_t>(cell) * static_cast<size_t>(d->poly_stride);
-  if (d->poly_ready[static_cast<size_t>(cell)]) return out;
+  std::atomic<unsigned char>& state = d->poly_state[static_cast<size_t>(cell)];
+  if (state.load(std::memory_order_acquire) == kCellReady) return out;
+  unsigned char expected = kCellEmpty;
+  if (state.compare_exchange_strong(expected, kCellBuilding, std::memory_order_acquire)) {
+    build_cell_polynomials(cell, out);
+    state.store(kCellReady, std::memory_order_release);
+  } else {
+    // Another thread is building it (a few microseconds).
+    while (state.load(std::memory_order_acquire) != kCellReady) std::this_thread::yield();
+  }
+  return out;
+}
+
+void SafeSurface::build_cell_polynomials(int cell, double* out) const {
+  const Data* d = d_.get();
   const SplineGrid& g = d->model.grid();
   const int n = g.degree + 1, m = n * n, side = d->var_side;
   const int i_phi = cell / g.intervals_psi, i_psi = cell % g.intervals_psi;
@@ -354,10 +370,7 @@ const double* SafeSurface::cell_polynomials(int cell) const {
   }
   // The variance only matters with a bound below the mean: the margin surface (k_sigma 0) keeps
   // zeros there, and its sigma is the floor's, times 0.
-  if (d->k_sigma == 0.0) {
-    d->poly_ready[static_cast<size_t>(cell)] = 1;
-    return out;
-  }
+  if (d->k_sigma == 0.0) return;
   // Variance: h^T C h with h = basis_of tau (tau the monomials), so its coefficients are those
   // of basis_of^T C basis_of gathered by the sum of the exponents.
   double cov[kMaxPatchSize][kMaxPatchSize];
@@ -383,8 +396,6 @@ const double* SafeSurface::cell_polynomials(int cell) const {
       var[(q / n + r / n) * side + (q % n + r % n)] += c;
     }
   }
-  d->poly_ready[static_cast<size_t>(cell)] = 1;
-  return out;
 }
 
 const double* SafeSurface::polynomials_at(double phi, double psi, PatchLocation* at) const {

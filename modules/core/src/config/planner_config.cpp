@@ -37,6 +37,7 @@ PlannerConfig PlannerConfig::from_section(const config::Section& s) {
   c.splice_lead_s = s.number("splice_lead_s", 0.0, 5.0);
   c.republish_interval_s = s.number("republish_interval_s", 0.0, 10.0);
   c.replan_interval_s = s.number("replan_interval_s", 0.0, 10.0);
+  c.threads = static_cast<int>(s.integer("threads", 1, 64));
   c.near_layers = static_cast<int>(s.integer("near_layers", 1, 100));
   c.refresh_layers_per_model = static_cast<int>(s.integer("refresh_layers_per_model", 0, 100));
   c.redesign_depth_change_mm = s.number("redesign_depth_change_mm", 0.01, 100.0);

@@ -142,11 +142,20 @@ class CoveragePlanner {
  private:
   void build_geometry(const RetinaModel& model, double extra_slack_mm);
   PolarFrame choose_frame(const SafeSurface& surface) const;
-  /// Designs the layers below the first `keep` (all of them for 0) on the newest model.
+  /// Designs the layers below the first `keep` (all of them for 0) on the newest model, with
+  /// their outer lines (build_layers_from finishes them).
   void design_layers(int keep);
+  /// find_boundaries, then build_lines.
   void build_layer(PlannedLayer* layer, const LayerBoundary* previous);
+  /// The layer's outer line, then its wall loops, on the newest model (rays on threads).
+  void find_boundaries(PlannedLayer* layer, const LayerBoundary* previous);
+  void find_wall_loops(PlannedLayer* layer);
+  /// The layer's path from its boundaries (const but for *layer: layers on threads).
+  void build_lines(PlannedLayer* layer) const;
   /// build_layer of layer l on the newest model, tracking its previous boundary.
   void rebuild_layer(int l);
+  /// The wall loops and lines of the layers from `first` on, just designed (design_layers).
+  void build_layers_from(int first);
   /// Rounds the path's corners whose arcs stay allowed (round_corners), `only` those flagged.
   void round_allowed_corners(TipPath* path, const std::vector<char>* only = nullptr) const;
   LayerPathOptions path_options() const;

@@ -63,6 +63,9 @@ struct BoundaryOptions {
   // spline's where sigma changes fast. Ends are pulled inward along their ray until it holds
   // (it is 1-Lipschitz). Empty: none.
   std::function<double(const Eigen::Vector3d&)> verify;
+  // Threads a layer's rays are found on (each ray is its own, so the boundary is the same for
+  // any count). verify must then be safe to call from several threads at once.
+  int threads = 1;
 };
 
 /// One closed line of a layer: points on the shell, in order, for display and tests.

@@ -76,8 +76,9 @@ class PlannerNode {
   double first_plan_length_mm() const { return first_plan_length_mm_; }
   double first_plan_ms() const { return first_plan_ms_; }
   /// For each re-plan that was published: the planner's own processing time from the model's
-  /// arrival to the published trajectory [ms], CPU time of its handlers (for benchmarks;
-  /// unaffected by other load, equal to wall time on a core of its own).
+  /// arrival to the published trajectory [ms], CPU time of its handlers along the critical
+  /// path (its rays' threads counted by the slowest: critical_path_cpu_ms; for benchmarks;
+  /// unaffected by other load, equal to wall time with a core for each thread).
   const std::vector<double>& replan_latencies_ms() const { return replan_latencies_ms_; }
   /// How many of those went out later than the model's own handler (the previous trajectory
   /// awaited the supervisor's confirmation, or the republish interval had not passed).
@@ -138,7 +139,8 @@ class PlannerNode {
   bool planning_allowed() const;
   /// Plans the layers on the newest model, or re-plans those left (the current one from the
   /// robot's position): at once (kInline) or on the planning thread (kBackground).
-  /// cpu_start_ms: this thread's CPU time when the work for it began (the latency report).
+  /// cpu_start_ms: this thread's critical_path_cpu_ms when the work for it began (the latency
+  /// report).
   void plan_on_newest_model(double cpu_start_ms);
   /// Runs job_ at once (kInline) or starts it on the planning thread (kBackground).
   void start_job(double cpu_start_ms);

@@ -115,8 +115,13 @@ struct CoverageDesign {
   LineShare outer_share, interior_share, wall_ring_share;
 };
 
-/// The design over the sections between top and bottom depth. `walls[k]` is the wall at
-/// heading 2 pi k / K: where the outer lines (sites) are, on the safe surface; `covers` (if
+/// The design's rows (the layers' depths) between top and bottom depth: uniform, no more than
+/// options.layer_spacing_mm apart, the last one near the bottom. They depend on nothing else,
+/// so the layers' outer lines can be found while the rings are designed.
+std::vector<double> design_rows(double top_mm, double bottom_mm, const DesignOptions& options);
+
+/// The design over the sections between top and bottom depth (rows: design_rows). `walls[k]` is the
+/// wall at heading 2 pi k / K: where the outer lines (sites) are, on the safe surface; `covers` (if
 /// given, one per heading) bound what must be covered, farther out (the margin surface: the
 /// tip centre cannot go there, but the cleaning sphere reaches it). K is 1 (a round cap) or
 /// even; throws std::invalid_argument otherwise.

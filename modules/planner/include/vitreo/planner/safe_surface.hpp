@@ -23,8 +23,10 @@
 // golden-section refinement along each edge of the domain.
 
 #include <Eigen/Core>
+#include <atomic>
 #include <limits>
 #include <memory>
+#include <mutex>
 #include <vector>
 
 #include "vitreo/core/retina_model.hpp"
@@ -117,9 +119,10 @@ class SafeSurface {
 
  private:
   // The knot cell's mean and variance as polynomials in its (t_phi, t_psi): (d+1)^2 then
-  // (2d+1)^2 monomial coefficients, built on first use (so a surface is not thread-safe; nor
-  // are the closing fan and the seeds, also built on first use).
+  // (2d+1)^2 monomial coefficients, built on first use, as are the closing fan and the seeds;
+  // each once, whichever thread asks first (a layer's rays are found on several threads).
   const double* cell_polynomials(int cell) const;
+  void build_cell_polynomials(int cell, double* out) const;
   /// The polynomials of the cell holding (phi, psi), and where in it (phi, psi) lies.
   const double* polynomials_at(double phi, double psi, PatchLocation* at) const;
   /// The variance the bound uses: a polynomial's value, the representation variance added.
@@ -152,11 +155,12 @@ class SafeSurface {
     int mean_side = 0, var_side = 0, poly_stride = 0;
     double basis[4][4] = {};    // monomial coefficients of the uniform basis functions
     std::vector<double> polys;  // per cell: see cell_polynomials
-    std::vector<char> poly_ready;
+    // Per cell: kCellEmpty, kCellBuilding (by one thread) or kCellReady.
+    std::unique_ptr<std::atomic<unsigned char>[]> poly_state;
     std::vector<FanEdge> fan;
     std::vector<Seed> seeds;
-    bool fan_ready = false, seeds_ready = false;  // both built on first use
-    std::vector<int> bucket_start;                // CSR over buckets into seed_order
+    std::once_flag fan_once, seeds_once;  // both built on first use
+    std::vector<int> bucket_start;        // CSR over buckets into seed_order
     std::vector<int> seed_order;
     Eigen::Vector3d bucket_origin = Eigen::Vector3d::Zero();
     double bucket_size_mm = 1.0;

@@ -47,6 +47,10 @@ struct PlannerConfig {
   double republish_interval_s = 0.1;  // at most one trajectory per this (and per confirmation)
   double replan_interval_s = 0.5;     // at most one re-plan per this; newer models wait for it
 
+  // Threads a layer's rays are found on: the plans are the same for any count, the latency of
+  // a plan falls where cores are free.
+  int threads = 2;
+
   // Re-planning.
   int near_layers = 2;               // layers re-planned exactly on every model
   int refresh_layers_per_model = 1;  // other layers refreshed per model, in turn

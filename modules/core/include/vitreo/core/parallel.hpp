@@ -1,0 +1,25 @@
+#pragma once
+// Work shared out over threads, with results that do not depend on how many.
+//
+// The planner's root finding along a layer's rays is most of a plan (each ray its own), so a
+// plan can use the machine's second core. Every index is run once, by whichever thread takes
+// it next; a body that writes only its own index's results therefore gives the same results
+// for every thread count and every schedule (the tests compare 1, 2 and 3 threads bit for bit).
+
+#include <functional>
+
+namespace vitreo {
+
+/// Runs body(i) for every i in [0, count), on `threads` threads at most (the caller's among
+/// them; threads <= 1 or count <= 1 runs them in order on the caller's). Returns when all have
+/// run. Called from inside a body, it runs in order on that body's thread. If bodies throw, the
+/// exception of the lowest index is rethrown (the others are dropped) once every thread has
+/// stopped; indices not yet taken are then not run.
+void parallel_for(int count, int threads, const std::function<void(int)>& body);
+
+/// This thread's CPU time [ms], plus for every parallel_for it ran the CPU time its slowest
+/// helper took beyond the caller's own share: the CPU time along the critical path, which is
+/// the latency where every thread has a core of its own. For reports only.
+double critical_path_cpu_ms();
+
+}  // namespace vitreo

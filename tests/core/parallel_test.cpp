@@ -1,0 +1,116 @@
+// parallel_for runs every index once whatever the thread count, really on helper threads,
+// rethrows the lowest index's exception, runs nested calls in order, and counts a helper's CPU
+// time on the caller's critical path.
+#include "vitreo/core/parallel.hpp"
+
+#include <gtest/gtest.h>
+#include <time.h>
+
+#include <atomic>
+#include <stdexcept>
+#include <string>
+#include <thread>
+#include <vector>
+
+namespace vitreo {
+namespace {
+
+double own_cpu_ms() {
+  timespec ts{};
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+  return static_cast<double>(ts.tv_sec) * 1e3 + static_cast<double>(ts.tv_nsec) * 1e-6;
+}
+
+// Busy for at least ms of this thread's CPU time.
+void burn_cpu_ms(double ms) {
+  const double until = own_cpu_ms() + ms;
+  volatile double x = 0.0;
+  while (own_cpu_ms() < until) {
+    for (int i = 0; i < 1000; ++i) x = x + 1e-9;
+  }
+}
+
+TEST(ParallelFor, RunsEveryIndexOnceOnAnyNumberOfThreads) {
+  for (const int threads : {0, 1, 2, 3, 8}) {
+    for (const int count : {0, 1, 2, 7, 1000}) {
+      std::vector<std::atomic<int>> runs(static_cast<size_t>(count));
+      for (auto& r : runs) r = 0;
+      parallel_for(count, threads, [&](int i) { ++runs[static_cast<size_t>(i)]; });
+      for (int i = 0; i < count; ++i) {
+        EXPECT_EQ(runs[static_cast<size_t>(i)].load(), 1)
+            << "index " << i << " of " << count << " on " << threads << " threads";
+      }
+    }
+  }
+}
+
+TEST(ParallelFor, RunsOnAHelperThreadWhileTheCallerIsBusy) {
+  // Index 0 waits until index 1 has run: only another thread can run it meanwhile. (Bounded,
+  // so that a missing helper fails the test instead of hanging it.)
+  std::atomic<bool> second_done{false};
+  std::thread::id first_thread, second_thread;
+  bool waited_for_it = false;
+  parallel_for(2, 2, [&](int i) {
+    if (i == 1) {
+      second_thread = std::this_thread::get_id();
+      second_done = true;
+      return;
+    }
+    first_thread = std::this_thread::get_id();
+    for (long spins = 0; spins < 2000000000L && !second_done; ++spins) std::this_thread::yield();
+    waited_for_it = second_done;
+  });
+  EXPECT_TRUE(waited_for_it);
+  EXPECT_NE(first_thread, second_thread);
+}
+
+TEST(ParallelFor, RethrowsTheLowestIndexThatThrew) {
+  for (const int threads : {1, 2, 4}) {
+    try {
+      parallel_for(100, threads, [](int i) {
+        if (i == 37 || i == 80) throw std::runtime_error("index " + std::to_string(i));
+      });
+      ADD_FAILURE() << "nothing thrown on " << threads << " threads";
+    } catch (const std::runtime_error& error) {
+      EXPECT_STREQ(error.what(), "index 37") << threads << " threads";
+    }
+  }
+}
+
+TEST(ParallelFor, ANestedCallRunsInOrderOnTheBodysThread) {
+  std::atomic<int> wrong_thread{0}, out_of_order{0}, runs{0};
+  parallel_for(4, 2, [&](int) {
+    const std::thread::id outer = std::this_thread::get_id();
+    int expected = 0;
+    parallel_for(50, 4, [&](int j) {
+      if (std::this_thread::get_id() != outer) ++wrong_thread;
+      if (j != expected++) ++out_of_order;
+      ++runs;
+    });
+  });
+  EXPECT_EQ(runs.load(), 200);
+  EXPECT_EQ(wrong_thread.load(), 0);
+  EXPECT_EQ(out_of_order.load(), 0);
+}
+
+TEST(ParallelFor, TheCriticalPathCountsTheSlowestThread) {
+  // One index burns 60 ms of CPU, the other nothing: whichever thread takes it, the caller's
+  // critical path grows by that much (the caller's own CPU time alone would not, when a helper
+  // took it).
+  const double before_ms = critical_path_cpu_ms();
+  parallel_for(2, 2, [](int i) {
+    if (i == 1) burn_cpu_ms(60.0);
+  });
+  const double grown_ms = critical_path_cpu_ms() - before_ms;
+  EXPECT_GE(grown_ms, 60.0);
+  EXPECT_LT(grown_ms, 1000.0);
+  // In order on one thread it is the thread's own CPU time.
+  const double cpu_before_ms = own_cpu_ms(), path_before_ms = critical_path_cpu_ms();
+  parallel_for(2, 1, [](int i) {
+    if (i == 1) burn_cpu_ms(20.0);
+  });
+  EXPECT_NEAR(critical_path_cpu_ms() - path_before_ms, own_cpu_ms() - cpu_before_ms, 1.0);
+}
+
+}  // namespace
+}  // namespace vitreo
