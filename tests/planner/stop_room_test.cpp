@@ -156,7 +156,8 @@ TEST_F(StopRoom, AlongTheWallTheStopsKeepTheMarginAndRoomySpansRunAtTheLimit) {
 
 TEST_F(StopRoom, BoundsFromTheLineBeforeGiveTheCapsOfQueriesAloneWithFewerQueries) {
   // Along the wall closing in, straight at it, and weaving 1.4 mm from it (points 0.1 mm apart):
-  // the caps are the same to the bit, with 40 % fewer queries (450 of 772 when written).
+  // the caps are the same to the bit, with 40 % fewer queries (450 of 772 when written), and on
+  // 2 or 3 threads.
   const std::vector<std::vector<Eigen::Vector3d>> paths{
       path([](double t) { return direction(-0.25, -0.6 + 1.2 * t); }, 3.0, 0.75),
       path([](double) { return direction(-0.2, 0.1); }, 6.0, 0.75),
@@ -180,6 +181,17 @@ TEST_F(StopRoom, BoundsFromTheLineBeforeGiveTheCapsOfQueriesAloneWithFewerQuerie
     EXPECT_LE(with_queries, alone_queries);
     with_total += with_queries;
     alone_total += alone_queries;
+    // On threads, each thread's runs of points start without a line before: the same caps.
+    for (const int threads : {2, 3}) {
+      StopRoomOptions on_threads = options();
+      on_threads.threads = threads;
+      int threaded_queries = 0;
+      const std::vector<double> threaded =
+          stop_room_speed_caps(*check_, points, arc, 0.0, on_threads, &threaded_queries);
+      EXPECT_EQ(threaded, reference) << threads << " threads";
+      EXPECT_GE(threaded_queries, with_queries) << threads << " threads";
+      EXPECT_LE(threaded_queries, alone_queries) << threads << " threads";
+    }
   }
   EXPECT_GT(capped, 10);  // where the bounds from the line before fall short
   // Queries alone: at least two per point.

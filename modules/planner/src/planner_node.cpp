@@ -827,6 +827,7 @@ bool PlannerNode::publish_from(double lead_s) {
   stop_room.tip_speed_mm_s = config_.procedure.tip_speed_mm_s;
   stop_room.stop_deceleration_fraction = config_.supervisor.stop_deceleration_fraction;
   stop_room.floor_speed_mm_s = kFloorSpeedMmS;
+  stop_room.threads = config_.planner.threads;
   // Only as far as the horizon can reach: a path that even uncapped (and caps only slow it) runs
   // past horizon_s + kHorizonSlackS is cut before that point, so the caps beyond never count.
   const planner::TimedPath uncapped =

@@ -4,7 +4,9 @@
 #include <bitset>
 #include <cstdint>
 #include <limits>
+#include <numeric>
 
+#include "vitreo/core/parallel.hpp"
 #include "vitreo/planner/timing.hpp"
 
 namespace vitreo::planner {
@@ -124,42 +126,56 @@ std::vector<double> stop_room_speed_caps(const safety::SafetyCheck& check,
   // What check_stop is sure to pass, and 0.01 mm because the waypoints' velocity is not exactly
   // the tangent.
   auto need = [&](double length_mm) { return check.stop_clearance_needed_mm(length_mm) + 0.01; };
-  if (queries) *queries = 0;
-  LineSamples before;  // of the last point's stop line
-  for (size_t j = 0; j < points.size(); ++j) {
-    const size_t a = j == 0 ? 0 : j - 1, b = std::min(points.size() - 1, j + 1);
-    const double ds = arc_mm[b] - arc_mm[a];
-    if (!(ds > 1e-9)) continue;
-    const JointVector qa = joints_of(points[a], roll_rad), qb = joints_of(points[b], roll_rad);
-    const JointVector q = joints_of(points[j], roll_rad);
-    // Joint velocities at full speed along the path. The supervisor checks each setpoint's stop
-    // from the end of the robot's coast on it (SafetyCheck::stop_reach): from speed
-    // v = share vmax the coast covers share of the full speed's and the stop share^2 (its
-    // duration and its line scale with v), both on the same joint line.
-    JointVector velocity{};
-    for (size_t u = 0; u < velocity.size(); ++u) velocity[u] = vmax * (qb[u] - qa[u]) / ds;
-    StopLine line(check, q, check.stop_reach(q, velocity, f), before);
-    const double half_stop_s = 0.5 * check.stop_duration_s(velocity, f);
-    auto reached = [&](double share) {  // fraction of the full speed's line
-      return share * (coast_s + share * half_stop_s) / (coast_s + half_stop_s);
-    };
-    auto fits = [&](double share) {
-      return line.holds(reached(share) * kPieces, need(reached(share) * line.full_mm()));
-    };
-    // Most stops fit whole, even near the wall; otherwise the fastest share that fits.
-    if (fits(1.0)) {
-      cap[j] = vmax;
-    } else {
-      cap[j] = options.floor_speed_mm_s;
-      for (const double share : kSpeedShares) {
-        if (!fits(share)) break;
-        cap[j] = share * vmax;
+  auto caps_of_run = [&](size_t first, size_t last, int* run_queries) {
+    LineSamples before;  // of the last point's stop line
+    for (size_t j = first; j < last; ++j) {
+      const size_t a = j == 0 ? 0 : j - 1, b = std::min(points.size() - 1, j + 1);
+      const double ds = arc_mm[b] - arc_mm[a];
+      if (!(ds > 1e-9)) continue;
+      const JointVector qa = joints_of(points[a], roll_rad), qb = joints_of(points[b], roll_rad);
+      const JointVector q = joints_of(points[j], roll_rad);
+      // Joint velocities at full speed along the path. The supervisor checks each setpoint's stop
+      // from the end of the robot's coast on it (SafetyCheck::stop_reach): from speed
+      // v = share vmax the coast covers share of the full speed's and the stop share^2 (its
+      // duration and its line scale with v), both on the same joint line.
+      JointVector velocity{};
+      for (size_t u = 0; u < velocity.size(); ++u) velocity[u] = vmax * (qb[u] - qa[u]) / ds;
+      StopLine line(check, q, check.stop_reach(q, velocity, f), before);
+      const double half_stop_s = 0.5 * check.stop_duration_s(velocity, f);
+      auto reached = [&](double share) {  // fraction of the full speed's line
+        return share * (coast_s + share * half_stop_s) / (coast_s + half_stop_s);
+      };
+      auto fits = [&](double share) {
+        return line.holds(reached(share) * kPieces, need(reached(share) * line.full_mm()));
+      };
+      // Most stops fit whole, even near the wall; otherwise the fastest share that fits.
+      if (fits(1.0)) {
+        cap[j] = vmax;
+      } else {
+        cap[j] = options.floor_speed_mm_s;
+        for (const double share : kSpeedShares) {
+          if (!fits(share)) break;
+          cap[j] = share * vmax;
+        }
       }
+      *run_queries += static_cast<int>(std::bitset<kPieces + 1>(line.samples().queried).count());
+      if (options.bound_from_line_before) before = line.samples();
     }
-    if (queries)
-      *queries += static_cast<int>(std::bitset<kPieces + 1>(line.samples().queried).count());
-    if (options.bound_from_line_before) before = line.samples();
-  }
+  };
+  // Runs of consecutive points, a few per thread (their costs differ: near the wall a line takes
+  // many queries): each run's first line has no line before it, and the caps are those of
+  // queries alone whatever the runs.
+  const int threads = std::max(1, options.threads);
+  const int runs =
+      threads == 1 ? 1
+                   : static_cast<int>(std::min(points.size(), static_cast<size_t>(4 * threads)));
+  std::vector<int> run_queries(static_cast<size_t>(std::max(runs, 1)), 0);
+  parallel_for(runs, threads, [&](int r) {
+    const size_t first = points.size() * static_cast<size_t>(r) / static_cast<size_t>(runs);
+    const size_t last = points.size() * static_cast<size_t>(r + 1) / static_cast<size_t>(runs);
+    caps_of_run(first, last, &run_queries[static_cast<size_t>(r)]);
+  });
+  if (queries) *queries = std::accumulate(run_queries.begin(), run_queries.end(), 0);
   return cap;
 }
 

@@ -15,6 +15,9 @@ struct StopRoomOptions {
   // Bound a line's clearances from the line of the point before, where they settle a span (the
   // same caps with fewer queries); false: from queries alone (what the tests compare it with).
   bool bound_from_line_before = true;
+  // Threads the points' stop lines are bounded on (the same caps for any count; each thread's
+  // runs of points start without a line before, so a few more queries).
+  int threads = 1;
 };
 
 /// Tip speed caps [mm/s] at `points` (arc lengths `arc_mm`, instrument roll `roll_rad`): at each
