@@ -4,7 +4,6 @@
 #include "vitreo/core/parallel.hpp"
 
 #include <gtest/gtest.h>
-#include <time.h>
 
 #include <atomic>
 #include <stdexcept>
@@ -15,17 +14,11 @@
 namespace vitreo {
 namespace {
 
-double own_cpu_ms() {
-  timespec ts{};
-  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
-  return static_cast<double>(ts.tv_sec) * 1e3 + static_cast<double>(ts.tv_nsec) * 1e-6;
-}
-
 // Busy for at least ms of this thread's CPU time.
 void burn_cpu_ms(double ms) {
-  const double until = own_cpu_ms() + ms;
+  const double until = thread_cpu_ms() + ms;
   volatile double x = 0.0;
-  while (own_cpu_ms() < until) {
+  while (thread_cpu_ms() < until) {
     for (int i = 0; i < 1000; ++i) x = x + 1e-9;
   }
 }
@@ -105,11 +98,11 @@ TEST(ParallelFor, TheCriticalPathCountsTheSlowestThread) {
   EXPECT_GE(grown_ms, 60.0);
   EXPECT_LT(grown_ms, 1000.0);
   // In order on one thread it is the thread's own CPU time.
-  const double cpu_before_ms = own_cpu_ms(), path_before_ms = critical_path_cpu_ms();
+  const double cpu_before_ms = thread_cpu_ms(), path_before_ms = critical_path_cpu_ms();
   parallel_for(2, 1, [](int i) {
     if (i == 1) burn_cpu_ms(20.0);
   });
-  EXPECT_NEAR(critical_path_cpu_ms() - path_before_ms, own_cpu_ms() - cpu_before_ms, 1.0);
+  EXPECT_NEAR(critical_path_cpu_ms() - path_before_ms, thread_cpu_ms() - cpu_before_ms, 1.0);
 }
 
 }  // namespace

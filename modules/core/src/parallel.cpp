@@ -11,12 +11,6 @@
 namespace vitreo {
 namespace {
 
-double thread_cpu_ms() {
-  timespec ts{};
-  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
-  return static_cast<double>(ts.tv_sec) * 1e3 + static_cast<double>(ts.tv_nsec) * 1e-6;
-}
-
 // What this thread's parallel_for calls added to its critical path beyond its own CPU time.
 thread_local double helpers_beyond_own_ms = 0.0;
 // Set while this thread runs bodies: a parallel_for inside one runs in order (the cores are
@@ -67,6 +61,12 @@ void parallel_for(int count, int threads, const std::function<void(int)>& body) 
   const auto first = std::min_element(failed_index.begin(), failed_index.end());
   if (*first < count)
     std::rethrow_exception(failure[static_cast<size_t>(first - failed_index.begin())]);
+}
+
+double thread_cpu_ms() {
+  timespec ts{};
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+  return static_cast<double>(ts.tv_sec) * 1e3 + static_cast<double>(ts.tv_nsec) * 1e-6;
 }
 
 double critical_path_cpu_ms() { return thread_cpu_ms() + helpers_beyond_own_ms; }

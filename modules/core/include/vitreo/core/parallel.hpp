@@ -17,6 +17,9 @@ namespace vitreo {
 /// stopped; indices not yet taken are then not run.
 void parallel_for(int count, int threads, const std::function<void(int)>& body);
 
+/// This thread's CPU time [ms] (for reports only).
+double thread_cpu_ms();
+
 /// This thread's CPU time [ms], plus for every parallel_for it ran the CPU time its slowest
 /// helper took beyond the caller's own share: the CPU time along the critical path, which is
 /// the latency where every thread has a core of its own. For reports only.
