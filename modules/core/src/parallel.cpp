@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <atomic>
 #include <exception>
+#include <system_error>
 #include <thread>
 #include <vector>
 
@@ -53,10 +54,16 @@ void parallel_for(int count, int threads, const std::function<void(int)>& body) 
   };
   std::vector<std::thread> pool;
   pool.reserve(static_cast<size_t>(helpers));
-  for (int h = 0; h < helpers; ++h) pool.emplace_back(work, static_cast<size_t>(h));
+  for (int h = 0; h < helpers; ++h) {
+    try {
+      pool.emplace_back(work, static_cast<size_t>(h));
+    } catch (const std::system_error&) {
+      break;  // no thread to be had: the threads there are share the work (the caller at least)
+    }
+  }
   work(slots - 1);
   for (std::thread& t : pool) t.join();
-  const double slowest_helper_ms = *std::max_element(cpu_ms.begin(), cpu_ms.end() - 1);
+  const double slowest_helper_ms = *std::max_element(cpu_ms.begin(), cpu_ms.end() - 1);  // 0: none
   helpers_beyond_own_ms += std::max(0.0, slowest_helper_ms - cpu_ms.back());
   const auto first = std::min_element(failed_index.begin(), failed_index.end());
   if (*first < count)
