@@ -28,6 +28,7 @@
 #include "vitreo/core/channels.hpp"
 #include "vitreo/core/geometry.hpp"
 #include "vitreo/core/node_runtime.hpp"
+#include "vitreo/core/parallel.hpp"
 #include "vitreo/core/safety/safety_check.hpp"
 #include "vitreo/core/system_config.hpp"
 #include "vitreo/supervisor/supervisor_node.hpp"
@@ -168,32 +169,38 @@ int bench_main(int argc, char** argv) {
               grid.size(), grid.num_phi(), grid.num_psi(), grid.degree,
               config.supervisor.check.mesh_subdivision);
 
-  // 1. Model arrival -> mesh ready.
-  for (const auto& [name, sigma, fraction] :
-       {std::tuple<const char*, double, double>{"prior-like (sigma 1.2 mm)", 1.2, 0.3},
-        std::tuple<const char*, double, double>{"measured-like (sigma 0.02 mm)", 0.02, 0.3}}) {
-    const vitreo::RetinaModel model =
-        make_model(grid, config.procedure.nominal_globe_radius_mm, sigma, fraction);
-    vitreo::retina_model_t msg{};
-    model.fill_message(&msg);
-    std::vector<double> times, cpu;
-    double chord = 0.0;
-    for (int r = 0; r < repetitions; ++r) {
-      const Clock::time_point t0 = Clock::now();
-      const double c0 = thread_cpu_us();
-      std::string error;
-      const auto decoded = vitreo::RetinaModel::from_message(msg, &error);
-      check.set_model(*decoded);
-      cpu.push_back((thread_cpu_us() - c0) * 1e-3);
-      times.push_back(since_us(t0) * 1e-3);
-      chord = check.surface()->max_chord_error_mm();
+  // 1. Model arrival -> mesh ready: the supervisor's on one thread, the planner's on two
+  // (planner.threads; cpu is then the critical path's, vitreo::critical_path_cpu_ms).
+  for (const int threads : {1, 2}) {
+    check.set_surface_threads(threads);
+    for (const auto& [name, sigma, fraction] :
+         {std::tuple<const char*, double, double>{"prior-like (sigma 1.2 mm)", 1.2, 0.3},
+          std::tuple<const char*, double, double>{"measured-like (sigma 0.02 mm)", 0.02, 0.3}}) {
+      const vitreo::RetinaModel model =
+          make_model(grid, config.procedure.nominal_globe_radius_mm, sigma, fraction);
+      vitreo::retina_model_t msg{};
+      model.fill_message(&msg);
+      std::vector<double> times, cpu;
+      double chord = 0.0;
+      for (int r = 0; r < repetitions; ++r) {
+        const Clock::time_point t0 = Clock::now();
+        const double c0 = vitreo::critical_path_cpu_ms();
+        std::string error;
+        const auto decoded = vitreo::RetinaModel::from_message(msg, &error);
+        check.set_model(*decoded);
+        cpu.push_back(vitreo::critical_path_cpu_ms() - c0);
+        times.push_back(since_us(t0) * 1e-3);
+        chord = check.surface()->max_chord_error_mm();
+      }
+      const Stats s = stats(times), c = stats(cpu);
+      std::printf(
+          "model -> bound mesh ready, %s, %d thread%s: wall p50 %.2f ms, p99 %.2f ms, max %.2f "
+          "ms; cpu p50 %.2f ms, max %.2f ms (%zu triangles, largest chord bound %.4f mm)\n",
+          name, threads, threads == 1 ? "" : "s", s.p50, s.p99, s.max, c.p50, c.max,
+          check.surface()->triangles().size(), chord);
     }
-    const Stats s = stats(times), c = stats(cpu);
-    std::printf(
-        "model -> bound mesh ready, %s: wall p50 %.2f ms, p99 %.2f ms, max %.2f ms; cpu p50 %.2f "
-        "ms, max %.2f ms (%zu triangles, largest chord bound %.4f mm)\n",
-        name, s.p50, s.p99, s.max, c.p50, c.max, check.surface()->triangles().size(), chord);
   }
+  check.set_surface_threads(1);
 
   // 2a. check_pose on setpoints near the bound (prior-like model, 0.5-2 mm of axial gap).
   {

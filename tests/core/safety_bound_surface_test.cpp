@@ -292,6 +292,32 @@ TEST(SafetyBoundSurface, ASurfaceBuiltAfterAnotherAnswersAsOneBuiltAlone) {
   }
 }
 
+TEST(SafetyBoundSurface, AnyNumberOfThreadsBuildsTheSameSurface) {
+  // Ray hulls at the rim (numbered in cell order whatever the threads), with and without an
+  // earlier surface's hierarchy; the threaded hierarchy still answers as the exhaustive search.
+  const RetinaModel model = make_model(1.0, 0.3, 0.05, 1.2, 7);
+  const BoundSurface earlier(make_model(1.0, 0.1, 0.05, 0.4, 3), kSigmaK);
+  const BoundSurface one(model, kSigmaK);
+  for (const BoundSurface* before : {static_cast<const BoundSurface*>(nullptr), &earlier}) {
+    for (int threads : {2, 3}) {
+      BoundSurfaceOptions options;
+      options.threads = threads;
+      const BoundSurface dut(model, kSigmaK, options, before);
+      ASSERT_EQ(dut.vertices().size(), one.vertices().size());
+      for (size_t i = 0; i < one.vertices().size(); ++i)
+        ASSERT_EQ(dut.vertices()[i], one.vertices()[i]) << "vertex " << i;
+      ASSERT_EQ(dut.triangles(), one.triangles());
+      ASSERT_EQ(dut.triangle_chord_errors(), one.triangle_chord_errors());
+      EXPECT_EQ(dut.max_chord_error_mm(), one.max_chord_error_mm());
+      for (const Eigen::Vector3d& p : probe_points(400, 13)) {
+        EXPECT_EQ(dut.distance(p).distance_mm, one.distance(p).distance_mm) << p.transpose();
+        EXPECT_EQ(dut.distance(p).distance_mm, dut.exhaustive_distance_mm(p)) << p.transpose();
+        EXPECT_EQ(dut.distance(p, 0.8).distance_mm, one.distance(p, 0.8).distance_mm);
+      }
+    }
+  }
+}
+
 TEST(SafetyBoundSurface, SideOfTheSurface) {
   const RetinaModel model = make_model(1.0, 0.0, 0.05, 0.05, 1);
   const BoundSurface dut(model, kSigmaK);
@@ -310,6 +336,9 @@ TEST(SafetyBoundSurface, RejectsBadOptions) {
   const RetinaModel model = make_model(2.0, 0.0, 0.05, 0.05, 1);
   BoundSurfaceOptions options;
   options.subdivision = 0;
+  EXPECT_THROW(BoundSurface(model, kSigmaK, options), std::invalid_argument);
+  options.subdivision = 2;
+  options.threads = 0;
   EXPECT_THROW(BoundSurface(model, kSigmaK, options), std::invalid_argument);
   EXPECT_THROW(BoundSurface(model, -1.0), std::invalid_argument);
 }

@@ -111,6 +111,7 @@ PlannerNode::PlannerNode(lcm::LCM* lcm, const SystemConfig& config, const RobotM
       SubscribeOptions{10, true, kResyncAfter});
   status_msg_.model_seq = -1;
   status_msg_.trajectory_seq = -1;
+  check_.set_surface_threads(config.planner.threads);
   // Lines keep what the supervisor's check needs on its own mesh, not only on the spline. On a
   // planning thread, with a check of their own: check_ takes each new model as it comes.
   if (planning_ == Planning::kBackground) {

@@ -15,6 +15,7 @@
 #include <stdexcept>
 
 #include "vitreo/core/geometry.hpp"
+#include "vitreo/core/parallel.hpp"
 
 namespace vitreo::safety {
 namespace {
@@ -275,6 +276,7 @@ struct BoundSurface::Impl {
   RetinaModel model;
   double k_sigma;
   int subdivision = 1;
+  int threads = 1;               // BoundSurfaceOptions::threads
   int cells_u = 0, cells_v = 0;  // mesh cells along phi and psi
   double cell_du = 0.0, cell_dv = 0.0;
   std::vector<Eigen::Vector3d> vertices;
@@ -476,10 +478,12 @@ void BoundSurface::Impl::build_vertices_and_chords_of() {
   };
   std::vector<SubCell> sub_cells(static_cast<size_t>(cells_u * cells_v));
   std::vector<double> vertex_mean(vertices.size(), 0.0);
-  std::vector<double> p_patch(static_cast<size_t>(patch * patch));
-  std::vector<double> v_patch(static_cast<size_t>(patch));
 
-  for (int i = 0; i < g.intervals_phi; ++i) {
+  // Each row of knot cells writes only its own mesh cells and vertices: the rows can run on
+  // any number of threads for the same surface.
+  parallel_for(g.intervals_phi, threads, [&](int i) {
+    std::vector<double> p_patch(static_cast<size_t>(patch * patch));
+    std::vector<double> v_patch(static_cast<size_t>(patch));
     for (int j = 0; j < g.intervals_psi; ++j) {
       // Patch control points and covariance.
       for (int k = 0; k < patch; ++k) {
@@ -594,7 +598,7 @@ void BoundSurface::Impl::build_vertices_and_chords_of() {
         }
       }
     }
-  }
+  });
 
   // The directions of the mesh's grid lines (each vertex and hull corner is on one of each):
   // the same values as direction(phi, psi) at each, with one sine and cosine per line.
@@ -617,7 +621,7 @@ void BoundSurface::Impl::build_vertices_and_chords_of() {
   // Vertices: sigma-bar = the largest sigma bound of the mesh cells around the vertex, so that
   // on every triangle the linear interpolant of sigma-bar is >= sigma.
   vertex_sigma.assign(vertices.size(), 0.0);
-  for (int iu = 0; iu <= cells_u; ++iu) {
+  parallel_for(cells_u + 1, threads, [&](int iu) {
     for (int iv = 0; iv <= cells_v; ++iv) {
       double sigma_bar = 0.0;
       for (int du = -1; du <= 0; ++du) {
@@ -633,11 +637,14 @@ void BoundSurface::Impl::build_vertices_and_chords_of() {
       const double r = std::max(vertex_mean[v] - k_sigma * sigma_bar, 0.0);
       vertices[v] = r * grid_direction(iu, iv);
     }
-  }
-  // Chords of the meshed surface r~ = mean - k sigma~ (sigma~ linear on each triangle).
+  });
+  // Chords of the meshed surface r~ = mean - k sigma~ (sigma~ linear on each triangle). Cells
+  // where it may reach the entry point take a ray hull instead (hull_r_hi > 0 marks them): they
+  // are few, and are numbered in cell order afterwards, whatever the threads.
   hulls.clear();
   hull_of_cell.assign(static_cast<size_t>(cells_u * cells_v), -1);
-  for (int cu = 0; cu < cells_u; ++cu) {
+  std::vector<double> hull_r_hi(static_cast<size_t>(cells_u * cells_v), -1.0);
+  parallel_for(cells_u, threads, [&](int cu) {
     for (int cv = 0; cv < cells_v; ++cv) {
       const SubCell& sc = sub_cells[static_cast<size_t>(cu * cells_v + cv)];
       const double s00 = vertex_sigma[static_cast<size_t>(vertex_index(cu, cv))];
@@ -649,12 +656,20 @@ void BoundSurface::Impl::build_vertices_and_chords_of() {
       const double g_v = std::max(std::abs(s11 - s10), std::abs(s01 - s00)) / cell_dv;
       const double r_lo = sc.mu_lo - k_sigma * s_max,
                    r_hi = std::max(sc.mu_hi - k_sigma * s_min, 0.0);
-      double chord;
       if (r_lo > 0.0) {
         const double r_u = sc.mu_u + k_sigma * g_u, r_v = sc.mu_v + k_sigma * g_v;
         const double m = sc.mu_second + 2.0 * std::sqrt(r_u * r_u + r_v * r_v) + sc.d_ee * r_hi;
-        chord = 0.5 * m * circum2;
+        cell_chord[static_cast<size_t>(cu * cells_v + cv)] = 0.5 * m * circum2;
       } else {
+        hull_r_hi[static_cast<size_t>(cu * cells_v + cv)] = r_hi;
+      }
+    }
+  });
+  for (int cu = 0; cu < cells_u; ++cu) {
+    for (int cv = 0; cv < cells_v; ++cv) {
+      const double r_hi = hull_r_hi[static_cast<size_t>(cu * cells_v + cv)];
+      if (r_hi < 0.0) continue;
+      {
         // The surface may reach the entry point here: use the hull of its rays instead.
         Hull h;
         h.r_hi = r_hi;
@@ -678,9 +693,8 @@ void BoundSurface::Impl::build_vertices_and_chords_of() {
         }
         hull_of_cell[static_cast<size_t>(cu * cells_v + cv)] = static_cast<int>(hulls.size());
         hulls.push_back(h);
-        chord = h.slack;
+        cell_chord[static_cast<size_t>(cu * cells_v + cv)] = h.slack;
       }
-      cell_chord[static_cast<size_t>(cu * cells_v + cv)] = chord;
     }
   }
 
@@ -813,8 +827,10 @@ void BoundSurface::Impl::refit() {
     return at(u1, v1) - at(u0, v1) - at(u1, v0) + at(u0, v0);
   };
   const Eigen::Vector3d inf = Eigen::Vector3d::Constant(std::numeric_limits<double>::infinity());
-  // FCL numbers a node's children after it, so a backward pass sees children before parents.
-  for (int n = count - 1; n >= 0; --n) {
+  // A node's box depends only on the mesh below it, except the root's (its children's boxes):
+  // every other node is fitted on the threads, in chunks, and the root with the chord bounds
+  // after them.
+  auto fit = [&](int n) {
     fcl::BVNode<fcl::RSSd>& node = bvh->getBV(n);
     const int first = node.first_primitive, num = node.num_primitives;
     Eigen::Matrix3d axes, to_local;
@@ -875,10 +891,6 @@ void BoundSurface::Impl::refit() {
         }
       }
       if (any_hull) add(Eigen::Vector3d::Zero());
-      node_chord[static_cast<size_t>(n)] =
-          num == 1 ? block_chord[static_cast<size_t>(b0)]
-                   : std::max(node_chord[static_cast<size_t>(node.leftChild())],
-                              node_chord[static_cast<size_t>(node.rightChild())]);
     } else if (first >= blocks) {
       // Wall triangles only (a fan around the entry point): the plane of the first and last.
       const Eigen::Vector3i& t0 =
@@ -897,29 +909,47 @@ void BoundSurface::Impl::refit() {
         for (int j = 0; j < 3; ++j) add(vertex[t[j]]);
       }
     } else {
-      // Blocks and wall together (only the root, whose BV the traversal never tests): the
-      // children's rectangles' corners, rounded by the larger radius. A point y + z of a child
-      // (y on its rectangle, |z| <= its radius) lies within half the corners' thickness of the
-      // rectangle, plus |z|.
-      const fcl::RSSd& a = bvh->getBV(node.leftChild()).bv;
-      const fcl::RSSd& b = bvh->getBV(node.rightChild()).bv;
-      axes.setIdentity();
-      to_local.setIdentity();
-      for (const fcl::RSSd* c : {&a, &b}) {
-        const Eigen::Vector3d e0 = c->l[0] * c->axis.col(0), e1 = c->l[1] * c->axis.col(1);
-        add(c->To);
-        add(c->To + e0);
-        add(c->To + e1);
-        add(c->To + e0 + e1);
-      }
-      set_rss(axes, lo, hi, &node.bv);
-      node.bv.r += std::max(a.r, b.r);
-      node_chord[static_cast<size_t>(n)] =
-          std::max(node_chord[static_cast<size_t>(node.leftChild())],
-                   node_chord[static_cast<size_t>(node.rightChild())]);
-      continue;
+      return;  // blocks and wall together: the root, below
     }
     set_rss(axes, lo, hi, &node.bv);
+  };
+  constexpr int kNodesPerTask = 64;
+  parallel_for((count + kNodesPerTask - 1) / kNodesPerTask, threads, [&](int task) {
+    const int end = std::min(count, (task + 1) * kNodesPerTask);
+    for (int n = task * kNodesPerTask; n < end; ++n) fit(n);
+  });
+  // FCL numbers a node's children after it, so a backward pass sees children before parents.
+  for (int n = count - 1; n >= 0; --n) {
+    fcl::BVNode<fcl::RSSd>& node = bvh->getBV(n);
+    const int first = node.first_primitive, num = node.num_primitives;
+    if (first >= blocks) continue;  // wall triangles only: no chord bound
+    if (num == 1) {
+      node_chord[static_cast<size_t>(n)] =
+          block_chord[static_cast<size_t>(leaf_item[static_cast<size_t>(first)])];
+      continue;
+    }
+    node_chord[static_cast<size_t>(n)] =
+        std::max(node_chord[static_cast<size_t>(node.leftChild())],
+                 node_chord[static_cast<size_t>(node.rightChild())]);
+    if (first + num <= blocks) continue;
+    // Blocks and wall together (only the root, whose BV the traversal never tests): the
+    // children's rectangles' corners, rounded by the larger radius. A point y + z of a child
+    // (y on its rectangle, |z| <= its radius) lies within half the corners' thickness of the
+    // rectangle, plus |z|.
+    const fcl::RSSd& a = bvh->getBV(node.leftChild()).bv;
+    const fcl::RSSd& b = bvh->getBV(node.rightChild()).bv;
+    Eigen::Vector3d lo = inf, hi = -inf;
+    for (const fcl::RSSd* c : {&a, &b}) {
+      const Eigen::Vector3d e0 = c->l[0] * c->axis.col(0), e1 = c->l[1] * c->axis.col(1);
+      for (const Eigen::Vector3d& x :
+           {c->To, Eigen::Vector3d(c->To + e0), Eigen::Vector3d(c->To + e1),
+            Eigen::Vector3d(c->To + e0 + e1)}) {
+        lo = lo.cwiseMin(x);
+        hi = hi.cwiseMax(x);
+      }
+    }
+    set_rss(Eigen::Matrix3d::Identity(), lo, hi, &node.bv);
+    node.bv.r += std::max(a.r, b.r);
   }
 }
 
@@ -1009,7 +1039,9 @@ BoundSurface::BoundSurface(const RetinaModel& model, double k_sigma,
   if (!(k_sigma >= 0.0) || !std::isfinite(k_sigma)) {
     throw std::invalid_argument("bound surface: k_sigma must be finite and >= 0");
   }
+  if (options.threads < 1) throw std::invalid_argument("bound surface: threads must be >= 1");
   impl_->subdivision = options.subdivision;
+  impl_->threads = options.threads;
   impl_->build_vertices_and_chords();
   if (options.close_domain) impl_->build_wall();
   impl_->build_hierarchy(earlier ? earlier->impl_.get() : nullptr);

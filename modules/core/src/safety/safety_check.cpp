@@ -135,6 +135,7 @@ SafetyCheck::~SafetyCheck() = default;
 std::shared_ptr<const BoundSurface> SafetyCheck::make_surface(const RetinaModel& model) const {
   BoundSurfaceOptions options;
   options.subdivision = config_.mesh_subdivision;
+  options.threads = surface_threads_;
   return std::make_shared<const BoundSurface>(model, k_sigma_, options, surface_.get());
 }
 

@@ -66,6 +66,7 @@ namespace vitreo::safety {
 struct BoundSurfaceOptions {
   int subdivision = 2;       // mesh cells per knot interval along each axis, >= 1
   bool close_domain = true;  // add the wall along the domain boundary
+  int threads = 1;           // threads that build it (parallel_for: the same surface for any), >= 1
 };
 
 /// Result of a distance query.

@@ -117,6 +117,8 @@ class SafetyCheck {
   void set_model(const RetinaModel& model);
   /// Builds a surface without installing it (for building off the real-time path).
   std::shared_ptr<const BoundSurface> make_surface(const RetinaModel& model) const;
+  /// Threads that build each surface (BoundSurfaceOptions::threads; 1 by default).
+  void set_surface_threads(int threads) { surface_threads_ = threads; }
   void set_surface(std::shared_ptr<const BoundSurface> surface) { surface_ = std::move(surface); }
   const BoundSurface* surface() const { return surface_.get(); }
   const std::shared_ptr<const BoundSurface>& shared_surface() const { return surface_; }
@@ -216,6 +218,7 @@ class SafetyCheck {
   LensCone cone_;
   double k_sigma_;
   std::shared_ptr<const BoundSurface> surface_;
+  int surface_threads_ = 1;
   struct Lens;
   std::unique_ptr<Lens> lens_;  // FCL objects of the lens and a unit shaft
 };
