@@ -34,16 +34,17 @@ if(VITREO_SANITIZE)
   # inside the standard library when sanitizers are on, so that one warning stays a warning.
   # UBSan's vptr check is off: it trips inside LCM's own header (lcm-cpp-impl.hpp, the untyped
   # subscription's callback) on the first message delivered, with ASan reporting no memory
-  # error there; every other undefined-behaviour check stays on and fatal.
+  # error there; every other undefined-behaviour check stays on and fatal. -g1 (line tables, no
+  # variables) is all a report's stack needs, and compiles about a third faster than -g.
   add_compile_options(-fsanitize=address,undefined -fno-sanitize=vptr -fno-omit-frame-pointer
-                      -fno-sanitize-recover=all -O1 -g -Wno-error=maybe-uninitialized)
+                      -fno-sanitize-recover=all -O1 -g1 -Wno-error=maybe-uninitialized)
   add_link_options(-fsanitize=address,undefined -fno-sanitize=vptr)
 endif()
 if(VITREO_TSAN)
   if(VITREO_SANITIZE)
     message(FATAL_ERROR "VITREO_TSAN and VITREO_SANITIZE cannot be combined")
   endif()
-  add_compile_options(-fsanitize=thread -fno-omit-frame-pointer -O1 -g
+  add_compile_options(-fsanitize=thread -fno-omit-frame-pointer -O1 -g1
                       -Wno-error=maybe-uninitialized)
   add_link_options(-fsanitize=thread)
 endif()
