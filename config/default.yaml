@@ -121,7 +121,7 @@ planner:                              # the clearing path (docs/planner.md)
                                       # (one from rest holds for supervisor.trajectory_max_age_s)
   republish_interval_s: 0.1           # at most one trajectory per this (and per confirmation)
   replan_interval_s: 0.5              # at most one re-plan per this; newer models wait for it
-  threads: 2                          # threads a layer's rays are found on (the same plans for any count)
+  threads: 2                          # threads a plan and its check's mesh run on (the same plans for any count)
   near_layers: 2                      # layers re-planned exactly on every model
   refresh_layers_per_model: 1         # the other layers refreshed per model, in turn
   redesign_depth_change_mm: 0.7       # ... or designed afresh once the deepest feasible depth has moved this far

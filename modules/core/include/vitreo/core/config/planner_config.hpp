@@ -47,8 +47,8 @@ struct PlannerConfig {
   double republish_interval_s = 0.1;  // at most one trajectory per this (and per confirmation)
   double replan_interval_s = 0.5;     // at most one re-plan per this; newer models wait for it
 
-  // Threads a layer's rays are found on: the plans are the same for any count, the latency of
-  // a plan falls where cores are free.
+  // Threads a plan and its check's mesh run on: the plans are the same for any count, the
+  // latency of a plan falls where cores are free.
   int threads = 2;
 
   // Re-planning.
