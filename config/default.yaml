@@ -149,6 +149,7 @@ supervisor:                           # every time below is robot time
     mesh_subdivision: 2               # bound-surface mesh cells per knot interval along each axis
     path_step_mm: 0.05                # longest tip travel between two checked samples of a path
     trocar_tolerance_mm: 0.000001     # a tip this far inside the trocar's end still counts as out
+  mesh_threads: 2                     # threads that build each new model's mesh (the same mesh for any count)
   state_timeout_s: 0.02               # no ROBOT_STATE for this long: HOLD (the robot holds itself too)
   state_max_latency_s: 0.005          # a state older than this when handled is not answered
   model_timeout_s: 0.5                # no RETINA_MODEL for this long: HOLD

@@ -99,6 +99,7 @@ SupervisorNode::SupervisorNode(lcm::LCM* lcm, const SystemConfig& config, const 
       check_(config.procedure, config.supervisor.check, robot),
       period_us_(static_cast<int64_t>(std::llround(1e6 / config.robot_sim.control_rate_hz))),
       max_lead_us_(static_cast<int64_t>(std::llround(1e6 * config.supervisor.state_timeout_s))) {
+  check_.set_surface_threads(config.supervisor.mesh_threads);
   std::random_device entropy;
   session_id_ =
       static_cast<int64_t>((static_cast<uint64_t>(entropy()) << 31) ^ entropy()) & INT64_MAX;

@@ -14,6 +14,7 @@ SupervisorConfig SupervisorConfig::from_section(const config::Section& s) {
   SupervisorConfig c;
   c.status_rate_hz = s.number("status_rate_hz", 0.1, 100.0);
   c.check = SafetyCheckConfig::from_section(s.section("check"));
+  c.mesh_threads = static_cast<int>(s.integer("mesh_threads", 1, 64));
   c.state_timeout_s = s.number("state_timeout_s", 0.002, 1.0);
   c.state_max_latency_s = s.number("state_max_latency_s", 0.0, 1.0);
   c.model_timeout_s = s.number("model_timeout_s", 0.01, 10.0);

@@ -22,6 +22,9 @@ struct SafetyCheckConfig {
 struct SupervisorConfig {
   double status_rate_hz = 10.0;  // SUPERVISOR_STATUS rate (and at once on every state change)
   SafetyCheckConfig check;
+  // Threads that build the bound mesh of each new model (the same mesh for any count): states
+  // wait while it is built on the LCM thread.
+  int mesh_threads = 2;
 
   // Watchdogs: an input older than this (on robot time) brings the robot to a controlled stop.
   double state_timeout_s = 0.02;       // ROBOT_STATE
