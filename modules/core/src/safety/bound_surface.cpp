@@ -639,7 +639,7 @@ void BoundSurface::Impl::build_vertices_and_chords_of() {
     }
   });
   // Chords of the meshed surface r~ = mean - k sigma~ (sigma~ linear on each triangle). Cells
-  // where it may reach the entry point take a ray hull instead (hull_r_hi > 0 marks them): they
+  // where it may reach the entry point take a ray hull instead (hull_r_hi >= 0 marks them): they
   // are few, and are numbered in cell order afterwards, whatever the threads.
   hulls.clear();
   hull_of_cell.assign(static_cast<size_t>(cells_u * cells_v), -1);
@@ -668,33 +668,31 @@ void BoundSurface::Impl::build_vertices_and_chords_of() {
   for (int cu = 0; cu < cells_u; ++cu) {
     for (int cv = 0; cv < cells_v; ++cv) {
       const double r_hi = hull_r_hi[static_cast<size_t>(cu * cells_v + cv)];
-      if (r_hi < 0.0) continue;
-      {
-        // The surface may reach the entry point here: use the hull of its rays instead.
-        Hull h;
-        h.r_hi = r_hi;
-        h.slack = r_hi * circum2;
-        h.points[0] = Eigen::Vector3d::Zero();
-        const int corner[4][2] = {{0, 0}, {1, 0}, {1, 1}, {0, 1}};
-        for (int k = 0; k < 4; ++k) {
-          h.points[static_cast<size_t>(k + 1)] =
-              r_hi * grid_direction(cu + corner[k][0], cv + corner[k][1]);
-        }
-        Eigen::Vector3d axis = Eigen::Vector3d::Zero();
-        for (int k = 0; k < 4; ++k) {
-          axis += grid_direction(cu + corner[k][0], cv + corner[k][1]);
-        }
-        h.axis = axis.normalized();
-        for (int k = 0; k < 4; ++k) {
-          const Eigen::Vector3d dk = grid_direction(cu + corner[k][0], cv + corner[k][1]);
-          // The sector's edges bulge beyond the corners by less than R^2: pad the angle.
-          h.half_angle =
-              std::max(h.half_angle, std::acos(std::clamp(h.axis.dot(dk), -1.0, 1.0)) + circum2);
-        }
-        hull_of_cell[static_cast<size_t>(cu * cells_v + cv)] = static_cast<int>(hulls.size());
-        hulls.push_back(h);
-        cell_chord[static_cast<size_t>(cu * cells_v + cv)] = h.slack;
+      if (r_hi < 0.0) continue;  // the cell has its chord bound
+      // The surface may reach the entry point here: use the hull of its rays instead.
+      Hull h;
+      h.r_hi = r_hi;
+      h.slack = r_hi * circum2;
+      h.points[0] = Eigen::Vector3d::Zero();
+      const int corner[4][2] = {{0, 0}, {1, 0}, {1, 1}, {0, 1}};
+      for (int k = 0; k < 4; ++k) {
+        h.points[static_cast<size_t>(k + 1)] =
+            r_hi * grid_direction(cu + corner[k][0], cv + corner[k][1]);
       }
+      Eigen::Vector3d axis = Eigen::Vector3d::Zero();
+      for (int k = 0; k < 4; ++k) {
+        axis += grid_direction(cu + corner[k][0], cv + corner[k][1]);
+      }
+      h.axis = axis.normalized();
+      for (int k = 0; k < 4; ++k) {
+        const Eigen::Vector3d dk = grid_direction(cu + corner[k][0], cv + corner[k][1]);
+        // The sector's edges bulge beyond the corners by less than R^2: pad the angle.
+        h.half_angle =
+            std::max(h.half_angle, std::acos(std::clamp(h.axis.dot(dk), -1.0, 1.0)) + circum2);
+      }
+      hull_of_cell[static_cast<size_t>(cu * cells_v + cv)] = static_cast<int>(hulls.size());
+      hulls.push_back(h);
+      cell_chord[static_cast<size_t>(cu * cells_v + cv)] = h.slack;
     }
   }
 
