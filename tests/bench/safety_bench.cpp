@@ -20,7 +20,6 @@
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
-#include <ctime>
 #include <random>
 #include <string>
 #include <vector>
@@ -68,13 +67,6 @@ Stats stats(std::vector<double> v) {
 double since_us(Clock::time_point t0) {
   return std::chrono::duration<double, std::micro>(Clock::now() - t0).count();
 }
-// CPU time of this thread [us]: unlike wall time it excludes preemption by other processes,
-// which on a shared 2-core machine dominates the tail.
-double thread_cpu_us() {
-  timespec t{};
-  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &t);
-  return static_cast<double>(t.tv_sec) * 1e6 + static_cast<double>(t.tv_nsec) * 1e-3;
-}
 
 // A prior-like model (sigma ~ 1.2 mm, ripple between control points) or a measured-like one
 // (sigma ~ 0.02 mm), both on the nominal globe.
@@ -107,11 +99,11 @@ void stock_fcl(const char* name, const vitreo::safety::BoundSurface& a,
   for (int r = 0; r < std::max(3, repetitions / 5); ++r) {
     fcl::BVHModel<BV> m;
     const Clock::time_point t0 = Clock::now();
-    const double c0 = thread_cpu_us();
+    const double c0 = vitreo::thread_cpu_ms();
     m.beginModel();
     m.addSubModel(a.vertices(), tris);
     m.endModel();
-    build_cpu.push_back((thread_cpu_us() - c0) * 1e-3);
+    build_cpu.push_back(vitreo::thread_cpu_ms() - c0);
     build.push_back(since_us(t0) * 1e-3);
   }
   fcl::BVHModel<BV> mesh;
@@ -121,12 +113,12 @@ void stock_fcl(const char* name, const vitreo::safety::BoundSurface& a,
   for (int r = 0; r < repetitions + 2; ++r) {  // ends on a's vertices, twice (no swept volumes)
     const auto& v = (r % 2 == 0 || r >= repetitions) ? b.vertices() : a.vertices();
     const Clock::time_point t0 = Clock::now();
-    const double c0 = thread_cpu_us();
+    const double c0 = vitreo::thread_cpu_ms();
     mesh.beginUpdateModel();
     mesh.updateSubModel(r >= repetitions ? a.vertices() : v);
     mesh.endUpdateModel(true, true);
     if (r < repetitions) {
-      refit_cpu.push_back((thread_cpu_us() - c0) * 1e-3);
+      refit_cpu.push_back(vitreo::thread_cpu_ms() - c0);
       refit.push_back(since_us(t0) * 1e-3);
     }
   }
@@ -169,8 +161,10 @@ int bench_main(int argc, char** argv) {
               grid.size(), grid.num_phi(), grid.num_psi(), grid.degree,
               config.supervisor.check.mesh_subdivision);
 
-  // 1. Model arrival -> mesh ready: the supervisor's on one thread, the planner's on two
-  // (planner.threads; cpu is then the critical path's, vitreo::critical_path_cpu_ms).
+  // 1. Model arrival -> mesh ready, on one thread and on two (the default of both
+  // supervisor.mesh_threads and planner.threads). CPU time, unlike wall time, leaves out
+  // preemption by other processes; on two threads it is the critical path's
+  // (vitreo::critical_path_cpu_ms).
   for (const int threads : {1, 2}) {
     check.set_surface_threads(threads);
     for (const auto& [name, sigma, fraction] :
@@ -341,10 +335,10 @@ int bench_main(int argc, char** argv) {
       vitreo::safety::BoundSurfaceOptions options;
       options.subdivision = config.supervisor.check.mesh_subdivision;
       for (int r = 0; r < repetitions; ++r) {
-        const double c0 = thread_cpu_us();
+        const double c0 = vitreo::thread_cpu_ms();
         const vitreo::safety::BoundSurface built(r % 2 == 0 ? measured : prior, check.k_sigma(),
                                                  options);
-        build.push_back((thread_cpu_us() - c0) * 1e-3);
+        build.push_back(vitreo::thread_cpu_ms() - c0);
       }
       std::vector<double> times;
       const long alloc0 = g_allocations.load();
