@@ -465,33 +465,57 @@ void CoveragePlanner::design_layers(int keep) {
   }
 }
 
-void CoveragePlanner::build_layer(PlannedLayer* layer, const LayerBoundary* previous) {
-  find_boundaries(layer, previous);
-  build_lines(layer);
-}
-
 void CoveragePlanner::build_layers_from(int first) {
-  for (size_t l = static_cast<size_t>(first); l < layers_.size(); ++l) find_wall_loops(&layers_[l]);
-  // Each layer's lines from its own boundaries: the layers share only what is read.
-  parallel_for(static_cast<int>(layers_.size()) - first, config_.planner.threads,
-               [&](int k) { build_lines(&layers_[static_cast<size_t>(first + k)]); });
+  find_boundaries(first, layer_count(), false);
+  build_lines_of(first, layer_count());
 }
 
-void CoveragePlanner::find_boundaries(PlannedLayer* layer, const LayerBoundary* previous) {
-  layer->boundary = finder_->layer(layer->spec.outer.depth_mm, config_.planner.headings, previous);
-  layer->spec.outer = ShellOutline::from_boundary(layer->boundary);
-  find_wall_loops(layer);
-}
-
-void CoveragePlanner::find_wall_loops(PlannedLayer* layer) {
-  const int headings = config_.planner.headings;
-  std::vector<LayerBoundary> old_walls = std::move(layer->walls);
-  layer->walls.clear();
-  for (size_t k = 0; k < layer->spec.wall_loops.size(); ++k) {
-    const LayerBoundary* prev = k < old_walls.size() ? &old_walls[k] : nullptr;
-    layer->walls.push_back(finder_->layer(layer->spec.wall_loops[k].depth_mm, headings, prev));
-    layer->spec.wall_loops[k] = ShellOutline::from_boundary(layer->walls.back());
+void CoveragePlanner::find_boundaries(int first, int end, bool outer_lines) {
+  // One boundary per task (each on one thread, its rays in order): a deep layer carries up to
+  // ten wall loops, and a parallel section per boundary cost a start of the threads each.
+  struct Task {
+    PlannedLayer* layer;
+    int wall;  // -1: the layer's outer line
+  };
+  std::vector<Task> tasks;
+  for (int l = first; l < end; ++l) {
+    PlannedLayer& layer = layers_[static_cast<size_t>(l)];
+    if (outer_lines) tasks.push_back({&layer, -1});
+    for (size_t k = 0; k < layer.spec.wall_loops.size(); ++k) {
+      tasks.push_back({&layer, static_cast<int>(k)});
+    }
   }
+  // Each tracks its previous boundary on the newest model, read while the others are found.
+  std::vector<LayerBoundary> found(tasks.size());
+  parallel_for(static_cast<int>(tasks.size()), config_.planner.threads, [&](int i) {
+    const Task& task = tasks[static_cast<size_t>(i)];
+    const PlannedLayer& layer = *task.layer;
+    const size_t k = static_cast<size_t>(task.wall);
+    const LayerBoundary* previous = task.wall < 0            ? &layer.boundary
+                                    : k < layer.walls.size() ? &layer.walls[k]
+                                                             : nullptr;
+    const double depth_mm =
+        task.wall < 0 ? layer.spec.outer.depth_mm : layer.spec.wall_loops[k].depth_mm;
+    found[static_cast<size_t>(i)] = finder_->layer(depth_mm, config_.planner.headings, previous);
+  });
+  for (int l = first; l < end; ++l) layers_[static_cast<size_t>(l)].walls.clear();
+  for (size_t i = 0; i < tasks.size(); ++i) {
+    PlannedLayer& layer = *tasks[i].layer;
+    if (tasks[i].wall < 0) {
+      layer.boundary = std::move(found[i]);
+      layer.spec.outer = ShellOutline::from_boundary(layer.boundary);
+      continue;
+    }
+    const size_t k = static_cast<size_t>(tasks[i].wall);  // in order within the layer
+    layer.walls.push_back(std::move(found[i]));
+    layer.spec.wall_loops[k] = ShellOutline::from_boundary(layer.walls.back());
+  }
+}
+
+void CoveragePlanner::build_lines_of(int first, int end) {
+  // Each layer's lines from its own boundaries: the layers share only what is read.
+  parallel_for(end - first, config_.planner.threads,
+               [&](int k) { build_lines(&layers_[static_cast<size_t>(first + k)]); });
 }
 
 void CoveragePlanner::build_lines(PlannedLayer* layer) const {
@@ -511,10 +535,9 @@ void CoveragePlanner::build_lines(PlannedLayer* layer) const {
   round_allowed_corners(&layer->rounded);
 }
 
-void CoveragePlanner::rebuild_layer(int l) {
-  PlannedLayer& layer = layers_[static_cast<size_t>(l)];
-  const LayerBoundary previous = layer.boundary;
-  build_layer(&layer, &previous);
+void CoveragePlanner::rebuild_layers(int first, int end) {
+  find_boundaries(first, end, true);
+  build_lines_of(first, end);
 }
 
 void CoveragePlanner::round_allowed_corners(TipPath* path, const std::vector<char>* only) const {
@@ -693,7 +716,7 @@ void CoveragePlanner::replan_near(const RetinaModel& model, int current, double 
   current = std::clamp(current, 0, std::max(0, n - 1));
   const int near_end = std::min(n, current + config_.planner.near_layers);
   const int built_end = current_only ? std::min(near_end, current + 1) : near_end;
-  for (int l = current; l < built_end; ++l) rebuild_layer(l);
+  rebuild_layers(current, built_end);
   refresh_from_ = built_end;
   refresh_near_end_ = near_end;
   last_plan_ms_ =
@@ -704,7 +727,7 @@ void CoveragePlanner::refresh_later() {
   if (refresh_from_ < 0) return;
   const auto start = std::chrono::steady_clock::now();  // for the report only
   const int near_end = refresh_near_end_;
-  for (int l = refresh_from_; l < near_end; ++l) rebuild_layer(l);
+  rebuild_layers(refresh_from_, near_end);
   refresh_from_ = -1;
   const int n = layer_count();
   // Readings moved the bottom (typically out, as the band narrows from the prior's): the
@@ -717,7 +740,8 @@ void CoveragePlanner::refresh_later() {
   } else {
     const int far = n - near_end;
     for (int k = 0; k < std::min(far, config_.planner.refresh_layers_per_model); ++k) {
-      rebuild_layer(near_end + (refresh_cursor_++ % far));
+      const int l = near_end + (refresh_cursor_++ % far);
+      rebuild_layers(l, l + 1);
     }
   }
   last_plan_ms_ =

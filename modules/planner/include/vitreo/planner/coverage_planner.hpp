@@ -145,15 +145,15 @@ class CoveragePlanner {
   /// Designs the layers below the first `keep` (all of them for 0) on the newest model, with
   /// their outer lines (build_layers_from finishes them).
   void design_layers(int keep);
-  /// find_boundaries, then build_lines.
-  void build_layer(PlannedLayer* layer, const LayerBoundary* previous);
-  /// The layer's outer line, then its wall loops, on the newest model (rays on threads).
-  void find_boundaries(PlannedLayer* layer, const LayerBoundary* previous);
-  void find_wall_loops(PlannedLayer* layer);
+  /// The outer lines (if `outer_lines`) and wall loops of layers [first, end) on the newest
+  /// model, each tracking its previous boundary (boundaries on threads).
+  void find_boundaries(int first, int end, bool outer_lines);
   /// The layer's path from its boundaries (const but for *layer: layers on threads).
   void build_lines(PlannedLayer* layer) const;
-  /// build_layer of layer l on the newest model, tracking its previous boundary.
-  void rebuild_layer(int l);
+  /// build_lines of layers [first, end), on threads.
+  void build_lines_of(int first, int end);
+  /// Layers [first, end) on the newest model: find_boundaries, then build_lines_of.
+  void rebuild_layers(int first, int end);
   /// The wall loops and lines of the layers from `first` on, just designed (design_layers).
   void build_layers_from(int first);
   /// Rounds the path's corners whose arcs stay allowed (round_corners), `only` those flagged.
