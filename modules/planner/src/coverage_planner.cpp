@@ -472,7 +472,8 @@ void CoveragePlanner::build_layers_from(int first) {
 
 void CoveragePlanner::find_boundaries(int first, int end, bool outer_lines) {
   // One boundary per task (each on one thread, its rays in order): a deep layer carries up to
-  // ten wall loops, and a parallel section per boundary cost a start of the threads each.
+  // 14 wall loops (censored runs), and a parallel section per boundary cost a start of the threads
+  // each.
   struct Task {
     PlannedLayer* layer;
     int wall;  // -1: the layer's outer line
