@@ -15,6 +15,9 @@ endif()
 option(VITREO_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
 option(VITREO_TSAN "Build with ThreadSanitizer (the planner's planning thread)" OFF)
 option(VITREO_BUILD_TESTS "Build tests and benchmarks" ON)
+# Off, every translation unit parses its own headers: a build that checks each file includes
+# what it uses.
+option(VITREO_PRECOMPILED_HEADERS "Precompile the headers the libraries and tests share" ON)
 
 set(CMAKE_RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
 set(CMAKE_LIBRARY_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/lib)

@@ -13,26 +13,39 @@ function(vitreo_add_test_dir dir label)
   target_compile_definitions(vitreo_${target}_tests PRIVATE
     VITREO_SOURCE_DIR="${PROJECT_SOURCE_DIR}" VITREO_BINARY_DIR="${PROJECT_BINARY_DIR}")
   set_target_properties(vitreo_${target}_tests PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/tests)
+  vitreo_precompile_headers(vitreo_${target}_tests test <gtest/gtest.h> <random>)
+  # ctest starts the costliest tests first (until it has measured them): a long end-to-end test
+  # started last would run alone on one core at the end.
+  set(cost 1)
+  if(label STREQUAL "integration")
+    set(cost 10)
+  elseif(label STREQUAL "e2e")
+    set(cost 100)
+  endif()
   gtest_discover_tests(vitreo_${target}_tests
-    PROPERTIES LABELS ${label} TIMEOUT 1200
+    PROPERTIES LABELS ${label} TIMEOUT 1200 COST ${cost}
     WORKING_DIRECTORY ${PROJECT_SOURCE_DIR}
     DISCOVERY_TIMEOUT 60)
 endfunction()
 
+# Test support compiled once: the planner's analytic eyes, fitted models and coverage oracle.
+add_library(vitreo_planner_test_support STATIC planner/planner_test_support.cpp)
+target_link_libraries(vitreo_planner_test_support PUBLIC vitreo_planner)
+
 vitreo_add_test_dir(core unit vitreo_core)
 vitreo_add_test_dir(robot_sim unit vitreo_robot_sim)
 vitreo_add_test_dir(mapper unit vitreo_mapper)
-vitreo_add_test_dir(planner unit vitreo_planner)
+vitreo_add_test_dir(planner unit vitreo_planner_test_support)
 vitreo_add_test_dir(supervisor unit vitreo_supervisor vitreo_world)
 
-vitreo_add_test_dir(integration integration vitreo_robot_sim vitreo_mapper vitreo_planner vitreo_supervisor vitreo_world)
+vitreo_add_test_dir(integration integration vitreo_robot_sim vitreo_mapper vitreo_planner_test_support vitreo_supervisor vitreo_world)
 
 # Under ThreadSanitizer scripts/test runs only the planning-thread test: an executable of its
 # own file spares building the other integration tests with the sanitizer.
 if(VITREO_TSAN)
   add_executable(vitreo_planning_thread_tests integration/planner_world_test.cpp)
   target_link_libraries(vitreo_planning_thread_tests PRIVATE vitreo_robot_sim vitreo_mapper
-    vitreo_planner vitreo_supervisor vitreo_world GTest::gtest_main)
+    vitreo_planner_test_support vitreo_supervisor vitreo_world GTest::gtest_main)
   target_compile_definitions(vitreo_planning_thread_tests PRIVATE
     VITREO_SOURCE_DIR="${PROJECT_SOURCE_DIR}" VITREO_BINARY_DIR="${PROJECT_BINARY_DIR}")
   set_target_properties(vitreo_planning_thread_tests PROPERTIES
@@ -49,7 +62,8 @@ foreach(bench_source ${bench_sources})
   string(REPLACE "_" "-" bench_name ${bench_name})
   add_executable(vitreo-bench-${bench_name} ${bench_source})
   target_link_libraries(vitreo-bench-${bench_name} PRIVATE
-    vitreo_robot_sim vitreo_mapper vitreo_planner vitreo_supervisor vitreo_world benchmark::benchmark)
+    vitreo_robot_sim vitreo_mapper vitreo_planner_test_support vitreo_supervisor vitreo_world
+    benchmark::benchmark)
   target_compile_definitions(vitreo-bench-${bench_name} PRIVATE VITREO_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 endforeach()
 
