@@ -36,8 +36,12 @@ echo "== recorded log"
   tee "$work/recorded.txt"
 
 echo "== replayed log (played at x2: every message, in sequence, at twice the rates)"
+# Rates are measured past the first second of the recording, which the replay at x2 plays in
+# half a second. Skipping a whole second of the replay would start its window about where the
+# recorder was stopped, and count the burst it read after the stop over too short a span (the
+# replay's rates came out 12-16 % high).
 "$binary_dir/bin/vitreo-log-check" --config "$source_dir/config/default.yaml" --speed 2 \
-  "$work/replayed.lcmlog" | tee "$work/replayed.txt"
+  --skip-start 0.5 "$work/replayed.lcmlog" | tee "$work/replayed.txt"
 diff <(awk 'NF == 7 { print $1, $2 }' "$work/recorded.txt") \
   <(awk 'NF == 7 { print $1, $2 }' "$work/replayed.txt") ||
   { echo "the replay does not carry every recorded message (<: recorded, >: replayed)" >&2; exit 1; }
