@@ -1,5 +1,7 @@
 #include "vitreo/core/log_recorder.hpp"
 
+#include <fcntl.h>
+
 #include <cerrno>
 #include <cstring>
 #include <stdexcept>
@@ -63,9 +65,17 @@ void LogRecorder::record(const lcm_recv_buf_t& buffer, const char* channel) {
 bool LogRecorder::flush() {
   if (failed()) return false;
   errno = 0;
-  if (std::fflush(log_->f) == 0) return true;
-  fail("flushing");
-  return false;
+  if (std::fflush(log_->f) != 0) {
+    fail("flushing");
+    return false;
+  }
+  // Start writing the flushed pages to disk now, without waiting for them. Left to the kernel,
+  // a file written without pause is written back about every 30 s (its pages' expiry), all
+  // of it at once: over UDP at x2 that was some 37 MB, and each time the supervisor missed
+  // ROBOT_STATE long enough to hold the robot (five holds 61.4 s of robot time apart in one
+  // run, none with the log in memory). Advice only: a failure here loses nothing.
+  sync_file_range(fileno(log_->f), 0, 0, SYNC_FILE_RANGE_WRITE);
+  return true;
 }
 
 void LogRecorder::fail(const char* what) {
