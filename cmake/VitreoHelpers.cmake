@@ -1,5 +1,5 @@
-# The standard and Eigen headers most sources include, precompiled once per target: parsing
-# them took 2-3 s of every translation unit's compile.
+# The standard and Eigen headers most sources include, precompiled once for the libraries and
+# once for the tests: parsing them took 2-3 s of every translation unit's compile.
 set(VITREO_SHARED_HEADERS <Eigen/Dense> <algorithm> <array> <cmath> <cstdint> <functional>
     <limits> <map> <memory> <optional> <sstream> <stdexcept> <string> <utility> <vector>)
 
