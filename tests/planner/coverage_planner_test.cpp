@@ -286,6 +286,13 @@ TEST_F(CoveragePlannerTest, PlansAreTheSameOnAnyNumberOfThreads) {
   for (auto& planner : planners) planner->refresh_later();
   ASSERT_EQ(planners[0]->redesigns(), 1);
   expect_same("the rest of the re-plan, with a redesign");
+  // The current layer alone: its joins' pushes and their smoothing are what then runs on the
+  // threads (in chunks of its points).
+  for (auto& planner : planners) planner->replan_near(fitted_model(eye, 0.0004), 4, 0.05, true);
+  expect_same("the current layer alone");
+  EXPECT_GT(planners[0]->pushed_points(), 0) << "no join was pushed: the pushes are not compared";
+  for (size_t k = 1; k < planners.size(); ++k)
+    EXPECT_EQ(planners[k]->pushed_points(), planners[0]->pushed_points()) << k + 1 << " threads";
 }
 
 TEST_F(CoveragePlannerTest, ABridgeFromRestByTheWallGoesAlongTheShellNotThroughTheWall) {

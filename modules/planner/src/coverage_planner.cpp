@@ -471,9 +471,8 @@ void CoveragePlanner::build_layers_from(int first) {
 }
 
 void CoveragePlanner::find_boundaries(int first, int end, bool outer_lines) {
-  // One boundary per task (each on one thread, its rays in order): a deep layer carries up to
-  // 14 wall loops (censored runs), and a parallel section per boundary cost a start of the threads
-  // each.
+  // Every boundary's rays on the threads together: a deep layer carries up to 14 wall loops
+  // (censored runs), and one boundary alone can take most of the time.
   struct Task {
     PlannedLayer* layer;
     int wall;  // -1: the layer's outer line
@@ -487,9 +486,8 @@ void CoveragePlanner::find_boundaries(int first, int end, bool outer_lines) {
     }
   }
   // Each tracks its previous boundary on the newest model, read while the others are found.
-  std::vector<LayerBoundary> found(tasks.size());
-  parallel_for(static_cast<int>(tasks.size()), config_.planner.threads, [&](int i) {
-    const Task& task = tasks[static_cast<size_t>(i)];
+  std::vector<BoundaryFinder::LayerRequest> requests;
+  for (const Task& task : tasks) {
     const PlannedLayer& layer = *task.layer;
     const size_t k = static_cast<size_t>(task.wall);
     const LayerBoundary* previous = task.wall < 0            ? &layer.boundary
@@ -497,8 +495,9 @@ void CoveragePlanner::find_boundaries(int first, int end, bool outer_lines) {
                                                              : nullptr;
     const double depth_mm =
         task.wall < 0 ? layer.spec.outer.depth_mm : layer.spec.wall_loops[k].depth_mm;
-    found[static_cast<size_t>(i)] = finder_->layer(depth_mm, config_.planner.headings, previous);
-  });
+    requests.push_back({depth_mm, previous});
+  }
+  std::vector<LayerBoundary> found = finder_->layers(requests, config_.planner.headings);
   for (int l = first; l < end; ++l) layers_[static_cast<size_t>(l)].walls.clear();
   for (size_t i = 0; i < tasks.size(); ++i) {
     PlannedLayer& layer = *tasks[i].layer;
@@ -514,26 +513,37 @@ void CoveragePlanner::find_boundaries(int first, int end, bool outer_lines) {
 }
 
 void CoveragePlanner::build_lines_of(int first, int end) {
-  // Each layer's lines from its own boundaries: the layers share only what is read.
-  parallel_for(end - first, config_.planner.threads,
-               [&](int k) { build_lines(&layers_[static_cast<size_t>(first + k)]); });
+  // Three steps, each on the threads: every layer's lines from its own boundaries with its bad
+  // joins replaced (layer by layer: the layers share only what is read), the pushes and their
+  // relaxation (in chunks of every layer's points: the layer being cleared, which a re-plan
+  // often builds alone, can carry nine wall loops and most of the joins), the corners rounded.
+  const auto count = static_cast<size_t>(end - first);
+  auto layer = [&](size_t k) -> PlannedLayer& { return layers_[static_cast<size_t>(first) + k]; };
+  std::vector<std::vector<char>> known_clear(count);
+  parallel_for(static_cast<int>(count), config_.planner.threads, [&](int k) {
+    const auto kk = static_cast<size_t>(k);
+    layer(kk).path = lay_lines(layer(kk));
+    known_clear[kk] = replace_bad_joins(&layer(kk).path);
+  });
+  std::vector<TipPath*> paths;
+  for (size_t k = 0; k < count; ++k) paths.push_back(&layer(k).path);
+  pushed_points_ += push_inside(paths, known_clear);
+  parallel_for(static_cast<int>(count), config_.planner.threads, [&](int k) {
+    PlannedLayer& l = layer(static_cast<size_t>(k));
+    l.rounded = l.path;
+    if (l.rounded.size() > 0) round_allowed_corners(&l.rounded);
+  });
 }
 
-void CoveragePlanner::build_lines(PlannedLayer* layer) const {
-  layer->path.clear();
-  layer->rounded.clear();
-  if (!layer->boundary.centre_feasible) return;  // islands only: left to the tour
+TipPath CoveragePlanner::lay_lines(const PlannedLayer& layer) const {
+  if (!layer.boundary.centre_feasible) return {};  // islands only: left to the tour
   // Wall loops whose own centre is not feasible are dropped for this build.
-  LayerSpec spec = layer->spec;
+  LayerSpec spec = layer.spec;
   spec.wall_loops.clear();
-  for (size_t k = 0; k < layer->walls.size(); ++k) {
-    if (layer->walls[k].centre_feasible) spec.wall_loops.push_back(layer->spec.wall_loops[k]);
+  for (size_t k = 0; k < layer.walls.size(); ++k) {
+    if (layer.walls[k].centre_feasible) spec.wall_loops.push_back(layer.spec.wall_loops[k]);
   }
-  layer->path =
-      build_layer_path(frame_, path_cone_, outline_, spec, !layer->outward, path_options());
-  repair(&layer->path);
-  layer->rounded = layer->path;
-  round_allowed_corners(&layer->rounded);
+  return build_layer_path(frame_, path_cone_, outline_, spec, !layer.outward, path_options());
 }
 
 void CoveragePlanner::rebuild_layers(int first, int end) {
@@ -551,11 +561,11 @@ void CoveragePlanner::round_allowed_corners(TipPath* path, const std::vector<cha
       [&](const Eigen::Vector3d& x) { return tip_allowed(x, join_tolerance_mm(), &chain); }, only);
 }
 
-int CoveragePlanner::repair(TipPath* path) const {
+std::vector<char> CoveragePlanner::replace_bad_joins(TipPath* path) const {
   // A join that leaves the safe part (a U-turn bulging past a small cap's wall) is replaced by
   // the great circle between its ends on their shell, where that is clear.
   // Join points found clear here (outside the cone and inside the wall) need no second test
-  // below: most joins are clear, and each test is a global closest-point query.
+  // (push_inside): most joins are clear, and each test is a global closest-point query.
   std::vector<char> known_clear;
   {
     TipPath rebuilt;
@@ -612,13 +622,42 @@ int CoveragePlanner::repair(TipPath* path) const {
     }
     *path = std::move(rebuilt);
   }
+  return known_clear;
+}
+
+int CoveragePlanner::push_inside(const std::vector<TipPath*>& paths,
+                                 const std::vector<std::vector<char>>& known_clear) const {
   // Joins can graze what the lines avoid: push such points off the lens cone (away from the
-  // lens centre's direction) and back inside the wall (towards c), on their own shell.
+  // lens centre's direction) and back inside the wall (towards c), on their own shell. Each
+  // point on its own, so in small chunks of every path on the planner's threads: the queries
+  // crowd about the few joins that move.
+  constexpr size_t kChunk = 8;
+  std::vector<std::pair<size_t, size_t>> chunks;  // (path, first point)
+  auto chunks_of = [&](const std::vector<char>& paths_taken) {
+    chunks.clear();
+    for (size_t k = 0; k < paths.size(); ++k) {
+      if (!paths_taken[k]) continue;
+      for (size_t first = 0; first < paths[k]->size(); first += kChunk)
+        chunks.push_back({k, first});
+    }
+  };
+  auto for_chunks = [&](const auto& body) {
+    parallel_for(static_cast<int>(chunks.size()), config_.planner.threads, [&](int c) {
+      const auto [k, first] = chunks[static_cast<size_t>(c)];
+      for (size_t i = first; i < std::min(paths[k]->size(), first + kChunk); ++i) body(k, i);
+    });
+  };
   const Eigen::Vector3d lens = cone_.centre_mm().normalized();
-  int moved = 0;
-  TipPath out;
-  for (size_t i = 0; i < path->size(); ++i) {
-    Eigen::Vector3d p = (*path)[i].p;
+  std::vector<std::vector<Eigen::Vector3d>> pushed(paths.size());
+  std::vector<std::vector<char>> moved(paths.size());
+  for (size_t k = 0; k < paths.size(); ++k) {
+    pushed[k].resize(paths[k]->size());
+    moved[k].assign(paths[k]->size(), 0);
+  }
+  chunks_of(std::vector<char>(paths.size(), 1));
+  for_chunks([&](size_t k, size_t i) {
+    const TipPath& path = *paths[k];
+    Eigen::Vector3d p = path[i].p;
     const double depth = p.norm();
     bool changed = false;
     if (path_cone_.blocks(p)) {
@@ -629,7 +668,7 @@ int CoveragePlanner::repair(TipPath* path) const {
       // Rotate u away from the lens direction in the plane (lens, away) until it is clear.
       const double a0 = std::acos(std::clamp(u.dot(lens), -1.0, 1.0));
       double lo = a0, hi = a0 + 1.0;
-      for (int k = 0; k < 40; ++k) {
+      for (int it = 0; it < 40; ++it) {
         const double mid = 0.5 * (lo + hi);
         if (path_cone_.blocks(std::cos(mid) * lens + std::sin(mid) * away))
           lo = mid;
@@ -641,12 +680,12 @@ int CoveragePlanner::repair(TipPath* path) const {
     }
     // Lines lie inside their layer's outer line by construction (the feasible part of each ray
     // starts at c): only the joins between them need the wall test.
-    if ((*path)[i].kind != PathKind::kLine && !known_clear[i] && finder_->feasibility_mm(p) < 0.0) {
+    if (path[i].kind != PathKind::kLine && !known_clear[k][i] && finder_->feasibility_mm(p) < 0.0) {
       double alpha, theta;
       frame_.to_polar(p, &alpha, &theta);
       double lo = 0.0, hi = alpha;  // feasible at lo (the centre), not at hi
       if (finder_->feasibility_at(depth, 0.0, theta) >= 0.0) {
-        for (int k = 0; k < 40; ++k) {
+        for (int it = 0; it < 40; ++it) {
           const double mid = 0.5 * (lo + hi);
           if (finder_->feasibility_at(depth, mid, theta) >= 0.0)
             lo = mid;
@@ -657,36 +696,59 @@ int CoveragePlanner::repair(TipPath* path) const {
         changed = true;
       }
     }
-    if (changed) ++moved;
-    out.append(p, (*path)[i].layer, (*path)[i].kind);
-  }
-  if (moved > 0) {
-    // Moved points leave kinks: relax the neighbourhoods of the moves (moving averages on the
-    // shell of each point), keeping every relaxed point clear, a few rounds.
-    std::vector<char> near(out.size(), 0);
-    for (size_t i = 0; i < out.size(); ++i) {
-      if ((out[i].p - (*path)[i].p).norm() > 1e-9) {
-        for (size_t k = i >= 6 ? i - 6 : 0; k < std::min(out.size(), i + 7); ++k) near[k] = 1;
+    pushed[k][i] = p;
+    moved[k][i] = changed ? 1 : 0;
+  });
+  // Moved points leave kinks: relax the neighbourhoods of the moves (moving averages on the
+  // shell of each point), keeping every relaxed point clear, a few rounds.
+  int moved_count = 0;
+  std::vector<char> relaxed(paths.size(), 0);
+  std::vector<std::vector<char>> near(paths.size()), moved_before(paths.size()),
+      moved_now(paths.size());
+  for (size_t k = 0; k < paths.size(); ++k) {
+    const size_t n = paths[k]->size();
+    const int m = static_cast<int>(std::count(moved[k].begin(), moved[k].end(), 1));
+    moved_count += m;
+    if (m == 0) continue;
+    relaxed[k] = 1;
+    near[k].assign(n, 0);
+    for (size_t i = 0; i < n; ++i) {
+      if ((pushed[k][i] - (*paths[k])[i].p).norm() > 1e-9) {
+        for (size_t j = i >= 6 ? i - 6 : 0; j < std::min(n, i + 7); ++j) near[k][j] = 1;
       }
     }
-    std::vector<Eigen::Vector3d> pts;
-    for (const PathPoint& q : out.points()) pts.push_back(q.p);
-    for (int round = 0; round < 8; ++round) {
-      std::vector<Eigen::Vector3d> next = pts;
-      for (size_t i = 1; i + 1 < pts.size(); ++i) {
-        if (!near[i]) continue;
-        const Eigen::Vector3d avg = 0.25 * pts[i - 1] + 0.5 * pts[i] + 0.25 * pts[i + 1];
-        const Eigen::Vector3d x = pts[i].norm() * avg.normalized();
-        if (!path_cone_.blocks(x) && finder_->feasibility_mm(x) >= 0.0) next[i] = x;
-      }
-      pts = std::move(next);
-    }
-    TipPath relaxed;
-    for (size_t i = 0; i < out.size(); ++i) relaxed.append(pts[i], out[i].layer, out[i].kind);
-    out = std::move(relaxed);
+    moved_before[k].assign(n, 1);
+    moved_now[k].assign(n, 0);
   }
-  *path = std::move(out);
-  return moved;
+  chunks_of(relaxed);
+  for (int round = 0; round < 8 && !chunks.empty(); ++round) {
+    std::vector<std::vector<Eigen::Vector3d>> next = pushed;
+    for (size_t k = 0; k < paths.size(); ++k)
+      std::fill(moved_now[k].begin(), moved_now[k].end(), 0);
+    // A point none of whose three points moved in the round before gets the same average as
+    // then, and the same verdict: it is not tested again (the same result, fewer queries).
+    for_chunks([&](size_t k, size_t i) {
+      const std::vector<Eigen::Vector3d>& pts = pushed[k];
+      if (i == 0 || i + 1 >= pts.size() || !near[k][i]) return;
+      const std::vector<char>& before = moved_before[k];
+      if (!before[i - 1] && !before[i] && !before[i + 1]) return;
+      const Eigen::Vector3d avg = 0.25 * pts[i - 1] + 0.5 * pts[i] + 0.25 * pts[i + 1];
+      const Eigen::Vector3d x = pts[i].norm() * avg.normalized();
+      if (!path_cone_.blocks(x) && finder_->feasibility_mm(x) >= 0.0) {
+        next[k][i] = x;
+        moved_now[k][i] = x != pts[i] ? 1 : 0;
+      }
+    });
+    pushed = std::move(next);
+    moved_before.swap(moved_now);
+  }
+  for (size_t k = 0; k < paths.size(); ++k) {
+    TipPath out;
+    for (size_t i = 0; i < paths[k]->size(); ++i)
+      out.append(pushed[k][i], (*paths[k])[i].layer, (*paths[k])[i].kind);
+    *paths[k] = std::move(out);
+  }
+  return moved_count;
 }
 
 void CoveragePlanner::plan(const RetinaModel& model, double extra_slack_mm) {

@@ -571,21 +571,38 @@ static std::pair<double, double> expected_pulls(const LayerBoundary& previous, s
 
 LayerBoundary BoundaryFinder::layer(double depth, int headings,
                                     const LayerBoundary* previous) const {
-  LayerBoundary out;
-  out.depth_mm = depth;
-  out.headings.resize(static_cast<size_t>(headings));
-  out.intervals.resize(static_cast<size_t>(headings));
-  out.outer_alpha.assign(static_cast<size_t>(headings), -1.0);
+  return std::move(layers({{depth, previous}}, headings).front());
+}
+
+std::vector<LayerBoundary> BoundaryFinder::layers(const std::vector<LayerRequest>& requests,
+                                                  int headings) const {
+  // The rays of every layer share the threads: the two layers at the bottom that a re-plan
+  // rebuilt held 16 boundaries, and one of them alone took 35 of the 43 ms that the 16 took
+  // with a boundary per thread.
+  std::vector<LayerBoundary> found(requests.size());
   ClosestPoint unknown;
   unknown.phi = std::nan("");
-  out.outer_hint.assign(static_cast<size_t>(headings), unknown);
-  out.spline_intervals.resize(static_cast<size_t>(headings));
-  out.pulls.resize(static_cast<size_t>(headings));
-  const bool same_rays = previous && previous->depth_mm == depth &&
-                         previous->headings.size() == static_cast<size_t>(headings);
-  const bool track = same_rays && previous->centre_feasible;
+  for (size_t r = 0; r < requests.size(); ++r) {
+    LayerBoundary& out = found[r];
+    out.depth_mm = requests[r].depth_mm;
+    out.headings.resize(static_cast<size_t>(headings));
+    out.intervals.resize(static_cast<size_t>(headings));
+    out.outer_alpha.assign(static_cast<size_t>(headings), -1.0);
+    out.outer_hint.assign(static_cast<size_t>(headings), unknown);
+    out.spline_intervals.resize(static_cast<size_t>(headings));
+    out.pulls.resize(static_cast<size_t>(headings));
+  }
   // Each ray writes only its own slots.
-  parallel_for(headings, options_.threads, [&](int j) {
+  const int rays = static_cast<int>(requests.size()) * headings;
+  parallel_for(rays, options_.threads, [&](int index) {
+    const LayerRequest& request = requests[static_cast<size_t>(index / headings)];
+    LayerBoundary& out = found[static_cast<size_t>(index / headings)];
+    const int j = index % headings;
+    const double depth = request.depth_mm;
+    const LayerBoundary* previous = request.previous;
+    const bool same_rays = previous && previous->depth_mm == depth &&
+                           previous->headings.size() == static_cast<size_t>(headings);
+    const bool track = same_rays && previous->centre_feasible;
     const auto uj = static_cast<size_t>(j);
     const double theta = 2.0 * M_PI * j / headings;
     out.headings[uj] = theta;
@@ -621,6 +638,15 @@ LayerBoundary BoundaryFinder::layer(double depth, int headings,
     const Intervals& iv = out.intervals[uj];
     if (!iv.empty() && iv[0].first == 0.0) out.outer_alpha[uj] = iv[0].second;
   });
+  parallel_for(static_cast<int>(requests.size()), options_.threads,
+               [&](int r) { finish_layer(&found[static_cast<size_t>(r)]); });
+  return found;
+}
+
+void BoundaryFinder::finish_layer(LayerBoundary* layer) const {
+  LayerBoundary& out = *layer;
+  const int headings = static_cast<int>(out.headings.size());
+  const double depth = out.depth_mm;
   out.centre_feasible = std::all_of(out.outer_alpha.begin(), out.outer_alpha.end(),
                                     [](double a) { return a >= 0.0; });
   std::vector<std::vector<int>> labels;
@@ -646,7 +672,6 @@ LayerBoundary BoundaryFinder::layer(double depth, int headings,
     if (out.lines[c].contains_centre) continue;
     out.lines[c].points.insert(out.lines[c].points.end(), inner[c].rbegin(), inner[c].rend());
   }
-  return out;
 }
 
 ConeCut cone_cut(const LensCone& cone, const PolarFrame& frame, double theta, double alpha_max,

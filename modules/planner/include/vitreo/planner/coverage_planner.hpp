@@ -138,6 +138,8 @@ class CoveragePlanner {
   double last_plan_ms() const { return last_plan_ms_; }
   /// Re-plans that designed the later layers afresh (the bottom had moved).
   int redesigns() const { return redesigns_; }
+  /// Join points pushed off the lens cone or back inside the wall, over every build so far.
+  long long pushed_points() const { return pushed_points_; }
 
  private:
   void build_geometry(const RetinaModel& model, double extra_slack_mm);
@@ -148,10 +150,11 @@ class CoveragePlanner {
   /// The outer lines (if `outer_lines`) and wall loops of layers [first, end) on the newest
   /// model, each tracking its previous boundary (boundaries on threads).
   void find_boundaries(int first, int end, bool outer_lines);
-  /// The layer's path from its boundaries (const but for *layer: layers on threads).
-  void build_lines(PlannedLayer* layer) const;
-  /// build_lines of layers [first, end), on threads.
+  /// The paths of layers [first, end) from their boundaries: lines, joins repaired, corners
+  /// rounded (on threads).
   void build_lines_of(int first, int end);
+  /// The layer's lines and joins from its boundaries (none where its centre is not feasible).
+  TipPath lay_lines(const PlannedLayer& layer) const;
   /// Layers [first, end) on the newest model: find_boundaries, then build_lines_of.
   void rebuild_layers(int first, int end);
   /// The wall loops and lines of the layers from `first` on, just designed (design_layers).
@@ -162,8 +165,13 @@ class CoveragePlanner {
   /// A point through which two straight pieces join p and q clear of everything, if any.
   std::optional<Eigen::Vector3d> clear_via(const Eigen::Vector3d& p, const Eigen::Vector3d& q,
                                            double step) const;
-  /// Pushes points off the lens cone and inside the wall; returns how many moved.
-  int repair(TipPath* path) const;
+  /// Replaces the path's joins that leave the safe part; returns, per point, whether it was
+  /// found clear (push_inside then skips it).
+  std::vector<char> replace_bad_joins(TipPath* path) const;
+  /// Pushes the paths' points off the lens cone and inside the wall and smooths the kinks the
+  /// moves leave (every path's points on threads); returns how many moved.
+  int push_inside(const std::vector<TipPath*>& paths,
+                  const std::vector<std::vector<char>>& known_clear) const;
 
   SystemConfig config_;
   RobotModel robot_;
@@ -186,6 +194,7 @@ class CoveragePlanner {
   double bottom_mm_ = 0.0;
   double design_bottom_mm_ = 0.0;  // bottom_mm_ when the layers were last designed
   int redesigns_ = 0;
+  long long pushed_points_ = 0;
   double last_plan_ms_ = 0.0;
 };
 

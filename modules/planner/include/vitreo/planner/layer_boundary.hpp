@@ -143,8 +143,18 @@ class BoundaryFinder {
   /// surface inside this one (the safe surface for the margin surface): then only outer_alpha
   /// and centre_feasible of the result are meaningful, since the other intervals are copied.
   LayerBoundary layer(double depth_mm, int headings, const LayerBoundary* previous = nullptr) const;
+  /// A layer to find: its depth and the layer it tracks (as for `layer`).
+  struct LayerRequest {
+    double depth_mm = 0.0;
+    const LayerBoundary* previous = nullptr;
+  };
+  /// `layer` for each request, every layer's rays shared out over the threads together (the
+  /// same layers as one by one).
+  std::vector<LayerBoundary> layers(const std::vector<LayerRequest>& requests, int headings) const;
 
  private:
+  /// The components and boundary lines of a layer whose rays are found.
+  void finish_layer(LayerBoundary* layer) const;
   double joint_margin_rad(const Eigen::Vector3d& d) const;
   /// The joint limits' term of F [mm] (before the slack).
   double depth_joint_mm(const Eigen::Vector3d& p) const;
