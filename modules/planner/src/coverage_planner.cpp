@@ -517,6 +517,7 @@ void CoveragePlanner::build_lines_of(int first, int end) {
   // joins replaced (layer by layer: the layers share only what is read), the pushes and their
   // relaxation (in chunks of every layer's points: the layer being cleared, which a re-plan
   // often builds alone, can carry nine wall loops and most of the joins), the corners rounded.
+  if (end <= first) return;
   const auto count = static_cast<size_t>(end - first);
   auto layer = [&](size_t k) -> PlannedLayer& { return layers_[static_cast<size_t>(first) + k]; };
   std::vector<std::vector<char>> known_clear(count);
