@@ -649,11 +649,16 @@ int CoveragePlanner::push_inside(const std::vector<TipPath*>& paths,
     });
   };
   const Eigen::Vector3d lens = cone_.centre_mm().normalized();
-  std::vector<std::vector<Eigen::Vector3d>> pushed(paths.size());
-  std::vector<std::vector<char>> moved(paths.size());
+  // Per path: its points as pushed (then relaxed), and per point whether the push moved it,
+  // whether it lies near a move, and whether it moved in the relaxation's round before / this one.
+  struct Work {
+    std::vector<Eigen::Vector3d> pts;
+    std::vector<char> pushed, near, moved_before, moved_now;
+  };
+  std::vector<Work> work(paths.size());
   for (size_t k = 0; k < paths.size(); ++k) {
-    pushed[k].resize(paths[k]->size());
-    moved[k].assign(paths[k]->size(), 0);
+    work[k].pts.resize(paths[k]->size());
+    work[k].pushed.assign(paths[k]->size(), 0);
   }
   chunks_of(std::vector<char>(paths.size(), 1));
   for_chunks([&](size_t k, size_t i) {
@@ -697,56 +702,61 @@ int CoveragePlanner::push_inside(const std::vector<TipPath*>& paths,
         changed = true;
       }
     }
-    pushed[k][i] = p;
-    moved[k][i] = changed ? 1 : 0;
+    work[k].pts[i] = p;
+    work[k].pushed[i] = changed ? 1 : 0;
   });
   // Moved points leave kinks: relax the neighbourhoods of the moves (moving averages on the
   // shell of each point), keeping every relaxed point clear, a few rounds.
   int moved_count = 0;
-  std::vector<char> relaxed(paths.size(), 0);
-  std::vector<std::vector<char>> near(paths.size()), moved_before(paths.size()),
-      moved_now(paths.size());
+  std::vector<char> to_relax(paths.size(), 0);
   for (size_t k = 0; k < paths.size(); ++k) {
-    const size_t n = paths[k]->size();
-    const int m = static_cast<int>(std::count(moved[k].begin(), moved[k].end(), 1));
+    Work& w = work[k];
+    const size_t n = w.pts.size();
+    const int m = static_cast<int>(std::count(w.pushed.begin(), w.pushed.end(), 1));
     moved_count += m;
     if (m == 0) continue;
-    relaxed[k] = 1;
-    near[k].assign(n, 0);
+    to_relax[k] = 1;
+    w.near.assign(n, 0);
     for (size_t i = 0; i < n; ++i) {
-      if ((pushed[k][i] - (*paths[k])[i].p).norm() > 1e-9) {
-        for (size_t j = i >= 6 ? i - 6 : 0; j < std::min(n, i + 7); ++j) near[k][j] = 1;
+      if ((w.pts[i] - (*paths[k])[i].p).norm() > 1e-9) {
+        for (size_t j = i >= 6 ? i - 6 : 0; j < std::min(n, i + 7); ++j) w.near[j] = 1;
       }
     }
-    moved_before[k].assign(n, 1);
-    moved_now[k].assign(n, 0);
+    w.moved_before.assign(n, 1);
+    w.moved_now.assign(n, 0);
   }
-  chunks_of(relaxed);
+  chunks_of(to_relax);
   for (int round = 0; round < 8 && !chunks.empty(); ++round) {
-    std::vector<std::vector<Eigen::Vector3d>> next = pushed;
-    for (size_t k = 0; k < paths.size(); ++k)
-      std::fill(moved_now[k].begin(), moved_now[k].end(), 0);
+    std::vector<std::vector<Eigen::Vector3d>> next(paths.size());
+    for (size_t k = 0; k < paths.size(); ++k) {
+      if (!to_relax[k]) continue;
+      next[k] = work[k].pts;
+      std::fill(work[k].moved_now.begin(), work[k].moved_now.end(), 0);
+    }
     // A point none of whose three points moved in the round before gets the same average as
     // then, and the same verdict: it is not tested again (the same result, fewer queries).
     for_chunks([&](size_t k, size_t i) {
-      const std::vector<Eigen::Vector3d>& pts = pushed[k];
-      if (i == 0 || i + 1 >= pts.size() || !near[k][i]) return;
-      const std::vector<char>& before = moved_before[k];
-      if (!before[i - 1] && !before[i] && !before[i + 1]) return;
+      Work& w = work[k];
+      const std::vector<Eigen::Vector3d>& pts = w.pts;
+      if (i == 0 || i + 1 >= pts.size() || !w.near[i]) return;
+      if (!w.moved_before[i - 1] && !w.moved_before[i] && !w.moved_before[i + 1]) return;
       const Eigen::Vector3d avg = 0.25 * pts[i - 1] + 0.5 * pts[i] + 0.25 * pts[i + 1];
       const Eigen::Vector3d x = pts[i].norm() * avg.normalized();
       if (!path_cone_.blocks(x) && finder_->feasibility_mm(x) >= 0.0) {
         next[k][i] = x;
-        moved_now[k][i] = x != pts[i] ? 1 : 0;
+        w.moved_now[i] = x != pts[i] ? 1 : 0;
       }
     });
-    pushed = std::move(next);
-    moved_before.swap(moved_now);
+    for (size_t k = 0; k < paths.size(); ++k) {
+      if (!to_relax[k]) continue;
+      work[k].pts = std::move(next[k]);
+      work[k].moved_before.swap(work[k].moved_now);
+    }
   }
   for (size_t k = 0; k < paths.size(); ++k) {
     TipPath out;
     for (size_t i = 0; i < paths[k]->size(); ++i)
-      out.append(pushed[k][i], (*paths[k])[i].layer, (*paths[k])[i].kind);
+      out.append(work[k].pts[i], (*paths[k])[i].layer, (*paths[k])[i].kind);
     *paths[k] = std::move(out);
   }
   return moved_count;
