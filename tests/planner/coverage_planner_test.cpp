@@ -199,6 +199,119 @@ TEST_F(CoveragePlannerTest, AReplanInTwoPartsBuildsWhatTheWholeReplanBuilds) {
   EXPECT_FALSE(parts.refresh_pending());
 }
 
+// Where each wall loop of a layer lies on its path: the arc lengths of its points (on the
+// loop's own shell) in the order the path takes them.
+struct LoopOnPath {
+  size_t loop;
+  double first_mm, last_mm;
+};
+std::vector<LoopOnPath> loops_on_path(const PlannedLayer& layer) {
+  std::vector<LoopOnPath> out;
+  for (size_t k = 0; k < layer.spec.wall_loops.size(); ++k) {
+    const double depth = layer.spec.wall_loops[k].depth_mm;
+    LoopOnPath on{k, -1.0, -1.0};
+    for (size_t i = 0; i < layer.rounded.size(); ++i) {
+      if (std::abs(layer.rounded[i].p.norm() - depth) > 1e-6) continue;
+      if (on.first_mm < 0.0) on.first_mm = layer.rounded.arc_mm(i);
+      on.last_mm = layer.rounded.arc_mm(i);
+    }
+    if (on.first_mm >= 0.0) out.push_back(on);
+  }
+  std::sort(out.begin(), out.end(),
+            [](const LoopOnPath& a, const LoopOnPath& b) { return a.first_mm < b.first_mm; });
+  return out;
+}
+
+// How many points of `part` within [from_mm, to_mm] of its arc length are not points of `whole`,
+// of how many there.
+std::pair<int, int> points_not_in(const TipPath& part, double from_mm, double to_mm,
+                                  const TipPath& whole) {
+  std::pair<int, int> missing{0, 0};
+  for (size_t i = 0; i < part.size(); ++i) {
+    if (part.arc_mm(i) < from_mm || part.arc_mm(i) > to_mm) continue;
+    ++missing.second;
+    bool found = false;
+    for (size_t j = 0; j < whole.size() && !found; ++j) found = part[i].p == whole[j].p;
+    if (!found) ++missing.first;
+  }
+  return missing;
+}
+
+TEST_F(CoveragePlannerTest,
+       AReplanWithinAReachFindsTheWallLoopsItReachesAndLeavesTheRestToTheRefresh) {
+  // The node's next trajectory runs only so far along the current layer: the wall loops the
+  // robot has passed keep their boundaries, those beyond its reach are found by the refresh.
+  CoveragePlanner whole(*config_, *robot_), parts(*config_, *robot_);
+  const RetinaModel first = fitted_model(AnalyticEye{}, 0.02);
+  whole.plan(first, 0.05);
+  parts.plan(first, 0.05);
+  // A layer with a loop on its path before a long one (over 30.5 mm) and one after it.
+  int current = -1;
+  LoopOnPath passed{}, reached{}, beyond{};
+  for (int l = 0; l < parts.layer_count() && current < 0; ++l) {
+    const std::vector<LoopOnPath> loops = loops_on_path(parts.layer(l));
+    for (size_t i = 1; i + 1 < loops.size() && current < 0; ++i) {
+      if (loops[i].last_mm - loops[i].first_mm < 30.5) continue;
+      current = l;
+      passed = loops[i - 1];
+      reached = loops[i];
+      beyond = loops[i + 1];
+    }
+  }
+  ASSERT_GE(current, 0) << "no layer with three wall loops on its path";
+  // The robot 15.25 mm into the long loop, its trajectory short (the planner keeps 15 mm on
+  // either side, the joins to the loops before and after included): the loop before lies
+  // behind, the loop after beyond.
+  Reach reach;
+  reach.from_mm = reached.first_mm + 15.25;
+  reach.to_mm = reach.from_mm;
+  const RetinaModel tighter = fitted_model(AnalyticEye{}, 0.005);
+  const PlannedLayer before = parts.layer(current);
+  whole.replan_near(tighter, current, 0.05, true);
+  parts.replan_near(tighter, current, 0.05, true, reach);
+  auto same_loop = [](const CoveragePlanner& a, const CoveragePlanner& b, int l, size_t k) {
+    return a.layer(l).spec.wall_loops[k].alpha_rad == b.layer(l).spec.wall_loops[k].alpha_rad;
+  };
+  auto as_before = [&](size_t k) {
+    return parts.layer(current).spec.wall_loops[k].alpha_rad == before.spec.wall_loops[k].alpha_rad;
+  };
+  // The new model moves every loop: kept and found apart are told apart.
+  for (size_t k : {passed.loop, reached.loop, beyond.loop}) {
+    ASSERT_NE(whole.layer(current).spec.wall_loops[k].alpha_rad,
+              before.spec.wall_loops[k].alpha_rad)
+        << "loop " << k;
+  }
+  EXPECT_TRUE(as_before(passed.loop));
+  EXPECT_TRUE(same_loop(parts, whole, current, reached.loop));
+  EXPECT_TRUE(as_before(beyond.loop));
+  EXPECT_EQ(parts.layer(current).spec.outer.alpha_rad, whole.layer(current).spec.outer.alpha_rad);
+  // Where the trajectory runs, the path is the whole re-plan's.
+  const TipPath& part_path = parts.layer(current).rounded;
+  const auto [missing, of] = points_not_in(part_path, reach.from_mm - 10.0, reach.to_mm + 10.0,
+                                           whole.layer(current).rounded);
+  EXPECT_EQ(missing, 0) << "of " << of;
+  EXPECT_GT(of, 50);
+  // The refresh finds the loop beyond on the same model; the one behind stays as it was. All
+  // that lies ahead of the robot is then the whole re-plan's.
+  ASSERT_TRUE(parts.refresh_pending());
+  whole.refresh_later();
+  parts.refresh_later();
+  EXPECT_TRUE(same_loop(parts, whole, current, beyond.loop));
+  EXPECT_TRUE(as_before(passed.loop));
+  const TipPath& refreshed = parts.layer(current).rounded;
+  const auto [missing_ahead, ahead] =
+      points_not_in(refreshed, reach.from_mm, refreshed.length_mm(), whole.layer(current).rounded);
+  EXPECT_EQ(missing_ahead, 0) << "of " << ahead;
+  EXPECT_GT(ahead, 200);
+  // And it keeps the margin from the true sphere.
+  const AnalyticEye eye;
+  for (size_t i = 0; i < refreshed.size(); ++i) {
+    if (refreshed.arc_mm(i) < reach.from_mm) continue;
+    ASSERT_GE(eye.distance_inside(refreshed[i].p) - config_->procedure.instrument_radius_mm,
+              config_->procedure.safety_margin_mm);
+  }
+}
+
 TEST_F(CoveragePlannerTest, ReplanDesignsTheLaterLayersAfreshWhenTheBottomMoves) {
   // First readings narrow a wide band: the deepest feasible point moves out by ~2 mm.
   CoveragePlanner planner(*config_, *robot_);

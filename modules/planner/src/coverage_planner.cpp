@@ -470,8 +470,9 @@ void CoveragePlanner::build_layers_from(int first) {
   build_lines_of(first, layer_count());
 }
 
-void CoveragePlanner::find_boundaries(int first, int end, bool outer_lines) {
-  // Every boundary's rays on the threads together: a deep layer carries up to 14 wall loops
+void CoveragePlanner::find_boundaries(int first, int end, bool outer_lines,
+                                      const std::vector<std::vector<char>>* only) {
+  // Every boundary's rays on the threads together: a deep layer carries up to 20 wall loops
   // (censored runs), and one boundary alone can take most of the time.
   struct Task {
     PlannedLayer* layer;
@@ -482,6 +483,7 @@ void CoveragePlanner::find_boundaries(int first, int end, bool outer_lines) {
     PlannedLayer& layer = layers_[static_cast<size_t>(l)];
     if (outer_lines) tasks.push_back({&layer, -1});
     for (size_t k = 0; k < layer.spec.wall_loops.size(); ++k) {
+      if (only && !(*only)[static_cast<size_t>(l - first)][k]) continue;
       tasks.push_back({&layer, static_cast<int>(k)});
     }
   }
@@ -490,15 +492,19 @@ void CoveragePlanner::find_boundaries(int first, int end, bool outer_lines) {
   for (const Task& task : tasks) {
     const PlannedLayer& layer = *task.layer;
     const size_t k = static_cast<size_t>(task.wall);
-    const LayerBoundary* previous = task.wall < 0            ? &layer.boundary
-                                    : k < layer.walls.size() ? &layer.walls[k]
-                                                             : nullptr;
+    const LayerBoundary* previous = task.wall < 0 ? &layer.boundary
+                                    : k < layer.walls.size() && !layer.walls[k].headings.empty()
+                                        ? &layer.walls[k]
+                                        : nullptr;
     const double depth_mm =
         task.wall < 0 ? layer.spec.outer.depth_mm : layer.spec.wall_loops[k].depth_mm;
     requests.push_back({depth_mm, previous});
   }
   std::vector<LayerBoundary> found = finder_->layers(requests, config_.planner.headings);
-  for (int l = first; l < end; ++l) layers_[static_cast<size_t>(l)].walls.clear();
+  for (int l = first; l < end; ++l) {
+    PlannedLayer& layer = layers_[static_cast<size_t>(l)];
+    layer.walls.resize(layer.spec.wall_loops.size());
+  }
   for (size_t i = 0; i < tasks.size(); ++i) {
     PlannedLayer& layer = *tasks[i].layer;
     if (tasks[i].wall < 0) {
@@ -506,13 +512,110 @@ void CoveragePlanner::find_boundaries(int first, int end, bool outer_lines) {
       layer.spec.outer = ShellOutline::from_boundary(layer.boundary);
       continue;
     }
-    const size_t k = static_cast<size_t>(tasks[i].wall);  // in order within the layer
-    layer.walls.push_back(std::move(found[i]));
-    layer.spec.wall_loops[k] = ShellOutline::from_boundary(layer.walls.back());
+    const size_t k = static_cast<size_t>(tasks[i].wall);
+    layer.walls[k] = std::move(found[i]);
+    layer.spec.wall_loops[k] = ShellOutline::from_boundary(layer.walls[k]);
   }
 }
 
-void CoveragePlanner::build_lines_of(int first, int end) {
+CoveragePlanner::NearPart CoveragePlanner::near_part(int first, int end, const Reach& reach) {
+  // A wall loop runs on its own shell: its points are those of the layer's path at its depth,
+  // with the joins to the lines before and after it (off every line's shell). Their place on
+  // the path the layer had before (the joins move a little between models) is widened by a
+  // margin for that move and for the smoothing next to the loop.
+  constexpr double kMarginMm = 15.0;
+  constexpr double kOnShellMm = 1e-6;
+  const auto count = static_cast<size_t>(std::max(0, end - first));
+  NearPart near;
+  near.walls.resize(count);
+  near.repair_mm.assign(
+      count, {-std::numeric_limits<double>::infinity(), std::numeric_limits<double>::infinity()});
+  stale_first_ = first;
+  stale_walls_.assign(count, {});
+  stale_repair_from_mm_.assign(count, -std::numeric_limits<double>::infinity());
+  double offset_mm = 0.0;  // where the layer starts along the reach (the joins left out: more)
+  for (size_t j = 0; j < count; ++j) {
+    const PlannedLayer& layer = layers_[static_cast<size_t>(first) + j];
+    const size_t loops = layer.spec.wall_loops.size();
+    near.walls[j].assign(loops, 1);
+    stale_walls_[j].assign(loops, 0);
+    const TipPath& path = layer.rounded;
+    // Behind the robot nothing is repaired (nor ever published again).
+    const double behind_mm = reach.from_mm - offset_mm - kMarginMm;
+    near.repair_mm[j].first = behind_mm;
+    stale_repair_from_mm_[j] = behind_mm;
+    std::vector<double> shells{layer.spec.outer.depth_mm};
+    for (const ShellOutline& loop : layer.spec.wall_loops) shells.push_back(loop.depth_mm);
+    auto on_shell = [&](size_t i, double depth) {
+      return std::abs(path[i].p.norm() - depth) <= kOnShellMm;
+    };
+    auto on_other_shell = [&](size_t i, double depth) {
+      for (double d : shells)
+        if (d != depth && on_shell(i, d)) return true;
+      return false;
+    };
+    // Each loop's stretch [first, last] of arc length, NaN where it is not on the path.
+    const double nan = std::numeric_limits<double>::quiet_NaN();
+    std::vector<std::pair<double, double>> stretch(loops, {nan, nan});
+    std::vector<char> known(loops, 0);
+    for (size_t k = 0; k < loops; ++k) {
+      const double depth = layer.spec.wall_loops[k].depth_mm;
+      known[k] = k < layer.walls.size() && !layer.walls[k].headings.empty() &&
+                 layer.walls[k].depth_mm == depth;
+      if (!known[k]) continue;  // nothing to keep: found now
+      size_t begin = path.size(), last = 0;
+      for (size_t i = 0; i < path.size(); ++i) {
+        if (!on_shell(i, depth)) continue;
+        begin = std::min(begin, i);
+        last = i;
+      }
+      if (begin == path.size()) continue;  // none (an empty path too)
+      while (begin > 0 && !on_other_shell(begin - 1, depth)) --begin;
+      while (last + 1 < path.size() && !on_other_shell(last + 1, depth)) ++last;
+      stretch[k] = {path.arc_mm(begin), path.arc_mm(last)};
+    }
+    for (size_t k = 0; k < loops; ++k) {
+      if (!known[k]) continue;
+      if (std::isnan(stretch[k].first)) {
+        // Not on the path (its centre was not feasible). Were it found on it, it would lie
+        // where the next loop on the path begins (the path runs the loops in order, or in
+        // reverse on an outward layer), or after the last loop (inwards: the outer loop
+        // follows) or at the path's end (outwards).
+        double place_mm = layer.outward ? path.length_mm() : 0.0;
+        if (!layer.outward) {
+          for (const auto& [first_mm, last_mm] : stretch)
+            if (!std::isnan(last_mm)) place_mm = std::max(place_mm, last_mm);
+        }
+        for (size_t m = 0; m < loops; ++m) {
+          const size_t next = layer.outward ? k - 1 - m : k + 1 + m;
+          if (next >= loops) break;  // (unsigned: below 0 too)
+          if (std::isnan(stretch[next].first)) continue;
+          place_mm = stretch[next].first;
+          break;
+        }
+        if (place_mm < behind_mm) {
+          near.walls[j][k] = 0;  // passed
+        } else if (place_mm + offset_mm > reach.to_mm + kMarginMm) {
+          near.walls[j][k] = 0;  // beyond the reach
+          stale_walls_[j][k] = 1;
+        }
+        continue;
+      }
+      if (stretch[k].second < behind_mm) {
+        near.walls[j][k] = 0;  // passed: kept as it is
+      } else if (stretch[k].first + offset_mm > reach.to_mm + kMarginMm) {
+        near.walls[j][k] = 0;  // beyond the reach: for the refresh, which repairs from there on
+        stale_walls_[j][k] = 1;
+        near.repair_mm[j].second = std::min(near.repair_mm[j].second, stretch[k].first);
+      }
+    }
+    offset_mm += path.length_mm();
+  }
+  return near;
+}
+
+void CoveragePlanner::build_lines_of(int first, int end,
+                                     const std::vector<std::pair<double, double>>* repair_mm) {
   // Three steps, each on the threads: every layer's lines from its own boundaries with its bad
   // joins replaced (layer by layer: the layers share only what is read), the pushes and their
   // relaxation (in chunks of every layer's points: the layer being cleared, which a re-plan
@@ -526,13 +629,34 @@ void CoveragePlanner::build_lines_of(int first, int end) {
     layer(kk).path = lay_lines(layer(kk));
     known_clear[kk] = replace_bad_joins(&layer(kk).path);
   });
+  // The points each layer repairs: those within its window of arc length, if it has one.
   std::vector<TipPath*> paths;
-  for (size_t k = 0; k < count; ++k) paths.push_back(&layer(k).path);
-  pushed_points_ += push_inside(paths, known_clear);
+  std::vector<std::pair<size_t, size_t>> repaired;
+  for (size_t k = 0; k < count; ++k) {
+    const TipPath& path = layer(k).path;
+    paths.push_back(&layer(k).path);
+    size_t begin = 0, end_point = path.size();
+    if (repair_mm) {
+      const auto [from_mm, to_mm] = (*repair_mm)[k];
+      while (begin < end_point && path.arc_mm(begin) < from_mm) ++begin;
+      while (end_point > begin && path.arc_mm(end_point - 1) >= to_mm) --end_point;
+    }
+    repaired.push_back({begin, end_point});
+  }
+  pushed_points_ += push_inside(paths, known_clear, repaired);
   parallel_for(static_cast<int>(count), config_.planner.threads, [&](int k) {
     PlannedLayer& l = layer(static_cast<size_t>(k));
     l.rounded = l.path;
-    if (l.rounded.size() > 0) round_allowed_corners(&l.rounded);
+    if (l.rounded.size() == 0) return;
+    const auto [begin, end_point] = repaired[static_cast<size_t>(k)];
+    if (begin == 0 && end_point == l.rounded.size()) {
+      round_allowed_corners(&l.rounded);
+      return;
+    }
+    std::vector<char> only(l.rounded.size(), 0);
+    std::fill(only.begin() + static_cast<std::ptrdiff_t>(begin),
+              only.begin() + static_cast<std::ptrdiff_t>(end_point), 1);
+    round_allowed_corners(&l.rounded, &only);
   });
 }
 
@@ -627,7 +751,8 @@ std::vector<char> CoveragePlanner::replace_bad_joins(TipPath* path) const {
 }
 
 int CoveragePlanner::push_inside(const std::vector<TipPath*>& paths,
-                                 const std::vector<std::vector<char>>& known_clear) const {
+                                 const std::vector<std::vector<char>>& known_clear,
+                                 const std::vector<std::pair<size_t, size_t>>& repaired) const {
   // Joins can graze what the lines avoid: push such points off the lens cone (away from the
   // lens centre's direction) and back inside the wall (towards c), on their own shell. Each
   // point on its own, so in small chunks of every path on the planner's threads: the queries
@@ -638,14 +763,14 @@ int CoveragePlanner::push_inside(const std::vector<TipPath*>& paths,
     chunks.clear();
     for (size_t k = 0; k < paths.size(); ++k) {
       if (!paths_taken[k]) continue;
-      for (size_t first = 0; first < paths[k]->size(); first += kChunk)
+      for (size_t first = repaired[k].first; first < repaired[k].second; first += kChunk)
         chunks.push_back({k, first});
     }
   };
   auto for_chunks = [&](const auto& body) {
     parallel_for(static_cast<int>(chunks.size()), config_.planner.threads, [&](int c) {
       const auto [k, first] = chunks[static_cast<size_t>(c)];
-      for (size_t i = first; i < std::min(paths[k]->size(), first + kChunk); ++i) body(k, i);
+      for (size_t i = first; i < std::min(repaired[k].second, first + kChunk); ++i) body(k, i);
     });
   };
   const Eigen::Vector3d lens = cone_.centre_mm().normalized();
@@ -658,6 +783,7 @@ int CoveragePlanner::push_inside(const std::vector<TipPath*>& paths,
   std::vector<Work> work(paths.size());
   for (size_t k = 0; k < paths.size(); ++k) {
     work[k].pts.resize(paths[k]->size());
+    for (size_t i = 0; i < paths[k]->size(); ++i) work[k].pts[i] = (*paths[k])[i].p;
     work[k].pushed.assign(paths[k]->size(), 0);
   }
   chunks_of(std::vector<char>(paths.size(), 1));
@@ -781,7 +907,7 @@ void CoveragePlanner::replan(const RetinaModel& model, int current, double extra
 }
 
 void CoveragePlanner::replan_near(const RetinaModel& model, int current, double extra_slack_mm,
-                                  bool current_only) {
+                                  bool current_only, Reach reach) {
   const auto start = std::chrono::steady_clock::now();  // for the report only
   // A refresh still pending from the model before is dropped: the layers it would refresh
   // come round again, and the bottom's move is measured again on this model.
@@ -790,7 +916,9 @@ void CoveragePlanner::replan_near(const RetinaModel& model, int current, double 
   current = std::clamp(current, 0, std::max(0, n - 1));
   const int near_end = std::min(n, current + config_.planner.near_layers);
   const int built_end = current_only ? std::min(near_end, current + 1) : near_end;
-  rebuild_layers(current, built_end);
+  const NearPart near = near_part(current, built_end, reach);
+  find_boundaries(current, built_end, true, &near.walls);
+  build_lines_of(current, built_end, &near.repair_mm);
   refresh_from_ = built_end;
   refresh_near_end_ = near_end;
   last_plan_ms_ =
@@ -801,6 +929,20 @@ void CoveragePlanner::refresh_later() {
   if (refresh_from_ < 0) return;
   const auto start = std::chrono::steady_clock::now();  // for the report only
   const int near_end = refresh_near_end_;
+  // The wall loops the re-plan left beyond its trajectory's reach, then the next layer if it
+  // waited.
+  const int stale_end = stale_first_ + static_cast<int>(stale_walls_.size());
+  const bool any_stale = std::any_of(stale_walls_.begin(), stale_walls_.end(), [](const auto& v) {
+    return std::find(v.begin(), v.end(), 1) != v.end();
+  });
+  if (any_stale) {
+    std::vector<std::pair<double, double>> repair_mm;
+    for (double from_mm : stale_repair_from_mm_)
+      repair_mm.push_back({from_mm, std::numeric_limits<double>::infinity()});
+    find_boundaries(stale_first_, stale_end, false, &stale_walls_);
+    build_lines_of(stale_first_, stale_end, &repair_mm);
+  }
+  stale_walls_.clear();
   rebuild_layers(refresh_from_, near_end);
   refresh_from_ = -1;
   const int n = layer_count();

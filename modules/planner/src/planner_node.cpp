@@ -460,8 +460,16 @@ void PlannerNode::plan_on_newest_model(double cpu_start_ms) {
   const double reach_mm =
       (config_.planner.splice_lead_s + config_.planner.horizon_s + kHorizonSlackS + kReachSlackS) *
       config_.procedure.tip_speed_mm_s;
-  job_.current_only =
-      !job_.first && plan_.layer_span_mm(job_.layer).second - plan_progress_s_ > reach_mm;
+  const double layer_end_mm = plan_.layer_span_mm(job_.layer).second;
+  job_.current_only = !job_.first && layer_end_mm - plan_progress_s_ > reach_mm;
+  // The reach along the layer's own path: from its first point after the transfer into it.
+  job_.reach = {};
+  for (size_t i = 0; !job_.first && i < plan_.size(); ++i) {
+    if (plan_[i].layer != job_.layer || plan_[i].kind == planner::PathKind::kTransfer) continue;
+    job_.reach.from_mm = plan_progress_s_ - plan_.arc_mm(i);
+    job_.reach.to_mm = job_.reach.from_mm + reach_mm;
+    break;
+  }
   start_job(cpu_start_ms);
 }
 
@@ -517,7 +525,7 @@ void PlannerNode::run_plan_job() {
   } else if (job_.first) {
     planner_.plan(*job_.model, job_.extra_mm);
   } else {
-    planner_.replan_near(*job_.model, job_.layer, job_.extra_mm, job_.current_only);
+    planner_.replan_near(*job_.model, job_.layer, job_.extra_mm, job_.current_only, job_.reach);
   }
 }
 

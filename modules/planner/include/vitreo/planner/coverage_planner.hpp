@@ -14,10 +14,11 @@
 // offsets; the later layers are refreshed a few per model, in turn, or designed afresh when
 // the deepest feasible depth has moved by more than planner.redesign_depth_change_mm (the
 // band narrowing from the prior's as readings arrive). The node runs a re-plan in two parts
-// (replan_near, refresh_later): what its next trajectory reaches first, the rest after that
-// trajectory is out.
+// (replan_near, refresh_later): what its next trajectory reaches first (of the near layers'
+// wall loops, only those within its reach), the rest after that trajectory is out.
 
 #include <functional>
+#include <limits>
 #include <memory>
 #include <optional>
 #include <vector>
@@ -45,6 +46,13 @@ struct PlannedLayer {
   TipPath rounded;
 };
 
+/// Where a re-plan's trajectory can run, along the current layer's path from its start [mm]:
+/// from the robot's place to as far as it can reach (past the layer's end into the next).
+struct Reach {
+  double from_mm = -std::numeric_limits<double>::infinity();
+  double to_mm = std::numeric_limits<double>::infinity();
+};
+
 /// The geometry of one model that the planner plans on.
 struct ModelGeometry {
   ModelGeometry(const RetinaModel& model, const ProcedureConfig& procedure, double slack_mm);
@@ -67,9 +75,11 @@ class CoveragePlanner {
   void replan(const RetinaModel& model, int current, double extra_slack_mm = 0.0);
   /// The part of a re-plan that the next trajectory needs: the near layers on the new model,
   /// or only the current one with `current_only` (the trajectory ends within it). The rest is
-  /// then pending: a trajectory can go out first.
+  /// then pending: a trajectory can go out first. Of the near layers' wall loops, those the
+  /// `reach` has passed are kept as they are (the tip has cleared them) and those beyond it are
+  /// left to refresh_later.
   void replan_near(const RetinaModel& model, int current, double extra_slack_mm = 0.0,
-                   bool current_only = false);
+                   bool current_only = false, Reach reach = Reach());
   /// The rest of the re-plan: the near layers not yet rebuilt, then a few later layers
   /// refreshed on the same model, or all of them designed afresh when the bottom has moved.
   /// Nothing if none is pending.
@@ -148,11 +158,23 @@ class CoveragePlanner {
   /// their outer lines (build_layers_from finishes them).
   void design_layers(int keep);
   /// The outer lines (if `outer_lines`) and wall loops of layers [first, end) on the newest
-  /// model, each tracking its previous boundary (boundaries on threads).
-  void find_boundaries(int first, int end, bool outer_lines);
+  /// model, each tracking its previous boundary (boundaries on threads); with `only`, just the
+  /// wall loops it flags (per layer from `first`, per loop).
+  void find_boundaries(int first, int end, bool outer_lines,
+                       const std::vector<std::vector<char>>* only = nullptr);
+  /// What a re-plan of layers [first, end) must build now for a trajectory within `reach`:
+  /// per layer, per wall loop, whether to find it on this model, and the stretch of the path
+  /// (arc length [mm]) to repair. Records what it leaves for refresh_later (stale_walls_).
+  struct NearPart {
+    std::vector<std::vector<char>> walls;
+    std::vector<std::pair<double, double>> repair_mm;
+  };
+  NearPart near_part(int first, int end, const Reach& reach);
   /// The paths of layers [first, end) from their boundaries: lines, joins repaired, corners
-  /// rounded (on threads).
-  void build_lines_of(int first, int end);
+  /// rounded (on threads); with `repair_mm`, repaired and rounded only within those stretches
+  /// of arc length (per layer).
+  void build_lines_of(int first, int end,
+                      const std::vector<std::pair<double, double>>* repair_mm = nullptr);
   /// The layer's lines and joins from its boundaries (none where its centre is not feasible).
   TipPath lay_lines(const PlannedLayer& layer) const;
   /// Layers [first, end) on the newest model: find_boundaries, then build_lines_of.
@@ -169,9 +191,11 @@ class CoveragePlanner {
   /// found clear (push_inside then skips it).
   std::vector<char> replace_bad_joins(TipPath* path) const;
   /// Pushes the paths' points off the lens cone and inside the wall and smooths the kinks the
-  /// moves leave (every path's points on threads); returns how many moved.
+  /// moves leave (every path's points on threads), those in `repaired` (per path, [first, end)
+  /// of its points); returns how many moved.
   int push_inside(const std::vector<TipPath*>& paths,
-                  const std::vector<std::vector<char>>& known_clear) const;
+                  const std::vector<std::vector<char>>& known_clear,
+                  const std::vector<std::pair<size_t, size_t>>& repaired) const;
 
   SystemConfig config_;
   RobotModel robot_;
@@ -191,6 +215,11 @@ class CoveragePlanner {
   int refresh_cursor_ = 0;
   int refresh_from_ = -1;     // the first layer of the pending refresh, -1 none
   int refresh_near_end_ = 0;  // ... and the end of the near layers it rebuilds first
+  // What the near part left to the refresh: per layer from stale_first_, the wall loops beyond
+  // its trajectory's reach, and where the layer's path is repaired from (not behind the robot).
+  int stale_first_ = 0;
+  std::vector<std::vector<char>> stale_walls_;
+  std::vector<double> stale_repair_from_mm_;
   double bottom_mm_ = 0.0;
   double design_bottom_mm_ = 0.0;  // bottom_mm_ when the layers were last designed
   int redesigns_ = 0;

@@ -270,6 +270,7 @@ class PlannerNode {
     bool first = false;  // from scratch (else a re-plan from `layer` on)
     int layer = 0;
     bool current_only = false;  // the next trajectory stays within that layer
+    planner::Reach reach;       // where in that layer it can run
     double extra_mm = 0.0;
     // The tour: from start through the checkpoints left (and their tip targets).
     Eigen::Vector3d start = Eigen::Vector3d::Zero();
