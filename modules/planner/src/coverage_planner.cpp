@@ -593,9 +593,10 @@ CoveragePlanner::NearPart CoveragePlanner::near_part(int first, int end, const R
           place_mm = stretch[next].first;
           break;
         }
-        if (place_mm < behind_mm) {
+        // A layer with no path (islands only, left to the tour) has none of its loops on it.
+        if (place_mm < behind_mm && path.size() >= 2) {
           near.walls[j][k] = 0;  // passed
-        } else if (place_mm + offset_mm > reach.to_mm + kMarginMm) {
+        } else if (path.size() < 2 || place_mm + offset_mm > reach.to_mm + kMarginMm) {
           near.walls[j][k] = 0;  // beyond the reach
           stale_walls_[j][k] = 1;
         }
