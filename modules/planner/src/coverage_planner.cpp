@@ -518,7 +518,7 @@ void CoveragePlanner::find_boundaries(int first, int end, bool outer_lines,
   }
 }
 
-CoveragePlanner::NearPart CoveragePlanner::near_part(int first, int end, const Reach& reach) {
+CoveragePlanner::NearPart CoveragePlanner::near_part(int first, int end, const Reach& reach) const {
   // A wall loop runs on its own shell: its points are those of the layer's path at its depth,
   // with the joins to the lines before and after it (off every line's shell). Their place on
   // the path the layer had before (the joins move a little between models) is widened by a
@@ -527,23 +527,20 @@ CoveragePlanner::NearPart CoveragePlanner::near_part(int first, int end, const R
   constexpr double kOnShellMm = 1e-6;
   const auto count = static_cast<size_t>(std::max(0, end - first));
   NearPart near;
-  near.walls.resize(count);
-  near.repair_mm.assign(
-      count, {-std::numeric_limits<double>::infinity(), std::numeric_limits<double>::infinity()});
-  stale_first_ = first;
-  stale_walls_.assign(count, {});
-  stale_repair_from_mm_.assign(count, -std::numeric_limits<double>::infinity());
+  near.first = first;
+  near.find_now.resize(count);
+  near.left.resize(count);
+  near.repair_mm.assign(count, {0.0, std::numeric_limits<double>::infinity()});
   double offset_mm = 0.0;  // where the layer starts along the reach (the joins left out: more)
   for (size_t j = 0; j < count; ++j) {
     const PlannedLayer& layer = layers_[static_cast<size_t>(first) + j];
     const size_t loops = layer.spec.wall_loops.size();
-    near.walls[j].assign(loops, 1);
-    stale_walls_[j].assign(loops, 0);
+    near.find_now[j].assign(loops, 1);
+    near.left[j].assign(loops, 0);
     const TipPath& path = layer.rounded;
     // Behind the robot nothing is repaired (nor ever published again).
     const double behind_mm = reach.from_mm - offset_mm - kMarginMm;
     near.repair_mm[j].first = behind_mm;
-    stale_repair_from_mm_[j] = behind_mm;
     std::vector<double> shells{layer.spec.outer.depth_mm};
     for (const ShellOutline& loop : layer.spec.wall_loops) shells.push_back(loop.depth_mm);
     auto on_shell = [&](size_t i, double depth) {
@@ -576,15 +573,17 @@ CoveragePlanner::NearPart CoveragePlanner::near_part(int first, int end, const R
     }
     for (size_t k = 0; k < loops; ++k) {
       if (!known[k]) continue;
-      if (std::isnan(stretch[k].first)) {
+      const bool on_path = !std::isnan(stretch[k].first);
+      auto [first_mm, last_mm] = stretch[k];
+      if (!on_path) {
         // Not on the path (its centre was not feasible). Were it found on it, it would lie
         // where the next loop on the path begins (the path runs the loops in order, or in
         // reverse on an outward layer), or after the last loop (inwards: the outer loop
         // follows) or at the path's end (outwards).
         double place_mm = layer.outward ? path.length_mm() : 0.0;
         if (!layer.outward) {
-          for (const auto& [first_mm, last_mm] : stretch)
-            if (!std::isnan(last_mm)) place_mm = std::max(place_mm, last_mm);
+          for (const auto& [a, b] : stretch)
+            if (!std::isnan(b)) place_mm = std::max(place_mm, b);
         }
         for (size_t m = 0; m < loops; ++m) {
           const size_t next = layer.outward ? k - 1 - m : k + 1 + m;
@@ -593,21 +592,17 @@ CoveragePlanner::NearPart CoveragePlanner::near_part(int first, int end, const R
           place_mm = stretch[next].first;
           break;
         }
-        // A layer with no path (islands only, left to the tour) has none of its loops on it.
-        if (place_mm < behind_mm && path.size() >= 2) {
-          near.walls[j][k] = 0;  // passed
-        } else if (path.size() < 2 || place_mm + offset_mm > reach.to_mm + kMarginMm) {
-          near.walls[j][k] = 0;  // beyond the reach
-          stale_walls_[j][k] = 1;
-        }
-        continue;
+        first_mm = last_mm = place_mm;
       }
-      if (stretch[k].second < behind_mm) {
-        near.walls[j][k] = 0;  // passed: kept as it is
-      } else if (stretch[k].first + offset_mm > reach.to_mm + kMarginMm) {
-        near.walls[j][k] = 0;  // beyond the reach: for the refresh, which repairs from there on
-        stale_walls_[j][k] = 1;
-        near.repair_mm[j].second = std::min(near.repair_mm[j].second, stretch[k].first);
+      // A layer with no path (islands only, left to the tour) has none of its loops on it.
+      const bool no_path = !on_path && path.size() < 2;
+      if (!no_path && last_mm < behind_mm) {
+        near.find_now[j][k] = 0;  // passed: kept as it is
+      } else if (no_path || first_mm + offset_mm > reach.to_mm + kMarginMm) {
+        // Beyond the reach: for the refresh, which repairs from the robot on.
+        near.find_now[j][k] = 0;
+        near.left[j][k] = 1;
+        if (on_path) near.repair_mm[j].second = std::min(near.repair_mm[j].second, first_mm);
       }
     }
     offset_mm += path.length_mm();
@@ -917,9 +912,9 @@ void CoveragePlanner::replan_near(const RetinaModel& model, int current, double 
   current = std::clamp(current, 0, std::max(0, n - 1));
   const int near_end = std::min(n, current + config_.planner.near_layers);
   const int built_end = current_only ? std::min(near_end, current + 1) : near_end;
-  const NearPart near = near_part(current, built_end, reach);
-  find_boundaries(current, built_end, true, &near.walls);
-  build_lines_of(current, built_end, &near.repair_mm);
+  left_ = near_part(current, built_end, reach);
+  find_boundaries(current, built_end, true, &left_.find_now);
+  build_lines_of(current, built_end, &left_.repair_mm);
   refresh_from_ = built_end;
   refresh_near_end_ = near_end;
   last_plan_ms_ =
@@ -930,20 +925,18 @@ void CoveragePlanner::refresh_later() {
   if (refresh_from_ < 0) return;
   const auto start = std::chrono::steady_clock::now();  // for the report only
   const int near_end = refresh_near_end_;
-  // The wall loops the re-plan left beyond its trajectory's reach, then the next layer if it
-  // waited.
-  const int stale_end = stale_first_ + static_cast<int>(stale_walls_.size());
-  const bool any_stale = std::any_of(stale_walls_.begin(), stale_walls_.end(), [](const auto& v) {
+  // The wall loops the re-plan left beyond its trajectory's reach (their layers repaired from
+  // the robot on), then the next layer if it waited.
+  const bool any_left = std::any_of(left_.left.begin(), left_.left.end(), [](const auto& v) {
     return std::find(v.begin(), v.end(), 1) != v.end();
   });
-  if (any_stale) {
-    std::vector<std::pair<double, double>> repair_mm;
-    for (double from_mm : stale_repair_from_mm_)
-      repair_mm.push_back({from_mm, std::numeric_limits<double>::infinity()});
-    find_boundaries(stale_first_, stale_end, false, &stale_walls_);
-    build_lines_of(stale_first_, stale_end, &repair_mm);
+  if (any_left) {
+    const int left_end = left_.first + static_cast<int>(left_.left.size());
+    for (auto& window : left_.repair_mm) window.second = std::numeric_limits<double>::infinity();
+    find_boundaries(left_.first, left_end, false, &left_.left);
+    build_lines_of(left_.first, left_end, &left_.repair_mm);
   }
-  stale_walls_.clear();
+  left_ = NearPart();
   rebuild_layers(refresh_from_, near_end);
   refresh_from_ = -1;
   const int n = layer_count();

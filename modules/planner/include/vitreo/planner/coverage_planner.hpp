@@ -162,14 +162,16 @@ class CoveragePlanner {
   /// wall loops it flags (per layer from `first`, per loop).
   void find_boundaries(int first, int end, bool outer_lines,
                        const std::vector<std::vector<char>>* only = nullptr);
-  /// What a re-plan of layers [first, end) must build now for a trajectory within `reach`:
-  /// per layer, per wall loop, whether to find it on this model, and the stretch of the path
-  /// (arc length [mm]) to repair. Records what it leaves for refresh_later (stale_walls_).
+  /// What a re-plan of layers [first, end) must build now for a trajectory within `reach`, and
+  /// what it leaves to refresh_later: per layer from `first`, per wall loop, whether to find it
+  /// on this model now or in the refresh, and the stretch of the path (arc length [mm]) the
+  /// near part repairs (the refresh repairs from the same start on).
   struct NearPart {
-    std::vector<std::vector<char>> walls;
+    int first = 0;
+    std::vector<std::vector<char>> find_now, left;
     std::vector<std::pair<double, double>> repair_mm;
   };
-  NearPart near_part(int first, int end, const Reach& reach);
+  NearPart near_part(int first, int end, const Reach& reach) const;
   /// The paths of layers [first, end) from their boundaries: lines, joins repaired, corners
   /// rounded (on threads); with `repair_mm`, repaired and rounded only within those stretches
   /// of arc length (per layer).
@@ -215,11 +217,7 @@ class CoveragePlanner {
   int refresh_cursor_ = 0;
   int refresh_from_ = -1;     // the first layer of the pending refresh, -1 none
   int refresh_near_end_ = 0;  // ... and the end of the near layers it rebuilds first
-  // What the near part left to the refresh: per layer from stale_first_, the wall loops beyond
-  // its trajectory's reach, and where the layer's path is repaired from (not behind the robot).
-  int stale_first_ = 0;
-  std::vector<std::vector<char>> stale_walls_;
-  std::vector<double> stale_repair_from_mm_;
+  NearPart left_;             // the last near part: what it left to the pending refresh
   double bottom_mm_ = 0.0;
   double design_bottom_mm_ = 0.0;  // bottom_mm_ when the layers were last designed
   int redesigns_ = 0;
