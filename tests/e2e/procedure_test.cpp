@@ -6,9 +6,12 @@
 // leave it checkpoints), final retreat.
 #include <gtest/gtest.h>
 
+#include <atomic>
+#include <chrono>
 #include <cstdio>
 #include <functional>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include "../support/rejected_trajectories.hpp"
@@ -241,8 +244,15 @@ TEST(FullProcedure, PlanningOnItsOwnThreadTheWorldGoesOnWhileTheTourIsPlanned) {
   config.planner.design_slack_mm = -0.1;  // leaves the tour checkpoints (as above)
   WorldOptions options;
   options.planning = PlannerNode::Planning::kBackground;
-  int statuses_while_touring = 0;
+  // The tour itself (9 stops) takes about 0.1 s of CPU: 1-2 statuses at 10 Hz on an idle
+  // machine, none on a loaded one. So the planning thread waits before the tour until the world
+  // has published kStatuses of them, or for at most 10 s of robot time (10,000 states).
+  constexpr int kStatuses = 3;
+  std::atomic<int> statuses_while_touring{0};
+  std::atomic<int64_t> states{0};
   bool toured = run_to_done(config, 0.35, 0, 0, options, [&](LockstepWorld& world) {
+    world.on_channel(channels::kRobotState,
+                     [&](const std::string&, const std::vector<uint8_t>&) { ++states; });
     world.on_channel(channels::kPlannerStatus,
                      [&](const std::string&, const std::vector<uint8_t>& bytes) {
                        vitreo::planner_status_t status{};
@@ -250,10 +260,15 @@ TEST(FullProcedure, PlanningOnItsOwnThreadTheWorldGoesOnWhileTheTourIsPlanned) {
                        if (status.message.rfind("planning the cleanup tour", 0) == 0)
                          ++statuses_while_touring;
                      });
+    world.planner()->set_before_tour_planned([&] {
+      const int64_t states_before = states.load();
+      while (statuses_while_touring.load() < kStatuses && states.load() - states_before < 10000)
+        std::this_thread::sleep_for(std::chrono::microseconds(100));
+    });
   });
   EXPECT_TRUE(toured);
-  EXPECT_GE(statuses_while_touring, 1);
-  std::printf("%d planner statuses while the tour was planned\n", statuses_while_touring);
+  EXPECT_GE(statuses_while_touring.load(), kStatuses);
+  std::printf("%d planner statuses while the tour was planned\n", statuses_while_touring.load());
 }
 
 INSTANTIATE_TEST_SUITE_P(Eyes, Procedure,

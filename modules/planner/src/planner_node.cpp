@@ -519,6 +519,7 @@ void PlannerNode::run_plan_job() {
   }
   if (line_check_) line_check_->set_surface(job_.surface);
   if (job_.kind == PlanJob::Kind::kTour) {
+    if (before_tour_planned_) before_tour_planned_();
     const safety::SafetyCheck& check = line_check_ ? *line_check_ : check_;
     job_.tour = planner::plan_cleanup_tour(planner_, check, robot_, job_.start, job_.points,
                                            job_.targets, planner::TourOptions::from(config_));

@@ -25,9 +25,11 @@
 #include <atomic>
 #include <cstdint>
 #include <deque>
+#include <functional>
 #include <memory>
 #include <string>
 #include <thread>
+#include <utility>
 #include <vector>
 
 #include "vitreo/core/lcm_io.hpp"
@@ -98,6 +100,12 @@ class PlannerNode {
   /// Trajectories published at a later splice point, after the first one's cubics were over a
   /// joint limit.
   int later_splices() const { return later_splices_; }
+  /// For tests (kBackground): `hook` runs on the planning thread just before the cleanup tour is
+  /// planned. A test holds the thread there to see the node go on meanwhile: how long the tour
+  /// itself takes depends on the machine's load.
+  void set_before_tour_planned(std::function<void()> hook) {
+    before_tour_planned_ = std::move(hook);
+  }
 
  private:
   // One published trajectory and where on the plan each waypoint is.
@@ -282,6 +290,7 @@ class PlannerNode {
   } job_;
   std::thread plan_thread_;
   std::atomic<bool> plan_done_{false};
+  std::function<void()> before_tour_planned_;
   bool plan_in_flight_ = false;
   // What the LCM thread needs of the planner while a plan runs, as of the last one.
   bool has_plan_ = false;
