@@ -160,26 +160,26 @@ TEST(FullProcedure, TheDefaultEyeIsClearedToDoneSafely) {
 TEST(FullProcedure, CensoredScansCloseTheMappingLoop) {
   // "Nothing within range" used as "the retina lies beyond" moves the bound out until the
   // retina comes into range; the readings then narrow the band, the later layers are designed
-  // afresh for the deeper bottom, and the cleanup tour visits what they miss. Measured: 234,641
-  // A-scans used, 68.5 % cleared, DONE after 1144 s, closest true approach 1.312 mm, 14
-  // checkpoints missed by the tour (93,481, 65.6 %, 797 s and none before the scans' longer
-  // steps, 58 at 955 s with the plan's corners rounded, before a stalled
-  // tour was planned afresh; earlier 5 at 754 s, 5 at 685 s, 0 at 675 s, 7 at 731 s, 24 before
-  // the splices kept the joint limits); with 7.5 s trajectories 69,191 A-scans, 64.4 %, 739 s. The
-  // run is chaotic: small changes elsewhere have given 8,451-109,229 A-scans, 57-67 %, 502-965 s
-  // and 0-59 checkpoints missed by the tour (59 with the stop-room caps' change while the
-  // trajectories were still 15 s long). It twice never ended: once the robot rested 10 um
-  // beyond a bound that had moved in, where every motion failed the check (now sampled finer
-  // there); once the last trajectory of the layers, from rest at the plan's very end, was not
-  // taken for the phase's last, and its like was re-published every 0.1 s; once the tour's last
-  // stop could not be reached from where the robot rested, and the skips had nothing left to
-  // skip (now a skip to the plan's end ends the phase). The bound keeps moving
-  // under the tour: a leg that the newest model forbids from its first segment on is retried until
-  // the planner, after 30 s, plans the tour afresh on the newest model (twice at most), then skips
-  // stretches of it, whose checkpoints count as missed by the tour (docs/planner.md). Without
-  // censoring, no A-scan is used at all. Every trajectory continues the robot's setpoint (5 did not
-  // before a trajectory from rest waited for the robot to rest at the end of the last one, three in
-  // a row at a time).
+  // afresh for the deeper bottom, and the cleanup tour visits what they miss. Measured: 52,803
+  // A-scans used, 64.9 % cleared, DONE after 711 s, closest true approach 1.332 mm, no
+  // checkpoint missed by the tour (234,641, 68.5 %, 1144 s and 14 missed before the progress
+  // was located on the rebuilt plan with its arc counted; 93,481, 65.6 %, 797 s and none before the
+  // scans' longer steps, 58 at 955 s with the plan's corners rounded, before a stalled tour was
+  // planned afresh; earlier 5 at 754 s, 5 at 685 s, 0 at 675 s, 7 at 731 s, 24 before the splices
+  // kept the joint limits); with 7.5 s trajectories 69,191 A-scans, 64.4 %, 739 s. The run is
+  // chaotic: small changes elsewhere have given 8,451-109,229 A-scans, 57-67 %, 502-965 s and 0-59
+  // checkpoints missed by the tour (59 with the stop-room caps' change while the trajectories were
+  // still 15 s long). It twice never ended: once the robot rested 10 um beyond a bound that had
+  // moved in, where every motion failed the check (now sampled finer there); once the last
+  // trajectory of the layers, from rest at the plan's very end, was not taken for the phase's last,
+  // and its like was re-published every 0.1 s; once the tour's last stop could not be reached from
+  // where the robot rested, and the skips had nothing left to skip (now a skip to the plan's end
+  // ends the phase). The bound keeps moving under the tour: a leg that the newest model forbids
+  // from its first segment on is retried until the planner, after 30 s, plans the tour afresh on
+  // the newest model (twice at most), then skips stretches of it, whose checkpoints count as missed
+  // by the tour (docs/planner.md). Without censoring, no A-scan is used at all. Every trajectory
+  // continues the robot's setpoint (5 did not before a trajectory from rest waited for the robot to
+  // rest at the end of the last one, three in a row at a time).
   SystemConfig config = load_system_config(std::string(VITREO_SOURCE_DIR) + "/config/default.yaml");
   config.mapper.censor_out_of_range = true;
   // In lockstep nothing is late, so each trajectory rejected as not continuing the setpoint is

@@ -164,6 +164,34 @@ TEST_F(CoveragePlannerTest, ReplanTracksANewModel) {
   }
 }
 
+TEST_F(CoveragePlannerTest, ThePathFromALayerStartsWithTheTransferIntoIt) {
+  // A robot on the transfer into a layer is on the path from that layer on (the node rebuilds
+  // its plan from the layer the robot is in): the transfer runs from the last point of the
+  // layer before it, and it is the whole plan's transfer, to the corner rounding at its ends.
+  const TipPath whole = planner_->path_from(0);
+  for (const int l : {1, 5, planner_->layer_count() - 1}) {
+    const TipPath from = planner_->path_from(l);
+    ASSERT_GE(from.size(), 2u);
+    EXPECT_EQ(from[0].p, planner_->layer(l - 1).rounded.back()) << "layer " << l;
+    size_t transfer = 0;
+    while (transfer < from.size() && from[transfer].kind == PathKind::kTransfer) {
+      EXPECT_EQ(from[transfer].layer, l);
+      double nearest = 1e18;
+      for (const PathPoint& q : whole.points())
+        nearest = std::min(nearest, (q.p - from[transfer].p).norm());
+      EXPECT_LE(nearest, 0.011) << "layer " << l << ", point " << transfer;
+      ++transfer;
+    }
+    EXPECT_GE(transfer, 2u) << "layer " << l;
+    // The rest is the whole plan's, point for point.
+    size_t in_whole = whole.index_at(whole.layer_span_mm(l).first);
+    while (whole[in_whole].kind == PathKind::kTransfer) ++in_whole;
+    ASSERT_EQ(from.size() - transfer, whole.size() - in_whole) << "layer " << l;
+    for (size_t i = transfer; i < from.size(); ++i)
+      ASSERT_EQ(from[i].p, whole[in_whole + i - transfer].p) << "layer " << l << ", point " << i;
+  }
+}
+
 bool same_points(const TipPath& a, const TipPath& b) {
   if (a.size() != b.size()) return false;
   for (size_t i = 0; i < a.size(); ++i) {

@@ -1,5 +1,6 @@
 // Corner rounding of a tip path, against the geometry of the corner it replaces, and what it buys
-// the timing: a tip that slows through the corner instead of stopping at it.
+// the timing: a tip that slows through the corner instead of stopping at it. Where a point lies
+// on a path with two lanes side by side.
 #include "vitreo/planner/tip_path.hpp"
 
 #include <gtest/gtest.h>
@@ -133,6 +134,38 @@ TEST(RoundCorners, TheTipSlowsThroughARoundedCornerInsteadOfStopping) {
   EXPECT_NEAR(slowest_inside(right_angle()), 0.0, 1e-12);
   // Through a radius of about 0.02 mm at 20 mm/s^2: a few tenths of a mm/s.
   EXPECT_GT(slowest_inside(rounded), 0.2);
+}
+
+// Two lanes 1.5 mm apart joined by a U-turn: along x at y = 0 from 0 to 60 mm, back at y = 1.5.
+TipPath two_lanes() {
+  TipPath path;
+  for (int i = 0; i <= 120; ++i) path.append({0.5 * i, 0.0, 10.0}, 0, PathKind::kLine);
+  for (int k = 1; k < 8; ++k) {
+    const double a = -0.5 * M_PI + M_PI * k / 8.0;
+    path.append({60.0 + 0.75 * std::cos(a), 0.75 + 0.75 * std::sin(a), 10.0}, 0,
+                PathKind::kConnector);
+  }
+  for (int i = 120; i >= 0; --i) path.append({0.5 * i, 1.5, 10.0}, 0, PathKind::kLine);
+  return path;
+}
+
+TEST(LocateOnPath, ThePointNearItsExpectedPlaceWinsOverANearerOneOnTheNextLane) {
+  // 0.9 mm from the first lane where it is expected, 0.6 mm from the second lane 100 mm on (as
+  // a ring that a re-plan pushed in): the first lane's point. The nearest point alone took the
+  // second lane's, and the 100 mm between were never run.
+  const TipPath path = two_lanes();
+  const Eigen::Vector3d p(10.0, 0.9, 10.0);
+  const double s = locate_on_path(path, p, 10.0, 0.0, path.length_mm(), 20.0);
+  EXPECT_LT((path.at(s) - Eigen::Vector3d(10.0, 0.0, 10.0)).norm(), 1e-9) << s;
+  // Where the range leaves only the second lane out: its point.
+  const double lo = path.length_mm() - 60.0;
+  const double s_second = locate_on_path(path, p, 10.0, lo, path.length_mm(), 20.0);
+  EXPECT_LT((path.at(s_second) - Eigen::Vector3d(10.0, 1.5, 10.0)).norm(), 1e-9) << s_second;
+  // A point on the path is located exactly, 4 mm from where it is expected.
+  EXPECT_DOUBLE_EQ(locate_on_path(path, {10.0, 0.0, 10.0}, 14.0, 0.0, path.length_mm(), 20.0),
+                   10.0);
+  // Nothing in the range: the expected place, clamped to the path.
+  EXPECT_DOUBLE_EQ(locate_on_path(path, p, 1e4, 1e4, 2e4, 20.0), path.length_mm());
 }
 
 }  // namespace

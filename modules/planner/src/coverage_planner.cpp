@@ -1049,12 +1049,22 @@ TipPath CoveragePlanner::path_from(int first) const {
   // joins: the joins' points and the layers' ends.
   TipPath out;
   std::vector<char> meets;  // per point of out
+  // The path starts with the transfer into `first` from the last layer before it that has a
+  // path: a robot on that transfer is on the path (without it, the robot's nearest point was
+  // a line anywhere near the transfer, once 115 mm along the layer).
+  const TipPath* before = nullptr;
+  for (int l = std::min(first, layer_count()) - 1; l >= 0 && !before; --l) {
+    if (layers_[static_cast<size_t>(l)].rounded.size() >= 2) {
+      before = &layers_[static_cast<size_t>(l)].rounded;
+    }
+  }
   for (int l = std::max(0, first); l < layer_count(); ++l) {
     const TipPath& p = layers_[static_cast<size_t>(l)].rounded;
     if (p.size() < 2) continue;
-    if (out.size() >= 2) {
-      out.append(join(out, p, l));
+    if (out.size() >= 2 || before) {
+      out.append(join(out.size() >= 2 ? out : *before, p, l));
       meets.resize(out.size(), 1);
+      before = nullptr;
     }
     if (!meets.empty()) meets.back() = 1;
     const size_t start = out.size();

@@ -3,7 +3,6 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
-#include <cstdlib>
 #include <limits>
 
 #include "vitreo/core/channels.hpp"
@@ -38,6 +37,12 @@ constexpr double kStateQueueS = 1.0;
 // older plan streams, where the tip lies this close to the plan.
 constexpr int kLocateEveryStates = 10;
 constexpr double kOnPlanMm = 0.1;
+// Where a point lies on the plan: the point of the plan nearest it, where this many mm along
+// the plan from the expected place weigh as much as 1 mm off the plan. A layer's neighbouring
+// rings are 1-2 mm apart and 50-200 mm long; the nearest point alone (a tie-break for the
+// expected place) moved the progress 10-47 mm along a layer after a re-plan had pushed its
+// ring in by about a ring's spacing, and the stretch between was never run.
+constexpr double kArcMmPerOffMm = 20.0;
 // A skip goes on from the robot's own point of the plan if it rests this close to the plan.
 constexpr double kSkipFromRobotMm = 0.5;
 // The robot rests once it has not moved for this long. After a pause in the supervisor's states
@@ -343,7 +348,13 @@ void PlannerNode::rebuild_plan_path() {
   // The remaining layered path from the current layer on; progress re-located on it.
   const Eigen::Vector3d here = plan_.empty() ? Eigen::Vector3d::Zero() : plan_.at(plan_progress_s_);
   const int layer = current_layer();
-  const double fraction = progress_in_layer(layer);
+  // How far into the layer's stretch (its transfer in counted) the progress is: the stretch
+  // behind the robot is mostly kept as it was (CoveragePlanner::replan_near), while a far
+  // part's re-found wall loops change its length.
+  const auto [old_begin, old_end] = plan_.layer_span_mm(layer);
+  const double into_layer_mm =
+      old_begin <= old_end ? std::clamp(plan_progress_s_ - old_begin, 0.0, old_end - old_begin)
+                           : 0.0;
   const bool had = !plan_.empty();
   previous_plan_ = std::move(plan_);
   previous_version_ = plan_version_;
@@ -352,8 +363,9 @@ void PlannerNode::rebuild_plan_path() {
   ++plan_version_;
   plan_progress_s_ = 0.0;
   if (had && !plan_.empty()) {
-    plan_progress_s_ =
-        locate_on_plan(here, fraction * std::max(0.0, plan_.layer_span_mm(layer).second));
+    const auto [begin, end] = plan_.layer_span_mm(layer);
+    const double expected = begin <= end ? std::min(begin + into_layer_mm, end) : 0.0;
+    plan_progress_s_ = locate_on_plan(here, expected);
   }
 }
 
@@ -388,27 +400,13 @@ void PlannerNode::refresh_plan_tail(double refresh_cpu_ms) {
 
 double PlannerNode::locate_on_plan(const Eigen::Vector3d& p, double expected_s,
                                    bool not_behind) const {
-  // Nearest point of the plan within a window about the expected arc length (the plan's
-  // neighbouring rings are near too: the window keeps us on the right one).
+  // Within a window about the expected arc length (kArcMmPerOffMm keeps it on the right ring
+  // inside it).
   if (plan_.size() < 2) return 0.0;
   const double window = 0.1 * plan_.length_mm() + 5.0;
   const double lo = not_behind ? expected_s : expected_s - window, hi = expected_s + window;
-  double best = 1e18, best_s = std::clamp(expected_s, 0.0, plan_.length_mm());
-  for (size_t i = 0; i + 1 < plan_.size(); ++i) {
-    if (plan_.arc_mm(i + 1) < lo || plan_.arc_mm(i) > hi) continue;
-    const Eigen::Vector3d a = plan_[i].p, b = plan_[i + 1].p;
-    const double len2 = (b - a).squaredNorm();
-    const double t = len2 > 0.0 ? std::clamp((p - a).dot(b - a) / len2, 0.0, 1.0) : 0.0;
-    const double d = (a + t * (b - a) - p).squaredNorm();
-    // Prefer the expected place among equally near points.
-    const double s = plan_.arc_mm(i) + t * (plan_.arc_mm(i + 1) - plan_.arc_mm(i));
-    const double score = d + 1e-6 * std::abs(s - expected_s);
-    if (score < best) {
-      best = score;
-      best_s = s;
-    }
-  }
-  return not_behind ? std::max(best_s, std::min(expected_s, plan_.length_mm())) : best_s;
+  const double s = planner::locate_on_path(plan_, p, expected_s, lo, hi, kArcMmPerOffMm);
+  return not_behind ? std::max(s, std::min(expected_s, plan_.length_mm())) : s;
 }
 
 double PlannerNode::tip_on_plan_s(bool not_behind, double within_mm) const {

@@ -37,6 +37,46 @@ std::pair<double, double> TipPath::layer_span_mm(int32_t layer) const {
   return span;
 }
 
+double locate_on_path(const TipPath& path, const Eigen::Vector3d& p, double expected_mm,
+                      double lo_mm, double hi_mm, double arc_mm_per_off_mm) {
+  auto in_range = [&](size_t i) {
+    return i + 1 < path.size() && path.arc_mm(i + 1) >= lo_mm && path.arc_mm(i) <= hi_mm;
+  };
+  // Segment i's point nearest p: its arc length and squared distance.
+  auto nearest = [&](size_t i) {
+    const Eigen::Vector3d a = path[i].p, b = path[i + 1].p;
+    const double len2 = (b - a).squaredNorm();
+    const double t = len2 > 0.0 ? std::clamp((p - a).dot(b - a) / len2, 0.0, 1.0) : 0.0;
+    return std::make_pair(path.arc_mm(i) + t * (path.arc_mm(i + 1) - path.arc_mm(i)),
+                          (a + t * (b - a) - p).squaredNorm());
+  };
+  double best = std::numeric_limits<double>::infinity();
+  size_t best_i = path.size();
+  for (size_t i = 0; i + 1 < path.size(); ++i) {
+    if (!in_range(i)) continue;
+    const auto [s, d2] = nearest(i);
+    const double along = (s - expected_mm) / arc_mm_per_off_mm;
+    if (d2 + along * along < best) {
+      best = d2 + along * along;
+      best_i = i;
+    }
+  }
+  if (best_i == path.size()) return std::clamp(expected_mm, 0.0, path.length_mm());
+  // The arc term picks the stretch; the point on it is the nearest one (a point on the path is
+  // located exactly, however far from where it was expected).
+  for (bool moved = true; moved;) {
+    moved = false;
+    for (const size_t j : {best_i - 1, best_i + 1}) {
+      if (j < path.size() && in_range(j) && nearest(j).second < nearest(best_i).second) {
+        best_i = j;
+        moved = true;
+        break;
+      }
+    }
+  }
+  return nearest(best_i).first;
+}
+
 Eigen::Vector3d TipPath::at(double s, size_t* segment) const {
   if (points_.empty()) return Eigen::Vector3d::Zero();
   if (s <= 0.0 || points_.size() == 1) {

@@ -102,7 +102,8 @@ class CoveragePlanner {
   /// Whether the next plans use the thesis's layout (DesignOptions::thesis_layout, layers and
   /// rings r_c apart) instead of the covering design: a baseline for the benchmark.
   void set_thesis_layout(bool on) { thesis_layout_ = on; }
-  /// The whole path from layer `first` on: layer paths joined by transfers.
+  /// The whole path from layer `first` on: layer paths joined by transfers. It starts with the
+  /// transfer into `first` from the layer before it (the last one with a path), if there is one.
   TipPath path_from(int first) const;
   /// The transfer from the end of layer l to the start of layer l + 1.
   TipPath transfer(int l) const;

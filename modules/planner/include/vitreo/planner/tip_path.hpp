@@ -53,6 +53,13 @@ class TipPath {
   std::vector<double> arc_mm_;
 };
 
+/// Where p lies on `path` about the arc length expected_mm: the arc length, between lo_mm and
+/// hi_mm, of the point of the path that minimises its squared distance from p [mm^2] plus
+/// ((s - expected_mm) / arc_mm_per_off_mm)^2, so that arc_mm_per_off_mm along the path weigh
+/// as much as 1 mm off it. expected_mm, clamped to the path, where no segment is in the range.
+double locate_on_path(const TipPath& path, const Eigen::Vector3d& p, double expected_mm,
+                      double lo_mm, double hi_mm, double arc_mm_per_off_mm);
+
 /// Cubic Hermite connector from a (leaving along unit ta) to b (arriving along unit tb), with
 /// tangent magnitudes `scale` times |b - a|, sampled about every step_mm (ends excluded).
 std::vector<Eigen::Vector3d> hermite_connector(const Eigen::Vector3d& a, const Eigen::Vector3d& ta,
