@@ -246,7 +246,8 @@ TEST(FullProcedure, PlanningOnItsOwnThreadTheWorldGoesOnWhileTheTourIsPlanned) {
   options.planning = PlannerNode::Planning::kBackground;
   // The tour itself (9 stops) takes about 0.1 s of CPU: 1-2 statuses at 10 Hz on an idle
   // machine, none on a loaded one. So the planning thread waits before the tour until the world
-  // has published kStatuses of them, or for at most 10 s of robot time (10,000 states).
+  // has published kStatuses of them, or for at most 10 s of robot time (10,000 states), or 60 s
+  // of wall time (a world that stopped stepping: the test then fails instead of hanging).
   constexpr int kStatuses = 3;
   std::atomic<int> statuses_while_touring{0};
   std::atomic<int64_t> states{0};
@@ -262,7 +263,9 @@ TEST(FullProcedure, PlanningOnItsOwnThreadTheWorldGoesOnWhileTheTourIsPlanned) {
                      });
     world.planner()->set_before_tour_planned([&] {
       const int64_t states_before = states.load();
-      while (statuses_while_touring.load() < kStatuses && states.load() - states_before < 10000)
+      const auto give_up = std::chrono::steady_clock::now() + std::chrono::seconds(60);
+      while (statuses_while_touring.load() < kStatuses && states.load() - states_before < 10000 &&
+             std::chrono::steady_clock::now() < give_up)
         std::this_thread::sleep_for(std::chrono::microseconds(100));
     });
   });

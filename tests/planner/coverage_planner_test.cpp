@@ -183,6 +183,8 @@ TEST_F(CoveragePlannerTest, ThePathFromALayerStartsWithTheTransferIntoIt) {
       ++transfer;
     }
     EXPECT_GE(transfer, 2u) << "layer " << l;
+    EXPECT_DOUBLE_EQ(from.layer_lines_start_mm(l), from.arc_mm(transfer)) << "layer " << l;
+    EXPECT_DOUBLE_EQ(from.layer_lines_start_mm(l - 1), -1.0) << "layer " << l;
     // The rest is the whole plan's, point for point.
     size_t in_whole = whole.index_at(whole.layer_span_mm(l).first);
     while (whole[in_whole].kind == PathKind::kTransfer) ++in_whole;

@@ -161,9 +161,12 @@ TEST(LocateOnPath, ThePointNearItsExpectedPlaceWinsOverANearerOneOnTheNextLane) 
   const double lo = path.length_mm() - 60.0;
   const double s_second = locate_on_path(path, p, 10.0, lo, path.length_mm(), 20.0);
   EXPECT_LT((path.at(s_second) - Eigen::Vector3d(10.0, 1.5, 10.0)).norm(), 1e-9) << s_second;
-  // A point on the path is located exactly, 4 mm from where it is expected.
+  // A point on the path is located exactly, 4 mm from where it is expected, and on the second
+  // lane, 100 mm from where it is expected and 1.5 mm from the first lane there.
   EXPECT_DOUBLE_EQ(locate_on_path(path, {10.0, 0.0, 10.0}, 14.0, 0.0, path.length_mm(), 20.0),
                    10.0);
+  const double s_lane2 = locate_on_path(path, {10.0, 1.5, 10.0}, 10.0, 0.0, path.length_mm(), 20.0);
+  EXPECT_LT((path.at(s_lane2) - Eigen::Vector3d(10.0, 1.5, 10.0)).norm(), 1e-9) << s_lane2;
   // Nothing in the range: the expected place, clamped to the path.
   EXPECT_DOUBLE_EQ(locate_on_path(path, p, 1e4, 1e4, 2e4, 20.0), path.length_mm());
 }

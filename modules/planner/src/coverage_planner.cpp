@@ -1040,10 +1040,6 @@ std::optional<Eigen::Vector3d> CoveragePlanner::clear_via(const Eigen::Vector3d&
   return std::nullopt;
 }
 
-TipPath CoveragePlanner::transfer(int l) const {
-  return join(layers_[static_cast<size_t>(l)].path, layers_[static_cast<size_t>(l + 1)].path, l);
-}
-
 TipPath CoveragePlanner::path_from(int first) const {
   // The layers come rounded (build_layer); what is left to round is where they meet their
   // joins: the joins' points and the layers' ends.

@@ -40,7 +40,7 @@ constexpr double kOnPlanMm = 0.1;
 // Where a point lies on the plan: the point of the plan nearest it, where this many mm along
 // the plan from the expected place weigh as much as 1 mm off the plan. A layer's neighbouring
 // rings are 1-2 mm apart and 50-200 mm long; the nearest point alone (a tie-break for the
-// expected place) moved the progress 10-47 mm along a layer after a re-plan had pushed its
+// expected place) moved the progress 10-52 mm along a layer after a re-plan had pushed its
 // ring in by about a ring's spacing, and the stretch between was never run.
 constexpr double kArcMmPerOffMm = 20.0;
 // A skip goes on from the robot's own point of the plan if it rests this close to the plan.
@@ -348,13 +348,11 @@ void PlannerNode::rebuild_plan_path() {
   // The remaining layered path from the current layer on; progress re-located on it.
   const Eigen::Vector3d here = plan_.empty() ? Eigen::Vector3d::Zero() : plan_.at(plan_progress_s_);
   const int layer = current_layer();
-  // How far into the layer's stretch (its transfer in counted) the progress is: the stretch
-  // behind the robot is mostly kept as it was (CoveragePlanner::replan_near), while a far
-  // part's re-found wall loops change its length.
-  const auto [old_begin, old_end] = plan_.layer_span_mm(layer);
-  const double into_layer_mm =
-      old_begin <= old_end ? std::clamp(plan_progress_s_ - old_begin, 0.0, old_end - old_begin)
-                           : 0.0;
+  // How far past the start of the layer's lines the progress is (less than 0 on the transfer
+  // into it): the stretch behind the robot is mostly kept as it was (CoveragePlanner::
+  // replan_near), while a far part's re-found wall loops change the layer's length.
+  const double old_start_mm = plan_.layer_lines_start_mm(layer);
+  const double into_layer_mm = old_start_mm >= 0.0 ? plan_progress_s_ - old_start_mm : 0.0;
   const bool had = !plan_.empty();
   previous_plan_ = std::move(plan_);
   previous_version_ = plan_version_;
@@ -363,8 +361,9 @@ void PlannerNode::rebuild_plan_path() {
   ++plan_version_;
   plan_progress_s_ = 0.0;
   if (had && !plan_.empty()) {
-    const auto [begin, end] = plan_.layer_span_mm(layer);
-    const double expected = begin <= end ? std::min(begin + into_layer_mm, end) : 0.0;
+    const double start_mm = std::max(0.0, plan_.layer_lines_start_mm(layer));
+    const double end_mm = std::max(0.0, plan_.layer_span_mm(layer).second);  // -inf if none
+    const double expected = std::clamp(start_mm + into_layer_mm, 0.0, end_mm);
     plan_progress_s_ = locate_on_plan(here, expected);
   }
 }
@@ -462,11 +461,10 @@ void PlannerNode::plan_on_newest_model(double cpu_start_ms) {
   job_.current_only = !job_.first && layer_end_mm - plan_progress_s_ > reach_mm;
   // The reach along the layer's own path: from its first point after the transfer into it.
   job_.reach = {};
-  for (size_t i = 0; !job_.first && i < plan_.size(); ++i) {
-    if (plan_[i].layer != job_.layer || plan_[i].kind == planner::PathKind::kTransfer) continue;
-    job_.reach.from_mm = plan_progress_s_ - plan_.arc_mm(i);
+  const double lines_start_mm = plan_.layer_lines_start_mm(job_.layer);
+  if (!job_.first && lines_start_mm >= 0.0) {
+    job_.reach.from_mm = plan_progress_s_ - lines_start_mm;
     job_.reach.to_mm = job_.reach.from_mm + reach_mm;
-    break;
   }
   start_job(cpu_start_ms);
 }

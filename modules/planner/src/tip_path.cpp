@@ -50,8 +50,11 @@ double locate_on_path(const TipPath& path, const Eigen::Vector3d& p, double expe
     return std::make_pair(path.arc_mm(i) + t * (path.arc_mm(i + 1) - path.arc_mm(i)),
                           (a + t * (b - a) - p).squaredNorm());
   };
+  constexpr double kOnPathMm2 = 1e-12;  // (1 nm)^2
   double best = std::numeric_limits<double>::infinity();
+  double best_on_path = std::numeric_limits<double>::infinity();  // |s - expected_mm|
   size_t best_i = path.size();
+  double on_path_s = -1.0;
   for (size_t i = 0; i + 1 < path.size(); ++i) {
     if (!in_range(i)) continue;
     const auto [s, d2] = nearest(i);
@@ -60,10 +63,14 @@ double locate_on_path(const TipPath& path, const Eigen::Vector3d& p, double expe
       best = d2 + along * along;
       best_i = i;
     }
+    if (d2 <= kOnPathMm2 && std::abs(s - expected_mm) < best_on_path) {
+      best_on_path = std::abs(s - expected_mm);
+      on_path_s = s;
+    }
   }
+  if (on_path_s >= 0.0) return on_path_s;
   if (best_i == path.size()) return std::clamp(expected_mm, 0.0, path.length_mm());
-  // The arc term picks the stretch; the point on it is the nearest one (a point on the path is
-  // located exactly, however far from where it was expected).
+  // The arc term picks the stretch; the point on it is the nearest one.
   for (bool moved = true; moved;) {
     moved = false;
     for (const size_t j : {best_i - 1, best_i + 1}) {
@@ -75,6 +82,13 @@ double locate_on_path(const TipPath& path, const Eigen::Vector3d& p, double expe
     }
   }
   return nearest(best_i).first;
+}
+
+double TipPath::layer_lines_start_mm(int32_t layer) const {
+  for (size_t i = 0; i < points_.size(); ++i) {
+    if (points_[i].layer == layer && points_[i].kind != PathKind::kTransfer) return arc_mm_[i];
+  }
+  return -1.0;
 }
 
 Eigen::Vector3d TipPath::at(double s, size_t* segment) const {

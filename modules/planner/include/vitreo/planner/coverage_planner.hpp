@@ -105,8 +105,6 @@ class CoveragePlanner {
   /// The whole path from layer `first` on: layer paths joined by transfers. It starts with the
   /// transfer into `first` from the layer before it (the last one with a path), if there is one.
   TipPath path_from(int first) const;
-  /// The transfer from the end of layer l to the start of layer l + 1.
-  TipPath transfer(int l) const;
   /// A transfer from the end of path a to the start of path b (labelled with `layer`): a smooth
   /// join if clear, else straight, else through the centre line c.
   TipPath join(const TipPath& a, const TipPath& b, int layer) const;

@@ -100,9 +100,9 @@ class PlannerNode {
   /// Trajectories published at a later splice point, after the first one's cubics were over a
   /// joint limit.
   int later_splices() const { return later_splices_; }
-  /// For tests (kBackground): `hook` runs on the planning thread just before the cleanup tour is
-  /// planned. A test holds the thread there to see the node go on meanwhile: how long the tour
-  /// itself takes depends on the machine's load.
+  /// For tests, kBackground only, set before the procedure starts: `hook` runs on the planning
+  /// thread just before the cleanup tour is planned. A test holds the thread there to see the
+  /// node go on meanwhile: how long the tour itself takes depends on the machine's load.
   void set_before_tour_planned(std::function<void()> hook) {
     before_tour_planned_ = std::move(hook);
   }
@@ -177,8 +177,8 @@ class PlannerNode {
   /// published trajectory reaches past the part that stayed the same (else rebuild_plan_path,
   /// and a trajectory on it is due). refresh_cpu_ms: what the refresh took.
   void refresh_plan_tail(double refresh_cpu_ms);
-  /// The plan's arc length nearest p, within a window about expected_s (not before it if
-  /// not_behind).
+  /// Where p lies on the plan about expected_s (planner::locate_on_path, within a window about
+  /// it, not before it if not_behind).
   double locate_on_plan(const Eigen::Vector3d& p, double expected_s, bool not_behind = false) const;
   /// The measured tip's point of the plan about the progress, if it lies within within_mm of
   /// the plan; -1 otherwise.

@@ -47,16 +47,23 @@ class TipPath {
   size_t index_at(double s_mm) const;
   /// Arc lengths of the first and last points of `layer`; first > last where it has none.
   std::pair<double, double> layer_span_mm(int32_t layer) const;
+  /// Arc length of the first point of `layer` after the transfer into it; -1 where it has none.
+  /// (A transfer changes its length and shape from model to model; the layer's lines start at a
+  /// point the re-plans keep.)
+  double layer_lines_start_mm(int32_t layer) const;
 
  private:
   std::vector<PathPoint> points_;
   std::vector<double> arc_mm_;
 };
 
-/// Where p lies on `path` about the arc length expected_mm: the arc length, between lo_mm and
-/// hi_mm, of the point of the path that minimises its squared distance from p [mm^2] plus
-/// ((s - expected_mm) / arc_mm_per_off_mm)^2, so that arc_mm_per_off_mm along the path weigh
-/// as much as 1 mm off it. expected_mm, clamped to the path, where no segment is in the range.
+/// Where p lies on `path` about the arc length expected_mm, between lo_mm and hi_mm. The
+/// segment whose point nearest p minimises its squared distance from p [mm^2] plus
+/// ((s - expected_mm) / arc_mm_per_off_mm)^2 picks the stretch (arc_mm_per_off_mm along the
+/// path weigh as much as 1 mm off it); the result is the arc length of the point nearest p on
+/// that stretch (from there, segment by segment while the distance falls). A point on the path
+/// (within 1 nm) is located exactly: of its places, the one nearest expected_mm. expected_mm,
+/// clamped to the path, where no segment is in range.
 double locate_on_path(const TipPath& path, const Eigen::Vector3d& p, double expected_mm,
                       double lo_mm, double hi_mm, double arc_mm_per_off_mm);
 
