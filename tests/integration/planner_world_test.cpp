@@ -252,6 +252,47 @@ INSTANTIATE_TEST_SUITE_P(Planning, PlannerWorldModes,
                          ::testing::Values(PlannerNode::Planning::kInline,
                                            PlannerNode::Planning::kBackground));
 
+// After every re-plan the node rebuilds its plan from the robot's layer on and locates the
+// robot's progress on it again: the progress's point stays where it was, to how far the new
+// model moves the lines (sigma 0.03 / 0.025 mm: about 0.02 mm), also while the robot is on the
+// transfer into a layer (the rebuilt plan once left that transfer out, and the progress went to
+// the nearest line, once 115 mm along the layer).
+TEST(PlannerWorld, AReplanLeavesTheProgressWhereItWasAlsoOnATransfer) {
+  StandInWorld stand_in;
+  LockstepWorld& world = stand_in.world;
+  ASSERT_TRUE(stand_in.start_onto_the_first_layer()) << world.supervisor().reason_text();
+  const PlannerNode& node = *world.planner();
+  int rebuilds = 0, on_transfers = 0;
+  double worst_mm = 0.0, worst_on_transfer_mm = 0.0;
+  for (int step = 0; step < 120000 && on_transfers < 3; ++step) {
+    if (step % 100 == 0) stand_in.new_model(step / 100);  // a new model every 0.1 s
+    const planner::TipPath& plan = node.plan();
+    const Eigen::Vector3d before = plan.at(node.plan_progress_mm());
+    const bool on_transfer =
+        plan[plan.index_at(node.plan_progress_mm())].kind == planner::PathKind::kTransfer;
+    const int64_t version = node.plan_version();
+    world.run_for(0.001);  // one state: the tip moves by 5 um at most
+    if (node.plan_version() == version || node.phase() != PlannerNode::Phase::kLayers) continue;
+    const double moved_mm = (node.plan().at(node.plan_progress_mm()) - before).norm();
+    ++rebuilds;
+    worst_mm = std::max(worst_mm, moved_mm);
+    if (on_transfer) {
+      ++on_transfers;
+      worst_on_transfer_mm = std::max(worst_on_transfer_mm, moved_mm);
+      const planner::TipPath& now = node.plan();
+      EXPECT_EQ(now[now.index_at(node.plan_progress_mm())].kind, planner::PathKind::kTransfer)
+          << "t " << world.time_s();
+    }
+  }
+  ASSERT_GE(on_transfers, 1) << rebuilds << " re-plans, none on a transfer";
+  EXPECT_LE(worst_mm, 0.1);
+  std::printf(
+      "%d re-plans (%d on a transfer): the progress's point moved %.4f mm at most (%.4f on "
+      "a transfer)\n",
+      rebuilds, on_transfers, worst_mm, worst_on_transfer_mm);
+  stand_in.expect_safe();
+}
+
 // With the planner on its own thread (as the process runs it), the world goes on while a plan
 // is made: the planner keeps taking states and publishing its status, and each trajectory goes
 // out from the state current when its plan is done, which the supervisor accepts.

@@ -73,6 +73,11 @@ class PlannerNode {
   /// The planner (kBackground: the planning thread's while a plan runs, see plan_running()).
   const planner::CoveragePlanner& planner() const { return planner_; }
   bool plan_running() const { return plan_in_flight_; }
+  /// The plan being executed, where the robot is on it (arc length) and its version (for
+  /// tests and reports; rebuilt after every re-plan).
+  const planner::TipPath& plan() const { return plan_; }
+  double plan_progress_mm() const { return plan_progress_s_; }
+  int64_t plan_version() const { return plan_version_; }
   const planner::CoverageGrid& coverage() const { return *grid_; }
   /// The whole layered path of the first plan (for reports).
   double first_plan_length_mm() const { return first_plan_length_mm_; }
