@@ -4,6 +4,7 @@
 #include <cmath>
 #include <cstdio>
 #include <limits>
+#include <optional>
 
 #include "vitreo/core/channels.hpp"
 #include "vitreo/core/geometry.hpp"
@@ -348,11 +349,10 @@ void PlannerNode::rebuild_plan_path() {
   // The remaining layered path from the current layer on; progress re-located on it.
   const Eigen::Vector3d here = plan_.empty() ? Eigen::Vector3d::Zero() : plan_.at(plan_progress_s_);
   const int layer = current_layer();
-  // How far past the start of the layer's lines the progress is (less than 0 on the transfer
-  // into it): the stretch behind the robot is mostly kept as it was (CoveragePlanner::
-  // replan_near), while a far part's re-found wall loops change the layer's length.
-  const double old_start_mm = plan_.layer_lines_start_mm(layer);
-  const double into_layer_mm = old_start_mm >= 0.0 ? plan_progress_s_ - old_start_mm : 0.0;
+  // As far past the start of the layer's lines as before: the stretch behind the robot is
+  // mostly kept as it was (CoveragePlanner::replan_near), while a far part's re-found wall
+  // loops change the layer's length.
+  const double into_layer_mm = progress_past_lines_mm(layer).value_or(0.0);
   const bool had = !plan_.empty();
   previous_plan_ = std::move(plan_);
   previous_version_ = plan_version_;
@@ -366,6 +366,12 @@ void PlannerNode::rebuild_plan_path() {
     const double expected = std::clamp(start_mm + into_layer_mm, 0.0, end_mm);
     plan_progress_s_ = locate_on_plan(here, expected);
   }
+}
+
+std::optional<double> PlannerNode::progress_past_lines_mm(int layer) const {
+  const double start_mm = plan_.layer_lines_start_mm(layer);
+  if (start_mm < 0.0) return std::nullopt;
+  return plan_progress_s_ - start_mm;
 }
 
 double PlannerNode::progress_in_layer(int layer) const {
@@ -461,11 +467,8 @@ void PlannerNode::plan_on_newest_model(double cpu_start_ms) {
   job_.current_only = !job_.first && layer_end_mm - plan_progress_s_ > reach_mm;
   // The reach along the layer's own path: from its first point after the transfer into it.
   job_.reach = {};
-  const double lines_start_mm = plan_.layer_lines_start_mm(job_.layer);
-  if (!job_.first && lines_start_mm >= 0.0) {
-    job_.reach.from_mm = plan_progress_s_ - lines_start_mm;
-    job_.reach.to_mm = job_.reach.from_mm + reach_mm;
-  }
+  const std::optional<double> from_mm = progress_past_lines_mm(job_.layer);
+  if (!job_.first && from_mm) job_.reach = {*from_mm, *from_mm + reach_mm};
   start_job(cpu_start_ms);
 }
 

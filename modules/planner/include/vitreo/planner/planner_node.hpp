@@ -27,6 +27,7 @@
 #include <deque>
 #include <functional>
 #include <memory>
+#include <optional>
 #include <string>
 #include <thread>
 #include <utility>
@@ -178,6 +179,10 @@ class PlannerNode {
   void rebuild_plan_path();
   /// How far along the plan's stretch of `layer` the progress is, 0 to 1 (0 if it has none).
   double progress_in_layer(int layer) const;
+  /// How far past the start of `layer`'s lines on the plan the progress is [mm] (less than 0 on
+  /// the transfer into it); none where the plan has none of its lines. A transfer changes its
+  /// length from model to model; the stretch of lines behind the robot is mostly kept.
+  std::optional<double> progress_past_lines_mm(int layer) const;
   /// After a refresh of the later layers: the plan with them, under the same version where no
   /// published trajectory reaches past the part that stayed the same (else rebuild_plan_path,
   /// and a trajectory on it is due). refresh_cpu_ms: what the refresh took.
