@@ -244,6 +244,9 @@ TEST_P(PlannerWorldModes, TheRestOfAReplanFollowsItsTrajectory) {
     if (planner.layer(l).boundary.outer_alpha != outer_before[static_cast<size_t>(l)]) ++refreshed;
   }
   EXPECT_GE(refreshed, std::min(layers - 4, 8));
+  std::printf("%zu re-plans; %d of the %d far layers refreshed\n",
+              world.planner()->replan_latencies_ms().size() - replans_before, refreshed,
+              layers - 4);
   EXPECT_EQ(continuity.count, 0) << continuity.last;
   stand_in.expect_safe();
 }
