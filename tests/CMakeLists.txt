@@ -40,15 +40,17 @@ vitreo_add_test_dir(supervisor unit vitreo_supervisor vitreo_world)
 
 vitreo_add_test_dir(integration integration vitreo_robot_sim vitreo_mapper vitreo_planner_test_support vitreo_supervisor vitreo_world)
 
-# Under ThreadSanitizer scripts/test runs only the planning-thread test: an executable of its
-# own file spares building the other integration tests with the sanitizer.
+# Under ThreadSanitizer scripts/test runs only the tests of the nodes' own threads (the
+# planner's planning thread, the supervisor's mesh thread): an executable of their files spares
+# building the other integration tests with the sanitizer.
 if(VITREO_TSAN)
-  add_executable(vitreo_planning_thread_tests integration/planner_world_test.cpp)
-  target_link_libraries(vitreo_planning_thread_tests PRIVATE vitreo_robot_sim vitreo_mapper
+  add_executable(vitreo_thread_tests integration/planner_world_test.cpp
+    integration/supervisor_faults_test.cpp)
+  target_link_libraries(vitreo_thread_tests PRIVATE vitreo_robot_sim vitreo_mapper
     vitreo_planner_test_support vitreo_supervisor vitreo_world GTest::gtest_main)
-  target_compile_definitions(vitreo_planning_thread_tests PRIVATE
+  target_compile_definitions(vitreo_thread_tests PRIVATE
     VITREO_SOURCE_DIR="${PROJECT_SOURCE_DIR}" VITREO_BINARY_DIR="${PROJECT_BINARY_DIR}")
-  set_target_properties(vitreo_planning_thread_tests PROPERTIES
+  set_target_properties(vitreo_thread_tests PROPERTIES
     RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/tests)
 endif()
 vitreo_add_test_dir(e2e e2e vitreo_robot_sim vitreo_mapper vitreo_planner vitreo_supervisor vitreo_world)

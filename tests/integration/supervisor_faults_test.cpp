@@ -4,8 +4,12 @@
 // the 0.5 mm margin.
 #include <gtest/gtest.h>
 
+#include <atomic>
+#include <chrono>
 #include <cmath>
+#include <functional>
 #include <limits>
+#include <thread>
 
 #include "vitreo/core/channels.hpp"
 #include "vitreo/core/geometry.hpp"
@@ -34,11 +38,16 @@ class SupervisorFaults : public ::testing::Test {
     WorldOptions options;
     options.run_mapper = false;
     options.run_planner = false;
+    options.supervisor_mesh = mesh_build_;
     world_ = std::make_unique<LockstepWorld>(config_, options);
     grid_ = model_grid(config_, world_->robot());
     model_ = std::make_unique<RetinaModel>(
         sphere_model(grid_, config_.procedure.nominal_globe_radius_mm, kSigmaMm));
     world_->stand_in_mapper(*model_, 20.0);
+    if (mesh_build_ == SupervisorNode::MeshBuild::kBackground) {
+      world_->step();
+      ASSERT_TRUE(await_mesh());  // the operator starts on a model
+    }
     ASSERT_TRUE(start_procedure(*world_)) << world_->supervisor().reason_text();
     k_sigma_ = world_->supervisor().check().k_sigma();
   }
@@ -64,6 +73,16 @@ class SupervisorFaults : public ::testing::Test {
     return tighter;
   }
   SupervisorNode& sup() { return world_->supervisor(); }
+  // With the mesh on its thread: lets it finish, the world's time standing still, and takes its
+  // surface (60 s of wall time at most).
+  bool await_mesh() {
+    const auto give_up = std::chrono::steady_clock::now() + std::chrono::seconds(60);
+    while (sup().mesh_pending() && std::chrono::steady_clock::now() < give_up) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(1));
+      sup().service();
+    }
+    return !sup().mesh_pending();
+  }
   JointVector here() { return current_setpoint(*world_); }
   JointVector measured() {
     const auto& s = world_->robot_state();
@@ -102,6 +121,7 @@ class SupervisorFaults : public ::testing::Test {
   // The pose the tests work around: 1.5 mm of axial gap near the axis.
   JointVector working_pose() const { return {0.05, -0.05, 0.0, depth_at(0.05, -0.05, 1.5)}; }
   void go_to_working_pose() { move_and_settle(working_pose()); }
+  void expect_hold_on_a_tightened_model(const std::function<void()>& take_model);
   void expect_withdrawal_from_a_tightened_bound(double move_s, double after_s, double ahead_mm);
   void expect_withdrawal_from_a_model_that_cuts_a_stop(double lag_mm);
   void expect_rejected_without_motion(const JointVector& to, const char* why) {
@@ -115,6 +135,7 @@ class SupervisorFaults : public ::testing::Test {
       EXPECT_NEAR(measured()[static_cast<size_t>(j)], before[static_cast<size_t>(j)], 1e-9);
   }
 
+  SupervisorNode::MeshBuild mesh_build_ = SupervisorNode::MeshBuild::kInline;
   SystemConfig config_;
   std::unique_ptr<LockstepWorld> world_;
   SplineGrid grid_;
@@ -140,16 +161,18 @@ TEST_F(SupervisorFaults, PlannerBugPastTheBoundIsRejectedBeforeAnyMotion) {
   EXPECT_EQ(sup().state(), State::kRunning);
 }
 
-TEST_F(SupervisorFaults, ModelTighteningWhileMovingStopsBeforeViolating) {
+// Heads for 0.7 mm of gap; a second into the move a model comes whose bound is 0.6 mm closer,
+// and take_model lets the supervisor take it. It holds at once and stops short of the new
+// margin, with no emergency stop.
+void SupervisorFaults::expect_hold_on_a_tightened_model(const std::function<void()>& take_model) {
   go_to_working_pose();
-  // Head for 0.7 mm of gap; half-way, a model arrives whose bound is 0.6 mm closer.
   JointVector target = working_pose();
   target[kInsertion] = depth_at(0.05, -0.05, 0.7);
   send_move(target, 4.0);
   world_->run_for(1.0);
   ASSERT_EQ(sup().state(), State::kRunning) << sup().reason_text();
   const RetinaModel tighter = move_bound_in(0.6);
-  world_->step();
+  take_model();
   EXPECT_EQ(sup().state(), State::kHold);
   EXPECT_EQ(sup().reason(), Why::kModelTightened) << sup().reason_text();
   world_->run_for(1.5);
@@ -159,6 +182,10 @@ TEST_F(SupervisorFaults, ModelTighteningWhileMovingStopsBeforeViolating) {
   check.set_model(tighter);
   EXPECT_GE(check.tip_clearance_mm(measured()), config_.procedure.safety_margin_mm);
   EXPECT_LT(measured()[kInsertion], target[kInsertion] - 0.1);
+}
+
+TEST_F(SupervisorFaults, ModelTighteningWhileMovingStopsBeforeViolating) {
+  expect_hold_on_a_tightened_model([&] { world_->step(); });
 }
 
 // A move towards the bound (0.7 mm of gap in `move_s`); `after_s` into it a model arrives whose
@@ -1149,6 +1176,75 @@ TEST_F(SupervisorFaults, APauseInTheStatesDuringAnAbortsWithdrawalStillEndsItDon
       std::max(config_.supervisor.retract_depth_mm, config_.procedure.trocar_end_depth_mm);
   EXPECT_NEAR(measured()[kInsertion], out_to_mm, 0.01);
   EXPECT_FALSE(world_->tip_entered_trocar());
+}
+
+// As the process runs it: the supervisor builds each changed model's mesh on a thread of its
+// own. (The world's time runs on during a build as fast as it steps, far faster than the build
+// in robot time; the tests let the thread finish with the world's time standing still.)
+class SupervisorMeshThread : public SupervisorFaults {
+ protected:
+  void SetUp() override {
+    mesh_build_ = SupervisorNode::MeshBuild::kBackground;
+    SupervisorFaults::SetUp();
+  }
+  void TearDown() override {
+    release_.store(true);  // a hook that still holds the thread lets it go before the join
+    SupervisorFaults::TearDown();
+    world_.reset();  // joins the thread while the hook's flags still exist
+  }
+  // From now on the mesh thread waits before each build until release_ (or 60 s).
+  void hold_mesh_thread() {
+    sup().set_before_mesh_built([this] {
+      held_.store(true);
+      const auto give_up = std::chrono::steady_clock::now() + std::chrono::seconds(60);
+      while (!release_.load() && std::chrono::steady_clock::now() < give_up)
+        std::this_thread::sleep_for(std::chrono::milliseconds(1));
+    });
+  }
+  std::atomic<bool> held_{false}, release_{false};
+};
+
+TEST_F(SupervisorMeshThread, StatesAreAnsweredWhileANewModelsMeshIsBuilt) {
+  go_to_working_pose();
+  const safety::BoundSurface* before = sup().check().surface();
+  ASSERT_NE(before, nullptr);
+  hold_mesh_thread();
+  use_sigma(0.15);  // a changed model: its mesh is built on the thread
+  const auto give_up = std::chrono::steady_clock::now() + std::chrono::seconds(60);
+  while (!held_.load() && std::chrono::steady_clock::now() < give_up)
+    std::this_thread::sleep_for(std::chrono::milliseconds(1));
+  ASSERT_TRUE(held_.load()) << "no mesh built for the changed model";
+  const int64_t seq_before = sup().model_seq();
+  // 0.2 s of states while the thread is held: every one answered, on the model before.
+  const int64_t sent = sup().commands_sent();
+  world_->run_for(0.2);
+  EXPECT_EQ(sup().commands_sent(), sent + 200);
+  EXPECT_TRUE(sup().mesh_pending());
+  EXPECT_EQ(sup().check().surface(), before);
+  EXPECT_EQ(sup().state(), State::kRunning) << sup().reason_text();
+  EXPECT_EQ(sup().model_seq(), seq_before);  // the new model's repeats wait for its mesh
+  // Released: the next service takes the new surface, dated by the newest of its repeats (the
+  // stand-in mapper's 20 Hz: 4 in 0.2 s, the model itself one seq after seq_before).
+  release_.store(true);
+  ASSERT_TRUE(await_mesh());
+  world_->step();
+  ASSERT_NE(sup().check().surface(), before);
+  EXPECT_DOUBLE_EQ(sup().check().surface()->sigma_mm(0.05, -0.05), 0.15);
+  EXPECT_GE(sup().model_seq(), seq_before + 4);
+  EXPECT_EQ(sup().state(), State::kRunning) << sup().reason_text();
+}
+
+TEST_F(SupervisorMeshThread, AModelThatForbidsTheMoveHoldsItOnceItsMeshIsBuilt) {
+  // ModelTighteningWhileMovingStopsBeforeViolating with the mesh on its thread: the hold comes
+  // from the service that takes the new surface, not from the model's handler.
+  expect_hold_on_a_tightened_model([&] {
+    hold_mesh_thread();
+    world_->step();  // delivers the model: its mesh is being built
+    EXPECT_EQ(sup().state(), State::kRunning) << sup().reason_text();
+    EXPECT_TRUE(sup().mesh_pending());
+    release_.store(true);
+    ASSERT_TRUE(await_mesh());  // its service takes the surface and holds
+  });
 }
 
 }  // namespace

@@ -24,7 +24,9 @@ int main(int argc, char** argv) {
     auto lcm = vitreo::open_lcm(cli.get("lcm-url"), "vitreo-supervisor");
     if (!lcm) return 1;
     vitreo::install_shutdown_handlers();
-    vitreo::SupervisorNode supervisor(lcm.get(), config, robot, std::move(key));
+    // The mesh on its own thread: states go on being answered while a new model's is built.
+    vitreo::SupervisorNode supervisor(lcm.get(), config, robot, std::move(key),
+                                      vitreo::SupervisorNode::MeshBuild::kBackground);
     std::cout << "vitreo-supervisor: session " << supervisor.session_id()
               << ", waiting for the robot" << std::endl;
 
@@ -33,6 +35,7 @@ int main(int argc, char** argv) {
     Clock::time_point seen_at{};
     double rate = 1.0;  // robot microseconds per monotonic microsecond, smoothed
     const int status = vitreo::run_event_loop(*lcm, 1, [&] {
+      supervisor.service();
       const Clock::time_point now = Clock::now();
       const int64_t last = supervisor.last_state_utime();
       if (last != seen_utime) {

@@ -1,11 +1,15 @@
 #include "vitreo/supervisor/supervisor_node.hpp"
 
+#include <pthread.h>
+#include <sched.h>
+
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <cstring>
 #include <limits>
 #include <random>
+#include <system_error>
 
 #include "vitreo/core/channels.hpp"
 #include "vitreo/core/geometry.hpp"
@@ -91,14 +95,15 @@ const char* state_name(SupervisorState state) {
 }
 
 SupervisorNode::SupervisorNode(lcm::LCM* lcm, const SystemConfig& config, const RobotModel& robot,
-                               AuthKey key)
+                               AuthKey key, MeshBuild mesh_build)
     : io_(lcm),
       config_(config),
       robot_(robot),
       signer_(std::move(key)),
       check_(config.procedure, config.supervisor.check, robot),
       period_us_(static_cast<int64_t>(std::llround(1e6 / config.robot_sim.control_rate_hz))),
-      max_lead_us_(static_cast<int64_t>(std::llround(1e6 * config.supervisor.state_timeout_s))) {
+      max_lead_us_(static_cast<int64_t>(std::llround(1e6 * config.supervisor.state_timeout_s))),
+      mesh_build_(mesh_build) {
   check_.set_surface_threads(config.supervisor.mesh_threads);
   std::random_device entropy;
   session_id_ =
@@ -139,7 +144,9 @@ SupervisorNode::SupervisorNode(lcm::LCM* lcm, const SystemConfig& config, const 
       SubscribeOptions{64, false});
 }
 
-SupervisorNode::~SupervisorNode() = default;
+SupervisorNode::~SupervisorNode() {
+  if (mesh_thread_.joinable()) mesh_thread_.join();
+}
 
 // ---------------------------------------------------------------------------------------------
 // State changes.
@@ -696,8 +703,9 @@ Reason SupervisorNode::on_state(const vitreo::robot_state_t& state) {
 }
 
 Reason SupervisorNode::on_model(const vitreo::retina_model_t& msg) {
+  service();  // a surface finished meanwhile is taken first
   // An unchanged surface (the mapper republishes when no scan was used) keeps its mesh.
-  const bool same = check_.surface() != nullptr && msg.degree == last_model_.degree &&
+  const bool same = have_last_model_ && msg.degree == last_model_.degree &&
                     msg.phi_min_rad == last_model_.phi_min_rad &&
                     msg.psi_min_rad == last_model_.psi_min_rad &&
                     msg.knot_spacing_phi_rad == last_model_.knot_spacing_phi_rad &&
@@ -706,36 +714,127 @@ Reason SupervisorNode::on_model(const vitreo::retina_model_t& msg) {
                     msg.representation_variance_mm2 == last_model_.representation_variance_mm2 &&
                     msg.control_points_mm == last_model_.control_points_mm &&
                     msg.covariance_band_mm2 == last_model_.covariance_band_mm2;
-  if (!same) {
-    const std::optional<RetinaModel> model = RetinaModel::from_message(msg, &model_error_);
-    if (!model) {
-      io_.reject_because(model_error_.c_str());
-      return Reason::kInvalid;
+  if (same) {
+    // The newest changed model is the one it repeats: whichever surface that is, in use, being
+    // built or waiting, now dates from this message.
+    if (queued_model_) {
+      queued_seq_ = msg.seq;
+      queued_arrived_us_ = now_us_;
+    } else if (mesh_in_flight_) {
+      building_seq_ = msg.seq;
+      building_arrived_us_ = now_us_;
+    } else {
+      note_model(msg.seq, now_us_);
     }
-    check_.set_model(*model);
-    last_model_ = msg;
-    ++model_version_;
+    return Reason::kNone;
   }
+  std::optional<RetinaModel> model = RetinaModel::from_message(msg, &model_error_);
+  if (!model) {
+    io_.reject_because(model_error_.c_str());
+    return Reason::kInvalid;
+  }
+  if (mesh_build_ == MeshBuild::kInline) {
+    check_.set_model(*model);  // if it throws, the model is not taken
+    last_model_ = msg;
+    have_last_model_ = true;
+    take_surface(msg.seq, now_us_);
+    return Reason::kNone;
+  }
+  last_model_ = msg;
+  have_last_model_ = true;
+  if (mesh_in_flight_) {
+    queued_model_ = std::move(model);  // a model that waited for it is superseded
+    queued_seq_ = msg.seq;
+    queued_arrived_us_ = now_us_;
+  } else {
+    start_mesh_job(std::move(*model), msg.seq, now_us_);
+  }
+  return Reason::kNone;
+}
+
+void SupervisorNode::start_mesh_job(RetinaModel model, int64_t seq, int64_t arrived_us) {
+  mesh_job_.model = std::move(model);
+  mesh_job_.error.clear();
+  building_seq_ = seq;
+  building_arrived_us_ = arrived_us;
+  mesh_done_.store(false, std::memory_order_relaxed);
+  // The thread reads the surface in use (the seeds of the new one) and nothing of this node
+  // writes it until the thread is done: service() takes the new surface after the join.
+  try {
+    mesh_thread_ = std::thread([this] {
+      // Under the real-time FIFO scheduler (scripts/launch) the build and its helpers would keep
+      // both cores from the state handler and the simulator until done (over UDP: about 1,200
+      // states not answered in time in a run); the normal scheduler lets those preempt it.
+      // Lowering the policy needs no privilege; where it fails the build runs on as it is.
+      const sched_param normal{};
+      pthread_setschedparam(pthread_self(), SCHED_OTHER, &normal);
+      mesh_job_.retired.reset();
+      if (before_mesh_built_) before_mesh_built_();
+      try {
+        mesh_job_.surface = check_.make_surface(*mesh_job_.model);
+      } catch (const std::exception& error) {
+        mesh_job_.error = error.what();
+      } catch (...) {
+        mesh_job_.error = "an unknown exception";
+      }
+      mesh_done_.store(true, std::memory_order_release);
+    });
+    mesh_in_flight_ = true;
+  } catch (const std::system_error&) {
+    // No thread to be had: built here, as in the handler, rather than waited for for ever.
+    check_.set_surface(check_.make_surface(*mesh_job_.model));
+    take_surface(seq, arrived_us);
+  }
+}
+
+void SupervisorNode::service() {
+  if (!mesh_in_flight_ || !mesh_done_.load(std::memory_order_acquire)) return;
+  mesh_thread_.join();
+  mesh_in_flight_ = false;
+  if (mesh_job_.error.empty()) {
+    mesh_job_.retired = check_.shared_surface();
+    check_.set_surface(std::move(mesh_job_.surface));
+    take_surface(building_seq_, building_arrived_us_);
+  } else {
+    // Counted as the model's rejection, as it is when the handler builds the surface itself.
+    std::snprintf(text_.data(), text_.size(), "model seq %lld: its bound surface failed: %s",
+                  static_cast<long long>(building_seq_), mesh_job_.error.c_str());
+    io_.health().reject(Reason::kInvalid, channels::kRetinaModel, text_.data());
+    if (!queued_model_) have_last_model_ = false;  // its next repeat is built again
+  }
+  if (queued_model_) {
+    RetinaModel next = std::move(*queued_model_);
+    queued_model_.reset();
+    start_mesh_job(std::move(next), queued_seq_, queued_arrived_us_);
+  }
+}
+
+void SupervisorNode::note_model(int64_t seq, int64_t arrived_us) {
   have_model_ = true;
-  last_model_us_ = now_us_;
-  model_seq_ = msg.seq;
+  last_model_us_ = arrived_us;
+  model_seq_ = seq;
   if (!movement_ && movement_clear_since_us_ >= 0 &&
-      static_cast<double>(now_us_ - movement_clear_since_us_) * 1e-6 >=
+      static_cast<double>(arrived_us - movement_clear_since_us_) * 1e-6 >=
           config_.supervisor.movement_clear_s &&
       model_after_clear_us_ < 0) {
-    model_after_clear_us_ = now_us_;
+    model_after_clear_us_ = arrived_us;
   }
+}
+
+void SupervisorNode::take_surface(int64_t seq, int64_t arrived_us) {
+  ++model_version_;
+  note_model(seq, arrived_us);
   // The newest model may forbid what was accepted on an older one: stop at once if so.
-  if (!same && motion_ == Motion::kTrack && state_ == SupervisorState::kRunning) {
+  if (motion_ == Motion::kTrack && state_ == SupervisorState::kRunning) {
     const safety::PathReport report = check_.check_waypoints(active_, setpoint_utime_);
     if (!report.ok()) {
       std::snprintf(text_.data(), text_.size(),
                     "the new model (seq %lld) forbids the trajectory: %s",
-                    static_cast<long long>(msg.seq), report.describe(now_us_).c_str());
+                    static_cast<long long>(seq), report.describe(now_us_).c_str());
       enter_hold(SupervisorReason::kModelTightened, text_.data());
     }
   }
-  if (!same && have_pending_ && !check_.check_waypoints(pending_, pending_from_us_).ok()) {
+  if (have_pending_ && !check_.check_waypoints(pending_, pending_from_us_).ok()) {
     // Dropped before it started: say so, or the planner goes on splicing on a trajectory that
     // never streams (over UDP with censored scans, 3 in 4 of its trajectories then missed the
     // setpoint, by up to 0.6 rad).
@@ -743,10 +842,9 @@ Reason SupervisorNode::on_model(const vitreo::retina_model_t& msg) {
     status_msg_.accepted_trajectory_seq = motion_ == Motion::kTrack ? active_seq_ : -1;
     char what[96];
     std::snprintf(what, sizeof(what), "the new model (seq %lld) forbids it before it starts",
-                  static_cast<long long>(msg.seq));
+                  static_cast<long long>(seq));
     count_rejection(pending_seq_, what);
   }
-  return Reason::kNone;
 }
 
 Reason SupervisorNode::on_scan(const vitreo::oct_scan_t& scan) {
@@ -801,6 +899,7 @@ void SupervisorNode::count_rejection(int64_t seq, const char* what) {
 }
 
 Reason SupervisorNode::on_trajectory(const vitreo::trajectory_t& t) {
+  service();  // checked on the newest surface there is
   auto reject = [&](Reason reason, const char* what) {
     count_rejection(t.seq, what);
     io_.reject_because(status_msg_.last_rejection.c_str());  // kept until the next rejection

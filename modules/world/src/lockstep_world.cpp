@@ -72,8 +72,8 @@ LockstepWorld::LockstepWorld(const SystemConfig& config, const WorldOptions& opt
         std::make_unique<PlannerNode>(lcm_of(NodeId::kPlanner), config_, robot_, options.planning);
     endpoints_[static_cast<size_t>(NodeId::kPlanner)]->present = true;
   }
-  supervisor_ =
-      std::make_unique<SupervisorNode>(lcm_of(NodeId::kSupervisor), config_, robot_, key_);
+  supervisor_ = std::make_unique<SupervisorNode>(lcm_of(NodeId::kSupervisor), config_, robot_, key_,
+                                                 options.supervisor_mesh);
   std::mt19937_64 session(config.seed ^ 0x5e55105ULL);
   supervisor_->set_session_id(static_cast<int64_t>(session() & 0x7fffffffffffffffULL));
   endpoints_[static_cast<size_t>(NodeId::kSupervisor)]->present = true;
@@ -187,6 +187,7 @@ void LockstepWorld::step() {
   }
   if (!endpoints_[static_cast<size_t>(NodeId::kSupervisor)]->stopped) {
     supervisor_->on_clock(utime_);
+    supervisor_->service();
     deliver_all();
   }
 }

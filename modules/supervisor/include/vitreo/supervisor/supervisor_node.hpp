@@ -18,14 +18,19 @@
 //
 // Real-time: on_state() and on_clock() do not allocate, lock or print once running (tested by
 // counting operator new). Model arrival (mesh build) and trajectory acceptance allocate; they
-// are not on the per-state path.
+// are not on the per-state path. In the process the mesh is built on a thread of its own
+// (MeshBuild::kBackground), and states are answered meanwhile against the previous model.
 
 #include <lcm/lcm-cpp.hpp>
 
 #include <array>
+#include <atomic>
 #include <cstdint>
+#include <functional>
 #include <memory>
+#include <optional>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include "vitreo/core/auth.hpp"
@@ -90,7 +95,16 @@ enum class SupervisorReason : int32_t {
 
 class SupervisorNode {
  public:
-  SupervisorNode(lcm::LCM* lcm, const SystemConfig& config, const RobotModel& robot, AuthKey key);
+  /// Where a changed model's bound surface (mesh and FCL hierarchy, about 8 ms of CPU) is built.
+  /// kInline: inside the model's handler, so the lockstep world stays deterministic; states wait
+  /// meanwhile. kBackground (the process): on a thread of its own, under the normal scheduler
+  /// (the node may run under the real-time one); states are answered meanwhile against the
+  /// previous model, and service() takes the new surface when it is done, as if the model had
+  /// come that much later. A changed model that comes meanwhile waits (the newest only).
+  enum class MeshBuild { kInline, kBackground };
+
+  SupervisorNode(lcm::LCM* lcm, const SystemConfig& config, const RobotModel& robot, AuthKey key,
+                 MeshBuild mesh_build = MeshBuild::kInline);
   ~SupervisorNode();
   SupervisorNode(const SupervisorNode&) = delete;
   SupervisorNode& operator=(const SupervisorNode&) = delete;
@@ -98,6 +112,17 @@ class SupervisorNode {
   /// Robot time now [us]: runs the watchdogs. Call at least every control period; never
   /// backwards (older values are ignored). Real-time safe.
   void on_clock(int64_t utime);
+
+  /// kBackground: takes the surface the mesh thread has finished, if any, checks the accepted
+  /// trajectories against it (a hold if it forbids the one streaming) and starts the newest
+  /// model that waited. Call between messages (the process's event loop, the lockstep world's
+  /// step); it is not real-time safe. Does nothing in kInline.
+  void service();
+  /// kBackground: a changed model's surface is being built, or waits to be.
+  bool mesh_pending() const { return mesh_in_flight_; }
+  /// Test seam (kBackground): runs on the mesh thread before each surface is built. A test holds
+  /// the thread there to see states answered meanwhile: a build alone is over in a few ms.
+  void set_before_mesh_built(std::function<void()> hook) { before_mesh_built_ = std::move(hook); }
 
   /// Session id published in SUPERVISOR_STATUS; OPERATOR requests must echo it. Drawn at random
   /// at construction; the lockstep world sets a seeded one for repeatability.
@@ -109,6 +134,8 @@ class SupervisorNode {
   const char* reason_text() const { return reason_text_.data(); }
   const NodeIo& io() const { return io_; }
   const safety::SafetyCheck& check() const { return check_; }
+  /// The seq of the model in use (the newest that repeats it), -1 before the first.
+  int64_t model_seq() const { return model_seq_; }
   int64_t commands_sent() const { return command_seq_; }
   int64_t setpoints_blocked() const { return setpoints_blocked_; }
   int64_t trajectories_accepted() const { return trajectories_accepted_; }
@@ -136,6 +163,13 @@ class SupervisorNode {
   Reason on_trajectory(const vitreo::trajectory_t& trajectory);
   Reason on_operator(const vitreo::operator_command_t& request);
   Reason on_command_seen(const vitreo::robot_command_t& command);
+  // A changed model's surface is in use (check_): counts it and checks what was accepted on an
+  // older one against it.
+  void take_surface(int64_t seq, int64_t arrived_us);
+  // A model in use (changed or not) came at arrived_us: the model watchdog and the movement
+  // clearance count from there.
+  void note_model(int64_t seq, int64_t arrived_us);
+  void start_mesh_job(RetinaModel model, int64_t seq, int64_t arrived_us);
 
   // State changes; all of them publish a status at once.
   void enter(SupervisorState state, SupervisorReason reason, const char* text);
@@ -198,7 +232,28 @@ class SupervisorNode {
   bool have_model_ = false;
   int64_t last_model_us_ = 0;
   int64_t model_seq_ = -1;
-  vitreo::retina_model_t last_model_{};  // the message the current mesh was built from
+  // The newest changed model taken: its surface is in use, being built or waiting (what an
+  // unchanged model is recognised by; none before the first, or after a build that failed).
+  vitreo::retina_model_t last_model_{};
+  bool have_last_model_ = false;
+  // kBackground: the surface being built (the thread drops retired, writes surface and error,
+  // then done), and the newest changed model that came meanwhile. The seq and arrival of either
+  // move on with unchanged models.
+  MeshBuild mesh_build_;
+  struct MeshJob {
+    std::optional<RetinaModel> model;
+    std::shared_ptr<const safety::BoundSurface> surface;
+    std::shared_ptr<const safety::BoundSurface> retired;  // freed on the thread, not the LCM's
+    std::string error;
+  };
+  MeshJob mesh_job_;
+  bool mesh_in_flight_ = false;
+  std::atomic<bool> mesh_done_{false};
+  std::thread mesh_thread_;
+  std::function<void()> before_mesh_built_;
+  int64_t building_seq_ = -1, building_arrived_us_ = 0;
+  std::optional<RetinaModel> queued_model_;
+  int64_t queued_seq_ = -1, queued_arrived_us_ = 0;
   bool have_scan_ = false;
   int64_t last_scan_us_ = 0;
   vitreo::oct_scan_t scan_{};

@@ -47,6 +47,9 @@ struct WorldOptions {
   // kBackground: the planner plans on its own thread while the world runs on (as in the
   // process; the world is then no longer deterministic).
   PlannerNode::Planning planning = PlannerNode::Planning::kInline;
+  // kBackground: the supervisor builds each model's mesh on its own thread, as in the process;
+  // the world takes it at the first step after it is done (and is no longer deterministic).
+  SupervisorNode::MeshBuild supervisor_mesh = SupervisorNode::MeshBuild::kInline;
 };
 
 /// A message on the bus, as a fault hook sees it.
