@@ -5,6 +5,7 @@
 #include <cstdio>
 #include <limits>
 #include <optional>
+#include <system_error>
 
 #include "vitreo/core/channels.hpp"
 #include "vitreo/core/geometry.hpp"
@@ -482,14 +483,20 @@ void PlannerNode::start_job(double cpu_start_ms) {
     return;
   }
   job_.handler_cpu_ms = critical_path_cpu_ms() - cpu_start_ms;
-  plan_in_flight_ = true;
   plan_done_.store(false, std::memory_order_relaxed);
-  plan_thread_ = std::thread([this] {
-    const double cpu0 = critical_path_cpu_ms();
+  try {
+    plan_thread_ = std::thread([this] {
+      const double cpu0 = critical_path_cpu_ms();
+      run_plan_job_caught();
+      job_.cpu_ms = critical_path_cpu_ms() - cpu0;
+      plan_done_.store(true, std::memory_order_release);
+    });
+    plan_in_flight_ = true;
+  } catch (const std::system_error&) {
+    // No thread to be had: planned here, as inline, rather than waited for for ever.
     run_plan_job_caught();
-    job_.cpu_ms = critical_path_cpu_ms() - cpu0;
-    plan_done_.store(true, std::memory_order_release);
-  });
+    finish_plan(critical_path_cpu_ms() - cpu_start_ms);
+  }
 }
 
 void PlannerNode::start_refresh() {
