@@ -1,11 +1,14 @@
 // The supervisor's per-state path (ROBOT_STATE in, checked and signed ROBOT_COMMAND out, the
 // OCT readings, its own commands coming back on the bus, the periodic status) does not
-// allocate once it is streaming a trajectory: operator new is counted while it runs.
+// allocate once it is streaming a trajectory: operator new is counted while it runs. With the
+// mesh on its own thread too, where the event loop also calls service() on every cycle.
 #include <gtest/gtest.h>
 
 #include <atomic>
+#include <chrono>
 #include <cstdlib>
 #include <new>
+#include <thread>
 
 #include "vitreo/core/channels.hpp"
 #include "vitreo/core/system_config.hpp"
@@ -35,13 +38,13 @@ void operator delete[](void* p, std::size_t) noexcept { std::free(p); }
 namespace vitreo {
 namespace {
 
-class SupervisorRealtime : public ::testing::Test {
+class SupervisorRealtime : public ::testing::TestWithParam<SupervisorNode::MeshBuild> {
  protected:
   void SetUp() override {
     config_ = load_system_config(std::string(VITREO_SOURCE_DIR) + "/config/default.yaml");
     robot_ = std::make_unique<RobotModel>(RobotModel::load(config_.robot_urdf));
     key_ = std::make_unique<AuthKey>(AuthKey::from_bytes(std::vector<uint8_t>(32, 7)));
-    dut_ = std::make_unique<SupervisorNode>(&lcm_, config_, *robot_, *key_);
+    dut_ = std::make_unique<SupervisorNode>(&lcm_, config_, *robot_, *key_, GetParam());
     const SplineGrid grid = world::model_grid(config_, *robot_);
     model_ = std::make_unique<RetinaModel>(
         world::sphere_model(grid, config_.procedure.nominal_globe_radius_mm, 0.2));
@@ -60,10 +63,17 @@ class SupervisorRealtime : public ::testing::Test {
     while (lcm_.handleTimeout(0) > 0) {
     }
   }
+  // The same model every time: only the first is built (on the mesh thread: waited for here,
+  // 60 s of wall time at most).
   void publish_model() {
     model_msg_.utime = utime_;
     model_msg_.seq = model_seq_++;
     publish(channels::kRetinaModel, model_msg_);
+    const auto give_up = std::chrono::steady_clock::now() + std::chrono::seconds(60);
+    while (dut_->mesh_pending() && std::chrono::steady_clock::now() < give_up) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(1));
+      dut_->service();
+    }
   }
   // One control tick: an OCT reading now and then, the state, and whatever comes back. Encodes
   // into buffers kept between calls, so the test itself does not allocate here.
@@ -91,6 +101,7 @@ class SupervisorRealtime : public ::testing::Test {
     while (lcm_.handleTimeout(0) > 0) {
     }
     dut_->on_clock(utime_);
+    dut_->service();  // as the process's event loop does
   }
   // A scan with a negative range and a state repeated with an old seq, as a faulty or replaying
   // sender would put them on the bus; encoded into buffers kept between calls.
@@ -135,7 +146,7 @@ class SupervisorRealtime : public ::testing::Test {
   int64_t utime_ = 0, state_seq_ = 0, scan_seq_ = 0, model_seq_ = 0;
 };
 
-TEST_F(SupervisorRealtime, StreamingDoesNotAllocate) {
+TEST_P(SupervisorRealtime, StreamingDoesNotAllocate) {
   run(300);
   // START, answering the newest status.
   vitreo::operator_command_t start{};
@@ -183,7 +194,7 @@ TEST_F(SupervisorRealtime, StreamingDoesNotAllocate) {
 
 // Rejecting bad input on the per-state path does not allocate either, and the health names
 // what was wrong.
-TEST_F(SupervisorRealtime, RejectingBadScansAndReplayedStatesDoesNotAllocate) {
+TEST_P(SupervisorRealtime, RejectingBadScansAndReplayedStatesDoesNotAllocate) {
   run(500);
   const InputHealth& health = dut_->io().health();
   const int64_t invalid = health.rejected(Reason::kInvalid);
@@ -214,7 +225,7 @@ TEST_F(SupervisorRealtime, RejectingBadScansAndReplayedStatesDoesNotAllocate) {
 
 // After a pause the supervisor answers the queued states at once; the echoes of those commands
 // come back behind them and are still its own, not replays.
-TEST_F(SupervisorRealtime, ItsOwnCommandsComingBackAfterABurstAreNotForeign) {
+TEST_P(SupervisorRealtime, ItsOwnCommandsComingBackAfterABurstAreNotForeign) {
   run(500);
   const int64_t foreign = dut_->foreign_commands();
   const int64_t sent = dut_->commands_sent();
@@ -235,6 +246,14 @@ TEST_F(SupervisorRealtime, ItsOwnCommandsComingBackAfterABurstAreNotForeign) {
   EXPECT_GE(dut_->commands_sent() - sent, 5 * (20 + 50) - 20);
   EXPECT_EQ(dut_->foreign_commands(), foreign);
 }
+
+INSTANTIATE_TEST_SUITE_P(MeshBuild, SupervisorRealtime,
+                         ::testing::Values(SupervisorNode::MeshBuild::kInline,
+                                           SupervisorNode::MeshBuild::kBackground),
+                         [](const ::testing::TestParamInfo<SupervisorNode::MeshBuild>& info) {
+                           return info.param == SupervisorNode::MeshBuild::kInline ? "Inline"
+                                                                                   : "OnItsThread";
+                         });
 
 }  // namespace
 }  // namespace vitreo
