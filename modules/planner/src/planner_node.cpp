@@ -475,13 +475,15 @@ void PlannerNode::plan_on_newest_model(double cpu_start_ms) {
 
 void PlannerNode::start_job(double cpu_start_ms) {
   job_.error.clear();
-  if (planning_ == Planning::kInline) {
-    // As on the planning thread: a failed job is handled by finish_plan (a failed tour goes
-    // on to the retreat), not thrown out of the handler with the phase half changed.
-    run_plan_job_caught();
-    finish_plan(critical_path_cpu_ms() - cpu_start_ms);
-    return;
-  }
+  if (planning_ == Planning::kBackground && start_plan_thread(cpu_start_ms)) return;
+  // Inline, or no thread to be had (planned here rather than waited for for ever). As on the
+  // planning thread: a failed job is handled by finish_plan (a failed tour goes on to the
+  // retreat), not thrown out of the handler with the phase half changed.
+  run_plan_job_caught();
+  finish_plan(critical_path_cpu_ms() - cpu_start_ms);
+}
+
+bool PlannerNode::start_plan_thread(double cpu_start_ms) {
   job_.handler_cpu_ms = critical_path_cpu_ms() - cpu_start_ms;
   plan_done_.store(false, std::memory_order_relaxed);
   try {
@@ -491,12 +493,11 @@ void PlannerNode::start_job(double cpu_start_ms) {
       job_.cpu_ms = critical_path_cpu_ms() - cpu0;
       plan_done_.store(true, std::memory_order_release);
     });
-    plan_in_flight_ = true;
   } catch (const std::system_error&) {
-    // No thread to be had: planned here, as inline, rather than waited for for ever.
-    run_plan_job_caught();
-    finish_plan(critical_path_cpu_ms() - cpu_start_ms);
+    return false;
   }
+  plan_in_flight_ = true;
+  return true;
 }
 
 void PlannerNode::start_refresh() {

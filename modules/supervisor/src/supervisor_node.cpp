@@ -717,12 +717,12 @@ Reason SupervisorNode::on_model(const vitreo::retina_model_t& msg) {
   if (same) {
     // The newest changed model is the one it repeats: whichever surface that is, in use, being
     // built or waiting, now dates from this message.
-    if (queued_model_) {
-      queued_seq_ = msg.seq;
-      queued_arrived_us_ = now_us_;
-    } else if (mesh_in_flight_) {
-      building_seq_ = msg.seq;
-      building_arrived_us_ = now_us_;
+    DatedModel* newest = queued_model_    ? &*queued_model_
+                         : mesh_pending() ? &*mesh_job_.model
+                                          : nullptr;
+    if (newest) {
+      newest->seq = msg.seq;
+      newest->arrived_us = now_us_;
     } else {
       note_model(msg.seq, now_us_);
     }
@@ -733,30 +733,29 @@ Reason SupervisorNode::on_model(const vitreo::retina_model_t& msg) {
     io_.reject_because(model_error_.c_str());
     return Reason::kInvalid;
   }
-  if (mesh_build_ == MeshBuild::kInline) {
-    check_.set_model(*model);  // if it throws, the model is not taken
-    last_model_ = msg;
-    have_last_model_ = true;
-    take_surface(msg.seq, now_us_);
-    return Reason::kNone;
+  DatedModel dated{std::move(*model), msg.seq, now_us_};
+  if (mesh_pending()) {
+    queued_model_ = std::move(dated);  // a model that waited for it is superseded
+  } else {
+    build_surface(std::move(dated));  // if it throws, the model is not taken
   }
   last_model_ = msg;
   have_last_model_ = true;
-  if (mesh_in_flight_) {
-    queued_model_ = std::move(model);  // a model that waited for it is superseded
-    queued_seq_ = msg.seq;
-    queued_arrived_us_ = now_us_;
-  } else {
-    start_mesh_job(std::move(*model), msg.seq, now_us_);
-  }
   return Reason::kNone;
 }
 
-void SupervisorNode::start_mesh_job(RetinaModel model, int64_t seq, int64_t arrived_us) {
-  mesh_job_.model = std::move(model);
+void SupervisorNode::build_surface(DatedModel model) {
+  if (mesh_build_ == MeshBuild::kBackground) {
+    mesh_job_.model = std::move(model);
+    if (start_mesh_thread()) return;
+    model = std::move(*mesh_job_.model);  // no thread to be had: built here, not waited for
+  }
+  check_.set_model(model.model);
+  take_surface(model.seq, model.arrived_us);
+}
+
+bool SupervisorNode::start_mesh_thread() {
   mesh_job_.error.clear();
-  building_seq_ = seq;
-  building_arrived_us_ = arrived_us;
   mesh_done_.store(false, std::memory_order_relaxed);
   // The thread reads the surface in use (the seeds of the new one) and nothing of this node
   // writes it until the thread is done: service() takes the new surface after the join.
@@ -771,7 +770,7 @@ void SupervisorNode::start_mesh_job(RetinaModel model, int64_t seq, int64_t arri
       mesh_job_.retired.reset();
       if (before_mesh_built_) before_mesh_built_();
       try {
-        mesh_job_.surface = check_.make_surface(*mesh_job_.model);
+        mesh_job_.surface = check_.make_surface(mesh_job_.model->model);
       } catch (const std::exception& error) {
         mesh_job_.error = error.what();
       } catch (...) {
@@ -779,33 +778,31 @@ void SupervisorNode::start_mesh_job(RetinaModel model, int64_t seq, int64_t arri
       }
       mesh_done_.store(true, std::memory_order_release);
     });
-    mesh_in_flight_ = true;
   } catch (const std::system_error&) {
-    // No thread to be had: built here, as in the handler, rather than waited for for ever.
-    check_.set_surface(check_.make_surface(*mesh_job_.model));
-    take_surface(seq, arrived_us);
+    return false;
   }
+  return true;
 }
 
 void SupervisorNode::service() {
-  if (!mesh_in_flight_ || !mesh_done_.load(std::memory_order_acquire)) return;
+  if (!mesh_pending() || !mesh_done_.load(std::memory_order_acquire)) return;
   mesh_thread_.join();
-  mesh_in_flight_ = false;
+  const DatedModel& built = *mesh_job_.model;
   if (mesh_job_.error.empty()) {
     mesh_job_.retired = check_.shared_surface();
     check_.set_surface(std::move(mesh_job_.surface));
-    take_surface(building_seq_, building_arrived_us_);
+    take_surface(built.seq, built.arrived_us);
   } else {
     // Counted as the model's rejection, as it is when the handler builds the surface itself.
     std::snprintf(text_.data(), text_.size(), "model seq %lld: its bound surface failed: %s",
-                  static_cast<long long>(building_seq_), mesh_job_.error.c_str());
+                  static_cast<long long>(built.seq), mesh_job_.error.c_str());
     io_.health().reject(Reason::kInvalid, channels::kRetinaModel, text_.data());
     if (!queued_model_) have_last_model_ = false;  // its next repeat is built again
   }
   if (queued_model_) {
-    RetinaModel next = std::move(*queued_model_);
+    DatedModel next = std::move(*queued_model_);
     queued_model_.reset();
-    start_mesh_job(std::move(next), queued_seq_, queued_arrived_us_);
+    build_surface(std::move(next));
   }
 }
 

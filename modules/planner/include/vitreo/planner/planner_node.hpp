@@ -158,6 +158,8 @@ class PlannerNode {
   void plan_on_newest_model(double cpu_start_ms);
   /// Runs job_ at once (kInline) or starts it on the planning thread (kBackground).
   void start_job(double cpu_start_ms);
+  /// Starts job_ on the planning thread; false if no thread can be had.
+  bool start_plan_thread(double cpu_start_ms);
   /// After a re-plan's trajectory went out (or failed): the rest of that re-plan, the later
   /// layers' refresh (CoveragePlanner::refresh_later), as a job of its own, on the re-plan's
   /// model.

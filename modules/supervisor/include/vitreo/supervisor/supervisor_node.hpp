@@ -119,7 +119,7 @@ class SupervisorNode {
   /// step); it is not real-time safe. Does nothing in kInline.
   void service();
   /// kBackground: a changed model's surface is being built, or waits to be.
-  bool mesh_pending() const { return mesh_in_flight_; }
+  bool mesh_pending() const { return mesh_thread_.joinable(); }
   /// Test seam (kBackground): runs on the mesh thread before each surface is built. A test holds
   /// the thread there to see states answered meanwhile: a build alone is over in a few ms.
   void set_before_mesh_built(std::function<void()> hook) { before_mesh_built_ = std::move(hook); }
@@ -163,13 +163,23 @@ class SupervisorNode {
   Reason on_trajectory(const vitreo::trajectory_t& trajectory);
   Reason on_operator(const vitreo::operator_command_t& request);
   Reason on_command_seen(const vitreo::robot_command_t& command);
+  // A changed model, with the seq and arrival of the newest message that repeats it.
+  struct DatedModel {
+    RetinaModel model;
+    int64_t seq = -1;
+    int64_t arrived_us = 0;
+  };
   // A changed model's surface is in use (check_): counts it and checks what was accepted on an
   // older one against it.
   void take_surface(int64_t seq, int64_t arrived_us);
   // A model in use (changed or not) came at arrived_us: the model watchdog and the movement
   // clearance count from there.
   void note_model(int64_t seq, int64_t arrived_us);
-  void start_mesh_job(RetinaModel model, int64_t seq, int64_t arrived_us);
+  // Builds the model's surface: on the mesh thread (kBackground), or here, taking it at once
+  // (kInline, or where no thread can be had).
+  void build_surface(DatedModel model);
+  // Starts the mesh thread on mesh_job_.model; false if no thread can be had.
+  bool start_mesh_thread();
 
   // State changes; all of them publish a status at once.
   void enter(SupervisorState state, SupervisorReason reason, const char* text);
@@ -236,24 +246,21 @@ class SupervisorNode {
   // unchanged model is recognised by; none before the first, or after a build that failed).
   vitreo::retina_model_t last_model_{};
   bool have_last_model_ = false;
-  // kBackground: the surface being built (the thread drops retired, writes surface and error,
-  // then done), and the newest changed model that came meanwhile. The seq and arrival of either
-  // move on with unchanged models.
+  // kBackground: the surface being built (the thread reads the model, drops retired, writes
+  // surface and error, then done; the LCM thread moves the model's seq and arrival on with
+  // unchanged models), and the newest changed model that came meanwhile.
   MeshBuild mesh_build_;
   struct MeshJob {
-    std::optional<RetinaModel> model;
+    std::optional<DatedModel> model;
     std::shared_ptr<const safety::BoundSurface> surface;
     std::shared_ptr<const safety::BoundSurface> retired;  // freed on the thread, not the LCM's
     std::string error;
   };
   MeshJob mesh_job_;
-  bool mesh_in_flight_ = false;
   std::atomic<bool> mesh_done_{false};
-  std::thread mesh_thread_;
+  std::thread mesh_thread_;  // joinable while a build is in flight
   std::function<void()> before_mesh_built_;
-  int64_t building_seq_ = -1, building_arrived_us_ = 0;
-  std::optional<RetinaModel> queued_model_;
-  int64_t queued_seq_ = -1, queued_arrived_us_ = 0;
+  std::optional<DatedModel> queued_model_;
   bool have_scan_ = false;
   int64_t last_scan_us_ = 0;
   vitreo::oct_scan_t scan_{};
