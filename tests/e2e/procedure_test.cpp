@@ -11,11 +11,11 @@
 #include <cstdio>
 #include <functional>
 #include <string>
-#include <thread>
 #include <vector>
 
 #include "../support/rejected_trajectories.hpp"
 #include "../support/rejection_count.hpp"
+#include "../support/wall_clock_wait.hpp"
 #include "vitreo/core/channels.hpp"
 #include "vitreo/planner/planner_node.hpp"
 #include "vitreo/planner_status_t.hpp"
@@ -263,10 +263,12 @@ TEST(FullProcedure, PlanningOnItsOwnThreadTheWorldGoesOnWhileTheTourIsPlanned) {
                      });
     world.planner()->set_before_tour_planned([&] {
       const int64_t states_before = states.load();
-      const auto give_up = std::chrono::steady_clock::now() + std::chrono::seconds(60);
-      while (statuses_while_touring.load() < kStatuses && states.load() - states_before < 10000 &&
-             std::chrono::steady_clock::now() < give_up)
-        std::this_thread::sleep_for(std::chrono::microseconds(100));
+      vitreo::testing::wait_on_wall_clock(
+          [&] {
+            return statuses_while_touring.load() >= kStatuses ||
+                   states.load() - states_before >= 10000;
+          },
+          {}, std::chrono::microseconds(100));
     });
   });
   EXPECT_TRUE(toured);

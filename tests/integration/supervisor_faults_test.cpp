@@ -5,12 +5,11 @@
 #include <gtest/gtest.h>
 
 #include <atomic>
-#include <chrono>
 #include <cmath>
 #include <functional>
 #include <limits>
-#include <thread>
 
+#include "../support/wall_clock_wait.hpp"
 #include "vitreo/core/channels.hpp"
 #include "vitreo/core/geometry.hpp"
 #include "vitreo/world/lockstep_world.hpp"
@@ -76,12 +75,8 @@ class SupervisorFaults : public ::testing::Test {
   // With the mesh on its thread: lets it finish, the world's time standing still, and takes its
   // surface (60 s of wall time at most).
   bool await_mesh() {
-    const auto give_up = std::chrono::steady_clock::now() + std::chrono::seconds(60);
-    while (sup().mesh_pending() && std::chrono::steady_clock::now() < give_up) {
-      std::this_thread::sleep_for(std::chrono::milliseconds(1));
-      sup().service();
-    }
-    return !sup().mesh_pending();
+    return testing::wait_on_wall_clock([&] { return !sup().mesh_pending(); },
+                                       [&] { sup().service(); });
   }
   JointVector here() { return current_setpoint(*world_); }
   JointVector measured() {
@@ -1196,9 +1191,7 @@ class SupervisorMeshThread : public SupervisorFaults {
   void hold_mesh_thread() {
     sup().set_before_mesh_built([this] {
       held_.store(true);
-      const auto give_up = std::chrono::steady_clock::now() + std::chrono::seconds(60);
-      while (!release_.load() && std::chrono::steady_clock::now() < give_up)
-        std::this_thread::sleep_for(std::chrono::milliseconds(1));
+      testing::wait_on_wall_clock([this] { return release_.load(); });
     });
   }
   std::atomic<bool> held_{false}, release_{false};
@@ -1210,10 +1203,8 @@ TEST_F(SupervisorMeshThread, StatesAreAnsweredWhileANewModelsMeshIsBuilt) {
   ASSERT_NE(before, nullptr);
   hold_mesh_thread();
   use_sigma(0.15);  // a changed model: its mesh is built on the thread
-  const auto give_up = std::chrono::steady_clock::now() + std::chrono::seconds(60);
-  while (!held_.load() && std::chrono::steady_clock::now() < give_up)
-    std::this_thread::sleep_for(std::chrono::milliseconds(1));
-  ASSERT_TRUE(held_.load()) << "no mesh built for the changed model";
+  ASSERT_TRUE(testing::wait_on_wall_clock([this] { return held_.load(); }))
+      << "no mesh built for the changed model";
   const int64_t seq_before = sup().model_seq();
   // 0.2 s of states while the thread is held: every one answered, on the model before.
   const int64_t sent = sup().commands_sent();

@@ -5,11 +5,10 @@
 #include <gtest/gtest.h>
 
 #include <atomic>
-#include <chrono>
 #include <cstdlib>
 #include <new>
-#include <thread>
 
+#include "../support/wall_clock_wait.hpp"
 #include "vitreo/core/channels.hpp"
 #include "vitreo/core/system_config.hpp"
 #include "vitreo/supervisor/supervisor_node.hpp"
@@ -69,11 +68,8 @@ class SupervisorRealtime : public ::testing::TestWithParam<SupervisorNode::MeshB
     model_msg_.utime = utime_;
     model_msg_.seq = model_seq_++;
     publish(channels::kRetinaModel, model_msg_);
-    const auto give_up = std::chrono::steady_clock::now() + std::chrono::seconds(60);
-    while (dut_->mesh_pending() && std::chrono::steady_clock::now() < give_up) {
-      std::this_thread::sleep_for(std::chrono::milliseconds(1));
-      dut_->service();
-    }
+    ASSERT_TRUE(testing::wait_on_wall_clock([&] { return !dut_->mesh_pending(); },
+                                            [&] { dut_->service(); }));
   }
   // One control tick: an OCT reading now and then, the state, and whatever comes back. Encodes
   // into buffers kept between calls, so the test itself does not allocate here.
