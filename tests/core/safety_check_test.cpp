@@ -80,6 +80,29 @@ TEST_F(SafetyCheckTest, PoseFaults) {
   EXPECT_EQ(dut_.check_pose({0.1, 0.05, 0.0, z_ok}, 0.6).fault, Fault::kMargin);
 }
 
+TEST_F(SafetyCheckTest, ThePoseCheckExceptClearanceFindsEveryOtherFault) {
+  // Past the bound and within the margin pass (what the stop room asks of a stop's end) ...
+  const double z_past = dut_.surface()->bound_radius_mm(0.1, 0.05) + 0.3;
+  EXPECT_TRUE(dut_.check_pose_except_clearance({0.1, 0.05, 0.0, std::min(z_past, 23.9)}).ok());
+  EXPECT_TRUE(
+      dut_.check_pose_except_clearance({0.1, 0.05, 0.0, depth_for_axial_gap(0.1, 0.05, 0.45)})
+          .ok());
+  // ... every other fault of check_pose is found.
+  const double trocar_end_mm = procedure_.trocar_end_depth_mm;
+  EXPECT_TRUE(dut_.check_pose_except_clearance({0.1, 0.05, 0.0, trocar_end_mm}).ok());
+  EXPECT_EQ(dut_.check_pose_except_clearance({0.1, 0.05, 0.0, trocar_end_mm - 0.001}).fault,
+            Fault::kTrocar);
+  EXPECT_EQ(dut_.check_pose_except_clearance({0.1, 0.05, 0.0, NAN}).fault, Fault::kNonFinite);
+  EXPECT_EQ(dut_.check_pose_except_clearance({1.5, 0.05, 0.0, 8.0}).fault, Fault::kJointLimit);
+  const LensConfig& lens = procedure_.lens;
+  const DirectionDepth at_lens =
+      to_direction_depth({lens.centre_mm[0], lens.centre_mm[1], lens.centre_mm[2]});
+  EXPECT_EQ(dut_.check_pose_except_clearance({at_lens.phi, at_lens.psi, 0.0, 5.0}).fault,
+            Fault::kLensCone);
+  SafetyCheck fresh(procedure_, SafetyCheckConfig{}, robot_);
+  EXPECT_EQ(fresh.check_pose_except_clearance({0.0, 0.0, 0.0, 6.0}).fault, Fault::kNoModel);
+}
+
 TEST_F(SafetyCheckTest, NoModelMeansNoGeometricPass) {
   SafetyCheck fresh(procedure_, SafetyCheckConfig{}, robot_);
   EXPECT_EQ(fresh.check_pose({0.0, 0.0, 0.0, 6.0}).fault, Fault::kNoModel);

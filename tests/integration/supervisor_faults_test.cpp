@@ -486,6 +486,32 @@ TEST_F(SupervisorFaults, TrocarZoneIsRejected) {
   expect_rejected_without_motion(shallow, "trocar");
 }
 
+TEST_F(SupervisorFaults, ASetpointWhoseStopWouldLeaveTheEyeIsBlockedAndTheHoldSaysHowDeep) {
+  // A move out to the trocar's end itself passes (the tip may be at that depth), but near its
+  // end the stop after a setpoint, from the end of the robot's coast, would go beyond it.
+  go_to_working_pose();
+  JointVector out = here();
+  const double trocar_end_mm = config_.procedure.trocar_end_depth_mm;
+  out[kInsertion] = trocar_end_mm;
+  const int64_t accepted = sup().trajectories_accepted();
+  const double duration_s = move_duration(here(), out);
+  send_move(out, duration_s);
+  ASSERT_EQ(sup().trajectories_accepted(), accepted + 1) << sup().last_rejection();
+  world_->run_for(duration_s + 0.5);
+  ASSERT_EQ(sup().state(), State::kHold) << sup().reason_text();
+  char trocar_end[64];
+  std::snprintf(trocar_end, sizeof trocar_end, "short of the trocar's end at %.3f mm",
+                trocar_end_mm);
+  const std::string reason = sup().reason_text();
+  EXPECT_NE(reason.find("setpoint blocked: trocar zone (its stop reaches depth "),
+            std::string::npos)
+      << reason;
+  EXPECT_NE(reason.find(trocar_end), std::string::npos) << reason;
+  // The stop from the setpoint before kept to the eye.
+  EXPECT_GE(measured()[kInsertion], trocar_end_mm - 1e-6);
+  EXPECT_LT(measured()[kInsertion], trocar_end_mm + 0.1);
+}
+
 TEST_F(SupervisorFaults, VelocityAndJointLimitsAreRejectedAndNoSetpointExceedsThem) {
   int64_t too_fast = 0;
   const double dt = static_cast<double>(world_->period_us()) * 1e-6;

@@ -7,10 +7,12 @@
 
 #include <cmath>
 #include <limits>
+#include <tuple>
 
 #include "planner_test_support.hpp"
 #include "vitreo/core/geometry.hpp"
 #include "vitreo/core/system_config.hpp"
+#include "vitreo/core/trajectory.hpp"
 #include "vitreo/planner/timing.hpp"
 
 namespace vitreo::planner {
@@ -81,7 +83,8 @@ class StopRoom : public ::testing::Test {
   };
 
   // Every point's stop at its cap passes check_stop and keeps the margin on the dense line; where
-  // the full speed's stop keeps it with room to spare, the cap is the speed limit.
+  // the full speed's stop keeps it with room to spare and ends in the eye, the cap is the speed
+  // limit.
   static Counts expect_caps_hold(const std::vector<Eigen::Vector3d>& points) {
     const StopRoomOptions o = options();
     const std::vector<double> arc = arc_of(points);
@@ -98,11 +101,20 @@ class StopRoom : public ::testing::Test {
           v[u] = speed_mm_s * (qb[u] - qa[u]) / (arc[b] - arc[a]);
         return check_->stop_reach(q, v, o.stop_deceleration_fraction);
       };
+      // The stop's end, and where it would be from the next point: the profile may brake from
+      // this cap through the step to it. Both in the eye, outside the cone, within the limits.
+      auto ends_in_the_eye = [&](const JointVector& end) {
+        JointVector end_ahead = end;
+        for (size_t u = 0; u < end.size(); ++u) end_ahead[u] += qb[u] - q[u];
+        return check_->check_pose_except_clearance(end).ok() &&
+               check_->check_pose_except_clearance(end_ahead).ok();
+      };
       const double speed = std::min(cap[j], o.tip_speed_mm_s);
       if (speed > o.floor_speed_mm_s) {  // the floor promises nothing: not even it may fit
         const JointVector end = stop_at(speed);
         const safety::PoseReport report = check_->check_stop(q, end);
         EXPECT_TRUE(report.ok()) << "point " << j << " at " << speed << " mm/s";
+        EXPECT_TRUE(ends_in_the_eye(end)) << "point " << j << " at " << speed << " mm/s";
         EXPECT_GE(dense_min_clearance_mm(q, end), config_->procedure.safety_margin_mm)
             << "point " << j;
       }
@@ -110,7 +122,8 @@ class StopRoom : public ::testing::Test {
       const JointVector full = stop_at(o.tip_speed_mm_s);
       const double full_mm = safety::tip_travel_bound_mm(q, full);
       const double need_mm = check_->stop_clearance_needed_mm(full_mm) + 0.01;
-      if (dense_min_clearance_mm(q, full) >= need_mm + full_mm / 16.0 + 0.01) {
+      if (ends_in_the_eye(full) &&
+          dense_min_clearance_mm(q, full) >= need_mm + full_mm / 16.0 + 0.01) {
         EXPECT_GE(cap[j], o.tip_speed_mm_s) << "point " << j << " is slowed needlessly";
       }
       if (cap[j] < o.tip_speed_mm_s) {
@@ -152,6 +165,67 @@ TEST_F(StopRoom, AlongTheWallTheStopsKeepTheMarginAndRoomySpansRunAtTheLimit) {
   ASSERT_GT(points.size(), 20u);
   const Counts counts = expect_caps_hold(points);
   EXPECT_GT(counts.unlimited, 5);
+}
+
+TEST_F(StopRoom, OutToTheTrocarsEndEveryStopStaysInTheEye) {
+  // Straight out along the axis, far from the retina, to 0.027 mm below the trocar's end in
+  // steps of 0.05 mm (the default eye's final retreat): clearance never binds, the trocar zone
+  // does.
+  const double trocar_end_mm = config_->procedure.trocar_end_depth_mm;
+  const Eigen::Vector3d axis = direction(0.0105, 0.5967);
+  std::vector<Eigen::Vector3d> points;
+  for (int k = 40; k >= 0; --k) points.push_back((trocar_end_mm + 0.027 + 0.05 * k) * axis);
+  const Counts counts = expect_caps_hold(points);
+  // Some way in the stop fits whole; the last few tenths of a millimetre are slowed.
+  EXPECT_GT(counts.unlimited, 10);
+  EXPECT_GT(counts.between, 3);
+}
+
+TEST_F(StopRoom, NoSetpointOfARetreatTimedUnderItsCapsIsBlocked) {
+  // What the supervisor does with the planner's retreats out to just below the trocar's end:
+  // every setpoint of the timed trajectory (sampled at 1 kHz from its waypoints) passes
+  // check_stop from the end of its coast. The first is the default eye's final retreat (0.1 mm in
+  // two steps; a setpoint 0.035 mm before its end was blocked, its stop 0.1 um beyond the
+  // trocar's end). The second ends 0.02 mm below it, as the planner's shortest retreats do
+  // (PlannerNode::retreat_depth_mm): with caps for clearance alone a stop went 8 um beyond the
+  // end, and with caps that ignore the braking through the step after a point 10 um. The last
+  // runs from 8 mm deep in the planner's 0.2 mm steps.
+  const double trocar_end_mm = config_->procedure.trocar_end_depth_mm;
+  const Eigen::Vector3d axis = direction(0.0105, 0.5967);
+  const planner::TimingLimits limits = planner::TimingLimits::from(
+      *robot_, config_->procedure.tip_speed_mm_s, config_->procedure.tip_acceleration_mm_s2);
+  const double fraction = config_->supervisor.stop_deceleration_fraction;
+  for (const auto& [from_mm, to_mm, steps] :
+       {std::tuple{trocar_end_mm + 0.127, trocar_end_mm + 0.027, 2},
+        std::tuple{trocar_end_mm + 0.42, trocar_end_mm + 0.02, 3},
+        std::tuple{8.0, trocar_end_mm + 0.2, 23}}) {
+    std::vector<Eigen::Vector3d> points;
+    for (int i = 0; i <= steps; ++i)
+      points.push_back((from_mm + (to_mm - from_mm) * i / steps) * axis);
+    const std::vector<double> cap =
+        stop_room_speed_caps(*check_, points, arc_of(points), 0.0, options());
+    const TimedPath timed = time_parameterize(points, 0.0, 0.0, 0.0, limits, nullptr, &cap);
+    const std::vector<Waypoint> waypoints = sample_timed_path(
+        timed, 0, config_->planner.waypoint_period_s, std::numeric_limits<double>::infinity(), 0.0);
+    ASSERT_GE(waypoints.size(), 3u);
+    for (const Waypoint& w : waypoints)
+      std::printf("DBG %.3f %.4f %.4f\n", w.utime * 1e-6, w.position[kInsertion],
+                  w.velocity[kInsertion]);
+    int setpoints = 0;
+    for (int64_t t = 0; t <= waypoints.back().utime; t += 1000, ++setpoints) {
+      const JointSample s = sample_waypoints(waypoints, t);
+      if (t % 10000 == 0)
+        std::printf("DBG %.3f %.4f %.4f -> %.4f\n", t * 1e-6, s.position[kInsertion],
+                    s.velocity[kInsertion],
+                    check_->stop_reach(s.position, s.velocity, fraction)[kInsertion]);
+      const safety::PoseReport report =
+          check_->check_stop(s.position, check_->stop_reach(s.position, s.velocity, fraction));
+      ASSERT_TRUE(report.ok()) << "from " << from_mm << " mm: at " << t * 1e-6 << " s, depth "
+                               << s.position[kInsertion] << " mm, "
+                               << safety::fault_name(report.fault);
+    }
+    EXPECT_GT(setpoints, 100);
+  }
 }
 
 TEST_F(StopRoom, BoundsFromTheLineBeforeGiveTheCapsOfQueriesAloneWithFewerQueries) {

@@ -13,7 +13,11 @@ namespace vitreo::planner {
 
 namespace {
 
-constexpr int kPieces = 16;  // the full stop's line is bounded from samples k / kPieces along it
+constexpr int kPieces = 16;
+// A tip clearance taken as proven: check_pose_knowing then checks only what is not clearance.
+constexpr double kClearanceProven =
+    std::numeric_limits<double>::infinity();  // the full stop's line is bounded from samples k /
+                                              // kPieces along it
 // Increasing: the bound only falls and the need only grows as the stop gets longer.
 constexpr double kSpeedShares[] = {0.05, 0.1, 0.2, 0.3, 0.4, 0.55, 0.7, 0.85};
 
@@ -43,6 +47,12 @@ class StopLine {
 
   double full_mm() const { return full_mm_; }
   const LineSamples& samples() const { return samples_; }
+  /// The joints a share t of the way along the line.
+  JointVector at(double t) const {
+    JointVector q;
+    for (size_t u = 0; u < q.size(); ++u) q[u] = from_[u] + t * (to_[u] - from_[u]);
+    return q;
+  }
 
   /// Whether the clearance along the line's first `reach` pieces (0 < reach <= kPieces) is at
   /// least need_mm for sure: the bound on a span from its ends, halved where it does not suffice.
@@ -80,10 +90,7 @@ class StopLine {
 
  private:
   void place(int k) {
-    if (samples_.known_at(k)) return;
-    const double t = static_cast<double>(k) / kPieces;
-    JointVector& at = samples_.at[k];
-    for (size_t u = 0; u < at.size(); ++u) at[u] = from_[u] + t * (to_[u] - from_[u]);
+    if (!samples_.known_at(k)) samples_.at[k] = at(static_cast<double>(k) / kPieces);
   }
   // The clearance at sample k, queried.
   double clearance_mm(int k) {
@@ -145,8 +152,22 @@ std::vector<double> stop_room_speed_caps(const safety::SafetyCheck& check,
       auto reached = [&](double share) {  // fraction of the full speed's line
         return share * (coast_s + share * half_stop_s) / (coast_s + half_stop_s);
       };
+      // check_stop also checks the stop's end for what is not clearance: the trocar zone, the
+      // lens cone, the joint limits (the joints run linearly along the line, so its end decides
+      // the depth and the limits). The profile may brake through the step to the next point
+      // from this point's cap, so the stop must also fit from there: the default eye's final
+      // retreat, 0.1 mm out in two steps to just below the trocar's end, had a setpoint blocked
+      // when its stop left the eye, first at the speed limit and then 0.035 mm before the end.
+      auto ends_in_the_eye = [&](double reach) {
+        const JointVector end = line.at(reach);
+        JointVector end_ahead = end;
+        for (size_t u = 0; u < end.size(); ++u) end_ahead[u] += qb[u] - q[u];
+        return check.check_pose_except_clearance(end).ok() &&
+               check.check_pose_except_clearance(end_ahead).ok();
+      };
       auto fits = [&](double share) {
-        return line.holds(reached(share) * kPieces, need(reached(share) * line.full_mm()));
+        const double reach = reached(share);
+        return ends_in_the_eye(reach) && line.holds(reach * kPieces, need(reach * line.full_mm()));
       };
       // Most stops fit whole, even near the wall; otherwise the fastest share that fits.
       if (fits(1.0)) {

@@ -408,11 +408,25 @@ bool SupervisorNode::check_setpoint(const JointSample& next, const JointSample& 
     last_clearance_mm_ = report->tip_clearance_mm;
     min_clearance_mm_ = std::min(min_clearance_mm_, report->tip_clearance_mm);
   }
-  if (!report->ok()) {
+  if (report->fault == safety::Fault::kMargin) {
     std::snprintf(text_.data(), text_.size(),
                   "setpoint blocked: %s (clearance %.3f mm, needs %.3f mm; stop within %.3f mm)",
                   safety::fault_name(report->fault), report->tip_clearance_mm,
                   report->required_clearance_mm, stop_mm);
+    return false;
+  }
+  if (report->fault == safety::Fault::kTrocar) {
+    const double trocar_end_mm = config_.procedure.trocar_end_depth_mm;
+    std::snprintf(text_.data(), text_.size(),
+                  "setpoint blocked: %s (its stop reaches depth %.4f mm, %.2f um short of the "
+                  "trocar's end at %.3f mm; stop within %.3f mm)",
+                  safety::fault_name(report->fault), report->depth_mm,
+                  1e3 * (trocar_end_mm - report->depth_mm), trocar_end_mm, stop_mm);
+    return false;
+  }
+  if (!report->ok()) {
+    std::snprintf(text_.data(), text_.size(), "setpoint blocked: %s (stop within %.3f mm)",
+                  safety::fault_name(report->fault), stop_mm);
     return false;
   }
   if (const char* why = oct_guard(next, report->sigma_mm, stop_mm)) {

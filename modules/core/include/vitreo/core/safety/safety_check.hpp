@@ -134,6 +134,11 @@ class SafetyCheck {
   /// tip clearance saturates 2 mm above that (tip_clearance_mm() gives it uncapped).
   /// Real-time safe (no allocation): the lens is checked by its cone only.
   PoseReport check_pose(const JointVector& q, double extra_clearance_mm = 0.0) const;
+  /// What check_pose checks but the tip's clearance (finite joints, joint limits, trocar zone,
+  /// lens cone, the model's domain), without querying the surface. Real-time safe.
+  PoseReport check_pose_except_clearance(const JointVector& q) const {
+    return check_pose_knowing(q, 0.0, std::numeric_limits<double>::infinity());
+  }
 
   /// Where a controlled stop from (q, v) comes to rest: every joint decelerates uniformly over
   /// the time the slowest needs at `fraction` of its URDF acceleration, so the joints move on the
