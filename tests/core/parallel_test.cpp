@@ -8,6 +8,7 @@
 #include <atomic>
 #include <stdexcept>
 #include <string>
+#include <system_error>
 #include <thread>
 #include <vector>
 
@@ -103,6 +104,25 @@ TEST(ParallelFor, TheCriticalPathCountsTheSlowestThread) {
     if (i == 1) burn_cpu_ms(20.0);
   });
   EXPECT_NEAR(critical_path_cpu_ms() - path_before_ms, thread_cpu_ms() - cpu_before_ms, 1.0);
+}
+
+TEST(TryStartThread, StartsTheBodyOrSaysThatNoThreadCouldBeHad) {
+  std::atomic<bool> ran{false};
+  std::thread thread;
+  ASSERT_TRUE(try_start_thread(
+      start_std_thread, [&] { ran.store(true); }, &thread));
+  ASSERT_TRUE(thread.joinable());
+  thread.join();
+  EXPECT_TRUE(ran.load());
+  // A system with no thread to give: false, the body not run, the thread left as it was.
+  const ThreadStart none = [](std::function<void()>) -> std::thread {
+    throw std::system_error(std::make_error_code(std::errc::resource_unavailable_try_again));
+  };
+  ran.store(false);
+  EXPECT_FALSE(try_start_thread(
+      none, [&] { ran.store(true); }, &thread));
+  EXPECT_FALSE(thread.joinable());
+  EXPECT_FALSE(ran.load());
 }
 
 }  // namespace

@@ -12,6 +12,8 @@
 #include <functional>
 #include <map>
 #include <string>
+#include <system_error>
+#include <thread>
 
 #include "../planner/planner_test_support.hpp"
 #include "../support/rejected_trajectories.hpp"
@@ -353,6 +355,38 @@ TEST(PlannerWorld, PlansOnItsOwnThreadWhileTheWorldGoesOn) {
       << s.reason_text;
   EXPECT_GE(world.min_truth_distance_mm(), config.procedure.safety_margin_mm);
   EXPECT_FALSE(world.tip_entered_trocar());
+}
+
+// Where the system has no thread to give, the planning thread's node plans in the handler, as
+// the lockstep world does, rather than waiting for a plan that never comes.
+TEST(PlannerWorld, WithNoThreadToBeHadItPlansInTheHandler) {
+  StandInWorld stand_in(PlannerNode::Planning::kBackground);
+  LockstepWorld& world = stand_in.world;
+  PlannerNode& planner = *world.planner();
+  int starts = 0;
+  planner.set_thread_start([&](std::function<void()>) -> std::thread {
+    ++starts;
+    throw std::system_error(std::make_error_code(std::errc::resource_unavailable_try_again));
+  });
+  ASSERT_TRUE(stand_in.start_onto_the_first_layer()) << world.supervisor().reason_text();
+  ASSERT_GT(world.supervisor_status().trajectories_accepted, 0)
+      << world.supervisor_status().reason_text;
+  const size_t replans_before = planner.replan_latencies_ms().size();
+  const int64_t accepted_before = world.supervisor_status().trajectories_accepted;
+  for (int k = 0; k < 5; ++k) {
+    stand_in.new_model(k);
+    for (int i = 0; i < 100; ++i) {
+      world.run_for(0.01);
+      ASSERT_FALSE(planner.plan_running()) << "t " << world.time_s();
+    }
+  }
+  EXPECT_GE(planner.replan_latencies_ms().size(), replans_before + 5);
+  EXPECT_GT(starts, 5);  // every job asked for a thread
+  EXPECT_GT(world.supervisor_status().trajectories_accepted, accepted_before + 3);
+  EXPECT_EQ(world.supervisor_status().state,
+            static_cast<int8_t>(vitreo::supervisor_status_t::STATE_RUNNING))
+      << world.supervisor_status().reason_text;
+  stand_in.expect_safe();
 }
 
 // A trajectory from rest holds still at its start for as long as the supervisor would take it

@@ -8,6 +8,8 @@
 #include <cmath>
 #include <functional>
 #include <limits>
+#include <system_error>
+#include <thread>
 
 #include "../support/wall_clock_wait.hpp"
 #include "vitreo/core/channels.hpp"
@@ -1220,6 +1222,12 @@ class SupervisorMeshThread : public SupervisorFaults {
       testing::wait_on_wall_clock([this] { return release_.load(); });
     });
   }
+  // From now on the node can have no thread, as on a system at its limit of threads.
+  void take_away_threads() {
+    sup().set_thread_start([](std::function<void()>) -> std::thread {
+      throw std::system_error(std::make_error_code(std::errc::resource_unavailable_try_again));
+    });
+  }
   std::atomic<bool> held_{false}, release_{false};
 };
 
@@ -1261,6 +1269,29 @@ TEST_F(SupervisorMeshThread, AModelThatForbidsTheMoveHoldsItOnceItsMeshIsBuilt) 
     EXPECT_TRUE(sup().mesh_pending());
     release_.store(true);
     ASSERT_TRUE(await_mesh());  // its service takes the surface and holds
+  });
+}
+
+TEST_F(SupervisorMeshThread, WithNoThreadToBeHadAModelsMeshIsBuiltInItsHandler) {
+  // Not waited for for ever: the handler builds it, and the next state is checked on it.
+  go_to_working_pose();
+  const safety::BoundSurface* before = sup().check().surface();
+  take_away_threads();
+  use_sigma(0.15);
+  EXPECT_FALSE(sup().mesh_pending());
+  ASSERT_NE(sup().check().surface(), before);
+  EXPECT_DOUBLE_EQ(sup().check().surface()->sigma_mm(0.05, -0.05), 0.15);
+  const int64_t sent = sup().commands_sent();
+  world_->run_for(0.2);
+  EXPECT_EQ(sup().commands_sent(), sent + 200);
+  EXPECT_EQ(sup().state(), State::kRunning) << sup().reason_text();
+}
+
+TEST_F(SupervisorMeshThread, WithNoThreadToBeHadAModelThatForbidsTheMoveHoldsItAtOnce) {
+  expect_hold_on_a_tightened_model([&] {
+    take_away_threads();
+    world_->step();  // delivers the model: built and checked in its handler
+    EXPECT_FALSE(sup().mesh_pending());
   });
 }
 

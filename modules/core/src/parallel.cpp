@@ -7,6 +7,7 @@
 #include <exception>
 #include <system_error>
 #include <thread>
+#include <utility>
 #include <vector>
 
 namespace vitreo {
@@ -68,6 +69,17 @@ void parallel_for(int count, int threads, const std::function<void(int)>& body) 
   const auto first = std::min_element(failed_index.begin(), failed_index.end());
   if (*first < count)
     std::rethrow_exception(failure[static_cast<size_t>(first - failed_index.begin())]);
+}
+
+std::thread start_std_thread(std::function<void()> body) { return std::thread(std::move(body)); }
+
+bool try_start_thread(const ThreadStart& start, std::function<void()> body, std::thread* thread) {
+  try {
+    *thread = start(std::move(body));
+  } catch (const std::system_error&) {
+    return false;
+  }
+  return true;
 }
 
 double thread_cpu_ms() {

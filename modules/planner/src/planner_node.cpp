@@ -5,7 +5,6 @@
 #include <cstdio>
 #include <limits>
 #include <optional>
-#include <system_error>
 
 #include "vitreo/core/channels.hpp"
 #include "vitreo/core/geometry.hpp"
@@ -486,16 +485,16 @@ void PlannerNode::start_job(double cpu_start_ms) {
 bool PlannerNode::start_plan_thread(double cpu_start_ms) {
   job_.handler_cpu_ms = critical_path_cpu_ms() - cpu_start_ms;
   plan_done_.store(false, std::memory_order_relaxed);
-  try {
-    plan_thread_ = std::thread([this] {
-      const double cpu0 = critical_path_cpu_ms();
-      run_plan_job_caught();
-      job_.cpu_ms = critical_path_cpu_ms() - cpu0;
-      plan_done_.store(true, std::memory_order_release);
-    });
-  } catch (const std::system_error&) {
-    return false;
-  }
+  const bool started = try_start_thread(
+      thread_start_,
+      [this] {
+        const double cpu0 = critical_path_cpu_ms();
+        run_plan_job_caught();
+        job_.cpu_ms = critical_path_cpu_ms() - cpu0;
+        plan_done_.store(true, std::memory_order_release);
+      },
+      &plan_thread_);
+  if (!started) return false;
   plan_in_flight_ = true;
   return true;
 }

@@ -9,7 +9,6 @@
 #include <cstring>
 #include <limits>
 #include <random>
-#include <system_error>
 
 #include "vitreo/core/channels.hpp"
 #include "vitreo/core/geometry.hpp"
@@ -773,29 +772,27 @@ bool SupervisorNode::start_mesh_thread() {
   mesh_done_.store(false, std::memory_order_relaxed);
   // The thread reads the surface in use (the seeds of the new one) and nothing of this node
   // writes it until the thread is done: service() takes the new surface after the join.
-  try {
-    mesh_thread_ = std::thread([this] {
-      // Under the real-time FIFO scheduler (scripts/launch) the build and its helpers would keep
-      // both cores from the state handler and the simulator until done (over UDP: about 1,200
-      // states not answered in time in a run); the normal scheduler lets those preempt it.
-      // Lowering the policy needs no privilege; where it fails the build runs on as it is.
-      const sched_param normal{};
-      pthread_setschedparam(pthread_self(), SCHED_OTHER, &normal);
-      mesh_job_.retired.reset();
-      if (before_mesh_built_) before_mesh_built_();
-      try {
-        mesh_job_.surface = check_.make_surface(mesh_job_.model->model);
-      } catch (const std::exception& error) {
-        mesh_job_.error = error.what();
-      } catch (...) {
-        mesh_job_.error = "an unknown exception";
-      }
-      mesh_done_.store(true, std::memory_order_release);
-    });
-  } catch (const std::system_error&) {
-    return false;
-  }
-  return true;
+  return try_start_thread(
+      thread_start_,
+      [this] {
+        // Under the real-time FIFO scheduler (scripts/launch) the build and its helpers would keep
+        // both cores from the state handler and the simulator until done (over UDP: about 1,200
+        // states not answered in time in a run); the normal scheduler lets those preempt it.
+        // Lowering the policy needs no privilege; where it fails the build runs on as it is.
+        const sched_param normal{};
+        pthread_setschedparam(pthread_self(), SCHED_OTHER, &normal);
+        mesh_job_.retired.reset();
+        if (before_mesh_built_) before_mesh_built_();
+        try {
+          mesh_job_.surface = check_.make_surface(mesh_job_.model->model);
+        } catch (const std::exception& error) {
+          mesh_job_.error = error.what();
+        } catch (...) {
+          mesh_job_.error = "an unknown exception";
+        }
+        mesh_done_.store(true, std::memory_order_release);
+      },
+      &mesh_thread_);
 }
 
 void SupervisorNode::service() {

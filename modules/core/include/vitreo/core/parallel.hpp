@@ -7,6 +7,7 @@
 // for every thread count and every schedule (the tests compare 1, 2 and 3 threads bit for bit).
 
 #include <functional>
+#include <thread>
 
 namespace vitreo {
 
@@ -16,6 +17,15 @@ namespace vitreo {
 /// exception of the lowest index is rethrown (the others are dropped) once every thread has
 /// stopped; indices not yet taken are then not run.
 void parallel_for(int count, int threads, const std::function<void(int)>& body);
+
+/// How a node starts a thread of its own: std::thread by default. A test's seam may throw
+/// std::system_error instead, as std::thread does where the system has no thread to give.
+using ThreadStart = std::function<std::thread(std::function<void()>)>;
+std::thread start_std_thread(std::function<void()> body);
+
+/// Starts body on a thread into *thread through `start`. Returns false, *thread left as it was,
+/// where no thread could be had (std::system_error).
+bool try_start_thread(const ThreadStart& start, std::function<void()> body, std::thread* thread);
 
 /// This thread's CPU time [ms] (for reports only).
 double thread_cpu_ms();

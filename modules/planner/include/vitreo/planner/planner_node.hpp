@@ -34,6 +34,7 @@
 #include <vector>
 
 #include "vitreo/core/lcm_io.hpp"
+#include "vitreo/core/parallel.hpp"
 #include "vitreo/core/robot_model.hpp"
 #include "vitreo/core/safety/safety_check.hpp"
 #include "vitreo/core/system_config.hpp"
@@ -112,6 +113,10 @@ class PlannerNode {
   void set_before_tour_planned(std::function<void()> hook) {
     before_tour_planned_ = std::move(hook);
   }
+  /// Test seam (kBackground): how the node starts its planning thread. A start that throws
+  /// std::system_error stands for a system with no thread to give: the job then runs in the
+  /// handler, as kInline.
+  void set_thread_start(ThreadStart start) { thread_start_ = std::move(start); }
 
  private:
   // One published trajectory and where on the plan each waypoint is.
@@ -301,6 +306,7 @@ class PlannerNode {
     std::string error;            // what the plan threw (kBackground)
   } job_;
   std::thread plan_thread_;
+  ThreadStart thread_start_ = start_std_thread;
   std::atomic<bool> plan_done_{false};
   std::function<void()> before_tour_planned_;
   bool plan_in_flight_ = false;

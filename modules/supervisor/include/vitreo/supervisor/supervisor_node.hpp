@@ -36,6 +36,7 @@
 #include "vitreo/core/auth.hpp"
 #include "vitreo/core/channels.hpp"
 #include "vitreo/core/lcm_io.hpp"
+#include "vitreo/core/parallel.hpp"
 #include "vitreo/core/robot_model.hpp"
 #include "vitreo/core/safety/safety_check.hpp"
 #include "vitreo/core/system_config.hpp"
@@ -123,6 +124,10 @@ class SupervisorNode {
   /// Test seam (kBackground): runs on the mesh thread before each surface is built. A test holds
   /// the thread there to see states answered meanwhile: a build alone is over in a few ms.
   void set_before_mesh_built(std::function<void()> hook) { before_mesh_built_ = std::move(hook); }
+  /// Test seam (kBackground): how the node starts its mesh thread. A start that throws
+  /// std::system_error stands for a system with no thread to give: the job then runs in the
+  /// handler, as kInline.
+  void set_thread_start(ThreadStart start) { thread_start_ = std::move(start); }
 
   /// Session id published in SUPERVISOR_STATUS; OPERATOR requests must echo it. Drawn at random
   /// at construction; the lockstep world sets a seeded one for repeatability.
@@ -259,6 +264,7 @@ class SupervisorNode {
   MeshJob mesh_job_;
   std::atomic<bool> mesh_done_{false};
   std::thread mesh_thread_;  // joinable while a build is in flight
+  ThreadStart thread_start_ = start_std_thread;
   std::function<void()> before_mesh_built_;
   std::optional<DatedModel> queued_model_;
   bool have_scan_ = false;
