@@ -6,6 +6,8 @@
 
 #include <atomic>
 #include <cmath>
+#include <cstdio>
+#include <cstring>
 #include <functional>
 #include <limits>
 #include <system_error>
@@ -501,14 +503,18 @@ TEST_F(SupervisorFaults, ASetpointWhoseStopWouldLeaveTheEyeIsBlockedAndTheHoldSa
   ASSERT_EQ(sup().trajectories_accepted(), accepted + 1) << sup().last_rejection();
   world_->run_for(duration_s + 0.5);
   ASSERT_EQ(sup().state(), State::kHold) << sup().reason_text();
-  char trocar_end[64];
-  std::snprintf(trocar_end, sizeof trocar_end, "short of the trocar's end at %.3f mm",
-                trocar_end_mm);
+  // The hold names the pose of the stop that left the eye, by its depth.
   const std::string reason = sup().reason_text();
-  EXPECT_NE(reason.find("setpoint blocked: trocar zone (its stop reaches depth "),
-            std::string::npos)
+  const char* lead = "setpoint blocked: trocar zone (a pose of its stop at depth ";
+  ASSERT_EQ(reason.rfind(lead, 0), 0u) << reason;
+  double depth_mm = 0.0, end_mm = 0.0;
+  ASSERT_EQ(std::sscanf(reason.c_str() + std::strlen(lead),
+                        "%lf mm, out past the trocar's end at %lf mm", &depth_mm, &end_mm),
+            2)
       << reason;
-  EXPECT_NE(reason.find(trocar_end), std::string::npos) << reason;
+  EXPECT_LT(depth_mm, trocar_end_mm);
+  EXPECT_GT(depth_mm, trocar_end_mm - 0.01);
+  EXPECT_NEAR(end_mm, trocar_end_mm, 5e-4);
   // The stop from the setpoint before kept to the eye.
   EXPECT_GE(measured()[kInsertion], trocar_end_mm - 1e-6);
   EXPECT_LT(measured()[kInsertion], trocar_end_mm + 0.1);

@@ -7,6 +7,7 @@
 
 #include <cmath>
 #include <limits>
+#include <string>
 #include <tuple>
 
 #include "planner_test_support.hpp"
@@ -137,6 +138,36 @@ class StopRoom : public ::testing::Test {
     return counts;
   }
 
+  // What the supervisor does with the planner's trajectories: each path timed under its caps from
+  // rest to rest, and every setpoint of it (sampled at 1 kHz from the waypoints) put through
+  // check_stop from the end of its coast. Returns how many setpoints were blocked; *setpoints gets
+  // how many there were, *first the first blocked one.
+  static int blocked_setpoints(const std::vector<Eigen::Vector3d>& points, int* setpoints,
+                               std::string* first) {
+    const planner::TimingLimits limits = planner::TimingLimits::from(
+        *robot_, config_->procedure.tip_speed_mm_s, config_->procedure.tip_acceleration_mm_s2);
+    const double fraction = config_->supervisor.stop_deceleration_fraction;
+    const std::vector<double> cap =
+        stop_room_speed_caps(*check_, points, arc_of(points), 0.0, options());
+    const TimedPath timed = time_parameterize(points, 0.0, 0.0, 0.0, limits, nullptr, &cap);
+    const std::vector<Waypoint> waypoints = sample_timed_path(
+        timed, 0, config_->planner.waypoint_period_s, std::numeric_limits<double>::infinity(), 0.0);
+    int blocked = 0;
+    *setpoints = 0;
+    for (int64_t t = 0; t <= waypoints.back().utime; t += 1000, ++*setpoints) {
+      const JointSample s = sample_waypoints(waypoints, t);
+      const safety::PoseReport report =
+          check_->check_stop(s.position, check_->stop_reach(s.position, s.velocity, fraction));
+      if (report.ok()) continue;
+      if (blocked++ == 0) {
+        *first = "at " + std::to_string(t * 1e-6) + " s, depth " +
+                 std::to_string(s.position[kInsertion]) +
+                 " mm: " + safety::fault_name(report.fault);
+      }
+    }
+    return blocked;
+  }
+
   static const testing::AnalyticEye eye_;
   static SystemConfig* config_;
   static RobotModel* robot_;
@@ -182,19 +213,14 @@ TEST_F(StopRoom, OutToTheTrocarsEndEveryStopStaysInTheEye) {
 }
 
 TEST_F(StopRoom, NoSetpointOfARetreatTimedUnderItsCapsIsBlocked) {
-  // What the supervisor does with the planner's retreats out to just below the trocar's end:
-  // every setpoint of the timed trajectory (sampled at 1 kHz from its waypoints) passes
-  // check_stop from the end of its coast. The first is the default eye's final retreat (0.1 mm in
-  // two steps; a setpoint 0.035 mm before its end was blocked, its stop 0.1 um beyond the
-  // trocar's end). The second ends 0.02 mm below it, as the planner's shortest retreats do
-  // (PlannerNode::retreat_depth_mm): with caps for clearance alone a stop went 8 um beyond the
-  // end, and with caps that ignore the braking through the step after a point 10 um. The last
-  // runs from 8 mm deep in the planner's 0.2 mm steps.
+  // Out along the axis to just below the trocar's end. The first is the default eye's final
+  // retreat (0.1 mm in two steps; a setpoint 0.035 mm before its end was blocked, its stop 0.1
+  // um beyond the trocar's end). The second ends 0.02 mm below it, as the planner's shortest
+  // retreats do (PlannerNode::retreat_depth_mm): with caps for clearance alone a stop went 8 um
+  // beyond the end, and with caps that ignore the braking through the step after a point 10 um.
+  // The last runs from 8 mm deep in the planner's 0.2 mm steps.
   const double trocar_end_mm = config_->procedure.trocar_end_depth_mm;
   const Eigen::Vector3d axis = direction(0.0105, 0.5967);
-  const planner::TimingLimits limits = planner::TimingLimits::from(
-      *robot_, config_->procedure.tip_speed_mm_s, config_->procedure.tip_acceleration_mm_s2);
-  const double fraction = config_->supervisor.stop_deceleration_fraction;
   for (const auto& [from_mm, to_mm, steps] :
        {std::tuple{trocar_end_mm + 0.127, trocar_end_mm + 0.027, 2},
         std::tuple{trocar_end_mm + 0.42, trocar_end_mm + 0.02, 3},
@@ -202,30 +228,69 @@ TEST_F(StopRoom, NoSetpointOfARetreatTimedUnderItsCapsIsBlocked) {
     std::vector<Eigen::Vector3d> points;
     for (int i = 0; i <= steps; ++i)
       points.push_back((from_mm + (to_mm - from_mm) * i / steps) * axis);
-    const std::vector<double> cap =
-        stop_room_speed_caps(*check_, points, arc_of(points), 0.0, options());
-    const TimedPath timed = time_parameterize(points, 0.0, 0.0, 0.0, limits, nullptr, &cap);
-    const std::vector<Waypoint> waypoints = sample_timed_path(
-        timed, 0, config_->planner.waypoint_period_s, std::numeric_limits<double>::infinity(), 0.0);
-    ASSERT_GE(waypoints.size(), 3u);
-    for (const Waypoint& w : waypoints)
-      std::printf("DBG %.3f %.4f %.4f\n", w.utime * 1e-6, w.position[kInsertion],
-                  w.velocity[kInsertion]);
     int setpoints = 0;
-    for (int64_t t = 0; t <= waypoints.back().utime; t += 1000, ++setpoints) {
-      const JointSample s = sample_waypoints(waypoints, t);
-      if (t % 10000 == 0)
-        std::printf("DBG %.3f %.4f %.4f -> %.4f\n", t * 1e-6, s.position[kInsertion],
-                    s.velocity[kInsertion],
-                    check_->stop_reach(s.position, s.velocity, fraction)[kInsertion]);
-      const safety::PoseReport report =
-          check_->check_stop(s.position, check_->stop_reach(s.position, s.velocity, fraction));
-      ASSERT_TRUE(report.ok()) << "from " << from_mm << " mm: at " << t * 1e-6 << " s, depth "
-                               << s.position[kInsertion] << " mm, "
-                               << safety::fault_name(report.fault);
-    }
+    std::string first;
+    EXPECT_EQ(blocked_setpoints(points, &setpoints, &first), 0)
+        << "from " << from_mm << ": " << first;
     EXPECT_GT(setpoints, 100);
   }
+}
+
+TEST_F(StopRoom, NoSetpointOfAnApproachToTheLensConeTimedUnderItsCapsIsBlocked) {
+  // Along a shell, straight (in the joints' angles) towards the lens, to 0.02-0.3 mm before the
+  // lens cone, far from the retina: only the cone binds. With the stop's end unchecked, 6 of
+  // these 18 approaches had setpoints blocked by the cone (58 in one).
+  const LensConfig& lens = config_->procedure.lens;
+  const DirectionDepth at_lens =
+      to_direction_depth({lens.centre_mm[0], lens.centre_mm[1], lens.centre_mm[2]});
+  int approaches = 0;
+  for (const double depth_mm : {7.0, 10.0}) {
+    for (const double psi_offset : {-0.3, 0.0, 0.3}) {
+      for (const double short_mm : {0.02, 0.1, 0.3}) {
+        const double phi0 = at_lens.phi - 1.0, psi0 = at_lens.psi + psi_offset;
+        auto joints_at = [&](double t) {
+          return JointVector{phi0 + t * (at_lens.phi - phi0), psi0 + t * (at_lens.psi - psi0), 0.0,
+                             depth_mm};
+        };
+        auto in_cone = [&](double t) {
+          return check_->check_pose_except_clearance(joints_at(t)).fault ==
+                 safety::Fault::kLensCone;
+        };
+        ASSERT_TRUE(check_->check_pose_except_clearance(joints_at(0.0)).ok());
+        ASSERT_TRUE(in_cone(1.0));
+        double outside = 0.0, inside = 1.0;  // the cone's edge, by bisection
+        for (int k = 0; k < 50; ++k) {
+          const double mid = 0.5 * (outside + inside);
+          (in_cone(mid) ? inside : outside) = mid;
+        }
+        auto tip_at = [&](double t) { return robot_->tip_position(joints_at(t)); };
+        // The end: short_mm from the edge (by bisection); points about 0.2 mm apart up to it.
+        double before = 0.0, after = outside;
+        for (int k = 0; k < 50; ++k) {
+          const double mid = 0.5 * (before + after);
+          ((tip_at(mid) - tip_at(outside)).norm() > short_mm ? before : after) = mid;
+        }
+        std::vector<Eigen::Vector3d> points{tip_at(0.0)};
+        const int n = 400;
+        for (int i = 1; i < n; ++i) {
+          const double t = before * i / n;
+          if ((tip_at(t) - points.back()).norm() >= 0.2 &&
+              (tip_at(before) - tip_at(t)).norm() >= 0.1) {
+            points.push_back(tip_at(t));
+          }
+        }
+        points.push_back(tip_at(before));
+        ASSERT_GT(points.size(), 5u);
+        int setpoints = 0;
+        std::string first;
+        EXPECT_EQ(blocked_setpoints(points, &setpoints, &first), 0)
+            << depth_mm << " mm deep, psi offset " << psi_offset << ", " << short_mm
+            << " mm short: " << first;
+        ++approaches;
+      }
+    }
+  }
+  EXPECT_EQ(approaches, 18);
 }
 
 TEST_F(StopRoom, BoundsFromTheLineBeforeGiveTheCapsOfQueriesAloneWithFewerQueries) {

@@ -13,11 +13,7 @@ namespace vitreo::planner {
 
 namespace {
 
-constexpr int kPieces = 16;
-// A tip clearance taken as proven: check_pose_knowing then checks only what is not clearance.
-constexpr double kClearanceProven =
-    std::numeric_limits<double>::infinity();  // the full stop's line is bounded from samples k /
-                                              // kPieces along it
+constexpr int kPieces = 16;  // the full stop's line is bounded from samples k / kPieces along it
 // Increasing: the bound only falls and the need only grows as the stop gets longer.
 constexpr double kSpeedShares[] = {0.05, 0.1, 0.2, 0.3, 0.4, 0.55, 0.7, 0.85};
 
@@ -154,8 +150,9 @@ std::vector<double> stop_room_speed_caps(const safety::SafetyCheck& check,
       };
       // check_stop also checks the stop's end for what is not clearance: the trocar zone, the
       // lens cone, the joint limits (the joints run linearly along the line, so its end decides
-      // the depth and the limits). The profile may brake through the step to the next point
-      // from this point's cap, so the stop must also fit from there: the default eye's final
+      // the depth and the limits; the cone and the model's domain check_stop asks only at the
+      // poses it checks, the end among them). The profile may brake through the step to the next
+      // point from this point's cap, so the stop must also fit from there: the default eye's final
       // retreat, 0.1 mm out in two steps to just below the trocar's end, had a setpoint blocked
       // when its stop left the eye, first at the speed limit and then 0.035 mm before the end.
       auto ends_in_the_eye = [&](double reach) {

@@ -415,12 +415,11 @@ bool SupervisorNode::check_setpoint(const JointSample& next, const JointSample& 
     return false;
   }
   if (report->fault == safety::Fault::kTrocar) {
-    const double trocar_end_mm = config_.procedure.trocar_end_depth_mm;
     std::snprintf(text_.data(), text_.size(),
-                  "setpoint blocked: %s (its stop reaches depth %.4f mm, %.2f um short of the "
+                  "setpoint blocked: %s (a pose of its stop at depth %.6f mm, out past the "
                   "trocar's end at %.3f mm; stop within %.3f mm)",
                   safety::fault_name(report->fault), report->depth_mm,
-                  1e3 * (trocar_end_mm - report->depth_mm), trocar_end_mm, stop_mm);
+                  config_.procedure.trocar_end_depth_mm, stop_mm);
     return false;
   }
   if (!report->ok()) {

@@ -115,7 +115,7 @@ class PlannerNode {
   }
   /// Test seam (kBackground): how the node starts its planning thread. A start that throws
   /// std::system_error stands for a system with no thread to give: the job then runs in the
-  /// handler, as kInline.
+  /// handler, as kInline. Otherwise it must return the running thread.
   void set_thread_start(ThreadStart start) { thread_start_ = std::move(start); }
 
  private:

@@ -126,7 +126,7 @@ class SupervisorNode {
   void set_before_mesh_built(std::function<void()> hook) { before_mesh_built_ = std::move(hook); }
   /// Test seam (kBackground): how the node starts its mesh thread. A start that throws
   /// std::system_error stands for a system with no thread to give: the job then runs in the
-  /// handler, as kInline.
+  /// handler, as kInline. Otherwise it must return the running thread.
   void set_thread_start(ThreadStart start) { thread_start_ = std::move(start); }
 
   /// Session id published in SUPERVISOR_STATUS; OPERATOR requests must echo it. Drawn at random
