@@ -58,6 +58,40 @@ TEST(ParallelFor, RunsOnAHelperThreadWhileTheCallerIsBusy) {
   EXPECT_NE(first_thread, second_thread);
 }
 
+// A number for each thread that asks for one, new for every new thread (a thread's id may be
+// reused once it has been joined).
+std::atomic<int> threads_numbered{0};
+int this_threads_number() {
+  thread_local const int number = ++threads_numbered;
+  return number;
+}
+
+TEST(ParallelFor, KeepsItsHelperThreadFromCallToCall) {
+  // Each index waits until both have started, so the caller cannot take both: one runs on the
+  // helper. Starting a thread per call cost about 40 us, 25 times per re-plan.
+  // After release_helper_threads() the next call starts a new one.
+  auto helper_number = [] {
+    std::atomic<int> started{0};
+    int numbers[2] = {0, 0};
+    parallel_for(2, 2, [&](int i) {
+      numbers[i] = this_threads_number();
+      ++started;
+      for (long spins = 0; spins < 2000000000L && started < 2; ++spins) std::this_thread::yield();
+    });
+    EXPECT_EQ(started.load(), 2);
+    const int caller = this_threads_number();
+    EXPECT_TRUE(numbers[0] == caller || numbers[1] == caller);
+    EXPECT_NE(numbers[0], numbers[1]) << "both ran on one thread";
+    return numbers[0] == caller ? numbers[1] : numbers[0];
+  };
+  const int first = helper_number();
+  for (int call = 1; call < 10; ++call) EXPECT_EQ(helper_number(), first) << "call " << call;
+  release_helper_threads();
+  const int after_release = helper_number();
+  EXPECT_NE(after_release, first);
+  EXPECT_EQ(helper_number(), after_release);
+}
+
 TEST(ParallelFor, RethrowsTheLowestIndexThatThrew) {
   for (const int threads : {1, 2, 4}) {
     try {

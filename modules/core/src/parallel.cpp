@@ -4,7 +4,10 @@
 
 #include <algorithm>
 #include <atomic>
+#include <condition_variable>
+#include <cstdint>
 #include <exception>
+#include <mutex>
 #include <system_error>
 #include <thread>
 #include <utility>
@@ -19,6 +22,88 @@ thread_local double helpers_beyond_own_ms = 0.0;
 // taken already).
 thread_local bool running_bodies = false;
 
+// The helper threads of one calling thread's parallel_for calls, kept from call to call:
+// starting and joining a thread costs about 40 us here, and a re-plan makes about 25 calls.
+// They are started as a call first needs them and joined when the calling thread ends.
+class Helpers {
+ public:
+  Helpers() = default;
+  Helpers(const Helpers&) = delete;
+  Helpers& operator=(const Helpers&) = delete;
+  ~Helpers() { release(); }
+
+  /// Joins the helpers; a later start() starts new ones.
+  void release() {
+    {
+      const std::lock_guard<std::mutex> lock(mutex_);
+      stop_ = true;
+    }
+    wake_.notify_all();
+    for (std::thread& t : threads_) t.join();
+    threads_.clear();
+    const std::lock_guard<std::mutex> lock(mutex_);
+    stop_ = false;
+  }
+
+  /// Starts work(slot) for the slots [0, n) on helper threads, as many as can be had (fewer
+  /// where the system has no more to give), and returns that number. wait() before the next.
+  int start(int n, const std::function<void(size_t)>& work) {
+    while (static_cast<int>(threads_.size()) < n) {
+      try {
+        threads_.emplace_back([this, slot = threads_.size()] { serve(slot); });
+      } catch (const std::system_error&) {
+        break;
+      }
+    }
+    const int used = std::min(n, static_cast<int>(threads_.size()));
+    {
+      const std::lock_guard<std::mutex> lock(mutex_);
+      work_ = &work;
+      used_ = used;
+      pending_ = used;
+      ++generation_;
+    }
+    wake_.notify_all();
+    return used;
+  }
+
+  /// Until every helper that start() gave work is done with it.
+  void wait() {
+    std::unique_lock<std::mutex> lock(mutex_);
+    done_.wait(lock, [this] { return pending_ == 0; });
+    work_ = nullptr;
+  }
+
+ private:
+  void serve(size_t slot) {
+    uint64_t seen = 0;
+    for (;;) {
+      const std::function<void(size_t)>* work = nullptr;
+      {
+        std::unique_lock<std::mutex> lock(mutex_);
+        wake_.wait(lock, [&] { return stop_ || generation_ != seen; });
+        if (stop_) return;
+        seen = generation_;
+        if (static_cast<int>(slot) >= used_) continue;
+        work = work_;
+      }
+      (*work)(slot);
+      const std::lock_guard<std::mutex> lock(mutex_);
+      if (--pending_ == 0) done_.notify_one();
+    }
+  }
+
+  std::vector<std::thread> threads_;
+  std::mutex mutex_;
+  std::condition_variable wake_, done_;
+  const std::function<void(size_t)>* work_ = nullptr;
+  int used_ = 0, pending_ = 0;
+  uint64_t generation_ = 0;
+  bool stop_ = false;
+};
+
+thread_local Helpers helpers_of_this_thread;
+
 }  // namespace
 
 void parallel_for(int count, int threads, const std::function<void(int)>& body) {
@@ -31,12 +116,12 @@ void parallel_for(int count, int threads, const std::function<void(int)>& body) 
   std::atomic<int> next{0};
   std::atomic<bool> failed{false};
   // Per thread (the caller's last): its CPU time, and the lowest index that threw with its
-  // exception. Each slot is written by its own thread only, and read after the joins.
+  // exception. Each slot is written by its own thread only, and read once the helpers are done.
   const auto slots = static_cast<size_t>(helpers + 1);
   std::vector<double> cpu_ms(slots, 0.0);
   std::vector<int> failed_index(slots, count);
   std::vector<std::exception_ptr> failure(slots);
-  auto work = [&](size_t slot) {
+  const std::function<void(size_t)> work = [&](size_t slot) {
     const double cpu0 = thread_cpu_ms();
     running_bodies = true;
     while (!failed.load(std::memory_order_relaxed)) {
@@ -53,23 +138,18 @@ void parallel_for(int count, int threads, const std::function<void(int)>& body) 
     running_bodies = false;
     cpu_ms[slot] = thread_cpu_ms() - cpu0;
   };
-  std::vector<std::thread> pool;
-  pool.reserve(static_cast<size_t>(helpers));
-  for (int h = 0; h < helpers; ++h) {
-    try {
-      pool.emplace_back(work, static_cast<size_t>(h));
-    } catch (const std::system_error&) {
-      break;  // no thread to be had: the threads there are share the work (the caller at least)
-    }
-  }
+  // Where no thread can be had, the threads there are share the work (the caller at least).
+  helpers_of_this_thread.start(helpers, work);
   work(slots - 1);
-  for (std::thread& t : pool) t.join();
+  helpers_of_this_thread.wait();
   const double slowest_helper_ms = *std::max_element(cpu_ms.begin(), cpu_ms.end() - 1);  // 0: none
   helpers_beyond_own_ms += std::max(0.0, slowest_helper_ms - cpu_ms.back());
   const auto first = std::min_element(failed_index.begin(), failed_index.end());
   if (*first < count)
     std::rethrow_exception(failure[static_cast<size_t>(first - failed_index.begin())]);
 }
+
+void release_helper_threads() { helpers_of_this_thread.release(); }
 
 std::thread start_std_thread(std::function<void()> body) { return std::thread(std::move(body)); }
 

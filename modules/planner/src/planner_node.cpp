@@ -491,6 +491,7 @@ bool PlannerNode::start_plan_thread(double cpu_start_ms) {
         const double cpu0 = critical_path_cpu_ms();
         run_plan_job_caught();
         job_.cpu_ms = critical_path_cpu_ms() - cpu0;
+        release_helper_threads();  // the LCM thread joins this one: not its helpers too
         plan_done_.store(true, std::memory_order_release);
       },
       &plan_thread_);

@@ -789,6 +789,7 @@ bool SupervisorNode::start_mesh_thread() {
         } catch (...) {
           mesh_job_.error = "an unknown exception";
         }
+        release_helper_threads();  // service() joins this thread: not its helpers too
         mesh_done_.store(true, std::memory_order_release);
       },
       &mesh_thread_);

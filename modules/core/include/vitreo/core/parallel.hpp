@@ -16,7 +16,13 @@ namespace vitreo {
 /// run. Called from inside a body, it runs in order on that body's thread. If bodies throw, the
 /// exception of the lowest index is rethrown (the others are dropped) once every thread has
 /// stopped; indices not yet taken are then not run.
+/// The helper threads are kept from call to call, for each calling thread, and joined when it
+/// ends.
 void parallel_for(int count, int threads, const std::function<void(int)>& body);
+
+/// Joins this thread's kept helpers now: for a job's thread that says it is done before it
+/// ends, so that whoever joins it does not wait for them.
+void release_helper_threads();
 
 /// How a node starts a thread of its own: std::thread by default. A test's seam may throw
 /// std::system_error instead, as std::thread does where the system has no thread to give.
