@@ -1301,5 +1301,25 @@ TEST_F(SupervisorMeshThread, WithNoThreadToBeHadAModelThatForbidsTheMoveHoldsItA
   });
 }
 
+TEST_F(SupervisorMeshThread, WithNoThreadToBeHadAQueuedModelIsBuiltOnceTheOneBeforeIsTaken) {
+  // A changed model that came during a build waits for it; when the service that takes the
+  // finished surface can have no thread for the waiting one, it builds it there.
+  go_to_working_pose();
+  hold_mesh_thread();
+  use_sigma(0.15);
+  ASSERT_TRUE(testing::wait_on_wall_clock([this] { return held_.load(); }))
+      << "no mesh built for the changed model";
+  use_sigma(0.12);  // waits for the build of 0.15
+  EXPECT_TRUE(sup().mesh_pending());
+  take_away_threads();
+  release_.store(true);
+  ASSERT_TRUE(await_mesh());
+  EXPECT_DOUBLE_EQ(sup().check().surface()->sigma_mm(0.05, -0.05), 0.12);
+  const int64_t sent = sup().commands_sent();
+  world_->run_for(0.2);
+  EXPECT_EQ(sup().commands_sent(), sent + 200);
+  EXPECT_EQ(sup().state(), State::kRunning) << sup().reason_text();
+}
+
 }  // namespace
 }  // namespace vitreo::world
