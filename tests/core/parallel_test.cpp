@@ -8,9 +8,10 @@
 #include <atomic>
 #include <stdexcept>
 #include <string>
-#include <system_error>
 #include <thread>
 #include <vector>
+
+#include "../support/no_thread.hpp"
 
 namespace vitreo {
 namespace {
@@ -140,22 +141,21 @@ TEST(ParallelFor, TheCriticalPathCountsTheSlowestThread) {
   EXPECT_NEAR(critical_path_cpu_ms() - path_before_ms, thread_cpu_ms() - cpu_before_ms, 1.0);
 }
 
-TEST(TryStartThread, StartsTheBodyOrSaysThatNoThreadCouldBeHad) {
+TEST(JobThread, RunsTheJobOrSaysThatNoThreadCouldBeHad) {
   std::atomic<bool> ran{false};
-  std::thread thread;
-  ASSERT_TRUE(try_start_thread(
-      start_std_thread, [&] { ran.store(true); }, &thread));
-  ASSERT_TRUE(thread.joinable());
-  thread.join();
+  JobThread job;
+  EXPECT_FALSE(job.running());
+  ASSERT_TRUE(job.start([&] { ran.store(true); }));
+  EXPECT_TRUE(job.running());
+  while (!job.done()) std::this_thread::yield();
+  job.join();
+  EXPECT_FALSE(job.running());
   EXPECT_TRUE(ran.load());
-  // A system with no thread to give: false, the body not run, the thread left as it was.
-  const ThreadStart none = [](std::function<void()>) -> std::thread {
-    throw std::system_error(std::make_error_code(std::errc::resource_unavailable_try_again));
-  };
+  // A system with no thread to give: false, the job not run, nothing running.
+  job.set_start(testing::no_thread_to_be_had);
   ran.store(false);
-  EXPECT_FALSE(try_start_thread(
-      none, [&] { ran.store(true); }, &thread));
-  EXPECT_FALSE(thread.joinable());
+  EXPECT_FALSE(job.start([&] { ran.store(true); }));
+  EXPECT_FALSE(job.running());
   EXPECT_FALSE(ran.load());
 }
 

@@ -12,10 +12,9 @@
 #include <functional>
 #include <map>
 #include <string>
-#include <system_error>
-#include <thread>
 
 #include "../planner/planner_test_support.hpp"
+#include "../support/no_thread.hpp"
 #include "../support/rejected_trajectories.hpp"
 #include "../support/rejection_count.hpp"
 #include "vitreo/core/channels.hpp"
@@ -364,9 +363,9 @@ TEST(PlannerWorld, WithNoThreadToBeHadItPlansInTheHandler) {
   LockstepWorld& world = stand_in.world;
   PlannerNode& planner = *world.planner();
   int starts = 0;
-  planner.set_thread_start([&](std::function<void()>) -> std::thread {
+  planner.set_thread_start([&](std::function<void()> job) {
     ++starts;
-    throw std::system_error(std::make_error_code(std::errc::resource_unavailable_try_again));
+    return testing::no_thread_to_be_had(job);
   });
   ASSERT_TRUE(stand_in.start_onto_the_first_layer()) << world.supervisor().reason_text();
   ASSERT_GT(world.supervisor_status().trajectories_accepted, 0)

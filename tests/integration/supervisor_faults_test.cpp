@@ -10,9 +10,8 @@
 #include <cstring>
 #include <functional>
 #include <limits>
-#include <system_error>
-#include <thread>
 
+#include "../support/no_thread.hpp"
 #include "../support/wall_clock_wait.hpp"
 #include "vitreo/core/channels.hpp"
 #include "vitreo/core/geometry.hpp"
@@ -1229,11 +1228,7 @@ class SupervisorMeshThread : public SupervisorFaults {
     });
   }
   // From now on the node can have no thread, as on a system at its limit of threads.
-  void take_away_threads() {
-    sup().set_thread_start([](std::function<void()>) -> std::thread {
-      throw std::system_error(std::make_error_code(std::errc::resource_unavailable_try_again));
-    });
-  }
+  void take_away_threads() { sup().set_thread_start(testing::no_thread_to_be_had); }
   std::atomic<bool> held_{false}, release_{false};
 };
 

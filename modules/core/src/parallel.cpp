@@ -46,8 +46,8 @@ class Helpers {
   }
 
   /// Starts work(slot) for the slots [0, n) on helper threads, as many as can be had (fewer
-  /// where the system has no more to give), and returns that number. wait() before the next.
-  int start(int n, const std::function<void(size_t)>& work) {
+  /// where the system has no more to give). wait() before the next.
+  void start(int n, const std::function<void(size_t)>& work) {
     while (static_cast<int>(threads_.size()) < n) {
       try {
         threads_.emplace_back([this, slot = threads_.size()] { serve(slot); });
@@ -64,7 +64,6 @@ class Helpers {
       ++generation_;
     }
     wake_.notify_all();
-    return used;
   }
 
   /// Until every helper that start() gave work is done with it.
@@ -153,9 +152,14 @@ void release_helper_threads() { helpers_of_this_thread.release(); }
 
 std::thread start_std_thread(std::function<void()> body) { return std::thread(std::move(body)); }
 
-bool try_start_thread(const ThreadStart& start, std::function<void()> body, std::thread* thread) {
+bool JobThread::start(std::function<void()> job) {
+  done_.store(false, std::memory_order_relaxed);
   try {
-    *thread = start(std::move(body));
+    thread_ = start_([this, job = std::move(job)] {
+      job();
+      release_helper_threads();
+      done_.store(true, std::memory_order_release);
+    });
   } catch (const std::system_error&) {
     return false;
   }

@@ -132,9 +132,7 @@ PlannerNode::PlannerNode(lcm::LCM* lcm, const SystemConfig& config, const RobotM
   });
 }
 
-PlannerNode::~PlannerNode() {
-  if (plan_thread_.joinable()) plan_thread_.join();
-}
+PlannerNode::~PlannerNode() { plan_thread_.join(); }
 
 // ---------------------------------------------------------------------------------------------
 // Inputs.
@@ -241,7 +239,7 @@ Reason PlannerNode::on_state(const vitreo::robot_state_t& state) {
   }
   // From the cleanup tour on, the split stays the one the tour was planned on: its stops passed
   // the shared check, which this cheaper classification does not ask.
-  if (has_plan_ && !plan_in_flight_ && phase_ == Phase::kLayers) {
+  if (has_plan_ && !plan_thread_.running() && phase_ == Phase::kLayers) {
     grid_->classify(planner_, kClassifyPerState);
   }
   if (next_status_us_ < 0 || now_us_ >= next_status_us_) {
@@ -437,7 +435,8 @@ double PlannerNode::check_extra_mm() const {
 }
 
 bool PlannerNode::planning_allowed() const {
-  if (plan_in_flight_ || !have_model_ || !have_state_ || !supervisor_accepting()) return false;
+  if (plan_thread_.running() || !have_model_ || !have_state_ || !supervisor_accepting())
+    return false;
   return last_plan_us_ < 0 || now_us_ - last_plan_us_ >= to_us(config_.planner.replan_interval_s);
 }
 
@@ -484,27 +483,18 @@ void PlannerNode::start_job(double cpu_start_ms) {
 
 bool PlannerNode::start_plan_thread(double cpu_start_ms) {
   job_.handler_cpu_ms = critical_path_cpu_ms() - cpu_start_ms;
-  plan_done_.store(false, std::memory_order_relaxed);
-  const bool started = try_start_thread(
-      thread_start_,
-      [this] {
-        const double cpu0 = critical_path_cpu_ms();
-        run_plan_job_caught();
-        job_.cpu_ms = critical_path_cpu_ms() - cpu0;
-        release_helper_threads();  // the LCM thread joins this one: not its helpers too
-        plan_done_.store(true, std::memory_order_release);
-      },
-      &plan_thread_);
-  if (!started) return false;
-  plan_in_flight_ = true;
-  return true;
+  return plan_thread_.start([this] {
+    const double cpu0 = critical_path_cpu_ms();
+    run_plan_job_caught();
+    job_.cpu_ms = critical_path_cpu_ms() - cpu0;
+  });
 }
 
 void PlannerNode::start_refresh() {
   // Also where a newer model has come meanwhile (its re-plan is not due yet): on the planning
   // thread one comes during nearly every re-plan, and the later layers would never be refreshed
   // nor designed afresh. The refresh is the re-plan's own model's.
-  if (!planner_.refresh_pending() || plan_in_flight_) return;
+  if (!planner_.refresh_pending() || plan_thread_.running()) return;
   job_.kind = PlanJob::Kind::kRefresh;
   start_job(critical_path_cpu_ms());
 }
@@ -538,10 +528,9 @@ void PlannerNode::run_plan_job() {
 }
 
 bool PlannerNode::collect_plan(bool wait) {
-  if (!plan_in_flight_) return true;
-  if (!wait && !plan_done_.load(std::memory_order_acquire)) return false;
+  if (!plan_thread_.running()) return true;
+  if (!wait && !plan_thread_.done()) return false;
   plan_thread_.join();
-  plan_in_flight_ = false;
   finish_plan(job_.handler_cpu_ms + job_.cpu_ms);
   return true;
 }
@@ -612,7 +601,7 @@ void PlannerNode::maybe_publish() {
   if (plan_pending_ && (phase_ == Phase::kWaiting || phase_ == Phase::kLayers) &&
       planning_allowed() && !(planning_ == Planning::kBackground && replan_due_)) {
     plan_on_newest_model(critical_path_cpu_ms());
-    if (plan_in_flight_) return;
+    if (plan_thread_.running()) return;
   }
   if (phase_ != Phase::kLayers && phase_ != Phase::kCleanup && phase_ != Phase::kRetreat) return;
   if (!have_state_ || !have_model_ || !supervisor_accepting() || plan_.size() < 2) return;

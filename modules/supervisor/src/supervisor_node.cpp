@@ -143,9 +143,7 @@ SupervisorNode::SupervisorNode(lcm::LCM* lcm, const SystemConfig& config, const 
       SubscribeOptions{64, false});
 }
 
-SupervisorNode::~SupervisorNode() {
-  if (mesh_thread_.joinable()) mesh_thread_.join();
-}
+SupervisorNode::~SupervisorNode() { mesh_thread_.join(); }
 
 // ---------------------------------------------------------------------------------------------
 // State changes.
@@ -768,35 +766,29 @@ void SupervisorNode::build_surface(DatedModel model) {
 
 bool SupervisorNode::start_mesh_thread() {
   mesh_job_.error.clear();
-  mesh_done_.store(false, std::memory_order_relaxed);
   // The thread reads the surface in use (the seeds of the new one) and nothing of this node
   // writes it until the thread is done: service() takes the new surface after the join.
-  return try_start_thread(
-      thread_start_,
-      [this] {
-        // Under the real-time FIFO scheduler (scripts/launch) the build and its helpers would keep
-        // both cores from the state handler and the simulator until done (over UDP: about 1,200
-        // states not answered in time in a run); the normal scheduler lets those preempt it.
-        // Lowering the policy needs no privilege; where it fails the build runs on as it is.
-        const sched_param normal{};
-        pthread_setschedparam(pthread_self(), SCHED_OTHER, &normal);
-        mesh_job_.retired.reset();
-        if (before_mesh_built_) before_mesh_built_();
-        try {
-          mesh_job_.surface = check_.make_surface(mesh_job_.model->model);
-        } catch (const std::exception& error) {
-          mesh_job_.error = error.what();
-        } catch (...) {
-          mesh_job_.error = "an unknown exception";
-        }
-        release_helper_threads();  // service() joins this thread: not its helpers too
-        mesh_done_.store(true, std::memory_order_release);
-      },
-      &mesh_thread_);
+  return mesh_thread_.start([this] {
+    // Under the real-time FIFO scheduler (scripts/launch) the build and its helpers would keep
+    // both cores from the state handler and the simulator until done (over UDP: about 1,200
+    // states not answered in time in a run); the normal scheduler lets those preempt it.
+    // Lowering the policy needs no privilege; where it fails the build runs on as it is.
+    const sched_param normal{};
+    pthread_setschedparam(pthread_self(), SCHED_OTHER, &normal);
+    mesh_job_.retired.reset();
+    if (before_mesh_built_) before_mesh_built_();
+    try {
+      mesh_job_.surface = check_.make_surface(mesh_job_.model->model);
+    } catch (const std::exception& error) {
+      mesh_job_.error = error.what();
+    } catch (...) {
+      mesh_job_.error = "an unknown exception";
+    }
+  });
 }
 
 void SupervisorNode::service() {
-  if (!mesh_pending() || !mesh_done_.load(std::memory_order_acquire)) return;
+  if (!mesh_thread_.running() || !mesh_thread_.done()) return;
   mesh_thread_.join();
   const DatedModel& built = *mesh_job_.model;
   if (mesh_job_.error.empty()) {

@@ -6,8 +6,10 @@
 // it next; a body that writes only its own index's results therefore gives the same results
 // for every thread count and every schedule (the tests compare 1, 2 and 3 threads bit for bit).
 
+#include <atomic>
 #include <functional>
 #include <thread>
+#include <utility>
 
 namespace vitreo {
 
@@ -24,14 +26,40 @@ void parallel_for(int count, int threads, const std::function<void(int)>& body);
 /// ends, so that whoever joins it does not wait for them.
 void release_helper_threads();
 
-/// How a node starts a thread of its own: std::thread by default. A test's seam may throw
-/// std::system_error instead, as std::thread does where the system has no thread to give.
+/// How a JobThread starts its thread: std::thread by default. A test's seam may throw
+/// std::system_error instead, as std::thread does where the system has no thread to give;
+/// otherwise it must return the running thread.
 using ThreadStart = std::function<std::thread(std::function<void()>)>;
 std::thread start_std_thread(std::function<void()> body);
 
-/// Starts body on a thread into *thread through `start`. Returns false, *thread left as it was,
-/// where no thread could be had (std::system_error).
-bool try_start_thread(const ThreadStart& start, std::function<void()> body, std::thread* thread);
+/// One job at a time on a thread of its own (a node's planning or mesh thread): started, polled
+/// for done, joined. The thread joins its parallel_for helpers before it says done, so that
+/// whoever joins it (the supervisor's real-time event loop) does not wait for them.
+class JobThread {
+ public:
+  JobThread() = default;
+  JobThread(const JobThread&) = delete;
+  JobThread& operator=(const JobThread&) = delete;
+  ~JobThread() { join(); }
+
+  /// Test seam: how the thread is started.
+  void set_start(ThreadStart start) { start_ = std::move(start); }
+  /// Starts job on a new thread; false, with nothing running, where no thread can be had. Not
+  /// while one is running.
+  bool start(std::function<void()> job);
+  /// Started and not yet joined.
+  bool running() const { return thread_.joinable(); }
+  /// The job has returned (join() then does not wait for it).
+  bool done() const { return done_.load(std::memory_order_acquire); }
+  void join() {
+    if (thread_.joinable()) thread_.join();
+  }
+
+ private:
+  ThreadStart start_ = start_std_thread;
+  std::thread thread_;
+  std::atomic<bool> done_{false};
+};
 
 /// This thread's CPU time [ms] (for reports only).
 double thread_cpu_ms();

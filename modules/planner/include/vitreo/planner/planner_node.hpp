@@ -22,14 +22,12 @@
 
 #include <lcm/lcm-cpp.hpp>
 
-#include <atomic>
 #include <cstdint>
 #include <deque>
 #include <functional>
 #include <memory>
 #include <optional>
 #include <string>
-#include <thread>
 #include <utility>
 #include <vector>
 
@@ -74,7 +72,7 @@ class PlannerNode {
   Phase phase() const { return phase_; }
   /// The planner (kBackground: the planning thread's while a plan runs, see plan_running()).
   const planner::CoveragePlanner& planner() const { return planner_; }
-  bool plan_running() const { return plan_in_flight_; }
+  bool plan_running() const { return plan_thread_.running(); }
   /// The plan being executed, where the robot is on it (arc length) and its version (for
   /// tests and reports; rebuilt after every re-plan).
   const planner::TipPath& plan() const { return plan_; }
@@ -116,7 +114,7 @@ class PlannerNode {
   /// Test seam (kBackground): how the node starts its planning thread. A start that throws
   /// std::system_error stands for a system with no thread to give: the job then runs in the
   /// handler, as kInline. Otherwise it must return the running thread.
-  void set_thread_start(ThreadStart start) { thread_start_ = std::move(start); }
+  void set_thread_start(ThreadStart start) { plan_thread_.set_start(std::move(start)); }
 
  private:
   // One published trajectory and where on the plan each waypoint is.
@@ -305,11 +303,8 @@ class PlannerNode {
     double cpu_ms = 0.0;          // the planning thread's
     std::string error;            // what the plan threw (kBackground)
   } job_;
-  std::thread plan_thread_;
-  ThreadStart thread_start_ = start_std_thread;
-  std::atomic<bool> plan_done_{false};
+  JobThread plan_thread_;  // running while a plan is in flight (kBackground)
   std::function<void()> before_tour_planned_;
-  bool plan_in_flight_ = false;
   // What the LCM thread needs of the planner while a plan runs, as of the last one.
   bool has_plan_ = false;
   int layer_count_ = 0;

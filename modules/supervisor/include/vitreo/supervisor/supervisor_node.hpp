@@ -24,13 +24,11 @@
 #include <lcm/lcm-cpp.hpp>
 
 #include <array>
-#include <atomic>
 #include <cstdint>
 #include <functional>
 #include <memory>
 #include <optional>
 #include <string>
-#include <thread>
 #include <vector>
 
 #include "vitreo/core/auth.hpp"
@@ -120,14 +118,14 @@ class SupervisorNode {
   /// step); it is not real-time safe. Does nothing in kInline.
   void service();
   /// kBackground: a changed model's surface is being built, or waits to be.
-  bool mesh_pending() const { return mesh_thread_.joinable(); }
+  bool mesh_pending() const { return mesh_thread_.running(); }
   /// Test seam (kBackground): runs on the mesh thread before each surface is built. A test holds
   /// the thread there to see states answered meanwhile: a build alone is over in a few ms.
   void set_before_mesh_built(std::function<void()> hook) { before_mesh_built_ = std::move(hook); }
   /// Test seam (kBackground): how the node starts its mesh thread. A start that throws
   /// std::system_error stands for a system with no thread to give: the job then runs in the
   /// handler, as kInline. Otherwise it must return the running thread.
-  void set_thread_start(ThreadStart start) { thread_start_ = std::move(start); }
+  void set_thread_start(ThreadStart start) { mesh_thread_.set_start(std::move(start)); }
 
   /// Session id published in SUPERVISOR_STATUS; OPERATOR requests must echo it. Drawn at random
   /// at construction; the lockstep world sets a seeded one for repeatability.
@@ -262,9 +260,7 @@ class SupervisorNode {
     std::string error;
   };
   MeshJob mesh_job_;
-  std::atomic<bool> mesh_done_{false};
-  std::thread mesh_thread_;  // joinable while a build is in flight
-  ThreadStart thread_start_ = start_std_thread;
+  JobThread mesh_thread_;  // running while a build is in flight
   std::function<void()> before_mesh_built_;
   std::optional<DatedModel> queued_model_;
   bool have_scan_ = false;
