@@ -1,15 +1,21 @@
 // Loop timing statistics, the command line, and command authentication.
 #include <gtest/gtest.h>
+#include <openssl/evp.h>
+#include <openssl/hmac.h>
 
 #include <pthread.h>
 #include <sys/stat.h>
 #include <lcm/lcm-cpp.hpp>
 
+#include <array>
 #include <chrono>
 #include <csignal>
 #include <filesystem>
 #include <fstream>
+#include <random>
+#include <string>
 #include <thread>
+#include <vector>
 
 #include "vitreo/core/auth.hpp"
 #include "vitreo/core/node_cli.hpp"
@@ -128,19 +134,61 @@ TEST(Auth, SignVerifyAndTamper) {
   EXPECT_FALSE(other.verify(cmd));
 }
 
+std::string hex_of(const uint8_t* bytes, size_t size) {
+  static const char* digits = "0123456789abcdef";
+  std::string hex;
+  for (size_t i = 0; i < size; ++i) {
+    hex += digits[bytes[i] >> 4];
+    hex += digits[bytes[i] & 15];
+  }
+  return hex;
+}
+
 TEST(Auth, KnownHmacSha256Vector) {
   const AuthKey key = AuthKey::from_bytes(std::vector<uint8_t>(32, 0x0b));
   const std::string data = "Hi There";
   const AuthTag tag = key.tag(reinterpret_cast<const uint8_t*>(data.data()), data.size());
   // Independent oracle: Python's hmac.new(bytes([0x0b] * 32), b"Hi There", hashlib.sha256).
-  const std::string expected = "198a607eb44bfbc69903a0f1cf2bbdc5ba0aa3f3d9ae3c1c7a3b1696a0b68cf7";
-  std::string hex;
-  for (uint8_t b : tag) {
-    static const char* digits = "0123456789abcdef";
-    hex += digits[b >> 4];
-    hex += digits[b & 15];
+  EXPECT_EQ(hex_of(tag.data(), tag.size()),
+            "198a607eb44bfbc69903a0f1cf2bbdc5ba0aa3f3d9ae3c1c7a3b1696a0b68cf7");
+}
+
+// A key longer than SHA-256's block is hashed first (RFC 4231, test case 6).
+TEST(Auth, AKeyLongerThanABlockIsHashedFirst) {
+  const AuthKey key = AuthKey::from_bytes(std::vector<uint8_t>(131, 0xaa));
+  const std::string data = "Test Using Larger Than Block-Size Key - Hash Key First";
+  const AuthTag tag = key.tag(reinterpret_cast<const uint8_t*>(data.data()), data.size());
+  EXPECT_EQ(hex_of(tag.data(), tag.size()),
+            "60e431591ee0b67f0d8a26aacbf5b77f8e0bc6213728c5140546040f0ee37f54");
+}
+
+// The tag from the precomputed pads against OpenSSL's own one-shot HMAC, over keys from 32 bytes
+// to past two blocks and messages from empty to several blocks (every padding case of the
+// final block).
+TEST(Auth, TagsAgreeWithOpenSslsHmac) {
+  std::mt19937 rng(11);
+  std::uniform_int_distribution<int> byte(0, 255);
+  int compared = 0;
+  for (size_t key_size : {32, 63, 64, 65, 100, 150}) {
+    std::vector<uint8_t> key_bytes(key_size);
+    for (auto& b : key_bytes) b = static_cast<uint8_t>(byte(rng));
+    const AuthKey key = AuthKey::from_bytes(key_bytes);
+    for (size_t size = 0; size <= 200; size += 1 + size / 16) {
+      std::vector<uint8_t> data(size);
+      for (auto& b : data) b = static_cast<uint8_t>(byte(rng));
+      std::array<uint8_t, 32> expected{};
+      unsigned int length = 0;
+      ASSERT_NE(HMAC(EVP_sha256(), key_bytes.data(), static_cast<int>(key_bytes.size()),
+                     data.data(), data.size(), expected.data(), &length),
+                nullptr);
+      ASSERT_EQ(length, 32u);
+      const AuthTag tag = key.tag(data.data(), data.size());
+      EXPECT_EQ(hex_of(tag.data(), tag.size()), hex_of(expected.data(), expected.size()))
+          << "key of " << key_size << " bytes, message of " << size;
+      ++compared;
+    }
   }
-  EXPECT_EQ(hex, expected);
+  EXPECT_GT(compared, 300);
 }
 
 TEST(Auth, KeyFileIsCreatedPrivateAndValidated) {

@@ -1,10 +1,14 @@
 #include "vitreo/core/auth.hpp"
 
-#include <openssl/evp.h>
-#include <openssl/hmac.h>
+// SHA256_Init/Update/Final are deprecated in OpenSSL 3 in favour of EVP, whose contexts are
+// allocated per use (and EVP_MD_CTX_copy_ex reallocates in 3.0): the plain state struct is what
+// a per-tick tag without allocation needs.
+#define OPENSSL_SUPPRESS_DEPRECATED
 #include <openssl/rand.h>
+#include <openssl/sha.h>
 #include <sys/stat.h>
 
+#include <algorithm>
 #include <cctype>
 #include <filesystem>
 #include <fstream>
@@ -13,10 +17,29 @@
 
 namespace vitreo {
 
+struct AuthKey::Pads {
+  SHA256_CTX inner, outer;
+};
+
 AuthKey AuthKey::from_bytes(std::vector<uint8_t> bytes) {
   if (bytes.size() < 32) throw std::runtime_error("authentication key shorter than 32 bytes");
+  constexpr size_t kBlock = SHA256_CBLOCK;
+  std::array<uint8_t, kBlock> block{};  // the key, zero-padded; hashed first if longer
+  if (bytes.size() > kBlock) {
+    SHA256(bytes.data(), bytes.size(), block.data());
+  } else {
+    std::copy(bytes.begin(), bytes.end(), block.begin());
+  }
+  auto pads = std::make_shared<Pads>();
+  std::array<uint8_t, kBlock> padded{};
+  for (size_t i = 0; i < kBlock; ++i) padded[i] = block[i] ^ 0x36;
+  SHA256_Init(&pads->inner);
+  SHA256_Update(&pads->inner, padded.data(), kBlock);
+  for (size_t i = 0; i < kBlock; ++i) padded[i] = block[i] ^ 0x5c;
+  SHA256_Init(&pads->outer);
+  SHA256_Update(&pads->outer, padded.data(), kBlock);
   AuthKey key;
-  key.key_ = std::move(bytes);
+  key.pads_ = std::move(pads);
   return key;
 }
 
@@ -69,10 +92,14 @@ void AuthKey::create_if_missing(const std::string& path) {
 }
 
 AuthTag AuthKey::tag(const uint8_t* data, size_t size) const {
-  AuthTag result{};
-  unsigned int length = 0;
-  HMAC(EVP_sha256(), key_.data(), static_cast<int>(key_.size()), data, size, result.data(),
-       &length);
+  static_assert(std::tuple_size<AuthTag>::value == SHA256_DIGEST_LENGTH);
+  AuthTag inner_digest{}, result{};
+  SHA256_CTX state = pads_->inner;
+  SHA256_Update(&state, data, size);
+  SHA256_Final(inner_digest.data(), &state);
+  state = pads_->outer;
+  SHA256_Update(&state, inner_digest.data(), inner_digest.size());
+  SHA256_Final(result.data(), &state);
   return result;
 }
 

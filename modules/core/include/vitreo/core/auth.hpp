@@ -5,6 +5,7 @@
 
 #include <array>
 #include <cstdint>
+#include <memory>
 #include <string>
 #include <vector>
 
@@ -22,11 +23,15 @@ class AuthKey {
   static void create_if_missing(const std::string& path);
   static AuthKey from_bytes(std::vector<uint8_t> bytes);
 
-  /// HMAC-SHA256 of data.
+  /// HMAC-SHA256 of data. Does not allocate: the nodes tag and check a command on every tick.
   AuthTag tag(const uint8_t* data, size_t size) const;
 
  private:
-  std::vector<uint8_t> key_;
+  // SHA-256 states after the key's inner and outer pads (RFC 2104), computed once: a tag then
+  // costs the message's blocks and one more, with no allocation (OpenSSL's one-shot HMAC()
+  // allocated 13 times per tag, fetching and freeing its contexts).
+  struct Pads;
+  std::shared_ptr<const Pads> pads_;
 };
 
 /// Signs and verifies LCM messages that have an `int8_t tag[32]` field. Keeps an encoding
