@@ -37,6 +37,13 @@ vitreo_add_test_dir(robot_sim unit vitreo_robot_sim)
 vitreo_add_test_dir(mapper unit vitreo_mapper)
 vitreo_add_test_dir(planner unit vitreo_planner_test_support)
 vitreo_add_test_dir(supervisor unit vitreo_supervisor vitreo_world)
+# The heap counter replaces malloc in the executables whose tests check that fixed-rate code
+# does not allocate; on the in-memory bus, what its lcm_publish allocates is left out
+# (tests/support/heap_counter.hpp).
+foreach(target vitreo_robot_sim_tests vitreo_mapper_tests vitreo_supervisor_tests)
+  target_sources(${target} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/support/heap_counter.cpp
+    ${CMAKE_CURRENT_SOURCE_DIR}/support/memq_publish_uncounted.cpp)
+endforeach()
 
 vitreo_add_test_dir(integration integration vitreo_robot_sim vitreo_mapper vitreo_planner_test_support vitreo_supervisor vitreo_world)
 
@@ -68,16 +75,19 @@ foreach(bench_source ${bench_sources})
     benchmark::benchmark)
   target_compile_definitions(vitreo-bench-${bench_name} PRIVATE VITREO_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 endforeach()
+target_sources(vitreo-bench-safety PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/support/heap_counter.cpp)
 
 # Four processes over real UDP multicast in a private network namespace (needs root).
 add_test(NAME integration.udp_launch
   COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/integration/udp_launch_test.sh ${PROJECT_SOURCE_DIR} ${PROJECT_BINARY_DIR})
 set_tests_properties(integration.udp_launch PROPERTIES LABELS integration TIMEOUT 120 RUN_SERIAL TRUE)
 
-# The log recorder and the planner's state queue over real UDP multicast, in a private network
-# namespace (needs root).
+# The log recorder, the planner's state queue and the simulator's loop without allocation over
+# real UDP multicast, in a private network namespace (needs root).
 add_executable(vitreo_udp_tests ${CMAKE_CURRENT_SOURCE_DIR}/udp/log_recorder_test.cpp
-  ${CMAKE_CURRENT_SOURCE_DIR}/udp/planner_state_queue_test.cpp)
+  ${CMAKE_CURRENT_SOURCE_DIR}/udp/planner_state_queue_test.cpp
+  ${CMAKE_CURRENT_SOURCE_DIR}/udp/udp_realtime_test.cpp
+  ${CMAKE_CURRENT_SOURCE_DIR}/support/heap_counter.cpp)
 target_link_libraries(vitreo_udp_tests PRIVATE vitreo_core vitreo_robot_sim vitreo_planner
   GTest::gtest_main)
 target_compile_definitions(vitreo_udp_tests PRIVATE VITREO_SOURCE_DIR="${PROJECT_SOURCE_DIR}")

@@ -16,7 +16,6 @@
 #include <fcl/narrowphase/distance.h>
 
 #include <algorithm>
-#include <atomic>
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
@@ -24,6 +23,7 @@
 #include <string>
 #include <vector>
 
+#include "../support/heap_counter.hpp"
 #include "vitreo/core/channels.hpp"
 #include "vitreo/core/geometry.hpp"
 #include "vitreo/core/node_runtime.hpp"
@@ -33,23 +33,7 @@
 #include "vitreo/supervisor/supervisor_node.hpp"
 #include "vitreo/world/scenario.hpp"
 
-// Allocations are counted to show which queries allocate. The replaced operators pair malloc with
-// free consistently; GCC cannot see that through inlining.
-#pragma GCC diagnostic ignored "-Wmismatched-new-delete"
-namespace {
-std::atomic<long> g_allocations{0};
-}  // namespace
-void* operator new(std::size_t size) {
-  g_allocations.fetch_add(1, std::memory_order_relaxed);
-  if (void* p = std::malloc(size == 0 ? 1 : size)) return p;
-  throw std::bad_alloc();
-}
-void* operator new[](std::size_t size) { return operator new(size); }
-void operator delete(void* p) noexcept { std::free(p); }
-void operator delete[](void* p) noexcept { std::free(p); }
-void operator delete(void* p, std::size_t) noexcept { std::free(p); }
-void operator delete[](void* p, std::size_t) noexcept { std::free(p); }
-
+// Allocations are counted (tests/support/heap_counter.hpp) to show which queries allocate.
 namespace {
 
 using Clock = std::chrono::steady_clock;
@@ -127,7 +111,7 @@ void stock_fcl(const char* name, const vitreo::safety::BoundSurface& a,
   request.enable_nearest_points = nearest_points;
   std::vector<double> times;
   int contact = 0;  // every tip is >= 0.75 mm from the mesh: a distance below 0.1 mm is wrong
-  const long alloc0 = g_allocations.load();
+  const long alloc0 = vitreo::testing::heap_allocations();
   for (const auto& p : tips) {
     fcl::Transform3d at = fcl::Transform3d::Identity();
     at.translation() = p;
@@ -137,7 +121,8 @@ void stock_fcl(const char* name, const vitreo::safety::BoundSurface& a,
     times.push_back(since_us(t0));
     contact += !(result.min_distance > 0.1);
   }
-  const double allocations = double(g_allocations.load() - alloc0) / double(tips.size());
+  const double allocations =
+      double(vitreo::testing::heap_allocations() - alloc0) / double(tips.size());
   const Stats sb = stats(build), cb = stats(build_cpu), sr = stats(refit), cr = stats(refit_cpu),
               q = stats(times);
   std::printf(
@@ -341,14 +326,15 @@ int bench_main(int argc, char** argv) {
         build.push_back(vitreo::thread_cpu_ms() - c0);
       }
       std::vector<double> times;
-      const long alloc0 = g_allocations.load();
+      const long alloc0 = vitreo::testing::heap_allocations();
       for (const auto& p : tips) {
         const Clock::time_point t0 = Clock::now();
         const double d = sa->distance(p, cap).distance_mm;
         times.push_back(since_us(t0));
         if (d < 0.0) std::abort();
       }
-      const double allocations = double(g_allocations.load() - alloc0) / double(tips.size());
+      const double allocations =
+          double(vitreo::testing::heap_allocations() - alloc0) / double(tips.size());
       const Stats f = stats(build), q = stats(times);
       std::printf(
           "  BoundSurface (FCL RSS hierarchy, own fit): construction cpu p50 %.2f ms, max %.2f; "

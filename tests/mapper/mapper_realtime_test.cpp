@@ -1,46 +1,15 @@
 // The per-scan update is fixed-rate code (700 Hz): after start-up it must not allocate, not even
 // in a movement reset or a fold inside it; nor must the publication (fold and message). Counted
-// at malloc itself, so that Eigen's temporaries (which never pass through operator new) count
-// too.
+// at malloc itself (tests/support/heap_counter.hpp), so that Eigen's temporaries, which never
+// pass through operator new, count too.
 #include <gtest/gtest.h>
 
-#include <atomic>
 #include <cmath>
-#include <cstddef>
+#include <cstdint>
 
+#include "../support/heap_counter.hpp"
 #include "vitreo/core/geometry.hpp"
 #include "vitreo/mapper/retina_mapper.hpp"
-
-// Under a sanitizer, malloc is the sanitizer's: no counting there.
-#if defined(__SANITIZE_ADDRESS__) || defined(__SANITIZE_THREAD__)
-#define VITREO_COUNTS_MALLOC 0
-#else
-#define VITREO_COUNTS_MALLOC 1
-#endif
-
-namespace {
-std::atomic<int64_t> g_mallocs{0};
-}
-
-#if VITREO_COUNTS_MALLOC
-extern "C" {
-void* __libc_malloc(size_t size);
-void* __libc_calloc(size_t count, size_t size);
-void* __libc_realloc(void* p, size_t size);
-void* malloc(size_t size) {
-  ++g_mallocs;
-  return __libc_malloc(size);
-}
-void* calloc(size_t count, size_t size) {
-  ++g_mallocs;
-  return __libc_calloc(count, size);
-}
-void* realloc(void* p, size_t size) {
-  ++g_mallocs;
-  return __libc_realloc(p, size);
-}
-}
-#endif
 
 namespace vitreo {
 namespace {
@@ -99,9 +68,9 @@ RealtimeResult run_raster(const RealtimeCase& c) {
     }
     t_s += 1.0 / 700.0;
     const int64_t folds_before = mapper.filter().folds();
-    const int64_t before = g_mallocs.load();
+    const int64_t before = testing::heap_allocations();
     mapper.add_scan(t_s, phi, psi, globe_range_mm(phi, psi, k > c.scans / 2 ? 1.5 : 0.0));
-    const int64_t mallocs = g_mallocs.load() - before;
+    const int64_t mallocs = testing::heap_allocations() - before;
     if (k < 2000) {
       out.mallocs_in_warm_up += mallocs;
     } else {
@@ -109,10 +78,11 @@ RealtimeResult run_raster(const RealtimeCase& c) {
       out.folds_in_updates += mapper.filter().folds() - folds_before;
     }
     if (k % c.flush_every == c.flush_every - 1) {  // a publication
-      const int64_t before_publication = g_mallocs.load();
+      const int64_t before_publication = testing::heap_allocations();
       mapper.flush(t_s);
       mapper.fill_message(&msg);
-      if (k >= 2000) out.mallocs_in_publications += g_mallocs.load() - before_publication;
+      if (k >= 2000)
+        out.mallocs_in_publications += testing::heap_allocations() - before_publication;
     }
   }
   EXPECT_GE(mapper.counters().movement_resets, 1);
@@ -132,12 +102,12 @@ void expect_no_allocation(const RealtimeCase& c, int64_t min_folds = 0) {
 }
 
 TEST(MapperRealtime, TheScanUpdateDoesNotAllocateNotEvenInAMovementReset) {
-  if (!VITREO_COUNTS_MALLOC) GTEST_SKIP() << "malloc is the sanitizer's";
+  VITREO_REQUIRE_HEAP_COUNTER();
   expect_no_allocation(RealtimeCase{});
 }
 
 TEST(MapperRealtime, NorDoesTheDenseFiltersUpdateWithProcessNoise) {
-  if (!VITREO_COUNTS_MALLOC) GTEST_SKIP() << "malloc is the sanitizer's";
+  VITREO_REQUIRE_HEAP_COUNTER();
   // Large enough for Eigen's product kernel to take its blocks from the heap (about 1400
   // control points and 13 modes): a smaller reset passed with the product too.
   RealtimeCase c;
@@ -154,7 +124,7 @@ TEST(MapperRealtime, NorDoesTheDenseFiltersUpdateWithProcessNoise) {
 // knots over the joint limits: N = 3600, 10 + 3 modes), whose supernodes are large enough for
 // Eigen's triangular solve and products to want blocks above its stack limit.
 TEST(MapperRealtime, FoldsInsideTheScanUpdateDoNotAllocate) {
-  if (!VITREO_COUNTS_MALLOC) GTEST_SKIP() << "malloc is the sanitizer's";
+  VITREO_REQUIRE_HEAP_COUNTER();
   RealtimeCase c;
   c.knot_spacing_mm = 1.0;
   c.modes = 10;
@@ -165,7 +135,7 @@ TEST(MapperRealtime, FoldsInsideTheScanUpdateDoNotAllocate) {
 }
 
 TEST(MapperRealtime, NorDoTheDenseFiltersFoldsInsideTheScanUpdate) {
-  if (!VITREO_COUNTS_MALLOC) GTEST_SKIP() << "malloc is the sanitizer's";
+  VITREO_REQUIRE_HEAP_COUNTER();
   RealtimeCase c;
   c.process_noise_mm2_per_s = 1e-6;
   c.knot_spacing_mm = 0.7;
@@ -179,7 +149,7 @@ TEST(MapperRealtime, NorDoTheDenseFiltersFoldsInsideTheScanUpdate) {
 // refactorisation of a fold (Eigen's LLT, solve and rank update of a front) took blocks from
 // the heap too.
 TEST(MapperRealtime, NorDoTheFoldsOfACubicModel) {
-  if (!VITREO_COUNTS_MALLOC) GTEST_SKIP() << "malloc is the sanitizer's";
+  VITREO_REQUIRE_HEAP_COUNTER();
   RealtimeCase c;
   c.degree = 3;
   c.knot_spacing_mm = 1.0;

@@ -3,36 +3,14 @@
 // times with the pose at that time, determinism, truth, and no allocation in tick().
 #include <gtest/gtest.h>
 
-#include <atomic>
 #include <cstdlib>
 #include <map>
-#include <new>
 
+#include "../support/heap_counter.hpp"
 #include "vitreo/core/channels.hpp"
 #include "vitreo/core/lcm_io.hpp"
 #include "vitreo/core/system_config.hpp"
 #include "vitreo/robot_sim/robot_sim_node.hpp"
-
-// Counts every operator new in this test executable (tick() must not allocate). GCC sees the
-// malloc/free pairs through inlining and warns; they are matched by construction.
-#pragma GCC diagnostic ignored "-Wmismatched-new-delete"
-namespace {
-std::atomic<int64_t> g_allocations{0};
-}
-void* operator new(std::size_t size) {
-  ++g_allocations;
-  if (void* p = std::malloc(size == 0 ? 1 : size)) return p;
-  throw std::bad_alloc();
-}
-void* operator new[](std::size_t size) {
-  ++g_allocations;
-  if (void* p = std::malloc(size == 0 ? 1 : size)) return p;
-  throw std::bad_alloc();
-}
-void operator delete(void* p) noexcept { std::free(p); }
-void operator delete[](void* p) noexcept { std::free(p); }
-void operator delete(void* p, std::size_t) noexcept { std::free(p); }
-void operator delete[](void* p, std::size_t) noexcept { std::free(p); }
 
 namespace vitreo {
 namespace {
@@ -364,19 +342,21 @@ TEST_F(SimNode, SameSeedSameBytesAndAnotherSeedOthers) {
 // Commands are handled inside the fixed-rate loop too, and a forged one is exactly the input a
 // loop must meet without allocating.
 TEST_F(SimNode, HandlingAForgedCommandDoesNotAllocate) {
+  VITREO_REQUIRE_HEAP_COUNTER();
   ticks(10);
   track_for(kWork, 100);  // the bus and this fixture's own buffers have reached their sizes
   vitreo::robot_command_t forged = command(vitreo::robot_command_t::MODE_TRACK, kWork);
   forged.tag[0] ^= 1;
   lcm_.publish(channels::kRobotCommand, &forged);
-  const int64_t before = g_allocations.load();
+  const int64_t before = testing::heap_allocations();
   drain();
-  EXPECT_EQ(g_allocations.load() - before, 0);
+  EXPECT_EQ(testing::heap_allocations() - before, 0);
   EXPECT_EQ(io().health().rejected(Reason::kAuth), 1);
   EXPECT_EQ(sim_->mode(), +vitreo::robot_state_t::MODE_ESTOP);
 }
 
 TEST_F(SimNode, TickDoesNotAllocate) {
+  VITREO_REQUIRE_HEAP_COUNTER();
   sim_.reset();
   build(2, true);
   ticks(10);
@@ -385,9 +365,9 @@ TEST_F(SimNode, TickDoesNotAllocate) {
   for (int i = 0; i < 3000; ++i) {
     const double t = sim_->utime() * 1e-6;
     track({0.1 + 0.2 * std::sin(t), -0.05, 0.0, 8.0 + 3.0 * std::sin(0.5 * t)});  // outside tick()
-    const int64_t before = g_allocations.load();
+    const int64_t before = testing::heap_allocations();
     sim_->tick();
-    in_ticks += g_allocations.load() - before;
+    in_ticks += testing::heap_allocations() - before;
   }
   EXPECT_EQ(in_ticks, 0);
 }

@@ -1,38 +1,18 @@
 // The supervisor's per-state path (ROBOT_STATE in, checked and signed ROBOT_COMMAND out, the
 // OCT readings, its own commands coming back on the bus, the periodic status) does not
-// allocate once it is streaming a trajectory: operator new is counted while it runs. With the
+// allocate once it is streaming a trajectory: every heap allocation is counted while it runs
+// (tests/support/heap_counter.hpp). With the
 // mesh on its own thread too, where the event loop also calls service() on every cycle.
 #include <gtest/gtest.h>
 
-#include <atomic>
-#include <cstdlib>
-#include <new>
+#include <cstdint>
 
+#include "../support/heap_counter.hpp"
 #include "../support/wall_clock_wait.hpp"
 #include "vitreo/core/channels.hpp"
 #include "vitreo/core/system_config.hpp"
 #include "vitreo/supervisor/supervisor_node.hpp"
 #include "vitreo/world/scenario.hpp"
-
-// The replaced operators pair malloc with free consistently; GCC cannot see that through inlining.
-#pragma GCC diagnostic ignored "-Wmismatched-new-delete"
-
-namespace {
-std::atomic<bool> g_counting{false};
-std::atomic<long> g_allocations{0};
-}  // namespace
-
-void* operator new(std::size_t size) {
-  if (g_counting.load(std::memory_order_relaxed))
-    g_allocations.fetch_add(1, std::memory_order_relaxed);
-  if (void* p = std::malloc(size == 0 ? 1 : size)) return p;
-  throw std::bad_alloc();
-}
-void* operator new[](std::size_t size) { return operator new(size); }
-void operator delete(void* p) noexcept { std::free(p); }
-void operator delete[](void* p) noexcept { std::free(p); }
-void operator delete(void* p, std::size_t) noexcept { std::free(p); }
-void operator delete[](void* p, std::size_t) noexcept { std::free(p); }
 
 namespace vitreo {
 namespace {
@@ -143,6 +123,7 @@ class SupervisorRealtime : public ::testing::TestWithParam<SupervisorNode::MeshB
 };
 
 TEST_P(SupervisorRealtime, StreamingDoesNotAllocate) {
+  VITREO_REQUIRE_HEAP_COUNTER();
   run(300);
   // START, answering the newest status.
   vitreo::operator_command_t start{};
@@ -172,14 +153,12 @@ TEST_P(SupervisorRealtime, StreamingDoesNotAllocate) {
   run(500);  // warm up every buffer once
   const int64_t sent_before = dut_->commands_sent();
 
-  long allocations = 0;
+  int64_t allocations = 0;
   for (int k = 0; k < 3000; ++k) {
     if (k % 100 == 0) publish_model();  // the model handler may allocate; it is not per-state
-    g_allocations = 0;
-    g_counting = true;
+    const int64_t before = testing::heap_allocations();
     tick(true);
-    g_counting = false;
-    allocations += g_allocations.load();
+    allocations += testing::heap_allocations() - before;
   }
   EXPECT_EQ(allocations, 0);
   EXPECT_EQ(dut_->commands_sent() - sent_before, 3000);
@@ -191,6 +170,7 @@ TEST_P(SupervisorRealtime, StreamingDoesNotAllocate) {
 // Rejecting bad input on the per-state path does not allocate either, and the health names
 // what was wrong.
 TEST_P(SupervisorRealtime, RejectingBadScansAndReplayedStatesDoesNotAllocate) {
+  VITREO_REQUIRE_HEAP_COUNTER();
   run(500);
   const InputHealth& health = dut_->io().health();
   const int64_t invalid = health.rejected(Reason::kInvalid);
@@ -200,14 +180,12 @@ TEST_P(SupervisorRealtime, RejectingBadScansAndReplayedStatesDoesNotAllocate) {
     tick(true);
     publish_bad_inputs();
   }
-  long allocations = 0;
+  int64_t allocations = 0;
   for (int k = 0; k < 1000; ++k) {
-    g_allocations = 0;
-    g_counting = true;
+    const int64_t before = testing::heap_allocations();
     tick(true);
     publish_bad_inputs();
-    g_counting = false;
-    allocations += g_allocations.load();
+    allocations += testing::heap_allocations() - before;
   }
   EXPECT_EQ(allocations, 0);
   EXPECT_EQ(health.rejected(Reason::kInvalid) - invalid, 1200) << health.last_reject();

@@ -17,9 +17,9 @@
 // so that watchdogs fire even when the state stream stops.
 //
 // Real-time: on_state() and on_clock() do not allocate, lock or print once running (tested by
-// counting operator new). Model arrival (mesh build) and trajectory acceptance allocate; they
-// are not on the per-state path. In the process the mesh is built on a thread of its own
-// (MeshBuild::kBackground), and states are answered meanwhile against the previous model.
+// counting every allocation at malloc). Model arrival (mesh build) and trajectory acceptance
+// allocate; they are not on the per-state path. In the process the mesh is built on a thread of its
+// own (MeshBuild::kBackground), and states are answered meanwhile against the previous model.
 
 #include <lcm/lcm-cpp.hpp>
 
