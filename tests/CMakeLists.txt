@@ -36,6 +36,7 @@ vitreo_add_test_dir(core unit vitreo_core)
 vitreo_add_test_dir(robot_sim unit vitreo_robot_sim)
 vitreo_add_test_dir(mapper unit vitreo_mapper)
 vitreo_add_test_dir(planner unit vitreo_planner_test_support)
+add_dependencies(vitreo_planner_tests vitreo-tsp)  # TspCommand.* run the executable
 vitreo_add_test_dir(supervisor unit vitreo_supervisor vitreo_world)
 # The heap counter replaces malloc in the executables whose tests check that fixed-rate code
 # does not allocate; on the in-memory bus, what its lcm_publish allocates is left out

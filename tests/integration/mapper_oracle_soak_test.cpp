@@ -135,17 +135,19 @@ void soak_1e6(double q) {
   const GaussianPrior prior = testing::test_prior(g, 2.0, 3, 6);
   FilterOptions options;
   options.process_noise_mm2_per_s = q;
-  options.batch_capacity = 16;  // fold often: ~10^5 folds in the run
+  options.batch_capacity = 16;  // fold often: about 1100 folds in the run
   Filter fast(g, options, prior);
   testing::DenseKalman oracle(prior, options.measurement_variance_mm2, q);
   Sweeps sweeps(g, 7e-4, 13);
   testing::Agreement worst;
+  int64_t accepted = 0;
   for (int64_t k = 0; k < 1000000; ++k) {
     const testing::Scan s = sweeps.next(k);
     const BasisRow h = basis_row(g, s.phi, s.psi);
     const ScanInnovation a = fast.update(h, s.z, s.t, 25.0);
     const ScanInnovation b = oracle.update(h, s.z, s.t, 25.0);
     ASSERT_EQ(a.accepted, b.accepted) << k;
+    accepted += a.accepted ? 1 : 0;
     if (k % 200000 == 199999) {
       fast.flush(s.t);
       oracle.predict_to(s.t);
@@ -154,10 +156,18 @@ void soak_1e6(double q) {
       worst.max_rel_sigma = std::max(worst.max_rel_sigma, now.max_rel_sigma);
     }
   }
-  std::printf("N = 64, q = %g, 1e6 scans, %lld folds: |dr| %.3g mm, relative dsigma %.3g\n", q,
-              static_cast<long long>(fast.folds()), worst.max_abs_mean_mm, worst.max_rel_sigma);
+  std::printf(
+      "N = 64, q = %g, 1e6 scans, %lld accepted, %lld folds: |dr| %.3g mm, relative "
+      "dsigma %.3g\n",
+      q, static_cast<long long>(accepted), static_cast<long long>(fast.folds()),
+      worst.max_abs_mean_mm, worst.max_rel_sigma);
   EXPECT_LE(worst.max_abs_mean_mm, 1e-9);
   EXPECT_LE(worst.max_rel_sigma, 1e-6);
+  // The premise: the filters agree on scans they took, not on a prior both kept. The scans are
+  // the model's own surface plus its noise, which the gate (NIS 25) rejects with probability
+  // 6e-7; and the run must fold often, since the folds are what could drift.
+  EXPECT_GT(accepted, 999000);
+  EXPECT_GT(fast.folds(), 1000);
 }
 
 TEST(MapperOracleSoak, NoDriftOver1e6ScansInformationForm) { soak_1e6<InformationFilter>(0.0); }

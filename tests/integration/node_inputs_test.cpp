@@ -149,6 +149,7 @@ TEST_F(NodeInputs, PlannerRejectsAnInvalidModelAgainWhenItComesAgain) {
   EXPECT_EQ(planner_health_.rejected_invalid, before.rejected_invalid + 2);
   EXPECT_NE(planner_health_.last_reject.find("negative variance"), std::string::npos)
       << planner_health_.last_reject;
+  ASSERT_GE(model_in_use, 0) << "no PLANNER_STATUS named a model";
   EXPECT_LE(model_in_use, model->seq);
 }
 

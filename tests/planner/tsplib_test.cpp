@@ -175,7 +175,7 @@ TEST(TsplibOptimum, HeldKarpMatchesBruteForceOnSubInstances) {
 // This checks EUC_2D, ATT, GEO and EXPLICIT (FULL_MATRIX, UPPER_ROW, LOWER_DIAG_ROW) files.
 TEST(TsplibOptimum, AcsReproducesPublishedOptima) {
   const std::map<std::string, int64_t> optima = read_optima();
-  if (optima.empty()) GTEST_SKIP() << "no TSPLIB data in " << data_dir();
+  ASSERT_FALSE(optima.empty()) << "no TSPLIB data in " << data_dir();
   int checked = 0;
   for (const auto& [name, optimum] : optima) {
     const TsplibInstance instance = read_tsplib_file(data_dir() + "/" + name + ".tsp");
@@ -253,7 +253,7 @@ TEST(TsplibExplicit, EveryFormatGivesTheSameMatrix) {
 
 TEST(TsplibExplicit, Gr24InEveryFormatHasTheSameOptimum) {
   const std::map<std::string, int64_t> optima = read_optima();
-  if (optima.empty()) GTEST_SKIP() << "no TSPLIB data in " << data_dir();
+  ASSERT_FALSE(optima.empty()) << "no TSPLIB data in " << data_dir();
   const TsplibInstance gr24 = read_tsplib_file(data_dir() + "/gr24.tsp");
   ASSERT_EQ(gr24.edge_weight_format, EdgeWeightFormat::kLowerDiagRow);
   std::vector<std::vector<int>> w(24, std::vector<int>(24));
@@ -432,7 +432,7 @@ std::string temp_path(const std::string& name) {
 }
 
 TEST(TspCommand, JsonLineAndTourFile) {
-  if (!std::ifstream(tsp_binary())) GTEST_SKIP() << "vitreo-tsp not built";
+  ASSERT_TRUE(std::ifstream(tsp_binary())) << tsp_binary() << " not built";
   const std::string problem = temp_path("ulysses16.tsp"), tour = temp_path("ulysses16.tour");
   std::ofstream(problem) << kUlysses16;
   std::string output;
@@ -453,7 +453,7 @@ TEST(TspCommand, JsonLineAndTourFile) {
 }
 
 TEST(TspCommand, MalformedFileExitsNonZeroNamingTheLine) {
-  if (!std::ifstream(tsp_binary())) GTEST_SKIP() << "vitreo-tsp not built";
+  ASSERT_TRUE(std::ifstream(tsp_binary())) << tsp_binary() << " not built";
   const std::string problem = temp_path("bad.tsp");
   std::ofstream(problem) << "NAME : bad\nTYPE : TSP\nDIMENSION : 2\nEDGE_WEIGHT_TYPE : EUC_2D\n"
                             "NODE_COORD_SECTION\n1 0 0\n2 zero 1\n";
