@@ -174,8 +174,8 @@ TEST(RunReport, ATruncatedOrGarbledTailIsReported) {
             std::string::npos)
       << garbled.log_damage;
 
-  // Bytes between two events: LCM either skips them to the next sync word or stops there
-  // (this version checks that an event is followed by one); reported either way.
+  // Bytes between two events: skipped to the next sync word, and reported (LCM's own reader
+  // gave up at the event before them).
   write_truth_log(path, 2);
   {
     std::ofstream out(path, std::ios::app | std::ios::binary);
@@ -187,8 +187,9 @@ TEST(RunReport, ATruncatedOrGarbledTailIsReported) {
     testing::write_event(&log, channels::kSimTruth, 2000000, truth);
   }
   const RunReport between = report_from_log(path);
-  EXPECT_LT(between.log_events, 3);
-  EXPECT_NE(between.log_damage.find(path + ": "), std::string::npos) << between.log_damage;
+  EXPECT_EQ(between.log_events, 3);
+  EXPECT_EQ(between.log_damage, path + ": 4 bytes at offset " + std::to_string(2 * event_bytes) +
+                                    " are not an event (skipped)");
 
   // Bytes before the first event: skipped to its sync word, reported.
   std::ofstream(path, std::ios::trunc | std::ios::binary) << "junk";

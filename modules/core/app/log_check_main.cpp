@@ -2,6 +2,7 @@
 // channels at their configured rates) and prints a table.
 #include <cstdio>
 #include <iostream>
+#include <string>
 
 #include "vitreo/core/log_check.hpp"
 #include "vitreo/core/node_cli.hpp"
@@ -28,7 +29,8 @@ int main(int argc, char** argv) {
     options.rate_tolerance = cli.get_number("tolerance");
     options.skip_start_s = cli.get_number("skip-start");
     options.speed_factor = cli.get_number("speed");
-    const auto stats = vitreo::analyse_log(cli.positional()[0], config, options);
+    std::string damage;
+    const auto stats = vitreo::analyse_log(cli.positional()[0], config, options, &damage);
     std::printf("%-20s %9s %10s %10s %6s %8s %8s\n", "channel", "messages", "rate_hz", "expected",
                 "gaps", "dropouts", "undecod.");
     for (const auto& s : stats) {
@@ -38,7 +40,8 @@ int main(int argc, char** argv) {
                   static_cast<long long>(s.sensor_dropouts),
                   static_cast<long long>(s.decode_failures));
     }
-    const auto problems = vitreo::log_problems(stats, options);
+    auto problems = vitreo::log_problems(stats, options);
+    if (!damage.empty()) problems.insert(problems.begin(), damage);
     for (const auto& p : problems) std::cout << "problem: " << p << "\n";
     std::cout << (problems.empty() ? "log check: ok" : "log check: FAILED") << std::endl;
     return problems.empty() ? 0 : 1;

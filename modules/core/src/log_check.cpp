@@ -10,6 +10,7 @@
 #include "vitreo/core/channel_registry.hpp"
 #include "vitreo/core/channels.hpp"
 #include "vitreo/core/lcm_io.hpp"
+#include "vitreo/core/log_reader.hpp"
 
 namespace vitreo {
 
@@ -46,12 +47,11 @@ std::map<std::string, double> slowest_rates_hz(const SystemConfig& c) {
 }
 
 std::vector<ChannelLogStats> analyse_log(const std::string& path, const SystemConfig& config,
-                                         const LogCheckOptions& options) {
+                                         const LogCheckOptions& options, std::string* damage) {
   if (const std::string error = options.check(); !error.empty()) {
     throw std::invalid_argument("log check options: " + error);
   }
-  lcm::LogFile log(path, "r");
-  if (!log.good()) throw std::runtime_error(path + ": cannot read the LCM log");
+  LogReader log(path);
   struct Entry {
     ChannelLogStats stats;
     bool has_seq = false;
@@ -64,7 +64,7 @@ std::vector<ChannelLogStats> analyse_log(const std::string& path, const SystemCo
   std::map<std::string, Entry> entries;
   std::set<int64_t> lost_scans;  // OCT_SCAN seqs SIM_TRUTH reports as lost in a dropout
   int64_t first_us = -1, last_us = -1;
-  for (const lcm::LogEvent* event = log.readNextEvent(); event; event = log.readNextEvent()) {
+  for (const lcm::LogEvent* event = log.next(); event; event = log.next()) {
     // LCM's own UDP self-test message is not ours.
     if (std::string(event->channel) == "LCM_SELF_TEST") continue;
     if (first_us < 0) first_us = event->timestamp;
@@ -109,6 +109,8 @@ std::vector<ChannelLogStats> analyse_log(const std::string& path, const SystemCo
       }
     }
   }
+  log.expect_events();
+  if (damage != nullptr) *damage = log.damage();
   if (auto it = entries.find(channels::kOctScan); it != entries.end()) {
     ChannelLogStats& oct = it->second.stats;
     for (int64_t seq : it->second.missing) oct.sensor_dropouts += lost_scans.count(seq);

@@ -12,6 +12,7 @@
 
 #include "vitreo/core/channel_registry.hpp"
 #include "vitreo/core/channels.hpp"
+#include "vitreo/core/log_reader.hpp"
 #include "vitreo/planner_status_t.hpp"
 #include "vitreo/trajectory_t.hpp"
 
@@ -83,17 +84,7 @@ const char* supervisor_state_name(int state) {
 }
 
 RunReport report_from_log(const std::string& path) {
-  lcm::LogFile log(path, "r");
-  if (!log.good()) throw std::runtime_error(path + ": cannot read the LCM log");
-  FILE* const file = log.getFilePtr();
-  struct stat info {};
-  if (fstat(fileno(file), &info) != 0) throw std::runtime_error(path + ": cannot read the LCM log");
-  const int64_t file_size = static_cast<int64_t>(info.st_size);
-  // LCM's reader skips bytes that are not an event until it finds the next sync word, and
-  // stops, as at the end, at an event it cannot read whole: compare where each event began with
-  // where the previous one ended, and the end of the last one with the file's size.
-  constexpr int64_t kEventHeaderBytes = 4 + 8 + 8 + 4 + 4;  // sync, number, time, two lengths
-  int64_t events_end = 0;
+  LogReader log(path);
   RunReport r;
   int64_t first_utime = -1, last_utime = -1;
   int last_state = -1;
@@ -105,16 +96,7 @@ RunReport report_from_log(const std::string& path) {
   vitreo::mapper_status_t mapper{};
   vitreo::robot_status_t robot{};
   vitreo::robot_state_t state{};
-  for (const lcm::LogEvent* e = log.readNextEvent(); e; e = log.readNextEvent()) {
-    const int64_t end = static_cast<int64_t>(std::ftell(file));
-    const int64_t begin = end - kEventHeaderBytes - static_cast<int64_t>(e->channel.size()) -
-                          static_cast<int64_t>(e->datalen);
-    if (begin > events_end && r.log_damage.empty()) {
-      r.log_damage = path + ": " + std::to_string(begin - events_end) + " bytes at offset " +
-                     std::to_string(events_end) + " are not an event (skipped)";
-    }
-    events_end = end;
-    ++r.log_events;
+  for (const lcm::LogEvent* e = log.next(); e; e = log.next()) {
     const std::string channel = e->channel;
     const auto size = static_cast<size_t>(e->datalen);
     auto bad = [&](Reason reason) {
@@ -178,18 +160,9 @@ RunReport report_from_log(const std::string& path) {
       ++r.undecodable;
     }
   }
-  if (r.log_events == 0) {
-    throw std::runtime_error(path + (file_size == 0 ? ": empty file, not an LCM log"
-                                                    : ": not an LCM log (no event in its " +
-                                                          std::to_string(file_size) + " bytes)"));
-  }
-  if (events_end < file_size) {
-    if (!r.log_damage.empty()) r.log_damage += "; and ";
-    r.log_damage += (r.log_damage.empty() ? path + ": " : std::string()) + "the last " +
-                    std::to_string(file_size - events_end) + " bytes (from offset " +
-                    std::to_string(events_end) +
-                    ") are not a complete event: the log is truncated or garbled there";
-  }
+  log.expect_events();
+  r.log_events = log.events();
+  r.log_damage = log.damage();
   if (first_utime >= 0) r.robot_duration_s = static_cast<double>(last_utime - first_utime) * 1e-6;
   r.rejected_inputs = robot_rejects + mapper_rejects + planner_rejects + supervisor_rejects;
   return r;

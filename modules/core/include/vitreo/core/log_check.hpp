@@ -41,10 +41,12 @@ std::map<std::string, double> expected_rates_hz(const SystemConfig& config);
 /// For the channels sent at a lower rate when nothing changes (RETINA_MODEL): that rate.
 std::map<std::string, double> slowest_rates_hz(const SystemConfig& config);
 
-/// Reads the log. Throws std::runtime_error if it cannot be read, std::invalid_argument if
-/// options.check() finds a problem.
+/// Reads the log. Throws std::runtime_error if it cannot be read or holds no event,
+/// std::invalid_argument if options.check() finds a problem. `damage`, if given, is set to the
+/// log's damage ("" if intact; LogReader::damage): the events after a damaged one may be lost.
 std::vector<ChannelLogStats> analyse_log(const std::string& path, const SystemConfig& config,
-                                         const LogCheckOptions& options);
+                                         const LogCheckOptions& options,
+                                         std::string* damage = nullptr);
 
 /// Problems in the stats (empty if none): a missing periodic channel, a rate out of
 /// tolerance, a gap, a reordering, a decode failure. Throws std::invalid_argument if
