@@ -154,5 +154,46 @@ TEST(RobotModel, ErrorsNameTheFileAndTheJoint) {
   }
 }
 
+// Limits and a mount that parse but make no sense for this robot. Wide direction limits made
+// the mapper's prior span millions of control points (a hang, gigabytes), and a beam turned
+// back ran a whole procedure on readings of the wrong side.
+TEST(RobotModel, NonsenseForAnRcmRobotIsAnErrorNamingTheJoint) {
+  const std::string text = read(kUrdf);
+  const std::pair<std::pair<std::string, std::string>, std::string> cases[] = {
+      {{"<limit lower=\"-1.35\" upper=\"1.35\" velocity=\"1.5\" effort=\"6.0\"/>",
+        "<limit lower=\"-100\" upper=\"100\" velocity=\"1.5\" effort=\"6.0\"/>"},
+       "joint 'psi': limits [-100, 100] rad leave [-pi/2, pi/2]"},
+      {{"upper=\"0.024\"", "upper=\"5\""}, "joint 'insertion': limits [0, 5000] mm leave [0, 50]"},
+      {{"lower=\"0.0\" upper=\"0.024\"", "lower=\"-0.001\" upper=\"0.024\""},
+       "joint 'insertion': limits [-1, 24] mm leave [0, 50]"},
+      {{"<child link=\"oct_sensor\"/>\n    <origin xyz=\"0 0 0\" rpy=\"0 0 0\"/>",
+        "<child link=\"oct_sensor\"/>\n    <origin xyz=\"0 0 0\" rpy=\"3.14159265 0 0\"/>"},
+       "joint 'oct_mount': the OCT beam (the z axis of oct_sensor) is 180 degrees off the "
+       "instrument's axis, at most 30 allowed"},
+      {{"<child link=\"oct_sensor\"/>\n    <origin xyz=\"0 0 0\" rpy=\"0 0 0\"/>",
+        "<child link=\"oct_sensor\"/>\n    <origin xyz=\"0 0 0\" rpy=\"0.6 0 0\"/>"},
+       "joint 'oct_mount': the OCT beam (the z axis of oct_sensor) is 34.3775 degrees off"}};
+  for (const auto& [edit, expected] : cases) {
+    const std::string edited = replaced(text, edit.first, edit.second);
+    ASSERT_NE(edited, text) << edit.first << " is not in " << kUrdf;
+    const std::string bad = write_temp(edited, "nonsense");
+    try {
+      RobotModel::load(bad);
+      ADD_FAILURE() << "no error for " << edit.second;
+    } catch (const config::Error& error) {
+      EXPECT_NE(std::string(error.what()).find(bad + ": " + expected), std::string::npos)
+          << error.what();
+    }
+    std::filesystem::remove(bad);
+  }
+  // A beam tilted within the allowance loads.
+  const std::string tilted = write_temp(
+      replaced(text, "<child link=\"oct_sensor\"/>\n    <origin xyz=\"0 0 0\" rpy=\"0 0 0\"/>",
+               "<child link=\"oct_sensor\"/>\n    <origin xyz=\"0 0 0\" rpy=\"0.5 0 0\"/>"),
+      "tilted_oct");
+  EXPECT_NO_THROW(RobotModel::load(tilted));
+  std::filesystem::remove(tilted);
+}
+
 }  // namespace
 }  // namespace vitreo

@@ -5,6 +5,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <cstdlib>
 #include <fstream>
 #include <regex>
@@ -17,6 +18,14 @@ namespace vitreo {
 namespace {
 
 constexpr double kMetresToMm = 1000.0;
+constexpr double kMaxInsertionMm = 50.0;  // twice the deepest eye's axial length
+constexpr double kMaxOctTiltDeg = 30.0;   // the OCT looks ahead along the instrument
+
+std::string number(double value) {
+  char text[32];
+  std::snprintf(text, sizeof text, "%g", value);
+  return text;
+}
 const char* const kJointNames[kNumJoints] = {"phi", "psi", "roll", "insertion"};
 
 [[noreturn]] void fail(const std::string& file, const std::string& what) {
@@ -106,6 +115,19 @@ RobotModel RobotModel::load(const std::string& urdf_path) {
     limits.acceleration = joint->limits->effort * scale;
     if (!(limits.upper > limits.lower))
       fail(urdf_path, "joint '" + name + "': upper limit <= lower");
+    // The direction angles about the entry point: past a right angle the tool would point back
+    // out of the eye (and the model's domain, which spans these limits, would grow without
+    // bound: limits of +-100 rad made the mapper's prior take gigabytes).
+    if ((j == kPhi || j == kPsi) && (limits.lower < -M_PI_2 || limits.upper > M_PI_2)) {
+      fail(urdf_path, "joint '" + name + "': limits [" + number(limits.lower) + ", " +
+                          number(limits.upper) + "] rad leave [-pi/2, pi/2]");
+    }
+    if (j == kInsertion && (limits.lower < 0.0 || limits.upper > kMaxInsertionMm)) {
+      fail(urdf_path,
+           "joint 'insertion': limits [" + number(limits.lower) + ", " + number(limits.upper) +
+               "] mm leave [0, " + number(kMaxInsertionMm) +
+               "] (the depth from the entry point: never negative, and no eye is deeper)");
+    }
     if (!(limits.velocity > 0.0))
       fail(urdf_path, "joint '" + name + "': velocity limit must be > 0");
     if (!(limits.acceleration > 0.0)) {
@@ -149,6 +171,25 @@ RobotModel RobotModel::load(const std::string& urdf_path) {
   };
   robot.tip_chain_ = chain_to("tool_tip");
   robot.oct_chain_ = chain_to("oct_sensor");
+  // The OCT must look ahead of the tip, into the eye: a beam turned back (a mount rotated by
+  // pi) gave readings of the wrong side that the mapper rejected by the thousand.
+  JointVector deep{}, shallow{};
+  for (int j = 0; j < kNumJoints; ++j) {
+    const JointLimits& l = robot.limits(j);
+    deep[static_cast<size_t>(j)] = shallow[static_cast<size_t>(j)] = 0.5 * (l.lower + l.upper);
+  }
+  deep[kInsertion] = robot.limits(kInsertion).upper;
+  shallow[kInsertion] = robot.limits(kInsertion).lower;
+  const Eigen::Vector3d ahead =
+      (robot.tip_position(deep) - robot.tip_position(shallow)).normalized();
+  const double off_deg =
+      std::acos(std::clamp(ahead.dot(robot.oct_pose(deep).linear().col(2)), -1.0, 1.0)) * 180.0 /
+      M_PI;
+  if (!(off_deg <= kMaxOctTiltDeg)) {
+    fail(urdf_path, "joint 'oct_mount': the OCT beam (the z axis of oct_sensor) is " +
+                        number(off_deg) + " degrees off the instrument's axis, at most " +
+                        number(kMaxOctTiltDeg) + " allowed (it must look ahead of the tip)");
+  }
   return robot;
 }
 
