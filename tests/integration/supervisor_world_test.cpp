@@ -63,5 +63,20 @@ TEST(SupervisorWorld, RepeatsBitForBitAndDeliversEverything) {
   EXPECT_LE(a.models, 5);
 }
 
+// Whatever time is left, however little, is at least one step: vitreo-world loops on
+// run_until to its --max-time, and with under half a microsecond left that loop never ended.
+TEST(SupervisorWorld, RunUntilStepsAtLeastOnceAndRoundsToWholeSteps) {
+  const SystemConfig config =
+      load_system_config(std::string(VITREO_SOURCE_DIR) + "/config/default.yaml");
+  LockstepWorld world(config);
+  const auto never = [] { return false; };
+  EXPECT_FALSE(world.run_until(never, 1e-300));
+  EXPECT_EQ(world.utime(), world.period_us());
+  EXPECT_FALSE(world.run_until(never, 0.0));
+  EXPECT_EQ(world.utime(), world.period_us());
+  EXPECT_FALSE(world.run_until(never, 0.0105));
+  EXPECT_EQ(world.utime(), 12 * world.period_us());  // 10.5 ms: eleven more 1 ms steps
+}
+
 }  // namespace
 }  // namespace vitreo::world

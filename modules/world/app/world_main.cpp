@@ -59,8 +59,9 @@ int main(int argc, char** argv) {
     cli.option("progress", "robot time between progress lines [s]", "10");
     cli.flag("quiet", "no progress lines");
     cli.flag("verbose", "every progress line says what the supervisor and the planner last did");
-    cli.check_number("max-time", vitreo::NumberRule::above(0.0));
-    cli.check_number("progress", vitreo::NumberRule::above(0.0));
+    // At least one control period (1 ms): a progress line per step is the most there can be.
+    cli.check_number("max-time", vitreo::NumberRule::at_least(0.001));
+    cli.check_number("progress", vitreo::NumberRule::at_least(0.001));
     if (!cli.parse(argc, argv)) return cli.exit_code();
     vitreo::SystemConfig config = vitreo::load_system_config(cli.get("config"));
     if (!cli.get("eye").empty()) config.robot_sim.eye_file = cli.get("eye");

@@ -198,7 +198,12 @@ void LockstepWorld::run_for(double seconds) {
 }
 
 bool LockstepWorld::run_until(const std::function<bool()>& predicate, double max_seconds) {
-  const int64_t end = utime_ + static_cast<int64_t>(std::llround(max_seconds * 1e6));
+  // Any time left, however little, is at least one step: a caller looping until its deadline
+  // with less than half a microsecond left would otherwise loop for ever.
+  const int64_t end =
+      utime_ + (max_seconds > 0.0
+                    ? std::max<int64_t>(1, static_cast<int64_t>(std::llround(max_seconds * 1e6)))
+                    : 0);
   while (utime_ < end) {
     step();
     if (predicate()) return true;

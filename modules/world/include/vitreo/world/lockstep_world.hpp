@@ -77,7 +77,8 @@ class LockstepWorld {
   /// the supervisor's clock, deliver again.
   void step();
   void run_for(double seconds);
-  /// Steps until predicate() holds (checked after each step) or max_seconds pass; returns it.
+  /// Steps until predicate() holds (checked after each step) or max_seconds pass (at least one
+  /// step if max_seconds > 0); returns it.
   bool run_until(const std::function<bool()>& predicate, double max_seconds);
   int64_t utime() const { return utime_; }
   double time_s() const { return static_cast<double>(utime_) * 1e-6; }
