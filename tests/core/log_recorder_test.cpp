@@ -7,6 +7,7 @@
 #include <lcm/lcm-cpp.hpp>
 
 #include <filesystem>
+#include <fstream>
 #include <stdexcept>
 #include <string>
 #include <vector>
@@ -29,6 +30,24 @@ TEST(LogRecorder, NamesTheFileItCannotCreate) {
   options.queue_capacity = 0;
   const std::string path = "/tmp/vitreo-recorder-zero-" + std::to_string(::getpid()) + ".lcmlog";
   EXPECT_THROW(LogRecorder(lcm, path, options), std::runtime_error);
+  std::filesystem::remove(path);
+}
+
+// A channel expression LCM refuses is an error before the file is created: an existing log of
+// that name used to be truncated first.
+TEST(LogRecorder, ARefusedExpressionLeavesAnExistingLogUntouched) {
+  lcm::LCM lcm("memq://");
+  const std::string path = ::testing::TempDir() + "vitreo-recorder-keep.lcmlog";
+  std::ofstream(path) << "an earlier run's log";
+  LogRecorderOptions options;
+  options.channel_regex = "(";
+  try {
+    LogRecorder recorder(lcm, path, options);
+    ADD_FAILURE() << "expected an error";
+  } catch (const std::runtime_error& error) {
+    EXPECT_EQ(std::string(error.what()), "LCM refused the channel expression '('");
+  }
+  EXPECT_EQ(std::filesystem::file_size(path), std::string("an earlier run's log").size());
   std::filesystem::remove(path);
 }
 

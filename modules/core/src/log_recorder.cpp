@@ -14,19 +14,23 @@ LogRecorder::LogRecorder(lcm::LCM& lcm, const std::string& path, LogRecorderOpti
     throw std::runtime_error("log recorder: queue capacity must be at least 1 message, got " +
                              std::to_string(options.queue_capacity));
   }
-  errno = 0;
-  log_ = lcm_eventlog_create(path.c_str(), "w");
-  if (log_ == nullptr) {
-    throw std::runtime_error("cannot create the log file '" + path +
-                             "': " + (errno != 0 ? std::strerror(errno) : "unknown error"));
-  }
+  // Subscribed before the file is created, so that a refused expression leaves an existing log
+  // untouched. Nothing is dispatched meanwhile: LCM calls on_message only inside a handle call
+  // on this thread.
   subscription_ = lcm_subscribe(lcm_.getUnderlyingLCM(), options.channel_regex.c_str(),
                                 &LogRecorder::on_message, this);
   if (subscription_ == nullptr) {
-    lcm_eventlog_destroy(log_);
     throw std::runtime_error("LCM refused the channel expression '" + options.channel_regex + "'");
   }
   lcm_subscription_set_queue_capacity(subscription_, options.queue_capacity);
+  errno = 0;
+  log_ = lcm_eventlog_create(path.c_str(), "w");
+  if (log_ == nullptr) {
+    const int error = errno;
+    lcm_unsubscribe(lcm_.getUnderlyingLCM(), subscription_);
+    throw std::runtime_error("cannot create the log file '" + path +
+                             "': " + (error != 0 ? std::strerror(error) : "unknown error"));
+  }
 }
 
 LogRecorder::~LogRecorder() {

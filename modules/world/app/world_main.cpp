@@ -69,17 +69,18 @@ int main(int argc, char** argv) {
     const double max_time_s = cli.get_number("max-time");
     const double progress_s = cli.get_number("progress");
 
+    // Checked before anything is built or a log file is created (and so truncated).
+    std::regex wanted;
+    try {
+      wanted = std::regex(cli.get("log-channels"));
+    } catch (const std::regex_error& e) {
+      throw std::invalid_argument("--log-channels: not a regular expression: " +
+                                  cli.get("log-channels") + " (" + e.what() + ")");
+    }
     vitreo::world::LockstepWorld world(config);
     std::unique_ptr<LogRecorder> recorder;
     if (!cli.get("log").empty()) {
       recorder = std::make_unique<LogRecorder>(cli.get("log"));
-      std::regex wanted;
-      try {
-        wanted = std::regex(cli.get("log-channels"));
-      } catch (const std::regex_error& e) {
-        throw std::invalid_argument("--log-channels: not a regular expression: " +
-                                    cli.get("log-channels") + " (" + e.what() + ")");
-      }
       for (const vitreo::ChannelType& type : vitreo::channel_types()) {
         if (!std::regex_match(type.channel, wanted)) continue;
         world.on_channel(type.channel,
