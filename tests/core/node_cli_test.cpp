@@ -5,6 +5,7 @@
 
 #include <cstdint>
 #include <string>
+#include <utility>
 #include <vector>
 
 namespace vitreo {
@@ -42,6 +43,34 @@ TEST(CommandLine, AValueOnAFlagIsAnErrorNamingIt) {
   fine.flag("require-done", "fail unless DONE");
   EXPECT_TRUE(parse(&fine, {"prog", "--require-done"}));
   EXPECT_TRUE(fine.is_set("require-done"));
+}
+
+// `vitreo-world --config --quiet` read a configuration file named "--quiet", and of
+// `--iterations 5 --iterations 6` the last won without a word.
+TEST(CommandLine, AForgottenValueAndARepeatedOptionAreErrorsNamingThem) {
+  const auto make = [] {
+    CommandLine cli("prog", "test");
+    cli.option("config", "file", "default.yaml");
+    cli.option("iterations", "count", "1");
+    cli.flag("quiet", "quiet");
+    return cli;
+  };
+  const std::pair<std::vector<std::string>, std::string> cases[] = {
+      {{"prog", "--config", "--quiet"}, "option --config needs a value, got the option --quiet"},
+      {{"prog", "--iterations", "5", "--iterations", "6"}, "option --iterations given twice"},
+      {{"prog", "--iterations=5", "--iterations", "6"}, "option --iterations given twice"},
+      {{"prog", "--quiet", "--quiet"}, "option --quiet given twice"}};
+  for (const auto& [args, expected] : cases) {
+    CommandLine cli = make();
+    std::string error;
+    EXPECT_FALSE(parse(&cli, args, &error)) << expected;
+    EXPECT_EQ(cli.exit_code(), 2);
+    EXPECT_NE(error.find(expected), std::string::npos) << error;
+  }
+  CommandLine fine = make();
+  EXPECT_TRUE(parse(&fine, {"prog", "--config", "eye.yaml", "--quiet", "--iterations", "-3"}));
+  EXPECT_EQ(fine.get("config"), "eye.yaml");
+  EXPECT_EQ(fine.get("iterations"), "-3");  // one dash is a value (a negative number)
 }
 
 TEST(CommandLine, AnUnknownOptionPrintsTheUsageLine) {

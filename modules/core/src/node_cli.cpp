@@ -189,8 +189,14 @@ bool CommandLine::parse(int argc, char** argv) {
     }
     if (spec->second.takes_value && !inline_value) {
       if (i + 1 >= argc) return fail("option --" + name + " needs a value");
+      // `--config --quiet` is a forgotten value, not a file named "--quiet".
+      if (std::string(argv[i + 1]).rfind("--", 0) == 0) {
+        return fail("option --" + name + " needs a value, got the option " + argv[i + 1]);
+      }
       value = argv[++i];
     }
+    // The last of two would win unseen (a script's default and the user's own, say).
+    if (values_.count(name)) return fail("option --" + name + " given twice");
     values_[name] = spec->second.takes_value ? value : "1";
   }
   for (const auto& [name, spec] : specs_) {

@@ -40,7 +40,8 @@ struct NumberRule {
 };
 
 /// A small declarative parser for --name VALUE and --flag options. Every usage error (an
-/// unknown option, a missing or unwanted value, a value its rule rejects) is found by parse(),
+/// unknown option, a missing or unwanted value, a value that is itself an option, an option
+/// given twice, a value its rule rejects) is found by parse(),
 /// which names the option and sets exit code 2; an error later (a file) is the program's (1).
 class CommandLine {
  public:
