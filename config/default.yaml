@@ -134,7 +134,7 @@ planner:                              # the clearing path (docs/planner.md)
     planner_iterations: 4000          # iteration budget per transfer plan (deterministic, no time limit)
     simplify_iterations: 200          # shortcutting budget per transfer path
     state_step_mm: 0.1                # motion validation step (tip travel)
-    max_checkpoints: 400              # the tour visits at most this many checkpoints
+    max_checkpoints: 400              # the tour visits at most this many checkpoints (1-5000: its costs are a dense matrix)
     acs_ants: 10                      # ant colony size
     acs_iterations: 300               # ant colony iteration budget
     acs_q0: 0.9                       # probability of the greedy choice

@@ -77,6 +77,17 @@ TEST(SystemConfig, NegativeRate) {
   EXPECT_NE(message.find("-700"), std::string::npos) << message;
 }
 
+// The tour's costs are a dense matrix: 100,000 stops, which the range once allowed, are 80 GB.
+TEST(SystemConfig, TheToursStopsAreBoundedByItsDenseCostMatrix) {
+  const std::string old_line = "    max_checkpoints: 400";
+  const std::string message = error_after_edit(old_line, "    max_checkpoints: 5001");
+  EXPECT_TRUE(std::regex_search(
+      message, std::regex(R"(\.yaml:\d+: planner\.tour\.max_checkpoints: expected an integer )"
+                          R"(in \[1, 5000\])")))
+      << message;
+  EXPECT_EQ(error_after_edit(old_line, "    max_checkpoints: 5000"), "");
+}
+
 TEST(SystemConfig, KeepAliveOfAnUnchangedModelMustBeatTheSupervisorsTimeout) {
   // 2 Hz: a model every 0.5 s, as long as the supervisor waits for one.
   const std::string message =

@@ -8,7 +8,9 @@ TourConfig TourConfig::from_section(const config::Section& s) {
   c.planner_iterations = static_cast<int>(s.integer("planner_iterations", 10, 10000000));
   c.simplify_iterations = static_cast<int>(s.integer("simplify_iterations", 0, 100000));
   c.state_step_mm = s.number("state_step_mm", 0.005, 1.0);
-  c.max_checkpoints = static_cast<int>(s.integer("max_checkpoints", 1, 100000));
+  // The tour's travel costs are a dense matrix: 5000 stops are 200 MB of it (100,000 would have
+  // asked for 80 GB at the cleanup tour, with the instrument in the eye).
+  c.max_checkpoints = static_cast<int>(s.integer("max_checkpoints", 1, 5000));
   c.acs_ants = static_cast<int>(s.integer("acs_ants", 1, 1000));
   c.acs_iterations = static_cast<int>(s.integer("acs_iterations", 1, 1000000));
   c.acs_q0 = s.number("acs_q0", 0.0, 1.0);
