@@ -9,8 +9,10 @@
 #include <fstream>
 #include <regex>
 #include <string>
+#include <utility>
 
 #include "vitreo/core/config.hpp"
+#include "vitreo/core/files.hpp"
 #include "vitreo/core/robot_model.hpp"
 #include "vitreo/core/system_config.hpp"
 
@@ -48,6 +50,28 @@ TEST(SystemConfig, DefaultFileLoads) {
   EXPECT_EQ(c.procedure.safety_margin_mm, 0.5);
   EXPECT_TRUE(std::filesystem::exists(c.robot_urdf));
   EXPECT_TRUE(std::filesystem::exists(c.robot_sim.eye_file));
+}
+
+// A directory given for a file was called "no such file"; the cause is named now, here and
+// wherever an input file is read (vitreo/core/files.hpp).
+TEST(SystemConfig, AFileThatCannotBeReadIsNamedWithItsCause) {
+  const std::string dir = ::testing::TempDir() + "vitreo_config_dir";
+  std::filesystem::create_directories(dir);
+  const std::pair<std::string, std::string> cases[] = {
+      {dir, dir + ": cannot read configuration file (a directory, not a file)"},
+      {dir + "/none.yaml", dir + "/none.yaml: cannot read configuration file (no such file)"}};
+  for (const auto& [path, expected] : cases) {
+    try {
+      load_system_config(path);
+      ADD_FAILURE() << "no error for " << path;
+    } catch (const config::Error& e) {
+      EXPECT_EQ(std::string(e.what()), expected);
+    }
+  }
+  EXPECT_EQ(why_unreadable(dir), "a directory, not a file");
+  EXPECT_EQ(why_unreadable("/dev/null"), "not a regular file");
+  EXPECT_EQ(why_unreadable(std::string(VITREO_SOURCE_DIR) + "/config/default.yaml"), "");
+  std::filesystem::remove_all(dir);
 }
 
 TEST(SystemConfig, MisspeltKeyNamesFileLineAndKey) {

@@ -15,6 +15,8 @@
 #include <sstream>
 #include <stdexcept>
 
+#include "vitreo/core/files.hpp"
+
 namespace vitreo {
 
 struct AuthKey::Pads {
@@ -48,6 +50,9 @@ AuthKey AuthKey::load(const std::string& path) {
   if (::stat(path.c_str(), &info) != 0) {
     throw std::runtime_error(path +
                              ": cannot read the command key file (scripts/launch creates it)");
+  }
+  if (const std::string why = why_unreadable(path); !why.empty()) {
+    throw std::runtime_error(path + ": cannot read the command key file (" + why + ")");
   }
   if ((info.st_mode & (S_IRWXG | S_IRWXO)) != 0) {
     throw std::runtime_error(path + ": command key file is readable by others; chmod 600 it");

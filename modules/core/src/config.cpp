@@ -7,6 +7,8 @@
 #include <map>
 #include <sstream>
 
+#include "vitreo/core/files.hpp"
+
 namespace vitreo::config {
 
 struct Section::Shared {
@@ -106,9 +108,8 @@ Section Section::parse(const std::string& text, const std::string& name,
 }
 
 Section Section::load_file(const std::string& path) {
-  std::error_code ec;
-  if (!std::filesystem::is_regular_file(path, ec)) {
-    throw Error(path + ": cannot read configuration file (no such file)");
+  if (const std::string why = why_unreadable(path); !why.empty()) {
+    throw Error(path + ": cannot read configuration file (" + why + ")");
   }
   YAML::Node root;
   try {
@@ -259,9 +260,8 @@ std::string Section::path(const std::string& key) const {
 
 std::string Section::existing_file(const std::string& key) const {
   const std::string resolved = path(key);
-  std::error_code ec;
-  if (!std::filesystem::is_regular_file(resolved, ec)) {
-    fail(key, "no such file: " + resolved);
+  if (const std::string why = why_unreadable(resolved); !why.empty()) {
+    fail(key, (why == "no such file" ? why : "cannot read (" + why + ")") + ": " + resolved);
   }
   return resolved;
 }

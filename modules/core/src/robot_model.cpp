@@ -13,6 +13,7 @@
 #include <utility>
 
 #include "vitreo/core/config.hpp"
+#include "vitreo/core/files.hpp"
 
 namespace vitreo {
 namespace {
@@ -75,6 +76,9 @@ std::string limit_problem(const std::string& text, const std::string& name) {
 }  // namespace
 
 RobotModel RobotModel::load(const std::string& urdf_path) {
+  if (const std::string why = why_unreadable(urdf_path); !why.empty()) {
+    fail(urdf_path, "cannot read the robot description (" + why + ")");
+  }
   std::ifstream in(urdf_path);
   if (!in) fail(urdf_path, "cannot read the robot description");
   std::stringstream text;

@@ -8,6 +8,7 @@
 #include <map>
 #include <sstream>
 
+#include "vitreo/core/files.hpp"
 #include "vitreo/core/geometry.hpp"
 #include "vitreo/core/robot_model.hpp"
 #include "vitreo/mapper/batch_fit.hpp"
@@ -165,6 +166,9 @@ std::vector<TruthRow> parse_truth_csv(const std::string& text, const std::string
 }
 
 std::string read_text_file(const std::string& path) {
+  if (const std::string why = why_unreadable(path); !why.empty()) {
+    throw CsvError(path + ": cannot read (" + why + ")");
+  }
   std::ifstream in(path, std::ios::binary);
   if (!in) throw CsvError(path + ": cannot open");
   std::stringstream ss;

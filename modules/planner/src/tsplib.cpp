@@ -8,6 +8,8 @@
 #include <fstream>
 #include <sstream>
 
+#include "vitreo/core/files.hpp"
+
 namespace vitreo::tsp {
 
 namespace {
@@ -486,6 +488,9 @@ TsplibInstance parse_tsplib(std::istream& in, const std::string& source) {
 }
 
 TsplibInstance read_tsplib_file(const std::string& path) {
+  if (const std::string why = why_unreadable(path); !why.empty()) {
+    throw TsplibError(path, 0, "cannot read the file (" + why + ")");
+  }
   std::ifstream in(path);
   if (!in) throw TsplibError(path, 0, "cannot open the file");
   return parse_tsplib(in, path);

@@ -1,0 +1,22 @@
+#include "vitreo/core/files.hpp"
+
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include <cerrno>
+#include <cstring>
+
+namespace vitreo {
+
+std::string why_unreadable(const std::string& path) {
+  struct stat info {};
+  if (::stat(path.c_str(), &info) != 0) {
+    return errno == ENOENT || errno == ENOTDIR ? "no such file" : std::strerror(errno);
+  }
+  if (S_ISDIR(info.st_mode)) return "a directory, not a file";
+  if (!S_ISREG(info.st_mode)) return "not a regular file";
+  if (::access(path.c_str(), R_OK) != 0) return std::strerror(errno);
+  return "";
+}
+
+}  // namespace vitreo
