@@ -73,6 +73,20 @@ TEST(CommandLine, AForgottenValueAndARepeatedOptionAreErrorsNamingThem) {
   EXPECT_EQ(fine.get("iterations"), "-3");  // one dash is a value (a negative number)
 }
 
+// `vitreo-ctl --lcm-url= status` asked LCM's default bus, and said it found no supervisor "on ".
+TEST(CommandLine, AnEmptyLcmUrlIsAUsageError) {
+  CommandLine cli("prog", "test");
+  cli.node_options();
+  std::string error;
+  EXPECT_FALSE(parse(&cli, {"prog", "--lcm-url="}, &error));
+  EXPECT_EQ(cli.exit_code(), 2);
+  EXPECT_NE(error.find("--lcm-url: an empty URL would be LCM's default"), std::string::npos)
+      << error;
+  CommandLine fine("prog", "test");
+  fine.node_options();
+  EXPECT_TRUE(parse(&fine, {"prog", "--lcm-url", "memq://"}));
+}
+
 TEST(CommandLine, AnUnknownOptionPrintsTheUsageLine) {
   CommandLine cli("prog", "test");
   cli.option("ticks", "ticks", "1");

@@ -56,6 +56,10 @@ TEST(ScanCsv, ErrorsNameTheLineAndColumn) {
   EXPECT_EQ(error_of("t_s,phi_rad,psi_rad,z_mm\n"), "scans.csv:1:5 (s_mm): missing column");
   EXPECT_EQ(error_of("t_s,t_s,psi_rad,z_mm,s_mm\n"), "scans.csv:1:2 (t_s): duplicate column");
   EXPECT_EQ(error_of(""), "scans.csv:1:1: no header line (expected t_s,phi_rad,psi_rad,z_mm,s_mm)");
+  // A header alone fitted nothing, and scored a truth file of no rows as 0 um of error.
+  EXPECT_EQ(error_of(header + "# no scans\n"),
+            "scans.csv:3:1: no data line after the header: nothing to read");
+  EXPECT_THROW(parse_truth_csv("phi_rad,psi_rad,r_mm\n", "t"), CsvError);
   EXPECT_THROW(parse_truth_csv("phi_rad,psi_rad,r_mm\n0,0,x\n", "t"), CsvError);
   EXPECT_THROW(read_text_file("/nonexistent/scans.csv"), CsvError);
 }
@@ -97,6 +101,20 @@ TEST(OfflineFit, FilterAndBatchRecoverASyntheticGlobe) {
     const TruthReport report = compare_with_truth(*fit.model, truth, config.procedure.confidence);
     EXPECT_EQ(fit.scans_out_of_range, 400);
     if (!batch) {
+      // Truth where the surface is only extrapolated scores nothing: an error naming the line.
+      EXPECT_NO_THROW(check_truth_in_domain(*fit.model, truth, "truth.csv"));
+      const std::vector<TruthRow> outside =
+          parse_truth_csv("phi_rad,psi_rad,r_mm\n0,0,21.6\n100,0,1\n", "truth.csv");
+      try {
+        check_truth_in_domain(*fit.model, outside, "truth.csv");
+        ADD_FAILURE() << "truth outside the domain was accepted";
+      } catch (const CsvError& e) {
+        EXPECT_EQ(
+            std::string(e.what()).rfind(
+                "truth.csv:3: (phi, psi) = (100, 0) rad lies outside the model's domain [", 0),
+            0u)
+            << e.what();
+      }
       EXPECT_EQ(fit.scans_rejected, 20);  // the gate caught every spurious peak
       EXPECT_EQ(fit.scans_used, 20000 - 400 - 20);
     }

@@ -12,6 +12,7 @@ int main(int argc, char** argv) {
   return vitreo::guarded_main("vitreo-record", [&] {
     vitreo::CommandLine cli("vitreo-record", "Records LCM traffic into an LCM log file.");
     cli.option("lcm-url", "LCM URL", vitreo::kDefaultLcmUrl);
+    cli.check("lcm-url", vitreo::lcm_url_problem);
     cli.option("channels", "channels to record (LCM regular expression)", ".*");
     cli.option("queue", "messages held while the recorder waits for the CPU", "65536");
     cli.flag("quiet", "print only errors");

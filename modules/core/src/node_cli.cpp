@@ -104,6 +104,12 @@ void CommandLine::flag(const std::string& name, const std::string& help) {
 void CommandLine::node_options() {
   option("config", "configuration file", kDefaultConfigFile);
   option("lcm-url", "LCM provider URL", kDefaultLcmUrl);
+  check("lcm-url", lcm_url_problem);
+}
+
+std::string lcm_url_problem(const std::string& url) {
+  // LCM takes an empty URL for its own default (or $LCM_DEFAULT_URL): not the bus asked for.
+  return url.empty() ? "an empty URL would be LCM's default, not the one meant" : "";
 }
 
 void CommandLine::seed_option(const std::string& help) {

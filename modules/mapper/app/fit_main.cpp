@@ -28,7 +28,8 @@ int main(int argc, char** argv) {
     cli.check_number("spacing-mm", vitreo::NumberRule::between(0.25, 20.0));
     cli.check_number("degree", vitreo::NumberRule::whole_number(1, 3));
     cli.check("prior", [](const std::string& prior) -> std::string {
-      return prior.empty() || prior == "paper" || prior == "anatomical"
+      // Checked only when given: `--prior=` names no prior (the default is the configuration's).
+      return prior == "paper" || prior == "anatomical"
                  ? ""
                  : "expected paper or anatomical, got '" + prior + "'";
     });
@@ -49,7 +50,10 @@ int main(int argc, char** argv) {
     options.batch = cli.is_set("batch");
     const vitreo::OfflineFitResult fit = vitreo::fit_scans(config, scans, options);
     std::optional<vitreo::TruthReport> report;
-    if (truth) report = vitreo::compare_with_truth(*fit.model, *truth, config.procedure.confidence);
+    if (truth) {
+      vitreo::check_truth_in_domain(*fit.model, *truth, cli.get("truth"));
+      report = vitreo::compare_with_truth(*fit.model, *truth, config.procedure.confidence);
+    }
     const std::string json = vitreo::fit_report_json(fit, report);
     std::cout << json << std::endl;
     if (cli.is_set("json")) {

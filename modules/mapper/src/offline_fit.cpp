@@ -63,6 +63,7 @@ class CsvTable {
       rows_.emplace_back(number, std::move(fields));
     }
     if (!header) fail(number + 1, 1, "", "no header line (expected " + joined() + ")");
+    if (rows_.empty()) fail(number + 1, 1, "", "no data line after the header: nothing to read");
   }
 
   size_t size() const { return rows_.size(); }
@@ -160,9 +161,23 @@ std::vector<TruthRow> parse_truth_csv(const std::string& text, const std::string
   std::vector<TruthRow> rows;
   rows.reserve(table.size());
   for (size_t r = 0; r < table.size(); ++r) {
-    rows.push_back({table.number(r, 0), table.number(r, 1), table.number(r, 2)});
+    rows.push_back({table.number(r, 0), table.number(r, 1), table.number(r, 2), table.line(r)});
   }
   return rows;
+}
+
+void check_truth_in_domain(const RetinaModel& model, const std::vector<TruthRow>& truth,
+                           const std::string& name) {
+  const SplineGrid& g = model.grid();
+  for (const TruthRow& t : truth) {
+    if (g.contains(t.phi_rad, t.psi_rad)) continue;
+    std::ostringstream what;
+    what << name << ":" << t.line << ": (phi, psi) = (" << t.phi_rad << ", " << t.psi_rad
+         << ") rad lies outside the model's domain [" << g.phi_min_rad << ", " << g.phi_max_rad()
+         << "] x [" << g.psi_min_rad << ", " << g.psi_max_rad()
+         << "] rad, where its surface is only extrapolated";
+    throw CsvError(what.str());
+  }
 }
 
 std::string read_text_file(const std::string& path) {

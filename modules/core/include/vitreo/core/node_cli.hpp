@@ -100,6 +100,9 @@ class CommandLine {
   int exit_code_ = 0;
 };
 
+/// The check of an --lcm-url value: "" if usable, else why not (an empty URL).
+std::string lcm_url_problem(const std::string& url);
+
 /// Set to true by SIGINT or SIGTERM once install_shutdown_handlers() has run.
 extern std::atomic<bool> g_shutdown_requested;
 void install_shutdown_handlers();

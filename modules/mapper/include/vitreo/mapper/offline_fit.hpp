@@ -33,6 +33,7 @@ struct TruthRow {
   double phi_rad = 0.0;
   double psi_rad = 0.0;
   double r_mm = 0.0;
+  int line = 0;  // in its file, for messages
 };
 
 /// Reads SCANS.csv; `name` stands for the file in messages.
@@ -64,6 +65,9 @@ struct TruthReport {
   double bound_coverage = 0.0;  // share of truth points inside the two-sided band
   int64_t points = 0;
 };
+/// Throws CsvError naming `name` and the line of the first truth row outside the model's domain.
+void check_truth_in_domain(const RetinaModel& model, const std::vector<TruthRow>& truth,
+                           const std::string& name);
 TruthReport compare_with_truth(const RetinaModel& model, const std::vector<TruthRow>& truth,
                                double confidence);
 
