@@ -392,6 +392,16 @@ TEST(TsplibParse, AcceptsLayoutVariants) {
   EXPECT_EQ(instance.tour_length({0, 1, 2}), 11);
 }
 
+// A byte order mark before the first keyword, and the two-dimensional display data of a
+// three-dimensional instance, were rejected as malformed.
+TEST(TsplibParse, AcceptsAByteOrderMarkAndTwoDimensionalDisplayDataOfEuc3d) {
+  const TsplibInstance instance = parse(
+      "\xEF\xBB\xBFNAME: x\nTYPE: TSP\nDIMENSION: 2\nEDGE_WEIGHT_TYPE: EUC_3D\n"
+      "NODE_COORD_SECTION\n1 0 0 0\n2 2 3 6\nDISPLAY_DATA_SECTION\n1 0 0\n2 1 1\nEOF\n");
+  EXPECT_EQ(instance.name, "x");
+  EXPECT_EQ(instance.distance(0, 1), 7);  // sqrt(4 + 9 + 36)
+}
+
 // ---- TOUR files -----------------------------------------------------------------------------
 
 TEST(TsplibTour, WriteThenParseRoundTrips) {

@@ -245,7 +245,8 @@ class Parser {
 
   bool next_line(std::string* line) {
     if (!std::getline(in_, *line)) return false;
-    ++line_number_;
+    // A UTF-8 byte order mark, which some editors write, is not part of the first keyword.
+    if (++line_number_ == 1 && line->rfind("\xEF\xBB\xBF", 0) == 0) line->erase(0, 3);
     return true;
   }
 
@@ -273,10 +274,13 @@ class Parser {
     return !text.empty() && std::isalpha(static_cast<unsigned char>(text[0]));
   }
 
-  /// Reads DIMENSION lines "id x y [z]", one node per line, ids 1..DIMENSION in any order.
+  /// Reads DIMENSION lines "id x y [z]", one node per line, ids 1..DIMENSION in any order. The
+  /// display data are always two-dimensional (TSPLIB 95, 1.3.3), the coordinates as the edge
+  /// weight type says.
   void read_coordinates(std::vector<TsplibPoint>* points, const std::string& section) {
     const int n = instance_.dimension;
-    const bool three_d = instance_.edge_weight_type == EdgeWeightType::kEuc3d;
+    const bool three_d =
+        section == "NODE_COORD_SECTION" && instance_.edge_weight_type == EdgeWeightType::kEuc3d;
     const size_t fields = three_d ? 4 : 3;
     points->assign(static_cast<size_t>(n), TsplibPoint{});
     std::vector<char> seen(static_cast<size_t>(n), 0);
