@@ -25,7 +25,9 @@ export VITREO_BIN=$binary_dir/bin VITREO_IN_NETNS=1
   # Replay: lcm-logplayer must open the log; a second recorder records what it plays.
   "$VITREO_BIN/vitreo-record" --quiet "$1/replayed.lcmlog" &
   replay_recorder=$!
-  sleep 0.3
+  # The recorder creates its file once it has subscribed: wait for that, not a fixed time.
+  for _ in $(seq 100); do [[ -e "$1/replayed.lcmlog" ]] && break; sleep 0.05; done
+  [[ -e "$1/replayed.lcmlog" ]] || { echo "the replay recorder did not start within 5 s" >&2; exit 1; }
   lcm-logplayer --speed=2 --lcm-url="udpm://239.255.76.67:7667?ttl=0" "$1/run.lcmlog"
   sleep 0.5
   kill -INT $replay_recorder; wait $replay_recorder

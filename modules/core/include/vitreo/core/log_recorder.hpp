@@ -24,7 +24,8 @@ struct LogRecorderOptions {
 
 class LogRecorder {
  public:
-  /// Creates (truncates) the log at path and subscribes. Throws std::runtime_error naming the
+  /// Subscribes, then creates (truncates) the log at path: once the file exists, the recorder
+  /// takes every message (scripts wait for it). Throws std::runtime_error naming the
   /// path when it cannot be created, or the regex when LCM refuses it.
   LogRecorder(lcm::LCM& lcm, const std::string& path, LogRecorderOptions options = {});
   LogRecorder(const LogRecorder&) = delete;
