@@ -67,11 +67,17 @@ bool run_to_done(const SystemConfig& config, double min_cleared_fraction,
   EXPECT_TRUE(world.operator_request(vitreo::operator_command_t::START, 2.0))
       << world.supervisor_status().reason_text;
   bool estop = false, toured = false;
+  int layer_skips = -1;  // stretches of the layers skipped, counted when they end
   const bool done = world.run_until(
       [&] {
         const int8_t state = world.supervisor_status().state;
         estop = estop || state == vitreo::supervisor_status_t::STATE_ESTOP;
-        toured = toured || world.planner()->phase() == PlannerNode::Phase::kCleanup;
+        const PlannerNode::Phase phase = world.planner()->phase();
+        toured = toured || phase == PlannerNode::Phase::kCleanup;
+        if (layer_skips < 0 && phase != PlannerNode::Phase::kWaiting &&
+            phase != PlannerNode::Phase::kLayers) {
+          layer_skips = world.planner()->skips();
+        }
         return state == vitreo::supervisor_status_t::STATE_DONE || estop;
       },
       2400.0);  // robot time; 400-800 s are needed
@@ -90,6 +96,9 @@ bool run_to_done(const SystemConfig& config, double min_cleared_fraction,
       << world.planner()->last_message();
   EXPECT_GE(world.mapper()->mapper().counters().used, min_scans_used);
   EXPECT_GT(world.truth().cleared_fraction, min_cleared_fraction);
+  // The layers ran whole: a stretch skipped after a stall leaves its vitreous to the tour, and
+  // says the planner and the supervisor disagreed for 30 s.
+  EXPECT_EQ(layer_skips, 0) << "stretches of the layers skipped (-1: the layers never ended)";
   std::printf(
       "DONE after %.1f s of robot time%s: %.2f %% of the true working volume cleared, "
       "closest true approach %.3f mm, lens clearance %.3f mm, %lld A-scans used, %d checkpoints "
@@ -160,17 +169,18 @@ TEST(FullProcedure, TheDefaultEyeIsClearedToDoneSafely) {
 TEST(FullProcedure, CensoredScansCloseTheMappingLoop) {
   // "Nothing within range" used as "the retina lies beyond" moves the bound out until the
   // retina comes into range; the readings then narrow the band, the later layers are designed
-  // afresh for the deeper bottom, and the cleanup tour visits what they miss. Measured: 52,803
-  // A-scans used, 64.9 % cleared, DONE after 711 s, closest true approach 1.332 mm, no
-  // checkpoint missed by the tour (234,641, 68.5 %, 1144 s and 14 missed before the progress
-  // was located on the rebuilt plan with its arc counted; 93,481, 65.6 %, 797 s and none before the
-  // scans' longer steps, 58 at 955 s with the plan's corners rounded, before a stalled tour was
-  // planned afresh; earlier 5 at 754 s, 5 at 685 s, 0 at 675 s, 7 at 731 s, 24 before the splices
-  // kept the joint limits); with 7.5 s trajectories 69,191 A-scans, 64.4 %, 739 s. The run is
-  // chaotic: small changes elsewhere have given 8,451-109,229 A-scans, 57-67 %, 502-965 s and 0-59
-  // checkpoints missed by the tour (59 with the stop-room caps' change while the trajectories were
-  // still 15 s long). It twice never ended: once the robot rested 10 um beyond a bound that had
-  // moved in, where every motion failed the check (now sampled finer there); once the last
+  // afresh for the deeper bottom, and the cleanup tour visits what they miss. Measured: 27,592
+  // A-scans used, 62.4 % cleared, DONE after 611.5 s, closest true approach 1.334 mm, no
+  // stretch of the layers skipped and no checkpoint missed by the tour (52,803, 64.9 %, 711 s
+  // before the stop room checked the stop's end; 234,641, 68.5 %, 1144 s and 14 missed before the
+  // progress was located on the rebuilt plan with its arc counted; 93,481, 65.6 %, 797 s and none
+  // before the scans' longer steps, 58 at 955 s with the plan's corners rounded, before a stalled
+  // tour was planned afresh; earlier 5 at 754 s, 5 at 685 s, 0 at 675 s, 7 at 731 s, 24 before the
+  // splices kept the joint limits); with 7.5 s trajectories 69,191 A-scans, 64.4 %, 739 s. The run
+  // is chaotic: small changes elsewhere have given 8,451-109,229 A-scans, 57-67 %, 502-965 s and
+  // 0-59 checkpoints missed by the tour (59 with the stop-room caps' change while the trajectories
+  // were still 15 s long). It twice never ended: once the robot rested 10 um beyond a bound that
+  // had moved in, where every motion failed the check (now sampled finer there); once the last
   // trajectory of the layers, from rest at the plan's very end, was not taken for the phase's last,
   // and its like was re-published every 0.1 s; once the tour's last stop could not be reached from
   // where the robot rested, and the skips had nothing left to skip (now a skip to the plan's end
