@@ -51,26 +51,39 @@ int64_t count_events(LogReader* reader) {
 }
 
 // LCM's reader allocated the 2 GB the field gave and read into the null pointer it got back:
-// the report crashed.
-TEST(LogReader, AnEventWhoseDataRunsPastTheFilesEndEndsTheLogInsteadOfCrashing) {
+// the report crashed. The damaged event is skipped, and the events after it are read.
+TEST(LogReader, AnEventWhoseLengthsRunPastTheFilesEndIsSkippedInsteadOfACrash) {
   const std::string path = ::testing::TempDir() + "log_reader_huge_data.lcmlog";
   const int64_t event_bytes = write_log(path);
   poke(path, 2 * event_bytes + 24, 0x7fffffff);  // the third event's data length
   LogReader reader(path);
-  EXPECT_EQ(count_events(&reader), 2);
-  EXPECT_EQ(reader.damage(),
-            path + ": the last " + std::to_string(3 * event_bytes) + " bytes (from offset " +
-                std::to_string(2 * event_bytes) +
-                ") are not a complete event (the event at offset " +
-                std::to_string(2 * event_bytes) + " gives a channel of 9 and data of " +
-                "2147483647 bytes, " + std::to_string(3 * event_bytes - 28) +
-                " bytes before the file's end): the log is truncated or garbled there");
+  EXPECT_EQ(count_events(&reader), 4);
+  const std::string third = std::to_string(2 * event_bytes);
+  EXPECT_EQ(reader.damage(), path + ": " + std::to_string(event_bytes) + " bytes at offset " +
+                                 third + " are not an event (skipped; the event at offset " +
+                                 third + " gives a channel of 9 and data of 2147483647 bytes, " +
+                                 std::to_string(3 * event_bytes - 28) +
+                                 " bytes before the file's end)");
   const RunReport report = report_from_log(path);
-  EXPECT_EQ(report.log_events, 2);
+  EXPECT_EQ(report.log_events, 4);
   EXPECT_EQ(report.log_damage, reader.damage());
 
-  // The first event so damaged: no event at all, and the error says why.
+  // The last event so damaged: the tail is not a complete event, and says why.
   write_log(path);
+  poke(path, 4 * event_bytes + 20, 0);  // its channel length
+  LogReader tail(path);
+  EXPECT_EQ(count_events(&tail), 4);
+  EXPECT_EQ(
+      tail.damage(),
+      path + ": the last " + std::to_string(event_bytes) + " bytes (from offset " +
+          std::to_string(4 * event_bytes) + ") are not a complete event (the event at offset " +
+          std::to_string(4 * event_bytes) + " gives a channel of 0 and data " + "of " +
+          std::to_string(event_bytes - 28 - 9) + " bytes, " + std::to_string(event_bytes - 28) +
+          " bytes before the file's end): the log is truncated or garbled there");
+
+  // A log of one event, so damaged: no event at all, and the error says why.
+  write_log(path);
+  std::filesystem::resize_file(path, static_cast<uintmax_t>(event_bytes));
   poke(path, 24, 0x7fffffff);
   try {
     report_from_log(path);
@@ -78,7 +91,7 @@ TEST(LogReader, AnEventWhoseDataRunsPastTheFilesEndEndsTheLogInsteadOfCrashing) 
   } catch (const std::runtime_error& e) {
     EXPECT_EQ(std::string(e.what()),
               path + ": no readable event: the event at offset 0 gives a channel of 9 and data " +
-                  "of 2147483647 bytes, " + std::to_string(5 * event_bytes - 28) +
+                  "of 2147483647 bytes, " + std::to_string(event_bytes - 28) +
                   " bytes before the file's end (a damaged log, or not an LCM log)");
   }
   std::remove(path.c_str());
@@ -121,7 +134,7 @@ TEST(LogReader, ADirectoryOrAMissingFileIsNamed) {
     LogReader reader(dir);
     ADD_FAILURE() << "a directory was opened as a log";
   } catch (const std::runtime_error& e) {
-    EXPECT_EQ(std::string(e.what()), dir + ": is a directory, not an LCM log");
+    EXPECT_EQ(std::string(e.what()), dir + ": cannot read the LCM log (a directory, not a file)");
   }
   const std::string missing = dir + "log_reader_no_such.lcmlog";
   try {

@@ -158,8 +158,8 @@ TEST(RunReport, ATruncatedOrGarbledTailIsReported) {
   EXPECT_NE(format_report(truncated, 0.5).find("DAMAGED"), std::string::npos);
   EXPECT_NE(report_json(truncated).find("\"log_damaged\": true"), std::string::npos);
 
-  // A garbled event (its channel length broken) in the middle: the two events after it are
-  // never read.
+  // A garbled event (its channel length broken) in the middle: skipped, and the two events
+  // after it are read (LCM's own reader stopped there).
   write_truth_log(path, 5);
   const int64_t event_bytes = size / 5;
   {
@@ -168,9 +168,10 @@ TEST(RunReport, ATruncatedOrGarbledTailIsReported) {
     file.write("\x7f\xff\xff\xff", 4);
   }
   const RunReport garbled = report_from_log(path);
-  EXPECT_EQ(garbled.log_events, 2);
-  EXPECT_NE(garbled.log_damage.find("the last " + std::to_string(3 * event_bytes) +
-                                    " bytes (from offset " + std::to_string(2 * event_bytes)),
+  EXPECT_EQ(garbled.log_events, 4);
+  EXPECT_NE(garbled.log_damage.find(std::to_string(event_bytes) + " bytes at offset " +
+                                    std::to_string(2 * event_bytes) +
+                                    " are not an event (skipped; the event at offset "),
             std::string::npos)
       << garbled.log_damage;
 

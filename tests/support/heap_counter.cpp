@@ -1,5 +1,6 @@
 #include "heap_counter.hpp"
 
+#include <malloc.h>
 #include <Eigen/Core>
 #include <cerrno>
 #include <cstddef>
@@ -23,6 +24,8 @@ void* __libc_malloc(size_t size);
 void* __libc_calloc(size_t count, size_t size);
 void* __libc_realloc(void* p, size_t size);
 void* __libc_memalign(size_t alignment, size_t size);
+void* __libc_valloc(size_t size);
+void* __libc_pvalloc(size_t size);
 
 void* malloc(size_t size) {
   count();
@@ -44,8 +47,18 @@ void* aligned_alloc(size_t alignment, size_t size) {
   count();
   return __libc_memalign(alignment, size);
 }
+void* valloc(size_t size) {
+  count();
+  return __libc_valloc(size);
+}
+void* pvalloc(size_t size) {
+  count();
+  return __libc_pvalloc(size);
+}
 int posix_memalign(void** out, size_t alignment, size_t size) {
-  if (alignment % sizeof(void*) != 0 || (alignment & (alignment - 1)) != 0) return EINVAL;
+  if (alignment == 0 || alignment % sizeof(void*) != 0 || (alignment & (alignment - 1)) != 0) {
+    return EINVAL;
+  }
   count();
   void* p = __libc_memalign(alignment, size);
   if (p == nullptr) return ENOMEM;
@@ -79,6 +92,30 @@ volatile double g_sink = 0.0;
 bool heap_allocations_are_counted() {
   return kHeapCanBeCounted && raises_the_count([] {
            void* volatile p = std::malloc(64);
+           std::free(p);
+         }) &&
+         raises_the_count([] {
+           void* volatile p = std::calloc(8, 8);
+           std::free(p);
+         }) &&
+         raises_the_count([] {
+           void* volatile p = std::realloc(nullptr, 64);
+           std::free(p);
+         }) &&
+         raises_the_count([] {
+           void* volatile p = std::aligned_alloc(64, 128);
+           std::free(p);
+         }) &&
+         raises_the_count([] {
+           void* p = nullptr;
+           if (posix_memalign(&p, 64, 128) == 0) std::free(p);
+         }) &&
+         raises_the_count([] {
+           void* volatile p = memalign(64, 128);
+           std::free(p);
+         }) &&
+         raises_the_count([] {
+           void* volatile p = valloc(64);
            std::free(p);
          }) &&
          raises_the_count([] {

@@ -1,15 +1,16 @@
 #pragma once
 // Counts the calling thread's heap allocations at malloc itself: malloc, calloc, realloc and the
-// aligned allocators, so that every form of operator new (plain, array, nothrow, aligned) and
-// Eigen's temporaries, which call malloc directly, are counted. heap_counter.cpp holds the
-// replacements; tests/CMakeLists.txt links it into the executables that check that fixed-rate
-// code does not allocate. Per thread, because the rule is the fixed-rate thread's: a node's job
-// thread and LCM's receive thread may allocate meanwhile. Under a sanitizer malloc is the
-// sanitizer's, and nothing is counted.
+// aligned allocators (aligned_alloc, posix_memalign, memalign, valloc, pvalloc), so that every form
+// of operator new (plain, array, nothrow, aligned) and Eigen's temporaries, which call malloc
+// directly, are counted. heap_counter.cpp holds the replacements; tests/CMakeLists.txt links it
+// into the executables that check that fixed-rate code does not allocate. Per thread, because the
+// rule is the fixed-rate thread's: a node's job thread and LCM's receive thread may allocate
+// meanwhile. Under a sanitizer malloc is the sanitizer's, and nothing is counted.
 //
 // memq_publish_uncounted.cpp (linked where tests run on the in-memory bus) leaves out what
 // lcm_publish allocates: LCM's memq provider copies every message it queues, channel name and
-// all, which the UDP provider the nodes run on does not (UdpRealtime.* check that).
+// all, which the UDP provider the nodes run on does not (UdpRealtime.* check that on the
+// simulator's loop, which publishes two messages a tick).
 
 #include <cstdint>
 

@@ -27,6 +27,11 @@ int main(int argc, char** argv) {
     options.channel_regex = cli.get("channels");
     options.queue_capacity = static_cast<int>(queue);
     vitreo::LogRecorder recorder(*lcm, cli.positional()[0], options);
+    if (!cli.is_set("quiet")) {
+      // Subscribed and the file created: scripts/launch starts the nodes on this line.
+      std::printf("vitreo-record: recording to %s\n", recorder.path().c_str());
+      std::fflush(stdout);
+    }
     const int loop_status = vitreo::run_event_loop(*lcm, 100, [&] {
       if (recorder.failed()) vitreo::g_shutdown_requested.store(true);
     });

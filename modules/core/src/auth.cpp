@@ -4,11 +4,13 @@
 // allocated per use (and EVP_MD_CTX_copy_ex reallocates in 3.0): the plain state struct is what
 // a per-tick tag without allocation needs.
 #define OPENSSL_SUPPRESS_DEPRECATED
+#include <openssl/crypto.h>
 #include <openssl/rand.h>
 #include <openssl/sha.h>
 #include <sys/stat.h>
 
 #include <algorithm>
+#include <cassert>
 #include <cctype>
 #include <filesystem>
 #include <fstream>
@@ -21,6 +23,7 @@ namespace vitreo {
 
 struct AuthKey::Pads {
   SHA256_CTX inner, outer;
+  ~Pads() { OPENSSL_cleanse(this, sizeof(*this)); }
 };
 
 AuthKey AuthKey::from_bytes(std::vector<uint8_t> bytes) {
@@ -40,6 +43,10 @@ AuthKey AuthKey::from_bytes(std::vector<uint8_t> bytes) {
   for (size_t i = 0; i < kBlock; ++i) padded[i] = block[i] ^ 0x5c;
   SHA256_Init(&pads->outer);
   SHA256_Update(&pads->outer, padded.data(), kBlock);
+  // Key material is not left behind on the stack, nor in this function's copy of the key.
+  OPENSSL_cleanse(block.data(), block.size());
+  OPENSSL_cleanse(padded.data(), padded.size());
+  OPENSSL_cleanse(bytes.data(), bytes.size());
   AuthKey key;
   key.pads_ = std::move(pads);
   return key;
@@ -98,6 +105,7 @@ void AuthKey::create_if_missing(const std::string& path) {
 
 AuthTag AuthKey::tag(const uint8_t* data, size_t size) const {
   static_assert(std::tuple_size<AuthTag>::value == SHA256_DIGEST_LENGTH);
+  assert(pads_ != nullptr && "a key made by from_bytes or load (not a moved-from one)");
   AuthTag inner_digest{}, result{};
   SHA256_CTX state = pads_->inner;
   SHA256_Update(&state, data, size);

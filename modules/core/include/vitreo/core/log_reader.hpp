@@ -5,9 +5,9 @@
 // LCM's own reader (1.4) trusts an event's data length: it allocates what the field says and
 // reads into it, and a damaged length of 2 GB made it read into a null pointer, a crash instead
 // of an error. It also gave up on an intact event followed by bytes that are not one. This
-// reader skips bytes that are not an event to the next sync word, stops at an event whose
-// lengths run past the file's end, and reports both kinds of damage: bytes skipped between
-// events, and a tail that is not a complete event.
+// reader skips bytes that are not an event to the next sync word whose header is whole and
+// whose lengths fit the file, so that one damaged event loses only itself, and reports both
+// kinds of damage: bytes skipped between events, and a tail that is not a complete event.
 
 #include <lcm/lcm-cpp.hpp>
 
@@ -52,9 +52,11 @@ class LogReader {
   int64_t file_size_ = 0;
   int64_t events_ = 0;
   int64_t events_end_ = 0;  // where the last event read ended
+  int64_t scan_from_ = 0;   // where the search for the next sync word starts
+  int64_t position_ = 0;    // the file's position (a seek only where it differs)
   bool stopped_ = false;
-  std::string skipped_;    // the first bytes skipped between events
-  std::string bad_event_;  // the event whose lengths run past the file's end, if one stopped it
+  std::string skipped_;         // the first bytes skipped between events
+  std::string tail_bad_event_;  // a header with wrong lengths in the tail, if there was one
 };
 
 }  // namespace vitreo
