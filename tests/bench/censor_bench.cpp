@@ -29,6 +29,18 @@
 
 int main(int argc, char** argv) {
   using namespace vitreo;
+  for (int i = 1; i < argc; ++i) {
+    const std::string arg = argv[i];
+    if (arg == "--help" || arg == "-h") {
+      std::printf("usage: vitreo-bench-censor [--layers] [--config FILE] [EYE.yaml ...]\n");
+      return 0;
+    }
+    if (arg == "--config") ++i;
+    if (arg != "--layers" && arg != "--config" && arg.rfind("--", 0) == 0) {
+      std::fprintf(stderr, "vitreo-bench-censor: unknown option %s (see --help)\n", arg.c_str());
+      return 2;
+    }
+  }
   try {
     std::string config_file = std::string(VITREO_SOURCE_DIR) + "/config/default.yaml";
     for (int i = 1; i + 1 < argc; ++i) {

@@ -167,6 +167,11 @@ double dense_us(const SplineGrid& g, const GaussianPrior& prior, double q, int u
 }  // namespace
 
 int main(int argc, char** argv) {
+  if (argc > 2 || (argc == 2 && std::strcmp(argv[1], "--quick") != 0)) {
+    const bool help = std::strcmp(argv[1], "--help") == 0 || std::strcmp(argv[1], "-h") == 0;
+    std::fprintf(help ? stdout : stderr, "usage: vitreo-bench-mapper [--quick]\n");
+    return help ? 0 : 2;
+  }
   const bool quick = argc > 1 && std::strcmp(argv[1], "--quick") == 0;
   const int scans = quick ? 7000 : 35000;
   const int per_publication = 350;

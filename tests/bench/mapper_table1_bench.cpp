@@ -20,6 +20,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <cstring>
 #include <fstream>
 #include <functional>
 #include <random>
@@ -180,6 +181,11 @@ Result fit_section(const Section& sec, double spacing_mm, double rep_variance, u
 }  // namespace
 
 int main(int argc, char** argv) {
+  if (argc > 2 || (argc == 2 && argv[1][0] == '-')) {
+    const bool help = std::strcmp(argv[1], "--help") == 0 || std::strcmp(argv[1], "-h") == 0;
+    std::fprintf(help ? stdout : stderr, "usage: vitreo-bench-mapper-table1 [SPECTRALIS_CSV]\n");
+    return help ? 0 : 2;
+  }
   const std::string oct_path =
       argc > 1 ? argv[1]
                : std::string(VITREO_SOURCE_DIR) +

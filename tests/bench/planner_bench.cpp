@@ -1,5 +1,5 @@
 // vitreo-bench-planner: the layered path against the volume it has to clear, and the cost of
-// planning (docs/bench-planner.md).
+// planning (docs/benchmarks.md, "Planner benchmark output").
 //
 // For every eye preset (config/eyes/*.yaml) the model is the B-spline least-squares fit of the
 // simulator's true retina with a constant sigma (a converged map), on the mapper's grid (1 mm
@@ -385,7 +385,7 @@ void run_world(const vitreo::SystemConfig& config, double seconds, double sigma,
 int bench_main(int argc, char** argv) {
   vitreo::CommandLine cli("vitreo-bench-planner",
                           "The layered path against the volume it clears, and the cost of "
-                          "planning (docs/bench-planner.md).");
+                          "planning (docs/benchmarks.md, section Planner benchmark output).");
   cli.option("config", "configuration file",
              std::string(VITREO_SOURCE_DIR) + "/config/default.yaml");
   cli.option("eye", "only this eye preset file (default: every config/eyes/*.yaml)", "");
