@@ -45,7 +45,8 @@ TEST(LogRecorder, ARefusedExpressionLeavesAnExistingLogUntouched) {
     LogRecorder recorder(lcm, path, options);
     ADD_FAILURE() << "expected an error";
   } catch (const std::runtime_error& error) {
-    EXPECT_EQ(std::string(error.what()), "LCM refused the channel expression '('");
+    EXPECT_EQ(std::string(error.what()).rfind("LCM refused the channel expression '(': ", 0), 0u)
+        << error.what();
   }
   EXPECT_EQ(std::filesystem::file_size(path), std::string("an earlier run's log").size());
   std::filesystem::remove(path);

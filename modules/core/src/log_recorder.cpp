@@ -1,6 +1,7 @@
 #include "vitreo/core/log_recorder.hpp"
 
 #include <fcntl.h>
+#include <glib.h>
 
 #include <cerrno>
 #include <cstring>
@@ -14,6 +15,19 @@ LogRecorder::LogRecorder(lcm::LCM& lcm, const std::string& path, LogRecorderOpti
     throw std::runtime_error("log recorder: queue capacity must be at least 1 message, got " +
                              std::to_string(options.queue_capacity));
   }
+  // The expression is compiled here first as LCM compiles it (GRegex, anchored at both ends):
+  // LCM leaks a copy of an expression it refuses, and says why only on stderr.
+  GError* regex_error = nullptr;
+  GRegex* regex =
+      g_regex_new(("^" + options.channel_regex + "$").c_str(), static_cast<GRegexCompileFlags>(0),
+                  static_cast<GRegexMatchFlags>(0), &regex_error);
+  if (regex == nullptr) {
+    const std::string why = regex_error != nullptr ? regex_error->message : "unknown error";
+    if (regex_error != nullptr) g_error_free(regex_error);
+    throw std::runtime_error("LCM refused the channel expression '" + options.channel_regex +
+                             "': " + why);
+  }
+  g_regex_unref(regex);
   // Subscribed before the file is created, so that a refused expression leaves an existing log
   // untouched. Nothing is dispatched meanwhile: LCM calls on_message only inside a handle call
   // on this thread.
