@@ -46,6 +46,25 @@ vitreo::trajectory_t sample_trajectory() {
   return t;
 }
 
+// Sequence numbers come from anyone on the bus: a gap between extreme ones overflowed (signed).
+TEST(SequenceGate, CountsTheGapBetweenExtremeNumbersWithoutOverflow) {
+  SequenceGate gate;
+  int64_t missing = -1;
+  ASSERT_TRUE(gate.admit(std::numeric_limits<int64_t>::min(), &missing));
+  EXPECT_EQ(missing, 0);
+  ASSERT_TRUE(gate.admit(std::numeric_limits<int64_t>::max(), &missing));
+  EXPECT_EQ(missing, std::numeric_limits<int64_t>::max());  // 2^64 - 2, saturated
+  EXPECT_FALSE(gate.admit(0, &missing));
+  InputHealth health;
+  health.add_gap(std::numeric_limits<int64_t>::max());
+  health.add_gap(5);
+  EXPECT_EQ(health.sequence_gaps(), std::numeric_limits<int64_t>::max());
+  SequenceGate small;
+  ASSERT_TRUE(small.admit(10, &missing));
+  ASSERT_TRUE(small.admit(14, &missing));
+  EXPECT_EQ(missing, 3);
+}
+
 TEST(DecodeChecked, RoundTrip) {
   const auto model = sample_model();
   const auto bytes = encode(model);

@@ -163,5 +163,102 @@ TEST_F(NodeInputs, SupervisorRejectsBadTrajectories) {
                   vitreo::robot_state_t{}, supervisor_health_);
 }
 
+// The channels that carry robot time are not authenticated. A state stamped near INT64_MIN
+// made the supervisor's age of it overflow to "fresh" and let it command an unchecked jump; one
+// 2^62 ahead moved the supervisor's robot time past every later state (no command again) and
+// stopped the planner's statuses; a scan stamped so moved the mapper's clock though it was
+// rejected (no model again); a reading at 1000 mm of depth moved the OCT guard's limit there.
+// Each is rejected before its time or its joints are used, and every node goes on.
+TEST_F(NodeInputs, MessagesStampedOutsideRobotTimeOrBeyondTheJointLimitsAreRejected) {
+  int64_t models = 0, planner_statuses = 0;
+  listener_.subscribe<vitreo::retina_model_t>(channels::kRetinaModel, [&](const auto&) {
+    ++models;
+    return Reason::kNone;
+  });
+  listener_.subscribe<vitreo::planner_status_t>(channels::kPlannerStatus, [&](const auto&) {
+    ++planner_statuses;
+    return Reason::kNone;
+  });
+  const auto invalid = [](const NodeIo& io) { return io.health().rejected(Reason::kInvalid); };
+  const int64_t supervisor_invalid = invalid(supervisor_->io()),
+                planner_invalid = invalid(planner_->io()), mapper_invalid = invalid(mapper_->io());
+  const int64_t commands = supervisor_->commands_sent();
+  auto publish = [&](const char* channel, const auto& msg) {
+    const std::vector<uint8_t> bytes = encode(msg);
+    lcm_.publish(channel, bytes.data(), static_cast<unsigned>(bytes.size()));
+    drain(lcm_);
+  };
+  vitreo::robot_state_t state{};
+  state.seq = int64_t{1} << 40;  // far ahead of the simulator's: the seq gate admits it
+  state.joint_position[kInsertion] = 5.0;
+  state.utime = INT64_MIN + 5;
+  publish(channels::kRobotState, state);
+  state.utime = int64_t{1} << 62;
+  ++state.seq;
+  publish(channels::kRobotState, state);
+  state.utime = sim_->utime();
+  state.joint_position[kInsertion] = 1000.0;
+  ++state.seq;
+  publish(channels::kRobotState, state);
+  vitreo::oct_scan_t scan{};
+  scan.seq = int64_t{1} << 40;
+  scan.range_mm = config_.robot_sim.oct_range_mm;
+  scan.utime = int64_t{1} << 62;
+  scan.joint_position[kInsertion] = 1000.0;
+  publish(channels::kOctScan, scan);
+  scan.utime = INT64_MIN + 5;
+  scan.joint_position[kInsertion] = 5.0;
+  ++scan.seq;
+  publish(channels::kOctScan, scan);
+  scan.utime = int64_t{1} << 62;  // a reading in every other respect: only its time is wrong
+  ++scan.seq;
+  publish(channels::kOctScan, scan);
+  // The supervisor: the negative stamp, the one ahead and the joints (3 states), and the three
+  // scans. The planner takes the state ahead (it has no clock of its own: its schedules
+  // recover, below); the mapper rejects the three scans.
+  EXPECT_EQ(invalid(supervisor_->io()) - supervisor_invalid, 6)
+      << supervisor_->io().health().last_reject();
+  EXPECT_EQ(invalid(planner_->io()) - planner_invalid, 2) << planner_->io().health().last_reject();
+  EXPECT_EQ(invalid(mapper_->io()) - mapper_invalid, 3) << mapper_->io().health().last_reject();
+  EXPECT_NE(mapper_->io().health().last_reject().find("stamped more than 5 s after the last scan"),
+            std::string::npos)
+      << mapper_->io().health().last_reject();
+  models = planner_statuses = 0;
+  run_ticks(2000);
+  EXPECT_EQ(supervisor_->commands_sent() - commands, 2000) << "a command for every state";
+  EXPECT_GE(models, 7) << "RETINA_MODEL at least at its keep-alive rate (4 Hz) for 2 s";
+  EXPECT_GE(planner_statuses, 10) << "PLANNER_STATUS went on";
+}
+
+// A trajectory of a million points took the supervisor's handler 1.1 s and kept its buffers
+// that large for good; one of hours is no plan either.
+TEST_F(NodeInputs, TheSupervisorBoundsATrajectorysPointsAndDuration) {
+  const int64_t before = supervisor_->io().health().rejected(Reason::kInvalid);
+  vitreo::trajectory_t trajectory{};
+  trajectory.seq = 1 << 30;
+  trajectory.utime = sim_->utime();
+  trajectory.num_points = SupervisorNode::kMaxTrajectoryPoints + 1;
+  trajectory.points.resize(static_cast<size_t>(trajectory.num_points));
+  for (int i = 0; i < trajectory.num_points; ++i) {
+    trajectory.points[static_cast<size_t>(i)].utime = sim_->utime() + 1000 * i;
+  }
+  const std::vector<uint8_t> many = encode(trajectory);
+  lcm_.publish(channels::kTrajectory, many.data(), static_cast<unsigned>(many.size()));
+  drain(lcm_);
+  EXPECT_EQ(supervisor_->io().health().rejected(Reason::kInvalid) - before, 1);
+  EXPECT_NE(supervisor_->io().health().last_reject().find("more points than"), std::string::npos)
+      << supervisor_->io().health().last_reject();
+  trajectory.num_points = 2;
+  trajectory.points.resize(2);
+  trajectory.points[1].utime =
+      sim_->utime() + static_cast<int64_t>(1e6 * SupervisorNode::kMaxTrajectoryDurationS) + 1000;
+  const std::vector<uint8_t> long_one = encode(trajectory);
+  lcm_.publish(channels::kTrajectory, long_one.data(), static_cast<unsigned>(long_one.size()));
+  drain(lcm_);
+  EXPECT_EQ(supervisor_->io().health().rejected(Reason::kInvalid) - before, 2);
+  EXPECT_NE(supervisor_->io().health().last_reject().find("longer than"), std::string::npos)
+      << supervisor_->io().health().last_reject();
+}
+
 }  // namespace
 }  // namespace vitreo

@@ -946,7 +946,11 @@ TEST_F(SupervisorFaults, OperatorRequestsWithBadTagsReplaysOrStaleEchoesAreRejec
   world_->run_for(0.1);
   EXPECT_EQ(sup().state(), State::kEstop);
   EXPECT_EQ(sup().operator_rejected(), rejected + 3);
-  // A valid reset releases it; replaying that same message afterwards is rejected.
+  // A valid reset releases it; replaying that same message afterwards is rejected. (Numbered
+  // after the stale one: an authentic request uses up its number, refused or not, as vitreo-ctl
+  // numbers after the reply.)
+  EXPECT_EQ(world_->supervisor_status().operator_reply_seq, reset.seq);
+  ++reset.seq;
   reset.status_utime = world_->supervisor_status().utime;
   signer.sign(&reset);
   world_->inject_message(channels::kOperator, reset);
@@ -1314,6 +1318,47 @@ TEST_F(SupervisorMeshThread, WithNoThreadToBeHadAQueuedModelIsBuiltOnceTheOneBef
   world_->run_for(0.2);
   EXPECT_EQ(sup().commands_sent(), sent + 200);
   EXPECT_EQ(sup().state(), State::kRunning) << sup().reason_text();
+}
+
+}  // namespace
+}  // namespace vitreo::world
+
+namespace vitreo::world {
+namespace {
+
+// A refused request did not use up its number (the sequence gate admits only what a handler
+// accepts): a START captured while the supervisor refused it could be replayed, within
+// operator_max_age_s, once it would be accepted. Every authentic request now uses up its
+// number, and a replay is rejected unanswered.
+TEST(SupervisorOperator, ARefusedRequestReplayedOnceItWouldBeAcceptedIsRejected) {
+  const SystemConfig config =
+      load_system_config(std::string(VITREO_SOURCE_DIR) + "/config/default.yaml");
+  LockstepWorld world(config);
+  std::vector<uint8_t> refused_start;
+  world.on_channel(channels::kOperator, [&](const std::string&, const std::vector<uint8_t>& bytes) {
+    if (refused_start.empty()) refused_start = bytes;
+  });
+  // Refused: no fresh model (the models are dropped for a while).
+  world.run_for(0.3);
+  const int no_models =
+      world.add_fault(channels::kRetinaModel, [](Packet*, int64_t*) { return Verdict::kDrop; });
+  world.run_for(1.0);
+  ASSERT_FALSE(world.operator_request(vitreo::operator_command_t::START, 0.01));
+  EXPECT_NE(world.supervisor_status().operator_reply.find("no fresh RETINA_MODEL"),
+            std::string::npos)
+      << world.supervisor_status().operator_reply;
+  ASSERT_FALSE(refused_start.empty());
+  world.remove_fault(no_models);
+  world.run_for(0.6);  // now it would be accepted (a fresh request is, below)
+  const int64_t out_of_order = world.supervisor().io().health().rejected(Reason::kOutOfOrder);
+  world.inject(channels::kOperator, refused_start);
+  world.run_for(0.05);
+  EXPECT_EQ(world.supervisor().state(), SupervisorState::kIdle)
+      << world.supervisor_status().operator_reply;
+  EXPECT_EQ(world.supervisor().io().health().rejected(Reason::kOutOfOrder) - out_of_order, 1);
+  // A fresh request is taken.
+  EXPECT_TRUE(world.operator_request(vitreo::operator_command_t::START))
+      << world.supervisor_status().operator_reply;
 }
 
 }  // namespace

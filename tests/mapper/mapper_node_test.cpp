@@ -167,6 +167,30 @@ TEST_F(MapperNodeTest, PublishesEveryChangedModelAtTheConfiguredRate) {
   }
 }
 
+// A scan's time is the mapper's clock. One stamped before the last, or a lone one far after it
+// (forged: it would move the publications past every later scan), is rejected; a real silence
+// of the OCT, after which the scans go on, is taken at the third scan after it.
+TEST_F(MapperNodeTest, AScanOutOfTimeIsRejectedAndARealSilenceIsTakenAtTheThirdScan) {
+  const double phi = 0.2, psi = -0.1, depth = 17.0, distance = 2.5;
+  int64_t t = 1'000'000;
+  for (int k = 0; k < 100; ++k, t += 1429) send(t, phi, psi, depth, true, distance);
+  const auto invalid = [&] { return node_->io().health().rejected(Reason::kInvalid); };
+  const int64_t before = invalid();
+  send(t - 100000, phi, psi, depth, true, distance);  // before the last
+  EXPECT_EQ(invalid() - before, 1);
+  send(t + (int64_t{1} << 62), phi, psi, depth, true, distance);  // alone, far ahead
+  send(t, phi, psi, depth, true, distance);                       // the stream goes on
+  EXPECT_EQ(invalid() - before, 2) << node_->io().health().last_reject();
+  // 6 s of silence, then scans: the first two are rejected, the third is taken.
+  const size_t models_before = models_.size();
+  const int64_t after = t + 6'000'000;
+  for (int k = 0; k < 3; ++k) send(after + k * 1429, phi, psi, depth, true, distance);
+  EXPECT_EQ(invalid() - before, 4);
+  for (int k = 3; k < 700; ++k) send(after + k * 1429, phi, psi, depth, true, distance);
+  EXPECT_EQ(invalid() - before, 4);
+  EXPECT_GT(models_.size(), models_before) << "models go on after the silence";
+}
+
 TEST_F(MapperNodeTest, ScansMapThroughTheKinematicsAndBadOnesAreCounted) {
   // The retina 2.5 mm beyond a tip at 17 mm depth along (phi, psi) = (0.2, -0.1).
   const double phi = 0.2, psi = -0.1, depth = 17.0, distance = 2.5;
@@ -178,7 +202,7 @@ TEST_F(MapperNodeTest, ScansMapThroughTheKinematicsAndBadOnesAreCounted) {
   send(t + 1429, phi, psi, depth, true, -1.0);        // negative distance: invalid
   send(t + 2858, phi, psi, depth, true, 0.5);         // a spurious peak: no neighbour agrees
   send(t + 3500, phi, psi, depth, false, 0.0, 40.0);  // a range the sensor has not: invalid
-  send(t + 3600, 1.4, psi, depth, true, distance);    // outside the model's domain: invalid
+  send(t + 3600, 1.4, psi, depth, true, distance);    // beyond the joint limit: invalid
   for (int k = 0; k < 40; ++k) send(t + 4287 + k * 1429, phi, psi, depth, true, distance);
   ASSERT_FALSE(models_.empty());
   std::string error;
@@ -196,7 +220,9 @@ TEST_F(MapperNodeTest, ScansMapThroughTheKinematicsAndBadOnesAreCounted) {
   EXPECT_LE(status_.scans_used, 3040);
   EXPECT_GE(status_.scans_used, 3000);
   EXPECT_EQ(status_.health.rejected_invalid, 4);
-  EXPECT_NE(status_.health.last_reject.find("outside the model's domain"), std::string::npos)
+  // (phi 1.4 is beyond the URDF's limit too, which is checked first.)
+  EXPECT_NE(status_.health.last_reject.find("joint_position outside the URDF limits"),
+            std::string::npos)
       << status_.health.last_reject;
   EXPECT_GT(status_.update_time_p99_us, 0.0);
   EXPECT_GE(status_.update_time_p99_us, status_.update_time_p50_us);

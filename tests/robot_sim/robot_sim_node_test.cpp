@@ -162,7 +162,12 @@ TEST_F(SimNode, ReplayedReorderedStaleAndFutureCommandsAreRejectedAndCounted) {
       command(vitreo::robot_command_t::MODE_TRACK, {0.5, 0.5, 0.0, 20.0});
   future.utime = sim_->utime() + 1000;
   send(future);
-  EXPECT_EQ(io().health().rejected(Reason::kStale), 2);
+  // Signed, and stamped so early that its age overflowed to a negative one: it was taken.
+  vitreo::robot_command_t ancient =
+      command(vitreo::robot_command_t::MODE_TRACK, {0.5, 0.5, 0.0, 20.0});
+  ancient.utime = INT64_MIN + 5000;
+  send(ancient);
+  EXPECT_EQ(io().health().rejected(Reason::kStale), 3);
   ticks(30);  // none of them was executed: still on the way to the working pose
   for (int j = 0; j < 2; ++j) {
     EXPECT_LT(std::abs(sim_->joint_position()[static_cast<size_t>(j)]), 0.2);

@@ -5,7 +5,7 @@
 
 #include "vitreo/core/channels.hpp"
 #include "vitreo/core/geometry.hpp"
-#include "vitreo/core/oct_reading.hpp"
+#include "vitreo/core/reading_checks.hpp"
 
 namespace vitreo {
 namespace {
@@ -71,9 +71,34 @@ Eigen::Isometry3d MapperNode::oct_pose_of(const vitreo::oct_scan_t& scan) const 
 
 namespace {
 constexpr char kOutsideTheDomain[] = "the A-scan's point lies outside the model's domain";
+constexpr int64_t kMaxScanGapUs = 5000000;  // scans come at 700 Hz
 }  // namespace
 
 Reason MapperNode::on_scan(const vitreo::oct_scan_t& scan) {
+  // A reading that is none, or one from before the last (its seq passed, its time did not), is
+  // rejected before it can move the mapper's clock: its time decides the publications, and one
+  // stamped 2^62 ahead stopped them for good.
+  const char* problem = oct_reading_problem(scan, config_.robot_sim.oct_range_mm, robot_);
+  if (problem == nullptr && scan.utime < last_scan_utime_) {
+    problem = "utime before the last scan's";
+  }
+  if (problem == nullptr && first_utime_ >= 0 && scan.utime > last_scan_utime_ + kMaxScanGapUs) {
+    // A real gap this long (the OCT silent for seconds) goes on in scans that follow each other;
+    // a forged stamp stands alone.
+    const bool follows = ahead_in_a_row_ > 0 && scan.utime >= ahead_utime_ &&
+                         scan.utime <= ahead_utime_ + kMaxScanGapUs;
+    ahead_in_a_row_ = follows ? ahead_in_a_row_ + 1 : 1;
+    ahead_utime_ = scan.utime;
+    if (ahead_in_a_row_ < kResyncAfter) {
+      problem = "stamped more than 5 s after the last scan (taken at the third such in a row)";
+    }
+  }
+  if (problem == nullptr) ahead_in_a_row_ = 0;
+  if (problem != nullptr) {
+    mapper_->add_invalid();
+    io_.reject_because(problem);
+    return Reason::kInvalid;
+  }
   if (first_utime_ < 0) {
     first_utime_ = scan.utime;
     next_publish_us_ = scan.utime;
@@ -84,11 +109,7 @@ Reason MapperNode::on_scan(const vitreo::oct_scan_t& scan) {
   last_scan_seq_ = scan.seq;
   last_scan_utime_ = scan.utime;
   Reason reason = Reason::kNone;
-  if (const char* problem = oct_reading_problem(scan, config_.robot_sim.oct_range_mm)) {
-    mapper_->add_invalid();
-    io_.reject_because(problem);
-    reason = Reason::kInvalid;
-  } else if (!scan.in_range && !config_.mapper.censor_out_of_range) {
+  if (!scan.in_range && !config_.mapper.censor_out_of_range) {
     mapper_->add_out_of_range();
   } else if (!scan.in_range) {
     // Nothing within range: the end of the range is free (a censored measurement).

@@ -9,6 +9,7 @@
 #include "vitreo/core/channels.hpp"
 #include "vitreo/core/geometry.hpp"
 #include "vitreo/core/parallel.hpp"
+#include "vitreo/core/reading_checks.hpp"
 #include "vitreo/planner/cleanup_tour.hpp"
 #include "vitreo/planner/stop_room.hpp"
 
@@ -220,6 +221,10 @@ Reason PlannerNode::on_supervisor(const vitreo::supervisor_status_t& s) {
 }
 
 Reason PlannerNode::on_state(const vitreo::robot_state_t& state) {
+  if (const char* problem = robot_state_problem(state, robot_)) {
+    io_.reject_because(problem);
+    return Reason::kInvalid;
+  }
   state_ = state;
   have_state_ = true;
   now_us_ = state.utime;
@@ -242,12 +247,18 @@ Reason PlannerNode::on_state(const vitreo::robot_state_t& state) {
   if (has_plan_ && !plan_thread_.running() && phase_ == Phase::kLayers) {
     grid_->classify(planner_, kClassifyPerState);
   }
-  if (next_status_us_ < 0 || now_us_ >= next_status_us_) {
-    next_status_us_ = now_us_ + to_us(1.0 / config_.planner.status_rate_hz);
+  // Due, or scheduled further ahead than one period: robot time went back (a state stamped
+  // far ahead, from someone else, had moved the schedule past every later state).
+  const int64_t status_period_us = to_us(1.0 / config_.planner.status_rate_hz);
+  if (next_status_us_ < 0 || now_us_ >= next_status_us_ ||
+      next_status_us_ > now_us_ + status_period_us) {
+    next_status_us_ = now_us_ + status_period_us;
     publish_status();
   }
-  if (next_coverage_us_ < 0 || now_us_ >= next_coverage_us_) {
-    next_coverage_us_ = now_us_ + to_us(1.0 / config_.planner.coverage_rate_hz);
+  const int64_t coverage_period_us = to_us(1.0 / config_.planner.coverage_rate_hz);
+  if (next_coverage_us_ < 0 || now_us_ >= next_coverage_us_ ||
+      next_coverage_us_ > now_us_ + coverage_period_us) {
+    next_coverage_us_ = now_us_ + coverage_period_us;
     if (has_plan_) publish_coverage();
   }
   return Reason::kNone;
@@ -257,8 +268,11 @@ Reason PlannerNode::on_state(const vitreo::robot_state_t& state) {
 // Trajectories.
 
 Eigen::Vector3d PlannerNode::measured_tip() const {
-  return Eigen::Vector3d(state_.tip_position_mm[0], state_.tip_position_mm[1],
-                         state_.tip_position_mm[2]);
+  // From the joints, which the state's check bounds, not from its tip field: an absurd tip would
+  // sweep checkpoints the robot never reached.
+  JointVector q{};
+  for (int j = 0; j < kNumJoints; ++j) q[static_cast<size_t>(j)] = state_.joint_position[j];
+  return robot_.tip_position(q);
 }
 
 bool PlannerNode::robot_moving() const {

@@ -65,7 +65,8 @@ Reason RobotSimNode::on_command(const vitreo::robot_command_t& cmd) {
     io_.reject_because("bad authentication tag: ESTOP latched");
     return Reason::kAuth;
   }
-  if (cmd.utime > utime_ || utime_ - cmd.utime > timeout_us_) {
+  // Compared without a subtraction that could overflow (a stamp near INT64_MIN).
+  if (cmd.utime > utime_ || cmd.utime < utime_ - timeout_us_) {
     io_.reject_because("stamped after the robot's time, or older than command_timeout_s");
     return Reason::kStale;
   }

@@ -12,7 +12,7 @@
 
 #include "vitreo/core/channels.hpp"
 #include "vitreo/core/geometry.hpp"
-#include "vitreo/core/oct_reading.hpp"
+#include "vitreo/core/reading_checks.hpp"
 
 namespace vitreo {
 namespace {
@@ -444,6 +444,20 @@ JointSample SupervisorNode::expected_setpoint(int64_t utime) const {
 
 Reason SupervisorNode::on_state(const vitreo::robot_state_t& state) {
   const SupervisorConfig& c = config_.supervisor;
+  // Before any arithmetic on its time: a state stamped near INT64_MIN made its age overflow to
+  // "fresh" and the step allowed since the last one unbounded, and one stamped 2^62 ahead moved
+  // robot time past every later state for good.
+  if (const char* problem = robot_state_problem(state, robot_)) {
+    io_.reject_because(problem);
+    return Reason::kInvalid;
+  }
+  // A state may come well ahead of the supervisor's robot time after a pause (states lost on
+  // the bus, the supervisor descheduled): the pause's own checks judge it. Only a lead no pause
+  // explains is refused; a forged one within it holds the robot until robot time catches up.
+  if (have_state_ && state.utime > now_us_ + kMaxStateLeadUs) {
+    io_.reject_because("stamped more than 5 s after the supervisor's robot time");
+    return Reason::kInvalid;
+  }
   newest_state_utime_ = std::max(newest_state_utime_, state.utime);
   if (static_cast<double>(now_us_ - state.utime) * 1e-6 > c.state_max_latency_s) {
     ++late_states_;  // answering it would command the robot for a moment already past
@@ -849,13 +863,19 @@ void SupervisorNode::take_surface(int64_t seq, int64_t arrived_us) {
 
 Reason SupervisorNode::on_scan(const vitreo::oct_scan_t& scan) {
   // The guard trusts the reading's distance: one beyond the range would switch it off.
-  if (const char* problem = oct_reading_problem(scan, config_.robot_sim.oct_range_mm)) {
+  if (const char* problem = oct_reading_problem(scan, config_.robot_sim.oct_range_mm, robot_)) {
     io_.reject_because(problem);
     return Reason::kInvalid;
   }
   if (have_state_ && scan.utime > now_us_ + max_lead_us_) {
     io_.reject_because("stamped more than state_timeout_s after the newest ROBOT_STATE");
     return Reason::kInvalid;
+  }
+  // A reading older than the OCT watchdog allows must not keep that watchdog content.
+  if (have_state_ &&
+      static_cast<double>(now_us_ - scan.utime) * 1e-6 > config_.supervisor.oct_timeout_s) {
+    io_.reject_because("older than oct_timeout_s");
+    return Reason::kStale;
   }
   scan_ = scan;
   have_scan_ = true;
@@ -905,6 +925,18 @@ Reason SupervisorNode::on_trajectory(const vitreo::trajectory_t& t) {
     io_.reject_because(status_msg_.last_rejection.c_str());  // kept until the next rejection
     return reason;
   };
+  // Its size first, whatever the state: the planner's trajectories cover horizon_s (7.5 s) in
+  // about 200 points, and a million points took the handler 1.1 s and kept its buffers that
+  // large for good. (Times are compared only once the first is known not to be negative.)
+  if (t.num_points > kMaxTrajectoryPoints)
+    return reject(Reason::kInvalid, "more points than kMaxTrajectoryPoints (20000)");
+  if (t.num_points >= 1 && t.points.front().utime < 0)
+    return reject(Reason::kInvalid, "a point's utime negative");
+  if (t.num_points >= 2 &&
+      static_cast<double>(t.points.back().utime - t.points.front().utime) * 1e-6 >
+          kMaxTrajectoryDurationS) {
+    return reject(Reason::kInvalid, "longer than kMaxTrajectoryDurationS (120 s)");
+  }
   // Not while the mapper suspects patient movement (RUNNING then withdraws at once; HOLD after
   // an operator's reset may see it).
   const bool accepting =
@@ -1024,6 +1056,17 @@ Reason SupervisorNode::on_operator(const vitreo::operator_command_t& r) {
     io_.reject_because("rejected: bad authentication tag (not answered)");
     return Reason::kAuth;
   }
+  // Every authentic request uses up its number, refused or not: the sequence gate admits only
+  // what is accepted, so a refused START, captured, could be replayed within operator_max_age_s
+  // once it would be accepted. Not answered, as a forgery is not: its reply would name an old
+  // number.
+  if (have_operator_seq_ && r.seq <= newest_authentic_operator_seq_) {
+    ++operator_rejected_;
+    io_.reject_because("rejected: a request numbered at or below an earlier one (a replay)");
+    return Reason::kOutOfOrder;
+  }
+  have_operator_seq_ = true;
+  newest_authentic_operator_seq_ = r.seq;
   if (r.session_id != session_id_) return refuse("rejected: wrong session id");
   const double age_s = static_cast<double>(now_us_ - r.status_utime) * 1e-6;
   if (first_status_us_ < 0 || r.status_utime < first_status_us_ || r.status_utime > now_us_ ||

@@ -69,7 +69,9 @@ class InputHealth {
   /// Counts a rejection and keeps "CHANNEL: reason (detail)", truncated to the reserved
   /// capacity: rejecting does not allocate (a real-time loop may meet bad input).
   void reject(Reason reason, const std::string& channel, const char* detail);
-  void add_gap(int64_t missing) { sequence_gaps_ += missing; }
+  void add_gap(int64_t missing) {  // saturating: a forged jump must not wrap the count
+    sequence_gaps_ = missing > INT64_MAX - sequence_gaps_ ? INT64_MAX : sequence_gaps_ + missing;
+  }
   void add_resync() { ++sequence_resyncs_; }
   int64_t accepted() const { return accepted_; }
   int64_t rejected(Reason reason) const { return rejected_[static_cast<size_t>(reason)]; }
@@ -97,7 +99,12 @@ class SequenceGate {
   bool admit(int64_t seq, int64_t* missing) {
     *missing = 0;
     if (has_last_ && seq <= last_) return false;
-    if (has_last_) *missing = seq - last_ - 1;
+    // In unsigned arithmetic: seq > last_, so the difference fits, where the signed one of
+    // extreme numbers (INT64_MIN, then INT64_MAX) would overflow.
+    if (has_last_) {
+      const uint64_t gap = static_cast<uint64_t>(seq) - static_cast<uint64_t>(last_) - 1;
+      *missing = gap > static_cast<uint64_t>(INT64_MAX) ? INT64_MAX : static_cast<int64_t>(gap);
+    }
     last_ = seq;
     has_last_ = true;
     return true;

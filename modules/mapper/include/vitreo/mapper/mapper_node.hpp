@@ -74,6 +74,10 @@ class MapperNode {
   int64_t model_seq_ = 0, status_seq_ = 0;
   int64_t last_scan_seq_ = -1;
   int64_t last_scan_utime_ = 0;
+  // Scans stamped too far after the last one, in a row, each close after the one before: a
+  // jump is taken at the kResyncAfter-th (a lone forged stamp never is).
+  int ahead_in_a_row_ = 0;
+  int64_t ahead_utime_ = 0;
   double last_publish_ms_ = 0.0;
   DurationHistogram update_times_;
   vitreo::retina_model_t model_msg_{};

@@ -94,6 +94,13 @@ enum class SupervisorReason : int32_t {
 
 class SupervisorNode {
  public:
+  /// Bounds of an acceptable TRAJECTORY: the planner's cover horizon_s (7.5 s) in about 200
+  /// points; a test's slow sweep takes 30 s.
+  static constexpr int kMaxTrajectoryPoints = 20000;
+  static constexpr double kMaxTrajectoryDurationS = 120.0;
+  /// A ROBOT_STATE further ahead of the supervisor's robot time than this is refused.
+  static constexpr int64_t kMaxStateLeadUs = 5000000;
+
   /// Where a changed model's bound surface (mesh and FCL hierarchy, about 8 ms of CPU) is built.
   /// kInline: inside the model's handler, so the lockstep world stays deterministic; states wait
   /// meanwhile. kBackground (the process): on a thread of its own, under the normal scheduler
@@ -228,6 +235,8 @@ class SupervisorNode {
   // How far a scan or a trajectory may be stamped ahead of the newest state handled: a full
   // state queue drops the newest states, so the other inputs run ahead of them. Up to
   // state_timeout_s that is no fault (beyond it, the next state holds the robot anyway).
+  bool have_operator_seq_ = false;  // the newest authentic OPERATOR request's number, refused
+  int64_t newest_authentic_operator_seq_ = 0;  // or not (last_operator_seq_: the last accepted)
   int64_t max_lead_us_;
   int64_t session_id_;
 
