@@ -82,11 +82,12 @@ Reason MapperNode::on_scan(const vitreo::oct_scan_t& scan) {
   if (problem == nullptr && scan.utime < last_scan_utime_) {
     problem = "utime before the last scan's";
   }
-  if (problem == nullptr && first_utime_ >= 0 && scan.utime > last_scan_utime_ + kMaxScanGapUs) {
+  // (Differences of times known to be >= 0 and in order: no subtraction can overflow.)
+  if (problem == nullptr && first_utime_ >= 0 && scan.utime - last_scan_utime_ > kMaxScanGapUs) {
     // A real gap this long (the OCT silent for seconds) goes on in scans that follow each other;
     // a forged stamp stands alone.
     const bool follows = ahead_in_a_row_ > 0 && scan.utime >= ahead_utime_ &&
-                         scan.utime <= ahead_utime_ + kMaxScanGapUs;
+                         scan.utime - ahead_utime_ <= kMaxScanGapUs;
     ahead_in_a_row_ = follows ? ahead_in_a_row_ + 1 : 1;
     ahead_utime_ = scan.utime;
     if (ahead_in_a_row_ < kResyncAfter) {

@@ -454,7 +454,7 @@ Reason SupervisorNode::on_state(const vitreo::robot_state_t& state) {
   // A state may come well ahead of the supervisor's robot time after a pause (states lost on
   // the bus, the supervisor descheduled): the pause's own checks judge it. Only a lead no pause
   // explains is refused; a forged one within it holds the robot until robot time catches up.
-  if (have_state_ && state.utime > now_us_ + kMaxStateLeadUs) {
+  if (have_state_ && state.utime - now_us_ > kMaxStateLeadUs) {  // both >= 0: no overflow
     io_.reject_because("stamped more than 5 s after the supervisor's robot time");
     return Reason::kInvalid;
   }
@@ -867,7 +867,7 @@ Reason SupervisorNode::on_scan(const vitreo::oct_scan_t& scan) {
     io_.reject_because(problem);
     return Reason::kInvalid;
   }
-  if (have_state_ && scan.utime > now_us_ + max_lead_us_) {
+  if (have_state_ && scan.utime - now_us_ > max_lead_us_) {  // both >= 0: no overflow
     io_.reject_because("stamped more than state_timeout_s after the newest ROBOT_STATE");
     return Reason::kInvalid;
   }
@@ -932,7 +932,7 @@ Reason SupervisorNode::on_trajectory(const vitreo::trajectory_t& t) {
     return reject(Reason::kInvalid, "more points than kMaxTrajectoryPoints (20000)");
   if (t.num_points >= 1 && t.points.front().utime < 0)
     return reject(Reason::kInvalid, "a point's utime negative");
-  if (t.num_points >= 2 &&
+  if (t.num_points >= 2 && t.points.back().utime >= t.points.front().utime &&
       static_cast<double>(t.points.back().utime - t.points.front().utime) * 1e-6 >
           kMaxTrajectoryDurationS) {
     return reject(Reason::kInvalid, "longer than kMaxTrajectoryDurationS (120 s)");
@@ -951,10 +951,11 @@ Reason SupervisorNode::on_trajectory(const vitreo::trajectory_t& t) {
   if (!have_state_ || check_.surface() == nullptr)
     return reject(Reason::kNone, "no state or model yet");
   if (t.num_points < 2) return reject(Reason::kInvalid, "fewer than two points");
+  if (t.utime < 0) return reject(Reason::kInvalid, "utime negative");
   if (static_cast<double>(now_us_ - t.utime) * 1e-6 > config_.supervisor.trajectory_max_age_s) {
     return reject(Reason::kStale, "planned too long ago");
   }
-  if (t.utime > now_us_ + max_lead_us_) return reject(Reason::kInvalid, "planned in the future");
+  if (t.utime - now_us_ > max_lead_us_) return reject(Reason::kInvalid, "planned in the future");
   incoming_.resize(t.points.size());
   for (size_t i = 0; i < t.points.size(); ++i) {
     incoming_[i].utime = t.points[i].utime;
@@ -1068,9 +1069,10 @@ Reason SupervisorNode::on_operator(const vitreo::operator_command_t& r) {
   have_operator_seq_ = true;
   newest_authentic_operator_seq_ = r.seq;
   if (r.session_id != session_id_) return refuse("rejected: wrong session id");
-  const double age_s = static_cast<double>(now_us_ - r.status_utime) * 1e-6;
+  // The age only of a time within [first status, now]: no subtraction can overflow.
   if (first_status_us_ < 0 || r.status_utime < first_status_us_ || r.status_utime > now_us_ ||
-      age_s > config_.supervisor.operator_max_age_s) {
+      static_cast<double>(now_us_ - r.status_utime) * 1e-6 >
+          config_.supervisor.operator_max_age_s) {
     return refuse("rejected: stale request (it must answer a recent status)", Reason::kStale);
   }
   SupervisorReason fresh_reason = SupervisorReason::kNone;
