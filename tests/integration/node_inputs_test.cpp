@@ -230,30 +230,6 @@ TEST_F(NodeInputs, MessagesStampedOutsideRobotTimeOrBeyondTheJointLimitsAreRejec
   EXPECT_GE(planner_statuses, 10) << "PLANNER_STATUS went on";
 }
 
-// A model replayed from long ago, with the mapper gone, kept the supervisor's model watchdog
-// content: it never read the model's time.
-TEST_F(NodeInputs, TheSupervisorRejectsAModelOlderThanItsTimeout) {
-  std::optional<vitreo::retina_model_t> model;
-  listener_.subscribe<vitreo::retina_model_t>(channels::kRetinaModel, [&](const auto& m) {
-    model = m;
-    return Reason::kNone;
-  });
-  run_ticks(100);
-  ASSERT_TRUE(model.has_value());
-  mapper_.reset();
-  run_ticks(1000);  // 1 s: older than model_timeout_s (0.5 s)
-  vitreo::retina_model_t old = *model;
-  old.seq += 10;  // a number the sequence gate takes
-  const int64_t stale = supervisor_->io().health().rejected(Reason::kStale);
-  const std::vector<uint8_t> bytes = encode(old);
-  lcm_.publish(channels::kRetinaModel, bytes.data(), static_cast<unsigned>(bytes.size()));
-  drain(lcm_);
-  EXPECT_EQ(supervisor_->io().health().rejected(Reason::kStale) - stale, 1);
-  EXPECT_NE(supervisor_->io().health().last_reject().find("older than model_timeout_s"),
-            std::string::npos)
-      << supervisor_->io().health().last_reject();
-}
-
 // A trajectory of a million points took the supervisor's handler 1.1 s and kept its buffers
 // that large for good; one of hours is no plan either.
 TEST_F(NodeInputs, TheSupervisorBoundsATrajectorysPointsAndDuration) {

@@ -728,22 +728,6 @@ Reason SupervisorNode::on_state(const vitreo::robot_state_t& state) {
 
 Reason SupervisorNode::on_model(const vitreo::retina_model_t& msg) {
   service();  // a surface finished meanwhile is taken first
-  // A model is stamped with the robot time the mapper published it at, a keep-alive too: one
-  // older than model_timeout_s must not keep the model watchdog content (a replayed old model
-  // did, with the mapper gone), nor one stamped ahead move anything.
-  if (msg.utime < 0) {
-    io_.reject_because("utime negative");
-    return Reason::kInvalid;
-  }
-  if (have_state_ && msg.utime - now_us_ > max_lead_us_) {  // both >= 0: no overflow
-    io_.reject_because("stamped more than state_timeout_s after the supervisor's robot time");
-    return Reason::kInvalid;
-  }
-  if (have_state_ &&
-      static_cast<double>(now_us_ - msg.utime) * 1e-6 > config_.supervisor.model_timeout_s) {
-    io_.reject_because("older than model_timeout_s");
-    return Reason::kStale;
-  }
   // An unchanged surface (the mapper republishes when no scan was used) keeps its mesh.
   const bool same = have_last_model_ && msg.degree == last_model_.degree &&
                     msg.phi_min_rad == last_model_.phi_min_rad &&
