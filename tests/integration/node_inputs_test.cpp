@@ -57,6 +57,14 @@ class NodeInputs : public ::testing::Test {
     run_ticks(500);
   }
 
+  // Publishes msg, encoded, on the bus and lets every node take it.
+  template <typename T>
+  void publish(const char* channel, const T& msg) {
+    const std::vector<uint8_t> bytes = encode(msg);
+    lcm_.publish(channel, bytes.data(), static_cast<unsigned>(bytes.size()));
+    drain(lcm_);
+  }
+
   void run_ticks(int ticks) {
     for (int i = 0; i < ticks; ++i) {
       sim_->tick();
@@ -183,11 +191,6 @@ TEST_F(NodeInputs, MessagesStampedOutsideRobotTimeOrBeyondTheJointLimitsAreRejec
   const int64_t supervisor_invalid = invalid(supervisor_->io()),
                 planner_invalid = invalid(planner_->io()), mapper_invalid = invalid(mapper_->io());
   const int64_t commands = supervisor_->commands_sent();
-  auto publish = [&](const char* channel, const auto& msg) {
-    const std::vector<uint8_t> bytes = encode(msg);
-    lcm_.publish(channel, bytes.data(), static_cast<unsigned>(bytes.size()));
-    drain(lcm_);
-  };
   vitreo::robot_state_t state{};
   state.seq = int64_t{1} << 40;  // far ahead of the simulator's: the seq gate admits it
   state.joint_position[kInsertion] = 5.0;
@@ -242,9 +245,7 @@ TEST_F(NodeInputs, TheSupervisorBoundsATrajectorysPointsAndDuration) {
   for (int i = 0; i < trajectory.num_points; ++i) {
     trajectory.points[static_cast<size_t>(i)].utime = sim_->utime() + 1000 * i;
   }
-  const std::vector<uint8_t> many = encode(trajectory);
-  lcm_.publish(channels::kTrajectory, many.data(), static_cast<unsigned>(many.size()));
-  drain(lcm_);
+  publish(channels::kTrajectory, trajectory);
   EXPECT_EQ(supervisor_->io().health().rejected(Reason::kInvalid) - before, 1);
   EXPECT_NE(supervisor_->io().health().last_reject().find("more points than"), std::string::npos)
       << supervisor_->io().health().last_reject();
@@ -252,9 +253,7 @@ TEST_F(NodeInputs, TheSupervisorBoundsATrajectorysPointsAndDuration) {
   trajectory.points.resize(2);
   trajectory.points[1].utime =
       sim_->utime() + static_cast<int64_t>(1e6 * SupervisorNode::kMaxTrajectoryDurationS) + 1000;
-  const std::vector<uint8_t> long_one = encode(trajectory);
-  lcm_.publish(channels::kTrajectory, long_one.data(), static_cast<unsigned>(long_one.size()));
-  drain(lcm_);
+  publish(channels::kTrajectory, trajectory);
   EXPECT_EQ(supervisor_->io().health().rejected(Reason::kInvalid) - before, 2);
   EXPECT_NE(supervisor_->io().health().last_reject().find("longer than"), std::string::npos)
       << supervisor_->io().health().last_reject();

@@ -64,9 +64,7 @@ MapperNode::MapperNode(lcm::LCM* lcm, const SystemConfig& config, const RobotMod
 }
 
 Eigen::Isometry3d MapperNode::oct_pose_of(const vitreo::oct_scan_t& scan) const {
-  JointVector q;
-  for (int j = 0; j < kNumJoints; ++j) q[static_cast<size_t>(j)] = scan.joint_position[j];
-  return robot_.oct_pose(q);
+  return robot_.oct_pose(joints_from(scan.joint_position));
 }
 
 namespace {

@@ -270,9 +270,7 @@ Reason PlannerNode::on_state(const vitreo::robot_state_t& state) {
 Eigen::Vector3d PlannerNode::measured_tip() const {
   // From the joints, which the state's check bounds, not from its tip field: an absurd tip would
   // sweep checkpoints the robot never reached.
-  JointVector q{};
-  for (int j = 0; j < kNumJoints; ++j) q[static_cast<size_t>(j)] = state_.joint_position[j];
-  return robot_.tip_position(q);
+  return robot_.tip_position(joints_from(state_.joint_position));
 }
 
 bool PlannerNode::robot_moving() const {

@@ -46,9 +46,7 @@ JointSample at_rest(const JointVector& position) {
 }
 
 JointVector measured(const vitreo::robot_state_t& state) {
-  JointVector q;
-  for (int j = 0; j < kNumJoints; ++j) q[static_cast<size_t>(j)] = state.joint_position[j];
-  return q;
+  return joints_from(state.joint_position);
 }
 
 bool moving(const JointSample& s) {

@@ -25,9 +25,7 @@ inline const char* oct_reading_problem(const vitreo::oct_scan_t& scan, double se
   if (!(scan.distance_mm >= 0.0)) return "distance_mm negative";
   if (scan.in_range && scan.distance_mm > scan.range_mm)
     return "in_range but distance_mm > range_mm";
-  const JointVector q{scan.joint_position[0], scan.joint_position[1], scan.joint_position[2],
-                      scan.joint_position[3]};
-  if (!robot.within_limits(q, kJointLimitToleranceReading))
+  if (!robot.within_limits(joints_from(scan.joint_position), kJointLimitToleranceReading))
     return "joint_position outside the URDF limits";
   return nullptr;
 }
@@ -40,9 +38,7 @@ inline const char* robot_state_problem(const vitreo::robot_state_t& state,
   if (state.mode < vitreo::robot_state_t::MODE_IDLE ||
       state.mode > vitreo::robot_state_t::MODE_ESTOP)
     return "unknown mode";
-  const JointVector q{state.joint_position[0], state.joint_position[1], state.joint_position[2],
-                      state.joint_position[3]};
-  if (!robot.within_limits(q, kJointLimitToleranceReading))
+  if (!robot.within_limits(joints_from(state.joint_position), kJointLimitToleranceReading))
     return "joint_position outside the URDF limits";
   return nullptr;
 }

@@ -19,6 +19,11 @@ enum JointIndex : int { kPhi = 0, kPsi = 1, kRoll = 2, kInsertion = 3 };
 inline constexpr int kNumJoints = 4;
 using JointVector = std::array<double, kNumJoints>;
 
+/// The joints of a message's `double joint_position[4]` (ROBOT_STATE, OCT_SCAN, ...).
+inline JointVector joints_from(const double (&position)[kNumJoints]) {
+  return {position[0], position[1], position[2], position[3]};
+}
+
 struct JointLimits {
   double lower = 0.0;  // rad or mm
   double upper = 0.0;
