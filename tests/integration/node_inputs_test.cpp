@@ -233,6 +233,92 @@ TEST_F(NodeInputs, MessagesStampedOutsideRobotTimeOrBeyondTheJointLimitsAreRejec
   EXPECT_GE(planner_statuses, 10) << "PLANNER_STATUS went on";
 }
 
+// The sequence gate takes a stream back after three messages numbered from below (a restarted
+// publisher), so a replayed stretch of an old log passed it: an old model became the one in
+// use and kept the model watchdog content, and an old "no movement" could clear a withdrawal.
+// Their times give them away: each is rejected as stale, and the genuine stream goes on.
+TEST_F(NodeInputs, AReplayedStretchOfANodesOldMessagesIsRejectedByItsTime) {
+  std::vector<vitreo::retina_model_t> models;
+  std::vector<vitreo::mapper_status_t> mapper_statuses;
+  std::vector<vitreo::supervisor_status_t> supervisor_statuses;
+  listener_.subscribe<vitreo::retina_model_t>(channels::kRetinaModel, [&](const auto& m) {
+    models.push_back(m);
+    return Reason::kNone;
+  });
+  listener_.subscribe<vitreo::mapper_status_t>(channels::kMapperStatus, [&](const auto& m) {
+    mapper_statuses.push_back(m);
+    return Reason::kNone;
+  });
+  listener_.subscribe<vitreo::supervisor_status_t>(channels::kSupervisorStatus, [&](const auto& m) {
+    supervisor_statuses.push_back(m);
+    return Reason::kNone;
+  });
+  run_ticks(2000);
+  constexpr size_t kReplayed = 5;  // 2 refused by the gate, the third resyncs it, 2 more pass it
+  ASSERT_GE(models.size(), kReplayed + 1);
+  ASSERT_GE(mapper_statuses.size(), kReplayed + 1);
+  ASSERT_GE(supervisor_statuses.size(), kReplayed + 1);
+  ASSERT_FALSE(mapper_statuses.front().patient_movement_suspected);
+  const auto stale = [](const NodeIo& io) { return io.health().rejected(Reason::kStale); };
+  const int64_t supervisor_stale = stale(supervisor_->io()), planner_stale = stale(planner_->io());
+  const int64_t supervisor_model = supervisor_->model_seq();
+  ASSERT_GT(supervisor_model, models.front().seq + static_cast<int64_t>(kReplayed));
+  for (size_t i = 0; i < kReplayed; ++i) publish(channels::kRetinaModel, models[i]);
+  EXPECT_EQ(supervisor_->model_seq(), supervisor_model) << "an old model is in use";
+  EXPECT_EQ(stale(supervisor_->io()) - supervisor_stale, 3)
+      << supervisor_->io().health().last_reject();
+  EXPECT_EQ(stale(planner_->io()) - planner_stale, 3) << planner_->io().health().last_reject();
+  EXPECT_NE(planner_->io().health().last_reject().find("replayed"), std::string::npos)
+      << planner_->io().health().last_reject();
+  for (size_t i = 0; i < kReplayed; ++i) publish(channels::kMapperStatus, mapper_statuses[i]);
+  EXPECT_EQ(stale(supervisor_->io()) - supervisor_stale, 6)
+      << supervisor_->io().health().last_reject();
+  for (size_t i = 0; i < kReplayed; ++i) {
+    publish(channels::kSupervisorStatus, supervisor_statuses[i]);
+  }
+  EXPECT_EQ(stale(planner_->io()) - planner_stale, 6) << planner_->io().health().last_reject();
+  // The genuine streams: numbered above the replayed stretch, stamped after it.
+  run_ticks(1000);
+  EXPECT_GT(supervisor_->model_seq(), supervisor_model);
+  EXPECT_EQ(stale(supervisor_->io()) - supervisor_stale, 6)
+      << supervisor_->io().health().last_reject();
+  EXPECT_EQ(stale(planner_->io()) - planner_stale, 6) << planner_->io().health().last_reject();
+}
+
+// One SUPERVISOR_STATUS claiming INT64_MAX rejected trajectories hid every later rejection from
+// the planner, which compared each count with the most it had seen.
+TEST_F(NodeInputs, TheSupervisorsRejectionsReachThePlannerAfterAForgedCount) {
+  std::optional<vitreo::supervisor_status_t> status;
+  std::string planner_message;
+  listener_.subscribe<vitreo::supervisor_status_t>(channels::kSupervisorStatus, [&](const auto& m) {
+    status = m;
+    return Reason::kNone;
+  });
+  listener_.subscribe<vitreo::planner_status_t>(channels::kPlannerStatus, [&](const auto& m) {
+    planner_message = m.message;
+    return Reason::kNone;
+  });
+  run_ticks(200);
+  ASSERT_TRUE(status.has_value());
+  vitreo::supervisor_status_t forged = *status;
+  ++forged.seq;  // the supervisor's next number: its own next status is refused as a repeat
+  forged.utime = sim_->utime();
+  forged.trajectories_rejected = INT64_MAX;
+  forged.last_rejection = "forged";
+  publish(channels::kSupervisorStatus, forged);
+  run_ticks(1000);
+  ASSERT_GT(status->seq, forged.seq) << "no genuine status after the forged one";
+  vitreo::supervisor_status_t next = *status;  // as the supervisor's next, one more rejection
+  ++next.seq;
+  next.utime = sim_->utime();
+  ++next.trajectories_rejected;
+  next.last_rejection = "the next rejection";
+  publish(channels::kSupervisorStatus, next);
+  run_ticks(200);
+  EXPECT_NE(planner_message.find("supervisor: the next rejection"), std::string::npos)
+      << planner_message;
+}
+
 // A trajectory of a million points took the supervisor's handler 1.1 s and kept its buffers
 // that large for good; one of hours is no plan either.
 TEST_F(NodeInputs, TheSupervisorBoundsATrajectorysPointsAndDuration) {

@@ -140,6 +140,10 @@ PlannerNode::~PlannerNode() { plan_thread_.join(); }
 
 Reason PlannerNode::on_model(const vitreo::retina_model_t& msg) {
   const double cpu0 = critical_path_cpu_ms();
+  if (const char* problem = model_order_.problem(msg.utime, have_state_ ? now_us_ : -1)) {
+    io_.reject_because(problem);
+    return Reason::kStale;
+  }
   // An unchanged surface (the mapper republishes when no scan was used) changes nothing.
   if (have_model_ && msg.degree == last_model_.degree && msg.num_phi == last_model_.num_phi &&
       msg.num_psi == last_model_.num_psi && msg.phi_min_rad == last_model_.phi_min_rad &&
@@ -150,6 +154,7 @@ Reason PlannerNode::on_model(const vitreo::retina_model_t& msg) {
       msg.control_points_mm == last_model_.control_points_mm &&
       msg.covariance_band_mm2 == last_model_.covariance_band_mm2) {
     model_seq_ = msg.seq;
+    model_order_.take(msg.utime);
     return Reason::kNone;
   }
   std::optional<RetinaModel> model = RetinaModel::from_message(msg, &model_error_);
@@ -160,6 +165,7 @@ Reason PlannerNode::on_model(const vitreo::retina_model_t& msg) {
   // Only a model that passed is what an unchanged one is compared with (a rejected one sent
   // again is rejected again, not taken as unchanged).
   last_model_ = msg;
+  model_order_.take(msg.utime);
   model_ = std::make_shared<const RetinaModel>(std::move(*model));
   model_seq_ = msg.seq;
   have_model_ = true;
@@ -183,6 +189,11 @@ Reason PlannerNode::on_model(const vitreo::retina_model_t& msg) {
 }
 
 Reason PlannerNode::on_supervisor(const vitreo::supervisor_status_t& s) {
+  if (const char* problem = supervisor_status_order_.problem(s.utime, have_state_ ? now_us_ : -1)) {
+    io_.reject_because(problem);
+    return Reason::kStale;
+  }
+  supervisor_status_order_.take(s.utime);
   supervisor_ = s;
   have_supervisor_ = true;
   if (awaiting_seq_ >= 0 && s.accepted_trajectory_seq >= awaiting_seq_) {
@@ -199,8 +210,12 @@ Reason PlannerNode::on_supervisor(const vitreo::supervisor_status_t& s) {
       message_ = "trajectory " + std::to_string(s.accepted_trajectory_seq) + " accepted";
     }
   }
-  if (s.trajectories_rejected > rejections_seen_) {
-    rejections_seen_ = s.trajectories_rejected;
+  // News against the status before, not against the most ever seen: one status claiming
+  // INT64_MAX rejections (from anyone: the channel is not authenticated) hid every later one,
+  // and so would a restarted supervisor's count from 0.
+  const bool rejection_news = s.trajectories_rejected > last_status_rejections_;
+  last_status_rejections_ = s.trajectories_rejected;
+  if (rejection_news) {
     awaiting_seq_ = -1;
     // Continue from whatever the supervisor streams; from rest if that is nothing of ours.
     const Published* active = streaming();

@@ -726,6 +726,10 @@ Reason SupervisorNode::on_state(const vitreo::robot_state_t& state) {
 
 Reason SupervisorNode::on_model(const vitreo::retina_model_t& msg) {
   service();  // a surface finished meanwhile is taken first
+  if (const char* problem = model_order_.problem(msg.utime, have_state_ ? now_us_ : -1)) {
+    io_.reject_because(problem);
+    return Reason::kStale;
+  }
   // An unchanged surface (the mapper republishes when no scan was used) keeps its mesh.
   const bool same = have_last_model_ && msg.degree == last_model_.degree &&
                     msg.phi_min_rad == last_model_.phi_min_rad &&
@@ -748,6 +752,7 @@ Reason SupervisorNode::on_model(const vitreo::retina_model_t& msg) {
     } else {
       note_model(msg.seq, now_us_);
     }
+    model_order_.take(msg.utime);
     return Reason::kNone;
   }
   std::optional<RetinaModel> model = RetinaModel::from_message(msg, &model_error_);
@@ -763,6 +768,7 @@ Reason SupervisorNode::on_model(const vitreo::retina_model_t& msg) {
   }
   last_model_ = msg;
   have_last_model_ = true;
+  model_order_.take(msg.utime);
   return Reason::kNone;
 }
 
@@ -890,6 +896,14 @@ Reason SupervisorNode::on_scan(const vitreo::oct_scan_t& scan) {
 }
 
 Reason SupervisorNode::on_mapper_status(const vitreo::mapper_status_t& status) {
+  // Only what clears a suspicion must be in order: a suspicion, from whenever, only withdraws,
+  // and a status forged ahead must not silence the mapper's own for seconds.
+  const char* problem = mapper_status_order_.problem(status.utime, have_state_ ? now_us_ : -1);
+  if (problem && !(status.patient_movement_suspected && status.utime >= 0)) {
+    io_.reject_because(problem);
+    return Reason::kStale;
+  }
+  if (!problem) mapper_status_order_.take(status.utime);
   if (status.patient_movement_suspected) {
     movement_ = true;
     movement_clear_since_us_ = -1;

@@ -1,7 +1,11 @@
 #pragma once
 // What every reader of OCT_SCAN and ROBOT_STATE requires of a message before it uses it, beyond
-// the checked decoder's finiteness and sizes. Neither channel is authenticated, so a message
-// may come from anyone: its time and its joints must be ones the robot could have.
+// the checked decoder's finiteness and sizes, and the order every reader of a node's own
+// messages (RETINA_MODEL, MAPPER_STATUS, SUPERVISOR_STATUS) requires of them. None of these
+// channels is authenticated, so a message may come from anyone: its time and its joints must be
+// ones the robot could have, and a node's message must be newer than the last one taken.
+
+#include <cstdint>
 
 #include "vitreo/core/robot_model.hpp"
 #include "vitreo/oct_scan_t.hpp"
@@ -42,5 +46,33 @@ inline const char* robot_state_problem(const vitreo::robot_state_t& state,
     return "joint_position outside the URDF limits";
   return nullptr;
 }
+
+/// A message stamped further ahead of the reader's robot time than this is refused: a pause (states
+/// lost on the bus, a node descheduled) explains a lead of a few periods, nothing explains 5 s.
+inline constexpr int64_t kMaxMessageLeadUs = 5000000;
+
+/// The time of the newest message taken from one node's channel. A node stamps its messages
+/// with robot time, which never goes back, and the sequence gate (lcm_io.hpp) already refuses an
+/// old number. But the gate takes a stream back after a few messages numbered from below (a
+/// restarted publisher), so a replayed stretch of an old log would pass it: a stale "no
+/// movement" clearing a withdrawal, an old model keeping the watchdog content. Its times give it
+/// away. A restarted publisher stamps later times, so it is taken.
+class MessageOrder {
+ public:
+  /// Why a message stamped `utime` cannot follow the newest one taken, at the reader's robot
+  /// time `now_us` (negative: not known yet), or nullptr if it can.
+  const char* problem(int64_t utime, int64_t now_us) const {
+    if (utime < 0) return "utime negative";
+    if (now_us >= 0 && utime - now_us > kMaxMessageLeadUs)  // both >= 0: no overflow
+      return "stamped more than 5 s after the reader's robot time";
+    if (utime < newest_utime_) return "stamped before the newest message taken: replayed";
+    return nullptr;
+  }
+  /// Records the time of a message taken (one that had no problem()).
+  void take(int64_t utime) { newest_utime_ = utime; }
+
+ private:
+  int64_t newest_utime_ = -1;
+};
 
 }  // namespace vitreo

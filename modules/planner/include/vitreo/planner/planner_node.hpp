@@ -33,6 +33,7 @@
 
 #include "vitreo/core/lcm_io.hpp"
 #include "vitreo/core/parallel.hpp"
+#include "vitreo/core/reading_checks.hpp"
 #include "vitreo/core/robot_model.hpp"
 #include "vitreo/core/safety/safety_check.hpp"
 #include "vitreo/core/system_config.hpp"
@@ -235,7 +236,9 @@ class PlannerNode {
   int64_t now_us_ = 0;
   std::shared_ptr<const RetinaModel> model_;
   vitreo::retina_model_t last_model_{};
-  std::string model_error_;  // why the last model was rejected
+  std::string model_error_;               // why the last model was rejected
+  MessageOrder model_order_;              // RETINA_MODEL
+  MessageOrder supervisor_status_order_;  // SUPERVISOR_STATUS
 
   // The plan being executed: the remaining path of the current phase.
   Phase phase_ = Phase::kWaiting;
@@ -254,7 +257,7 @@ class PlannerNode {
   int64_t last_publish_us_ = -1;
   int64_t failed_publish_us_ = -1;  // robot time of the last trajectory that failed its check
   int64_t awaiting_seq_ = -1;       // published, not yet confirmed by SUPERVISOR_STATUS
-  int64_t rejections_seen_ = 0;
+  int64_t last_status_rejections_ = 0;
   int64_t phase_final_seq_ = -1;  // the final segment of the current phase
   double phase_length_mm_ = 0.0;
   planner::PlanProfile profile_;  // plan_ timed at the limits, for the expected duration

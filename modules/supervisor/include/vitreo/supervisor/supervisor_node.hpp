@@ -35,6 +35,7 @@
 #include "vitreo/core/channels.hpp"
 #include "vitreo/core/lcm_io.hpp"
 #include "vitreo/core/parallel.hpp"
+#include "vitreo/core/reading_checks.hpp"
 #include "vitreo/core/robot_model.hpp"
 #include "vitreo/core/safety/safety_check.hpp"
 #include "vitreo/core/system_config.hpp"
@@ -99,7 +100,7 @@ class SupervisorNode {
   static constexpr int kMaxTrajectoryPoints = 20000;
   static constexpr double kMaxTrajectoryDurationS = 120.0;
   /// A ROBOT_STATE further ahead of the supervisor's robot time than this is refused.
-  static constexpr int64_t kMaxStateLeadUs = 5000000;
+  static constexpr int64_t kMaxStateLeadUs = kMaxMessageLeadUs;
 
   /// Where a changed model's bound surface (mesh and FCL hierarchy, about 8 ms of CPU) is built.
   /// kInline: inside the model's handler, so the lockstep world stays deterministic; states wait
@@ -231,7 +232,9 @@ class SupervisorNode {
   MessageSigner signer_;
   safety::SafetyCheck check_;
   int64_t period_us_;
-  std::string model_error_;  // why the last model was rejected
+  std::string model_error_;           // why the last model was rejected
+  MessageOrder model_order_;          // RETINA_MODEL
+  MessageOrder mapper_status_order_;  // MAPPER_STATUS
   // How far a scan or a trajectory may be stamped ahead of the newest state handled: a full
   // state queue drops the newest states, so the other inputs run ahead of them. Up to
   // state_timeout_s that is no fault (beyond it, the next state holds the robot anyway).
