@@ -6,6 +6,7 @@
 #include <gtest/gtest.h>
 
 #include <atomic>
+#include <chrono>
 #include <stdexcept>
 #include <string>
 #include <thread>
@@ -70,7 +71,6 @@ int this_threads_number() {
 TEST(ParallelFor, KeepsItsHelperThreadFromCallToCall) {
   // Each index waits until both have started, so the caller cannot take both: one runs on the
   // helper. Starting a thread per call cost about 40 us, 25 times per re-plan.
-  // After release_helper_threads() the next call starts a new one.
   auto helper_number = [] {
     std::atomic<int> started{0};
     int numbers[2] = {0, 0};
@@ -87,10 +87,6 @@ TEST(ParallelFor, KeepsItsHelperThreadFromCallToCall) {
   };
   const int first = helper_number();
   for (int call = 1; call < 10; ++call) EXPECT_EQ(helper_number(), first) << "call " << call;
-  release_helper_threads();
-  const int after_release = helper_number();
-  EXPECT_NE(after_release, first);
-  EXPECT_EQ(helper_number(), after_release);
 }
 
 TEST(ParallelFor, RethrowsTheLowestIndexThatThrew) {
@@ -141,6 +137,32 @@ TEST(ParallelFor, TheCriticalPathCountsTheSlowestThread) {
   EXPECT_NEAR(critical_path_cpu_ms() - path_before_ms, thread_cpu_ms() - cpu_before_ms, 1.0);
 }
 
+// A thread made per job cost a thread's start and join (and their allocations) on the caller's
+// thread, the supervisor's real-time loop among them, at every model.
+TEST(JobThread, KeepsItsThreadFromJobToJob) {
+  JobThread job;
+  int numbers[3] = {0, 0, 0};
+  for (int& number : numbers) {
+    ASSERT_TRUE(job.start([&number] { number = this_threads_number(); }));
+    job.join();  // waits for the job
+    EXPECT_FALSE(job.running());
+  }
+  EXPECT_NE(numbers[0], 0);
+  EXPECT_NE(numbers[0], this_threads_number());
+  EXPECT_EQ(numbers[1], numbers[0]);
+  EXPECT_EQ(numbers[2], numbers[0]);
+  // Destroyed with a job in flight: it waits for the job first.
+  std::atomic<bool> finished{false};
+  {
+    JobThread busy;
+    ASSERT_TRUE(busy.start([&] {
+      std::this_thread::sleep_for(std::chrono::milliseconds(20));
+      finished.store(true);
+    }));
+  }
+  EXPECT_TRUE(finished.load());
+}
+
 TEST(JobThread, RunsTheJobOrSaysThatNoThreadCouldBeHad) {
   std::atomic<bool> ran{false};
   JobThread job;
@@ -151,7 +173,8 @@ TEST(JobThread, RunsTheJobOrSaysThatNoThreadCouldBeHad) {
   job.join();
   EXPECT_FALSE(job.running());
   EXPECT_TRUE(ran.load());
-  // A system with no thread to give: false, the job not run, nothing running.
+  // A system with no thread to give (the kept thread ends): false, the job not run, nothing
+  // running.
   job.set_start(testing::no_thread_to_be_had);
   ran.store(false);
   EXPECT_FALSE(job.start([&] { ran.store(true); }));

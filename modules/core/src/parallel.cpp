@@ -148,22 +148,64 @@ void parallel_for(int count, int threads, const std::function<void(int)>& body) 
     std::rethrow_exception(failure[static_cast<size_t>(first - failed_index.begin())]);
 }
 
-void release_helper_threads() { helpers_of_this_thread.release(); }
-
 std::thread start_std_thread(std::function<void()> body) { return std::thread(std::move(body)); }
 
+JobThread::JobThread() {
+  sem_init(&wake_, 0, 0);
+  sem_init(&finished_, 0, 0);
+}
+
+JobThread::~JobThread() {
+  join();
+  end_thread();
+  sem_destroy(&wake_);
+  sem_destroy(&finished_);
+}
+
+void JobThread::end_thread() {
+  if (!thread_.joinable()) return;
+  stopping_ = true;
+  sem_post(&wake_);
+  thread_.join();
+  stopping_ = false;
+}
+
 bool JobThread::start(std::function<void()> job) {
-  done_.store(false, std::memory_order_relaxed);
-  try {
-    thread_ = start_([this, job = std::move(job)] {
-      job();
-      release_helper_threads();
-      done_.store(true, std::memory_order_release);
-    });
-  } catch (const std::system_error&) {
-    return false;
+  if (replace_thread_) {
+    end_thread();
+    replace_thread_ = false;
   }
+  if (!thread_.joinable()) {
+    try {
+      thread_ = start_([this] { serve(); });
+    } catch (const std::system_error&) {
+      return false;
+    }
+  }
+  job_ = std::move(job);
+  done_.store(false, std::memory_order_relaxed);
+  running_ = true;
+  sem_post(&wake_);  // publishes job_ to the thread
   return true;
+}
+
+void JobThread::join() {
+  if (!running_) return;
+  while (sem_wait(&finished_) != 0) {
+    // EINTR: a signal came first; the job has not returned yet.
+  }
+  running_ = false;
+}
+
+void JobThread::serve() {
+  for (;;) {
+    while (sem_wait(&wake_) != 0) {
+    }
+    if (stopping_) return;
+    job_();
+    done_.store(true, std::memory_order_release);
+    sem_post(&finished_);
+  }
 }
 
 double thread_cpu_ms() {

@@ -6,6 +6,8 @@
 // it next; a body that writes only its own index's results therefore gives the same results
 // for every thread count and every schedule (the tests compare 1, 2 and 3 threads bit for bit).
 
+#include <semaphore.h>
+
 #include <atomic>
 #include <functional>
 #include <thread>
@@ -22,10 +24,6 @@ namespace vitreo {
 /// ends.
 void parallel_for(int count, int threads, const std::function<void(int)>& body);
 
-/// Joins this thread's kept helpers now: for a job's thread that says it is done before it
-/// ends, so that whoever joins it does not wait for them.
-void release_helper_threads();
-
 /// How a JobThread starts its thread: std::thread by default. A test's seam may throw
 /// std::system_error instead, as std::thread does where the system has no thread to give;
 /// otherwise it must return the running thread.
@@ -33,32 +31,48 @@ using ThreadStart = std::function<std::thread(std::function<void()>)>;
 std::thread start_std_thread(std::function<void()> body);
 
 /// One job at a time on a thread of its own (a node's planning or mesh thread): started, polled
-/// for done, joined. The thread joins its parallel_for helpers before it says done, so that
-/// whoever joins it (the supervisor's real-time event loop) does not wait for them.
+/// for done, joined. The thread is made for the first job and kept for the next ones, so that
+/// starting and joining a job (from the supervisor's real-time event loop, say) makes no thread
+/// and frees none: a job is handed over and its end collected through semaphores, which neither
+/// allocate nor lock. Its parallel_for helpers are kept with it.
 class JobThread {
  public:
-  JobThread() = default;
+  JobThread();
   JobThread(const JobThread&) = delete;
   JobThread& operator=(const JobThread&) = delete;
-  ~JobThread() { join(); }
+  /// Waits for a job in flight, then ends the thread.
+  ~JobThread();
 
-  /// Test seam: how the thread is started.
-  void set_start(ThreadStart start) { start_ = std::move(start); }
-  /// Starts job on a new thread; false, with nothing running, where no thread can be had. Not
-  /// while one is running.
+  /// Test seam: how the thread is started. A thread kept from before ends at the next start(),
+  /// which then starts one this way.
+  void set_start(ThreadStart start) {
+    start_ = std::move(start);
+    replace_thread_ = true;
+  }
+  /// Hands job to the thread (made now if there is none yet); false, with nothing running,
+  /// where no thread can be had. Not while a job is running. A job that captures no more than
+  /// a pointer or two is stored without allocating.
   bool start(std::function<void()> job);
   /// Started and not yet joined.
-  bool running() const { return thread_.joinable(); }
+  bool running() const { return running_; }
   /// The job has returned (join() then does not wait for it).
   bool done() const { return done_.load(std::memory_order_acquire); }
-  void join() {
-    if (thread_.joinable()) thread_.join();
-  }
+  /// Waits for the job to return, if one is running.
+  void join();
 
  private:
+  void serve();
+  void end_thread();
+
   ThreadStart start_ = start_std_thread;
   std::thread thread_;
+  std::function<void()> job_;
+  bool running_ = false;
+  bool stopping_ = false;
+  bool replace_thread_ = false;
   std::atomic<bool> done_{false};
+  sem_t wake_;      // posted for each job handed over, and to stop
+  sem_t finished_;  // posted when a job has returned
 };
 
 /// This thread's CPU time [ms] (for reports only).
