@@ -172,7 +172,15 @@ TEST(RobotModel, NonsenseForAnRcmRobotIsAnErrorNamingTheJoint) {
        "instrument's axis, at most 30 allowed"},
       {{"<child link=\"oct_sensor\"/>\n    <origin xyz=\"0 0 0\" rpy=\"0 0 0\"/>",
         "<child link=\"oct_sensor\"/>\n    <origin xyz=\"0 0 0\" rpy=\"0.6 0 0\"/>"},
-       "joint 'oct_mount': the OCT beam (the z axis of oct_sensor) is 34.3775 degrees off"}};
+       "joint 'oct_mount': the OCT beam (the z axis of oct_sensor) is 34.3775 degrees off"},
+      // A moving joint off both chains was accepted without a word.
+      {{"</robot>",
+        "  <link name=\"spare\"/>\n  <joint name=\"wrist\" type=\"revolute\">\n"
+        "    <parent link=\"rcm_base\"/>\n    <child link=\"spare\"/>\n"
+        "    <axis xyz=\"0 0 1\"/>\n"
+        "    <limit lower=\"-1\" upper=\"1\" velocity=\"1\" effort=\"1\"/>\n  </joint>\n"
+        "</robot>"},
+       "joint 'wrist': only phi, psi, roll and insertion may move"}};
   for (const auto& [edit, expected] : cases) {
     const std::string edited = replaced(text, edit.first, edit.second);
     ASSERT_NE(edited, text) << edit.first << " is not in " << kUrdf;

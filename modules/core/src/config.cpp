@@ -41,12 +41,6 @@ std::string describe(const YAML::Node& node) {
   return "nothing";
 }
 
-std::string format_number(double value) {
-  std::ostringstream out;
-  out << value;
-  return out.str();
-}
-
 // yaml-cpp keeps both of two equal keys and lookups find the first: a later line that means to
 // override an earlier one would be ignored without a word.
 void reject_duplicate_keys(const YAML::Node& node, const std::string& file,
@@ -73,6 +67,12 @@ void reject_duplicate_keys(const YAML::Node& node, const std::string& file,
 }
 
 }  // namespace
+
+std::string format_number(double value) {
+  std::ostringstream out;
+  out << value;
+  return out.str();
+}
 
 Section::Section(std::shared_ptr<Shared> shared, std::unique_ptr<YAML::Node> node,
                  std::string prefix)

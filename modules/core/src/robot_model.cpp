@@ -5,7 +5,6 @@
 
 #include <algorithm>
 #include <cmath>
-#include <cstdio>
 #include <cstdlib>
 #include <fstream>
 #include <regex>
@@ -22,11 +21,6 @@ constexpr double kMetresToMm = 1000.0;
 constexpr double kMaxInsertionMm = 50.0;  // twice the deepest eye's axial length
 constexpr double kMaxOctTiltDeg = 30.0;   // the OCT looks ahead along the instrument
 
-std::string number(double value) {
-  char text[32];
-  std::snprintf(text, sizeof text, "%g", value);
-  return text;
-}
 const char* const kJointNames[kNumJoints] = {"phi", "psi", "roll", "insertion"};
 
 [[noreturn]] void fail(const std::string& file, const std::string& what) {
@@ -97,6 +91,14 @@ RobotModel RobotModel::load(const std::string& urdf_path) {
     fail(urdf_path, "not a valid URDF (check_urdf explains why)");
   }
 
+  // Also those off both chains: a moving part the kinematics ignore is no robot it describes.
+  for (const auto& [name, joint] : model->joints_) {
+    const bool ours =
+        std::find(std::begin(kJointNames), std::end(kJointNames), name) != std::end(kJointNames);
+    if (!ours && joint->type != urdf::Joint::FIXED)
+      fail(urdf_path, "joint '" + name + "': only phi, psi, roll and insertion may move");
+  }
+
   RobotModel robot;
   robot.source_ = urdf_path;
   for (int j = 0; j < kNumJoints; ++j) {
@@ -123,13 +125,14 @@ RobotModel RobotModel::load(const std::string& urdf_path) {
     // out of the eye (and the model's domain, which spans these limits, would grow without
     // bound: limits of +-100 rad made the mapper's prior take gigabytes).
     if ((j == kPhi || j == kPsi) && (limits.lower < -M_PI_2 || limits.upper > M_PI_2)) {
-      fail(urdf_path, "joint '" + name + "': limits [" + number(limits.lower) + ", " +
-                          number(limits.upper) + "] rad leave [-pi/2, pi/2]");
+      fail(urdf_path, "joint '" + name + "': limits [" + config::format_number(limits.lower) +
+                          ", " + config::format_number(limits.upper) + "] rad leave [-pi/2, pi/2]");
     }
     if (j == kInsertion && (limits.lower < 0.0 || limits.upper > kMaxInsertionMm)) {
       fail(urdf_path,
-           "joint 'insertion': limits [" + number(limits.lower) + ", " + number(limits.upper) +
-               "] mm leave [0, " + number(kMaxInsertionMm) +
+           "joint 'insertion': limits [" + config::format_number(limits.lower) + ", " +
+               config::format_number(limits.upper) + "] mm leave [0, " +
+               config::format_number(kMaxInsertionMm) +
                "] (the depth from the entry point: never negative, and no eye is deeper)");
     }
     if (!(limits.velocity > 0.0))
@@ -154,9 +157,6 @@ RobotModel RobotModel::load(const std::string& urdf_path) {
           step.joint = j;
           seen[static_cast<size_t>(j)] = true;
         }
-      }
-      if (step.joint < 0 && joint.type != urdf::Joint::FIXED) {
-        fail(urdf_path, "joint '" + joint.name + "': only phi, psi, roll and insertion may move");
       }
       if (step.joint >= 0) {
         if (step.axis.norm() < 1e-9) fail(urdf_path, "joint '" + joint.name + "': zero axis");
@@ -190,9 +190,10 @@ RobotModel RobotModel::load(const std::string& urdf_path) {
       std::acos(std::clamp(ahead.dot(robot.oct_pose(deep).linear().col(2)), -1.0, 1.0)) * 180.0 /
       M_PI;
   if (!(off_deg <= kMaxOctTiltDeg)) {
-    fail(urdf_path, "joint 'oct_mount': the OCT beam (the z axis of oct_sensor) is " +
-                        number(off_deg) + " degrees off the instrument's axis, at most " +
-                        number(kMaxOctTiltDeg) + " allowed (it must look ahead of the tip)");
+    fail(urdf_path,
+         "joint 'oct_mount': the OCT beam (the z axis of oct_sensor) is " +
+             config::format_number(off_deg) + " degrees off the instrument's axis, at most " +
+             config::format_number(kMaxOctTiltDeg) + " allowed (it must look ahead of the tip)");
   }
   return robot;
 }

@@ -26,6 +26,9 @@ class Error : public std::runtime_error {
   using std::runtime_error::runtime_error;
 };
 
+/// A number as an error message shows it: six significant digits, as printf's %g.
+std::string format_number(double value);
+
 class Section {
  public:
   /// Loads a YAML file whose top level is a mapping. Throws Error naming the file.
