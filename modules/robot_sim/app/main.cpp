@@ -17,7 +17,8 @@ int main(int argc, char** argv) {
     cli.option("speed", "robot time per wall time (2 = twice as fast as real time)", "1");
     cli.option("eye", "eye preset file (default: robot_sim.eye of the configuration)", "");
     cli.seed_option("seed of every disturbance (default: seed of the configuration)");
-    cli.check_number("speed", vitreo::NumberRule::between(0.01, 100.0));
+    cli.check_number("speed",
+                     vitreo::NumberRule::between(vitreo::kMinSpeedFactor, vitreo::kMaxSpeedFactor));
     if (!cli.parse(argc, argv)) return cli.exit_code();
     const double speed = cli.get_number("speed");
     vitreo::SystemConfig config = vitreo::load_system_config(cli.get("config"));

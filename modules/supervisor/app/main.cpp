@@ -1,9 +1,7 @@
 // vitreo-supervisor: the sole command authority over the robot.
 //
 // Robot time drives every watchdog. Between states, the clock is extrapolated from the newest
-// ROBOT_STATE at the rate robot time has been running against the monotonic clock, so that the
-// supervisor notices a state stream that stops (the wall clock never enters its logic).
-#include <algorithm>
+// ROBOT_STATE (RobotClock), so that the supervisor notices a state stream that stops.
 #include <chrono>
 #include <iostream>
 
@@ -11,6 +9,7 @@
 #include "vitreo/core/node_cli.hpp"
 #include "vitreo/core/node_runtime.hpp"
 #include "vitreo/core/robot_model.hpp"
+#include "vitreo/supervisor/robot_clock.hpp"
 #include "vitreo/supervisor/supervisor_node.hpp"
 
 int main(int argc, char** argv) {
@@ -30,29 +29,15 @@ int main(int argc, char** argv) {
     std::cout << "vitreo-supervisor: session " << supervisor.session_id()
               << ", waiting for the robot" << std::endl;
 
-    using Clock = std::chrono::steady_clock;
-    int64_t seen_utime = -1;
-    Clock::time_point seen_at{};
-    double rate = 1.0;  // robot microseconds per monotonic microsecond, smoothed
+    vitreo::RobotClock robot_clock;
+    const auto started = std::chrono::steady_clock::now();
     const int status = vitreo::run_event_loop(*lcm, 1, [&] {
       supervisor.service();
-      const Clock::time_point now = Clock::now();
-      const int64_t last = supervisor.last_state_utime();
-      if (last != seen_utime) {
-        if (seen_utime >= 0) {
-          const double wall_us = std::chrono::duration<double, std::micro>(now - seen_at).count();
-          if (wall_us > 0.0) {
-            rate = std::clamp(0.9 * rate + 0.1 * static_cast<double>(last - seen_utime) / wall_us,
-                              0.1, 100.0);
-          }
-        }
-        seen_utime = last;
-        seen_at = now;
-      }
-      if (seen_utime >= 0) {
-        const double elapsed_us = std::chrono::duration<double, std::micro>(now - seen_at).count();
-        supervisor.on_clock(seen_utime + static_cast<int64_t>(rate * elapsed_us));
-      }
+      const double monotonic_us =
+          std::chrono::duration<double, std::micro>(std::chrono::steady_clock::now() - started)
+              .count();
+      const int64_t robot_us = robot_clock.estimate(supervisor.last_state_utime(), monotonic_us);
+      if (robot_us >= 0) supervisor.on_clock(robot_us);
     });
     std::cout << "vitreo-supervisor: stopped in " << vitreo::state_name(supervisor.state())
               << " after " << supervisor.commands_sent() << " commands ("

@@ -43,6 +43,11 @@ class LoopTiming {
   std::array<int64_t, kBins + 1> histogram_{};
 };
 
+/// The speeds a simulated robot may run at (robot time per wall time), and so the rates at which
+/// a node that extrapolates robot time between states may see it run.
+inline constexpr double kMinSpeedFactor = 0.01;
+inline constexpr double kMaxSpeedFactor = 100.0;
+
 /// Paces a loop in real time at rate_hz (times speed_factor), on absolute deadlines.
 class RateLoop {
  public:

@@ -1,0 +1,28 @@
+#include "vitreo/supervisor/robot_clock.hpp"
+
+#include <algorithm>
+
+#include "vitreo/core/rate_loop.hpp"
+
+namespace vitreo {
+
+int64_t RobotClock::estimate(int64_t state_utime, double monotonic_us) {
+  if (state_utime < 0) return -1;
+  if (state_utime != seen_utime_) {
+    if (seen_utime_ >= 0) {
+      const double between_us = monotonic_us - seen_at_us_;
+      if (between_us > 0.0) {
+        // Within the simulator's own speeds: a floor of 0.1 made every state at --speed 0.01
+        // look 9 ms late (the estimate ran ahead between states), and none was answered.
+        rate_ = std::clamp(
+            0.9 * rate_ + 0.1 * static_cast<double>(state_utime - seen_utime_) / between_us,
+            kMinSpeedFactor, kMaxSpeedFactor);
+      }
+    }
+    seen_utime_ = state_utime;
+    seen_at_us_ = monotonic_us;
+  }
+  return seen_utime_ + static_cast<int64_t>(rate_ * (monotonic_us - seen_at_us_));
+}
+
+}  // namespace vitreo
