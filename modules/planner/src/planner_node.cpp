@@ -2,7 +2,6 @@
 
 #include <algorithm>
 #include <cmath>
-#include <cstdio>
 #include <limits>
 #include <optional>
 
@@ -1122,10 +1121,11 @@ void PlannerNode::finish_cleanup(double cpu_ms) {
   plan_progress_s_ = 0.0;
   reset_stall_clock();  // the tour's planning (seconds, on the planning thread) is no stall
   phase_length_mm_ = plan_.length_mm();
-  char took[48];
-  std::snprintf(took, sizeof(took), ", planned in %.1f s of CPU", cpu_ms * 1e-3);
+  // Its CPU time goes out as a measurement; in the text it made the lockstep world's logs of one
+  // configuration and seed differ from run to run.
+  last_plan_ms_ = cpu_ms;
   message_ = "cleanup tour: " + std::to_string(tour.visited) + " stops for " +
-             std::to_string(job_.points.size()) + " checkpoints left" + took;
+             std::to_string(job_.points.size()) + " checkpoints left";
   if (tour.failed_legs > 0) {
     message_ += " (" + std::to_string(tour.failed_legs) + " transfers not found)";
   }
