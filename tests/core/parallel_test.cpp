@@ -151,6 +151,14 @@ TEST(JobThread, KeepsItsThreadFromJobToJob) {
   EXPECT_NE(numbers[0], this_threads_number());
   EXPECT_EQ(numbers[1], numbers[0]);
   EXPECT_EQ(numbers[2], numbers[0]);
+  // A job handed over while one runs would overwrite it.
+  std::atomic<bool> go{false};
+  ASSERT_TRUE(job.start([&] {
+    while (!go.load()) std::this_thread::yield();
+  }));
+  EXPECT_THROW(job.start([] {}), std::logic_error);
+  go.store(true);
+  job.join();
   // Destroyed with a job in flight: it waits for the job first.
   std::atomic<bool> finished{false};
   {

@@ -1,8 +1,8 @@
 // Same configuration and seed, same run: two lockstep worlds publish the same messages, in the
 // same order, byte for byte, on every channel. Only the fields that measure the machine (the
 // mapper's update and publish times, the planner's plan time) may differ; they are zeroed
-// before the comparison. The planner's status text once carried the cleanup tour's CPU time,
-// which made two runs' logs differ.
+// before the comparison. (20 s do not reach the cleanup tour, whose CPU time the planner's
+// status text used to carry; two whole runs were compared by hand, docs/architecture.md.)
 #include <gtest/gtest.h>
 
 #include <cstdint>

@@ -285,6 +285,42 @@ TEST_F(NodeInputs, AReplayedStretchOfANodesOldMessagesIsRejectedByItsTime) {
   EXPECT_EQ(stale(planner_->io()) - planner_stale, 6) << planner_->io().health().last_reject();
 }
 
+// A message taken before the reader had any robot time, stamped 2^62, left every genuine one
+// after it "stamped before the newest message taken" for good: once robot time shows the stamp
+// to be implausible, it is forgotten, and the genuine stream (taken back by the sequence gate
+// after three) is taken again.
+TEST_F(NodeInputs, AForgedStampTakenBeforeAnyStateDoesNotShutTheChannel) {
+  std::optional<vitreo::retina_model_t> model;
+  int64_t planner_model = -1;
+  listener_.subscribe<vitreo::retina_model_t>(channels::kRetinaModel, [&](const auto& m) {
+    model = m;
+    return Reason::kNone;
+  });
+  listener_.subscribe<vitreo::planner_status_t>(channels::kPlannerStatus, [&](const auto& m) {
+    planner_model = m.model_seq;
+    return Reason::kNone;
+  });
+  run_ticks(500);
+  ASSERT_TRUE(model.has_value());
+  // Readers that have seen no state yet.
+  supervisor_.reset();
+  planner_.reset();
+  const auto key = AuthKey::from_bytes(std::vector<uint8_t>(32, 42));
+  supervisor_ = std::make_unique<SupervisorNode>(&lcm_, config_, *robot_, key);
+  planner_ = std::make_unique<PlannerNode>(&lcm_, config_, *robot_);
+  const int64_t genuine_seq = model->seq;  // (the listener's own gate takes the forged one)
+  vitreo::retina_model_t forged = *model;
+  forged.utime = int64_t{1} << 62;
+  forged.seq = genuine_seq + 1000000;
+  publish(channels::kRetinaModel, forged);
+  EXPECT_EQ(supervisor_->model_seq(), forged.seq) << "the premise: taken without robot time";
+  run_ticks(2000);
+  EXPECT_GT(supervisor_->model_seq(), genuine_seq) << "the genuine models were never taken again";
+  EXPECT_LT(supervisor_->model_seq(), forged.seq) << "the genuine models were never taken again";
+  EXPECT_GT(planner_model, genuine_seq) << "the planner's model in use";
+  EXPECT_LT(planner_model, forged.seq) << "the planner's model in use";
+}
+
 // One SUPERVISOR_STATUS claiming INT64_MAX rejected trajectories hid every later rejection from
 // the planner, which compared each count with the most it had seen.
 TEST_F(NodeInputs, TheSupervisorsRejectionsReachThePlannerAfterAForgedCount) {

@@ -16,7 +16,7 @@ namespace {
 constexpr int64_t kStatePeriodUs = 1000;  // robot time between states (1 kHz)
 
 // The most the estimate runs ahead of the newest state, over ten event loop iterations between
-// states, once the rate has settled, for a simulator at `speed`.
+// states, from the first state on, for a simulator at `speed`.
 double largest_lead_us(double speed) {
   RobotClock clock;
   const double state_every_us = static_cast<double>(kStatePeriodUs) / speed;
@@ -24,10 +24,10 @@ double largest_lead_us(double speed) {
   int64_t newest = 0;
   double next_state_at_us = state_every_us;
   double lead_us = 0.0;
-  for (int state = 0; state < 600;) {
+  for (int state = 0; state < 300;) {
     for (double t = next_state_at_us - state_every_us; t < next_state_at_us; t += step_us) {
       const int64_t estimate = clock.estimate(newest, t);
-      if (state >= 300) lead_us = std::max(lead_us, static_cast<double>(estimate - newest));
+      lead_us = std::max(lead_us, static_cast<double>(estimate - newest));
     }
     newest += kStatePeriodUs;
     ++state;

@@ -5,6 +5,7 @@
 // mesh on its own thread too, where the event loop also calls service() on every cycle.
 #include <gtest/gtest.h>
 
+#include <atomic>
 #include <cstdint>
 
 #include "../support/heap_counter.hpp"
@@ -226,11 +227,15 @@ TEST(SupervisorRealtimeMeshThread, TakingABuiltMeshAndStartingTheNextDoesNotAllo
     publish(channels::kRobotState, state, &state_bytes);
     dut.service();
   };
+  // Each round's first build waits until its second model has come, so that the second waits
+  // for it and service() hands it on.
+  std::atomic<bool> release{false};
+  dut.set_before_mesh_built([&] { testing::wait_on_wall_clock([&] { return release.load(); }); });
   for (int k = 0; k < 100; ++k) cycle();  // the first states grow buffers once
   int64_t allocations = 0, taken_in_cycles = 0;
   for (int round = 0; round < 8; ++round) {
-    // Two changed models at once: the second waits for the first's build (not counted: the
-    // model's handler decodes it and may allocate).
+    // Two changed models (not counted: the model's handler decodes them and may allocate).
+    release.store(false);
     for (int k = 0; k < 2; ++k) {
       vitreo::retina_model_t msg{};
       world::sphere_model(grid, config.procedure.nominal_globe_radius_mm,
@@ -242,6 +247,7 @@ TEST(SupervisorRealtimeMeshThread, TakingABuiltMeshAndStartingTheNextDoesNotAllo
       publish(channels::kRetinaModel, msg, &bytes);
     }
     ASSERT_TRUE(dut.mesh_pending());
+    release.store(true);
     int64_t seen = dut.model_seq();
     ASSERT_TRUE(testing::wait_on_wall_clock([&] {
       const int64_t before = testing::heap_allocations();
@@ -253,7 +259,7 @@ TEST(SupervisorRealtimeMeshThread, TakingABuiltMeshAndStartingTheNextDoesNotAllo
     })) << "round "
         << round << ": the waiting model's mesh was never taken";
   }
-  EXPECT_GE(taken_in_cycles, 8) << "the waiting models' meshes were taken elsewhere";
+  EXPECT_EQ(taken_in_cycles, 16) << "each round's two meshes, both taken by service()";
   EXPECT_EQ(allocations, 0);
 }
 

@@ -4,10 +4,12 @@
 
 #include <algorithm>
 #include <atomic>
+#include <cerrno>
 #include <condition_variable>
 #include <cstdint>
 #include <exception>
 #include <mutex>
+#include <stdexcept>
 #include <system_error>
 #include <thread>
 #include <utility>
@@ -171,6 +173,9 @@ void JobThread::end_thread() {
 }
 
 bool JobThread::start(std::function<void()> job) {
+  // Handing a job over while one runs would overwrite it, and an unjoined one leaves its
+  // semaphore posted for the next join.
+  if (running_) throw std::logic_error("JobThread::start while a job is running or unjoined");
   if (replace_thread_) {
     end_thread();
     replace_thread_ = false;
@@ -189,20 +194,29 @@ bool JobThread::start(std::function<void()> job) {
   return true;
 }
 
+namespace {
+
+// Waits for a post; a signal that interrupts the wait is no post.
+void wait_for_post(sem_t* semaphore) {
+  while (sem_wait(semaphore) != 0) {
+    if (errno != EINTR) std::terminate();  // not a valid semaphore: a programming error
+  }
+}
+
+}  // namespace
+
 void JobThread::join() {
   if (!running_) return;
-  while (sem_wait(&finished_) != 0) {
-    // EINTR: a signal came first; the job has not returned yet.
-  }
+  wait_for_post(&finished_);
   running_ = false;
 }
 
 void JobThread::serve() {
   for (;;) {
-    while (sem_wait(&wake_) != 0) {
-    }
+    wait_for_post(&wake_);
     if (stopping_) return;
     job_();
+    job_ = nullptr;  // what it holds is freed here, not on the thread that hands the next one
     done_.store(true, std::memory_order_release);
     sem_post(&finished_);
   }

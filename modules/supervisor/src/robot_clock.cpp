@@ -12,11 +12,12 @@ int64_t RobotClock::estimate(int64_t state_utime, double monotonic_us) {
     if (seen_utime_ >= 0) {
       const double between_us = monotonic_us - seen_at_us_;
       if (between_us > 0.0) {
-        // Within the simulator's own speeds: a floor of 0.1 made every state at --speed 0.01
-        // look 9 ms late (the estimate ran ahead between states), and none was answered.
-        rate_ = std::clamp(
-            0.9 * rate_ + 0.1 * static_cast<double>(state_utime - seen_utime_) / between_us,
-            kMinSpeedFactor, kMaxSpeedFactor);
+        // The first interval sets the rate. Within the simulator's own speeds: a floor of 0.1
+        // made every state at 0.01 look 9 ms late, and none was answered.
+        const double measured = static_cast<double>(state_utime - seen_utime_) / between_us;
+        rate_ = std::clamp(have_rate_ ? 0.9 * rate_ + 0.1 * measured : measured, kMinSpeedFactor,
+                           kMaxSpeedFactor);
+        have_rate_ = true;
       }
     }
     seen_utime_ = state_utime;

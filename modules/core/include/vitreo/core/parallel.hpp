@@ -50,8 +50,10 @@ class JobThread {
     replace_thread_ = true;
   }
   /// Hands job to the thread (made now if there is none yet); false, with nothing running,
-  /// where no thread can be had. Not while a job is running. A job that captures no more than
-  /// a pointer or two is stored without allocating.
+  /// where no thread can be had. Throws std::logic_error while a job is running or not yet
+  /// joined. A job that captures no more than a pointer or two is stored without allocating.
+  /// The job must not throw (as with std::thread, that ends the program): a node's job catches
+  /// what its work throws and reports it.
   bool start(std::function<void()> job);
   /// Started and not yet joined.
   bool running() const { return running_; }

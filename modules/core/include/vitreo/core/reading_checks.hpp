@@ -60,12 +60,16 @@ inline constexpr int64_t kMaxMessageLeadUs = 5000000;
 class MessageOrder {
  public:
   /// Why a message stamped `utime` cannot follow the newest one taken, at the reader's robot
-  /// time `now_us` (negative: not known yet), or nullptr if it can.
+  /// time `now_us` (negative: not known yet), or nullptr if it can. A newest one taken that
+  /// robot time shows to be more than 5 s ahead (taken before any state, or while a forged
+  /// state had moved robot time) is forgotten: one forged stamp must not shut the channel.
   const char* problem(int64_t utime, int64_t now_us) const {
     if (utime < 0) return "utime negative";
     if (now_us >= 0 && utime - now_us > kMaxMessageLeadUs)  // both >= 0: no overflow
       return "stamped more than 5 s after the reader's robot time";
-    if (utime < newest_utime_) return "stamped before the newest message taken: replayed";
+    const bool anchor_implausible = now_us >= 0 && newest_utime_ - now_us > kMaxMessageLeadUs;
+    if (utime < newest_utime_ && !anchor_implausible)
+      return "stamped before the newest message taken: replayed";
     return nullptr;
   }
   /// Records the time of a message taken (one that had no problem()).

@@ -7,6 +7,8 @@
 
 #include <cstdint>
 
+#include "vitreo/core/rate_loop.hpp"
+
 namespace vitreo {
 
 class RobotClock {
@@ -22,7 +24,11 @@ class RobotClock {
  private:
   int64_t seen_utime_ = -1;
   double seen_at_us_ = 0.0;
-  double rate_ = 1.0;
+  // Until the first interval between two states is measured, the slowest the simulator runs:
+  // a start from 1 ran 90 ms ahead before the second state at --speed 0.01, and the
+  // supervisor's robot time, which never goes back, stayed ahead of the states for seconds.
+  double rate_ = kMinSpeedFactor;
+  bool have_rate_ = false;
 };
 
 }  // namespace vitreo
