@@ -69,7 +69,6 @@ Eigen::Isometry3d MapperNode::oct_pose_of(const vitreo::oct_scan_t& scan) const 
 
 namespace {
 constexpr char kOutsideTheDomain[] = "the A-scan's point lies outside the model's domain";
-constexpr int64_t kMaxScanGapUs = 5000000;  // scans come at 700 Hz
 }  // namespace
 
 Reason MapperNode::on_scan(const vitreo::oct_scan_t& scan) {
@@ -81,11 +80,12 @@ Reason MapperNode::on_scan(const vitreo::oct_scan_t& scan) {
     problem = "utime before the last scan's";
   }
   // (Differences of times known to be >= 0 and in order: no subtraction can overflow.)
-  if (problem == nullptr && first_utime_ >= 0 && scan.utime - last_scan_utime_ > kMaxScanGapUs) {
+  if (problem == nullptr && first_utime_ >= 0 &&
+      scan.utime - last_scan_utime_ > kMaxMessageLeadUs) {
     // A real gap this long (the OCT silent for seconds) goes on in scans that follow each other;
     // a forged stamp stands alone.
     const bool follows = ahead_in_a_row_ > 0 && scan.utime >= ahead_utime_ &&
-                         scan.utime - ahead_utime_ <= kMaxScanGapUs;
+                         scan.utime - ahead_utime_ <= kMaxMessageLeadUs;
     ahead_in_a_row_ = follows ? ahead_in_a_row_ + 1 : 1;
     ahead_utime_ = scan.utime;
     if (ahead_in_a_row_ < kResyncAfter) {

@@ -452,7 +452,7 @@ Reason SupervisorNode::on_state(const vitreo::robot_state_t& state) {
   // A state may come well ahead of the supervisor's robot time after a pause (states lost on
   // the bus, the supervisor descheduled): the pause's own checks judge it. Only a lead no pause
   // explains is refused; a forged one within it holds the robot until robot time catches up.
-  if (have_state_ && state.utime - now_us_ > kMaxStateLeadUs) {  // both >= 0: no overflow
+  if (have_state_ && state.utime - now_us_ > kMaxMessageLeadUs) {  // both >= 0: no overflow
     io_.reject_because("stamped more than 5 s after the supervisor's robot time");
     return Reason::kInvalid;
   }
@@ -1073,13 +1073,12 @@ Reason SupervisorNode::on_operator(const vitreo::operator_command_t& r) {
   // what is accepted, so a refused START, captured, could be replayed within operator_max_age_s
   // once it would be accepted. Not answered, as a forgery is not: its reply would name an old
   // number.
-  if (have_operator_seq_ && r.seq <= newest_authentic_operator_seq_) {
+  int64_t skipped_numbers = 0;
+  if (!authentic_operator_seqs_.admit(r.seq, &skipped_numbers)) {
     ++operator_rejected_;
     io_.reject_because("rejected: a request numbered at or below an earlier one (a replay)");
     return Reason::kOutOfOrder;
   }
-  have_operator_seq_ = true;
-  newest_authentic_operator_seq_ = r.seq;
   if (r.session_id != session_id_) return refuse("rejected: wrong session id");
   // The age only of a time within [first status, now]: no subtraction can overflow.
   if (first_status_us_ < 0 || r.status_utime < first_status_us_ || r.status_utime > now_us_ ||

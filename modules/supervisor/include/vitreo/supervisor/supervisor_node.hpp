@@ -99,8 +99,6 @@ class SupervisorNode {
   /// points; a test's slow sweep takes 30 s.
   static constexpr int kMaxTrajectoryPoints = 20000;
   static constexpr double kMaxTrajectoryDurationS = 120.0;
-  /// A ROBOT_STATE further ahead of the supervisor's robot time than this is refused.
-  static constexpr int64_t kMaxStateLeadUs = kMaxMessageLeadUs;
 
   /// Where a changed model's bound surface (mesh and FCL hierarchy, about 8 ms of CPU) is built.
   /// kInline: inside the model's handler, so the lockstep world stays deterministic; states wait
@@ -235,11 +233,12 @@ class SupervisorNode {
   std::string model_error_;           // why the last model was rejected
   MessageOrder model_order_;          // RETINA_MODEL
   MessageOrder mapper_status_order_;  // MAPPER_STATUS
+  // The numbers of authentic OPERATOR requests, refused or not (the subscription's own gate
+  // admits only the accepted ones: last_operator_seq_).
+  SequenceGate authentic_operator_seqs_;
   // How far a scan or a trajectory may be stamped ahead of the newest state handled: a full
   // state queue drops the newest states, so the other inputs run ahead of them. Up to
   // state_timeout_s that is no fault (beyond it, the next state holds the robot anyway).
-  bool have_operator_seq_ = false;  // the newest authentic OPERATOR request's number, refused
-  int64_t newest_authentic_operator_seq_ = 0;  // or not (last_operator_seq_: the last accepted)
   int64_t max_lead_us_;
   int64_t session_id_;
 
