@@ -263,18 +263,14 @@ Reason PlannerNode::on_state(const vitreo::robot_state_t& state) {
   }
   // Due, or scheduled further ahead than one period: robot time went back (a state stamped
   // far ahead, from someone else, had moved the schedule past every later state).
-  const int64_t status_period_us = to_us(1.0 / config_.planner.status_rate_hz);
-  if (next_status_us_ < 0 || now_us_ >= next_status_us_ ||
-      next_status_us_ > now_us_ + status_period_us) {
-    next_status_us_ = now_us_ + status_period_us;
-    publish_status();
-  }
-  const int64_t coverage_period_us = to_us(1.0 / config_.planner.coverage_rate_hz);
-  if (next_coverage_us_ < 0 || now_us_ >= next_coverage_us_ ||
-      next_coverage_us_ > now_us_ + coverage_period_us) {
-    next_coverage_us_ = now_us_ + coverage_period_us;
-    if (has_plan_) publish_coverage();
-  }
+  const auto due = [this](int64_t* next_us, double rate_hz) {
+    const int64_t period_us = to_us(1.0 / rate_hz);
+    if (*next_us >= 0 && now_us_ < *next_us && *next_us <= now_us_ + period_us) return false;
+    *next_us = now_us_ + period_us;
+    return true;
+  };
+  if (due(&next_status_us_, config_.planner.status_rate_hz)) publish_status();
+  if (due(&next_coverage_us_, config_.planner.coverage_rate_hz) && has_plan_) publish_coverage();
   return Reason::kNone;
 }
 
