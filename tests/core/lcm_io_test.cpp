@@ -8,6 +8,7 @@
 #include <stdexcept>
 #include <vector>
 
+#include "../support/encode.hpp"
 #include "vitreo/core/channels.hpp"
 #include "vitreo/core/lcm_io.hpp"
 #include "vitreo/core/node_runtime.hpp"
@@ -15,12 +16,7 @@
 namespace vitreo {
 namespace {
 
-template <typename T>
-std::vector<uint8_t> encode(const T& msg) {
-  std::vector<uint8_t> bytes(static_cast<size_t>(msg.getEncodedSize()));
-  msg.encode(bytes.data(), 0, static_cast<int>(bytes.size()));
-  return bytes;
-}
+using testing::encode;
 
 vitreo::retina_model_t sample_model(int n = 12) {
   vitreo::retina_model_t m{};

@@ -9,6 +9,7 @@
 #include <string>
 #include <vector>
 
+#include "../support/encode.hpp"
 #include "vitreo/core/channels.hpp"
 #include "vitreo/mapper_status_t.hpp"
 #include "vitreo/planner_status_t.hpp"
@@ -31,13 +32,6 @@ uint64_t fnv1a(const std::vector<uint8_t>& bytes) {
   return hash;
 }
 
-template <typename T>
-std::vector<uint8_t> reencoded(const T& msg) {
-  std::vector<uint8_t> bytes(static_cast<size_t>(msg.getEncodedSize()));
-  msg.encode(bytes.data(), 0, static_cast<int>(bytes.size()));
-  return bytes;
-}
-
 // What the world publishes, on every channel, over `seconds` of the procedure after START.
 std::vector<Published> record(const SystemConfig& config, double seconds) {
   LockstepWorld world(config);
@@ -53,12 +47,12 @@ std::vector<Published> record(const SystemConfig& config, double seconds) {
             vitreo::mapper_status_t status{};
             status.decode(bytes.data(), 0, static_cast<int>(bytes.size()));
             status.update_time_p50_us = status.update_time_p99_us = status.publish_time_ms = 0.0;
-            published.push_back({name, fnv1a(reencoded(status))});
+            published.push_back({name, fnv1a(testing::encode(status))});
           } else if (name == channels::kPlannerStatus) {
             vitreo::planner_status_t status{};
             status.decode(bytes.data(), 0, static_cast<int>(bytes.size()));
             status.last_plan_time_ms = 0.0;
-            published.push_back({name, fnv1a(reencoded(status))});
+            published.push_back({name, fnv1a(testing::encode(status))});
           } else {
             published.push_back({name, fnv1a(bytes)});
           }

@@ -8,6 +8,7 @@
 #include <optional>
 #include <vector>
 
+#include "../support/encode.hpp"
 #include "vitreo/core/auth.hpp"
 #include "vitreo/core/channels.hpp"
 #include "vitreo/core/lcm_io.hpp"
@@ -20,12 +21,7 @@
 namespace vitreo {
 namespace {
 
-template <typename T>
-std::vector<uint8_t> encode(const T& msg) {
-  std::vector<uint8_t> bytes(static_cast<size_t>(msg.getEncodedSize()));
-  msg.encode(bytes.data(), 0, static_cast<int>(bytes.size()));
-  return bytes;
-}
+using testing::encode;
 
 class NodeInputs : public ::testing::Test {
  protected:
@@ -37,24 +33,24 @@ class NodeInputs : public ::testing::Test {
     mapper_ = std::make_unique<MapperNode>(&lcm_, config_, *robot_);
     planner_ = std::make_unique<PlannerNode>(&lcm_, config_, *robot_);
     supervisor_ = std::make_unique<SupervisorNode>(&lcm_, config_, *robot_, key);
-    listener_.subscribe<vitreo::robot_status_t>(channels::kRobotStatus, [this](const auto& m) {
-      robot_health_ = m.health;
-      return Reason::kNone;
-    });
-    listener_.subscribe<vitreo::mapper_status_t>(channels::kMapperStatus, [this](const auto& m) {
-      mapper_health_ = m.health;
-      return Reason::kNone;
-    });
-    listener_.subscribe<vitreo::planner_status_t>(channels::kPlannerStatus, [this](const auto& m) {
-      planner_health_ = m.health;
-      return Reason::kNone;
-    });
-    listener_.subscribe<vitreo::supervisor_status_t>(channels::kSupervisorStatus,
-                                                     [this](const auto& m) {
-                                                       supervisor_health_ = m.health;
-                                                       return Reason::kNone;
-                                                     });
+    on<vitreo::robot_status_t>(channels::kRobotStatus,
+                               [this](const auto& m) { robot_health_ = m.health; });
+    on<vitreo::mapper_status_t>(channels::kMapperStatus,
+                                [this](const auto& m) { mapper_health_ = m.health; });
+    on<vitreo::planner_status_t>(channels::kPlannerStatus,
+                                 [this](const auto& m) { planner_health_ = m.health; });
+    on<vitreo::supervisor_status_t>(channels::kSupervisorStatus,
+                                    [this](const auto& m) { supervisor_health_ = m.health; });
     run_ticks(500);
+  }
+
+  // Calls `take` with every message the listener receives on `channel`.
+  template <typename T, typename Take>
+  void on(const char* channel, Take take) {
+    listener_.subscribe<T>(channel, [take](const T& msg) mutable {
+      take(msg);
+      return Reason::kNone;
+    });
   }
 
   // Publishes msg, encoded, on the bus and lets every node take it.
@@ -134,14 +130,9 @@ TEST_F(NodeInputs, PlannerRejectsAnInvalidModelAgainWhenItComesAgain) {
   // stays the last valid one.
   std::optional<vitreo::retina_model_t> model;
   int64_t model_in_use = -1;
-  listener_.subscribe<vitreo::retina_model_t>(channels::kRetinaModel, [&](const auto& m) {
-    model = m;
-    return Reason::kNone;
-  });
-  listener_.subscribe<vitreo::planner_status_t>(channels::kPlannerStatus, [&](const auto& m) {
-    model_in_use = m.model_seq;
-    return Reason::kNone;
-  });
+  on<vitreo::retina_model_t>(channels::kRetinaModel, [&](const auto& m) { model = m; });
+  on<vitreo::planner_status_t>(channels::kPlannerStatus,
+                               [&](const auto& m) { model_in_use = m.model_seq; });
   run_ticks(500);
   ASSERT_TRUE(model.has_value());
   mapper_.reset();  // no newer valid model from here on
@@ -179,14 +170,8 @@ TEST_F(NodeInputs, SupervisorRejectsBadTrajectories) {
 // Each is rejected before its time or its joints are used, and every node goes on.
 TEST_F(NodeInputs, MessagesStampedOutsideRobotTimeOrBeyondTheJointLimitsAreRejected) {
   int64_t models = 0, planner_statuses = 0;
-  listener_.subscribe<vitreo::retina_model_t>(channels::kRetinaModel, [&](const auto&) {
-    ++models;
-    return Reason::kNone;
-  });
-  listener_.subscribe<vitreo::planner_status_t>(channels::kPlannerStatus, [&](const auto&) {
-    ++planner_statuses;
-    return Reason::kNone;
-  });
+  on<vitreo::retina_model_t>(channels::kRetinaModel, [&](const auto&) { ++models; });
+  on<vitreo::planner_status_t>(channels::kPlannerStatus, [&](const auto&) { ++planner_statuses; });
   const auto invalid = [](const NodeIo& io) { return io.health().rejected(Reason::kInvalid); };
   const int64_t supervisor_invalid = invalid(supervisor_->io()),
                 planner_invalid = invalid(planner_->io()), mapper_invalid = invalid(mapper_->io());
@@ -241,18 +226,11 @@ TEST_F(NodeInputs, AReplayedStretchOfANodesOldMessagesIsRejectedByItsTime) {
   std::vector<vitreo::retina_model_t> models;
   std::vector<vitreo::mapper_status_t> mapper_statuses;
   std::vector<vitreo::supervisor_status_t> supervisor_statuses;
-  listener_.subscribe<vitreo::retina_model_t>(channels::kRetinaModel, [&](const auto& m) {
-    models.push_back(m);
-    return Reason::kNone;
-  });
-  listener_.subscribe<vitreo::mapper_status_t>(channels::kMapperStatus, [&](const auto& m) {
-    mapper_statuses.push_back(m);
-    return Reason::kNone;
-  });
-  listener_.subscribe<vitreo::supervisor_status_t>(channels::kSupervisorStatus, [&](const auto& m) {
-    supervisor_statuses.push_back(m);
-    return Reason::kNone;
-  });
+  on<vitreo::retina_model_t>(channels::kRetinaModel, [&](const auto& m) { models.push_back(m); });
+  on<vitreo::mapper_status_t>(channels::kMapperStatus,
+                              [&](const auto& m) { mapper_statuses.push_back(m); });
+  on<vitreo::supervisor_status_t>(channels::kSupervisorStatus,
+                                  [&](const auto& m) { supervisor_statuses.push_back(m); });
   run_ticks(2000);
   constexpr size_t kReplayed = 5;  // 2 refused by the gate, the third resyncs it, 2 more pass it
   ASSERT_GE(models.size(), kReplayed + 1);
@@ -292,14 +270,9 @@ TEST_F(NodeInputs, AReplayedStretchOfANodesOldMessagesIsRejectedByItsTime) {
 TEST_F(NodeInputs, AForgedStampTakenBeforeAnyStateDoesNotShutTheChannel) {
   std::optional<vitreo::retina_model_t> model;
   int64_t planner_model = -1;
-  listener_.subscribe<vitreo::retina_model_t>(channels::kRetinaModel, [&](const auto& m) {
-    model = m;
-    return Reason::kNone;
-  });
-  listener_.subscribe<vitreo::planner_status_t>(channels::kPlannerStatus, [&](const auto& m) {
-    planner_model = m.model_seq;
-    return Reason::kNone;
-  });
+  on<vitreo::retina_model_t>(channels::kRetinaModel, [&](const auto& m) { model = m; });
+  on<vitreo::planner_status_t>(channels::kPlannerStatus,
+                               [&](const auto& m) { planner_model = m.model_seq; });
   run_ticks(500);
   ASSERT_TRUE(model.has_value());
   // Readers that have seen no state yet.
@@ -326,14 +299,9 @@ TEST_F(NodeInputs, AForgedStampTakenBeforeAnyStateDoesNotShutTheChannel) {
 TEST_F(NodeInputs, TheSupervisorsRejectionsReachThePlannerAfterAForgedCount) {
   std::optional<vitreo::supervisor_status_t> status;
   std::string planner_message;
-  listener_.subscribe<vitreo::supervisor_status_t>(channels::kSupervisorStatus, [&](const auto& m) {
-    status = m;
-    return Reason::kNone;
-  });
-  listener_.subscribe<vitreo::planner_status_t>(channels::kPlannerStatus, [&](const auto& m) {
-    planner_message = m.message;
-    return Reason::kNone;
-  });
+  on<vitreo::supervisor_status_t>(channels::kSupervisorStatus, [&](const auto& m) { status = m; });
+  on<vitreo::planner_status_t>(channels::kPlannerStatus,
+                               [&](const auto& m) { planner_message = m.message; });
   run_ticks(200);
   ASSERT_TRUE(status.has_value());
   vitreo::supervisor_status_t forged = *status;

@@ -11,6 +11,7 @@
 #include <functional>
 #include <limits>
 
+#include "../support/encode.hpp"
 #include "../support/no_thread.hpp"
 #include "../support/wall_clock_wait.hpp"
 #include "vitreo/core/channels.hpp"
@@ -24,12 +25,7 @@ namespace {
 using State = SupervisorState;
 using Why = SupervisorReason;
 
-template <typename T>
-std::vector<uint8_t> encode(const T& msg) {
-  std::vector<uint8_t> bytes(static_cast<size_t>(msg.getEncodedSize()));
-  msg.encode(bytes.data(), 0, static_cast<int>(bytes.size()));
-  return bytes;
-}
+using testing::encode;
 
 class SupervisorFaults : public ::testing::Test {
  protected:

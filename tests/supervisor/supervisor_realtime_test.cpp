@@ -198,71 +198,6 @@ TEST_P(SupervisorRealtime, RejectingBadScansAndReplayedStatesDoesNotAllocate) {
       << health.last_reject();
 }
 
-// On its thread, a changed model's mesh is taken by service() on the event loop's cycle, which
-// then hands the model that waited for it to the thread: neither makes nor joins a thread (a
-// std::thread per build allocated on the real-time thread, once per model).
-TEST(SupervisorRealtimeMeshThread, TakingABuiltMeshAndStartingTheNextDoesNotAllocate) {
-  VITREO_REQUIRE_HEAP_COUNTER();
-  const SystemConfig config =
-      load_system_config(std::string(VITREO_SOURCE_DIR) + "/config/default.yaml");
-  const RobotModel robot = RobotModel::load(config.robot_urdf);
-  const AuthKey key = AuthKey::from_bytes(std::vector<uint8_t>(32, 7));
-  lcm::LCM lcm{"memq://"};
-  SupervisorNode dut(&lcm, config, robot, key, SupervisorNode::MeshBuild::kBackground);
-  const SplineGrid grid = world::model_grid(config, robot);
-  vitreo::robot_state_t state{};
-  state.joint_position[kInsertion] = config.procedure.trocar_end_depth_mm;
-  std::vector<uint8_t> state_bytes(static_cast<size_t>(state.getEncodedSize()));
-  int64_t utime = 0, model_seq = 0;
-  const auto publish = [&](const char* channel, const auto& msg, std::vector<uint8_t>* bytes) {
-    msg.encode(bytes->data(), 0, static_cast<int>(bytes->size()));
-    lcm.publish(channel, bytes->data(), static_cast<unsigned>(bytes->size()));
-    while (lcm.handleTimeout(0) > 0) {
-    }
-  };
-  const auto cycle = [&] {  // the state and the event loop's service(), as the process runs
-    utime += 1000;
-    state.utime = utime;
-    state.seq = utime / 1000;
-    publish(channels::kRobotState, state, &state_bytes);
-    dut.service();
-  };
-  // Each round's first build waits until its second model has come, so that the second waits
-  // for it and service() hands it on.
-  std::atomic<bool> release{false};
-  dut.set_before_mesh_built([&] { testing::wait_on_wall_clock([&] { return release.load(); }); });
-  for (int k = 0; k < 100; ++k) cycle();  // the first states grow buffers once
-  int64_t allocations = 0, taken_in_cycles = 0;
-  for (int round = 0; round < 8; ++round) {
-    // Two changed models (not counted: the model's handler decodes them and may allocate).
-    release.store(false);
-    for (int k = 0; k < 2; ++k) {
-      vitreo::retina_model_t msg{};
-      world::sphere_model(grid, config.procedure.nominal_globe_radius_mm,
-                          0.2 + 0.01 * (2 * round + k))
-          .fill_message(&msg);
-      msg.utime = utime;
-      msg.seq = model_seq++;
-      std::vector<uint8_t> bytes(static_cast<size_t>(msg.getEncodedSize()));
-      publish(channels::kRetinaModel, msg, &bytes);
-    }
-    ASSERT_TRUE(dut.mesh_pending());
-    release.store(true);
-    int64_t seen = dut.model_seq();
-    ASSERT_TRUE(testing::wait_on_wall_clock([&] {
-      const int64_t before = testing::heap_allocations();
-      cycle();
-      allocations += testing::heap_allocations() - before;
-      if (dut.model_seq() != seen) ++taken_in_cycles;
-      seen = dut.model_seq();
-      return seen == model_seq - 1 && !dut.mesh_pending();
-    })) << "round "
-        << round << ": the waiting model's mesh was never taken";
-  }
-  EXPECT_EQ(taken_in_cycles, 16) << "each round's two meshes, both taken by service()";
-  EXPECT_EQ(allocations, 0);
-}
-
 // After a pause the supervisor answers the queued states at once; the echoes of those commands
 // come back behind them and are still its own, not replays.
 TEST_P(SupervisorRealtime, ItsOwnCommandsComingBackAfterABurstAreNotForeign) {
@@ -293,6 +228,54 @@ INSTANTIATE_TEST_SUITE_P(MeshBuild, SupervisorRealtime,
                          [](const ::testing::TestParamInfo<SupervisorNode::MeshBuild>& info) {
                            return info.param == SupervisorNode::MeshBuild::kInline ? "Inline"
                                                                                    : "OnItsThread";
+                         });
+
+// On its thread, a changed model's mesh is taken by service() on the event loop's cycle, which
+// then hands the model that waited for it to the thread: neither makes nor joins a thread (a
+// std::thread per build allocated on the real-time thread, once per model).
+class SupervisorRealtimeMeshThread : public SupervisorRealtime {};
+
+TEST_P(SupervisorRealtimeMeshThread, TakingABuiltMeshAndStartingTheNextDoesNotAllocate) {
+  VITREO_REQUIRE_HEAP_COUNTER();
+  const SplineGrid grid = world::model_grid(config_, *robot_);
+  // Each round's first build waits until its second model has come, so that the second waits
+  // for it and service() hands it on.
+  std::atomic<bool> release{false};
+  dut_->set_before_mesh_built([&] { testing::wait_on_wall_clock([&] { return release.load(); }); });
+  for (int k = 0; k < 100; ++k) tick(false);  // the first states grow buffers once
+  int64_t allocations = 0, taken_in_cycles = 0;
+  for (int round = 0; round < 8; ++round) {
+    // Two changed models (not counted: the model's handler decodes them and may allocate).
+    release.store(false);
+    for (int k = 0; k < 2; ++k) {
+      world::sphere_model(grid, config_.procedure.nominal_globe_radius_mm,
+                          0.2 + 0.01 * (2 * round + k))
+          .fill_message(&model_msg_);
+      model_msg_.utime = utime_;
+      model_msg_.seq = model_seq_++;
+      publish(channels::kRetinaModel, model_msg_);
+    }
+    ASSERT_TRUE(dut_->mesh_pending());
+    release.store(true);
+    int64_t seen = dut_->model_seq();
+    ASSERT_TRUE(testing::wait_on_wall_clock([&] {
+      const int64_t before = testing::heap_allocations();
+      tick(false);  // the state, and the event loop's service(), as the process runs
+      allocations += testing::heap_allocations() - before;
+      if (dut_->model_seq() != seen) ++taken_in_cycles;
+      seen = dut_->model_seq();
+      return seen == model_seq_ - 1 && !dut_->mesh_pending();
+    })) << "round "
+        << round << ": the waiting model's mesh was never taken";
+  }
+  EXPECT_EQ(taken_in_cycles, 16) << "each round's two meshes, both taken by service()";
+  EXPECT_EQ(allocations, 0);
+}
+
+INSTANTIATE_TEST_SUITE_P(MeshBuild, SupervisorRealtimeMeshThread,
+                         ::testing::Values(SupervisorNode::MeshBuild::kBackground),
+                         [](const ::testing::TestParamInfo<SupervisorNode::MeshBuild>&) {
+                           return std::string("OnItsThread");
                          });
 
 }  // namespace
