@@ -30,7 +30,7 @@ endfunction()
 
 # Test support compiled once: the planner's analytic eyes, fitted models and coverage oracle.
 add_library(vitreo_planner_test_support STATIC planner/planner_test_support.cpp)
-target_link_libraries(vitreo_planner_test_support PUBLIC vitreo_planner)
+target_link_libraries(vitreo_planner_test_support PUBLIC vitreo_planner GTest::gtest)
 
 vitreo_add_test_dir(core unit vitreo_core)
 vitreo_add_test_dir(robot_sim unit vitreo_robot_sim)

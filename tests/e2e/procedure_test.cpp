@@ -16,6 +16,7 @@
 #include "../support/rejected_trajectories.hpp"
 #include "../support/rejection_count.hpp"
 #include "../support/wall_clock_wait.hpp"
+#include "../support/world_truth.hpp"
 #include "vitreo/core/channels.hpp"
 #include "vitreo/planner/planner_node.hpp"
 #include "vitreo/planner_status_t.hpp"
@@ -44,9 +45,7 @@ TEST_P(Procedure, TheFirstMinuteIsSafeOnTheGroundTruthAndClearsVitreous) {
     world.run_for(0.1);
     estop = estop || world.supervisor_status().state == vitreo::supervisor_status_t::STATE_ESTOP;
   }
-  EXPECT_GE(world.min_truth_distance_mm(), config.procedure.safety_margin_mm);
-  EXPECT_GT(world.min_truth_lens_clearance_mm(), 0.0);
-  EXPECT_FALSE(world.tip_entered_trocar());
+  vitreo::testing::expect_kept_truth(world, config.procedure);
   EXPECT_FALSE(estop) << world.supervisor_status().reason_text;
   // The layers near the entry point are small: 0.3 % of the working volume is the least a
   // working minute clears on any preset (0.45-0.6 % measured; one that never leaves its start
@@ -86,9 +85,7 @@ bool run_to_done(const SystemConfig& config, double min_cleared_fraction,
                     << "; planner: " << world.planner()->last_message();
   EXPECT_FALSE(estop) << world.supervisor_status().reason_text;
   EXPECT_EQ(world.planner()->phase(), PlannerNode::Phase::kComplete);
-  EXPECT_GE(world.min_truth_distance_mm(), config.procedure.safety_margin_mm);
-  EXPECT_GT(world.min_truth_lens_clearance_mm(), 0.0);
-  EXPECT_FALSE(world.tip_entered_trocar());
+  vitreo::testing::expect_kept_truth(world, config.procedure);
   // No reachable checkpoint of the final grid is left, and the tour (if the layers left it
   // anything) swept every one it was given (none counted unreachable after a failed transfer).
   EXPECT_EQ(world.planner()->coverage().counts().not_yet_reached, 0);
@@ -233,7 +230,7 @@ TEST(FullProcedure, AStalledCleanupTourIsPlannedAfreshTwiceBeforeAStretchOfItIsS
   ASSERT_GE(skip_s, 0.0) << "no skip after the tour's second re-plan: " << planner.last_message();
   EXPECT_GE(skip_s - replans_s[1], 29.0);
   EXPECT_EQ(planner.phase(), PlannerNode::Phase::kCleanup);
-  EXPECT_GE(world.min_truth_distance_mm(), config.procedure.safety_margin_mm);
+  vitreo::testing::expect_kept_truth(world, config.procedure);
   std::printf("fault at %.1f s; tour planned afresh at %.1f and %.1f s; skip at %.1f s\n", fault_s,
               replans_s[0], replans_s[1], skip_s);
 }

@@ -4,7 +4,8 @@
 //    posterior as 128 sequential updates) so that it finishes in seconds;
 //  - N = 64, 10^6 A-scans, q = 0 and q > 0, sequential oracle: no drift, symmetric positive
 //    definite covariance.
-// Agreement required: |delta r| <= 1e-9 mm and relative |delta sigma| <= 1e-6.
+// Agreement required: |delta r| <= 1e-9 mm, relative |delta sigma| <= 1e-6 and the published
+// covariance band within 1e-9 mm^2 of the oracle's covariance.
 #include <gtest/gtest.h>
 
 #include <Eigen/Cholesky>
@@ -123,10 +124,13 @@ TEST(MapperOracleSoak, InformationFilterMatchesAfter1e5ScansAtN1024) {
   if (!rows.empty()) oracle.update(rows, z);
   fast.flush(200.0);
   const testing::Agreement a = testing::compare(fast, oracle, 2000, 3);
-  std::printf("N = 1024 after 1e5 scans: |dr| %.3g mm, relative dsigma %.3g, folds %lld\n",
-              a.max_abs_mean_mm, a.max_rel_sigma, static_cast<long long>(fast.folds()));
+  std::printf(
+      "N = 1024 after 1e5 scans: |dr| %.3g mm, relative dsigma %.3g, |dband| %.3g mm^2, folds "
+      "%lld\n",
+      a.max_abs_mean_mm, a.max_rel_sigma, a.max_abs_band_mm2, static_cast<long long>(fast.folds()));
   EXPECT_LE(a.max_abs_mean_mm, 1e-9);
   EXPECT_LE(a.max_rel_sigma, 1e-6);
+  EXPECT_LE(a.max_abs_band_mm2, 1e-9);
 }
 
 template <typename Filter>
@@ -154,15 +158,17 @@ void soak_1e6(double q) {
       const testing::Agreement now = testing::compare(fast, oracle, 500, static_cast<uint64_t>(k));
       worst.max_abs_mean_mm = std::max(worst.max_abs_mean_mm, now.max_abs_mean_mm);
       worst.max_rel_sigma = std::max(worst.max_rel_sigma, now.max_rel_sigma);
+      worst.max_abs_band_mm2 = std::max(worst.max_abs_band_mm2, now.max_abs_band_mm2);
     }
   }
   std::printf(
       "N = 64, q = %g, 1e6 scans, %lld accepted, %lld folds: |dr| %.3g mm, relative "
-      "dsigma %.3g\n",
+      "dsigma %.3g, |dband| %.3g mm^2\n",
       q, static_cast<long long>(accepted), static_cast<long long>(fast.folds()),
-      worst.max_abs_mean_mm, worst.max_rel_sigma);
+      worst.max_abs_mean_mm, worst.max_rel_sigma, worst.max_abs_band_mm2);
   EXPECT_LE(worst.max_abs_mean_mm, 1e-9);
   EXPECT_LE(worst.max_rel_sigma, 1e-6);
+  EXPECT_LE(worst.max_abs_band_mm2, 1e-9);
   // The premise: the filters agree on scans they took, not on a prior both kept. The scans are
   // the model's own surface plus its noise, which the gate (NIS 25) rejects with probability
   // 6e-7; and the run must fold often, since the folds are what could drift.

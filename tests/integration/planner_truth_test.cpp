@@ -56,10 +56,8 @@ TEST_P(PlannerTruth, PathIsSafeAndCoversTheTrueWorkingVolume) {
     if (p.norm() < config.procedure.trocar_end_depth_mm) ++bad_trocar;
     // The whole instrument (the shaft from the entry point to the tip, with its radius) stays
     // out of the true lens.
-    if (i % 5 == 0) {
-      const Eigen::Vector3d a = eye.to_eye(Eigen::Vector3d::Zero()), b = eye.to_eye(p);
-      if (eye.lens().segment_distance_mm(a, b) <= radius) ++bad_lens;
-    }
+    const Eigen::Vector3d a = eye.to_eye(Eigen::Vector3d::Zero()), b = eye.to_eye(p);
+    if (eye.lens().segment_distance_mm(a, b) <= radius) ++bad_lens;
   }
   EXPECT_EQ(bad_retina, 0) << eye.name() << ": closest " << closest;
   EXPECT_EQ(bad_lens, 0) << eye.name();

@@ -17,6 +17,7 @@
 #include "../support/no_thread.hpp"
 #include "../support/rejected_trajectories.hpp"
 #include "../support/rejection_count.hpp"
+#include "../support/world_truth.hpp"
 #include "vitreo/core/channels.hpp"
 #include "vitreo/core/geometry.hpp"
 #include "vitreo/core/safety/safety_check.hpp"
@@ -116,10 +117,7 @@ struct StandInWorld {
     return true;
   }
   // Ground truth: the tip sphere never came closer than the margin, nor into the trocar.
-  void expect_safe() const {
-    EXPECT_GE(world.min_truth_distance_mm(), config.procedure.safety_margin_mm);
-    EXPECT_FALSE(world.tip_entered_trocar());
-  }
+  void expect_safe() const { vitreo::testing::expect_kept_truth(world, config.procedure); }
   const SystemConfig config;
   LockstepWorld world;
   const TrueRetina retina;
@@ -203,8 +201,7 @@ TEST(PlannerWorld, StreamsSplicesAndClearsSafely) {
   EXPECT_EQ(coverage.total, coverage.cleared + coverage.not_yet_reached + coverage.unreachable);
   EXPECT_GT(trajectories, 10);
   // Ground truth: the tip sphere never came closer than the margin, nor into the trocar.
-  EXPECT_GE(world.min_truth_distance_mm(), config.procedure.safety_margin_mm);
-  EXPECT_FALSE(world.tip_entered_trocar());
+  vitreo::testing::expect_kept_truth(world, config.procedure);
 }
 
 // A re-plan's trajectory goes out after the layers it reaches; the rest of the re-plan (the next
@@ -352,8 +349,7 @@ TEST(PlannerWorld, PlansOnItsOwnThreadWhileTheWorldGoesOn) {
   EXPECT_LE(s.trajectories_rejected, 2) << s.last_rejection;
   EXPECT_EQ(s.state, static_cast<int8_t>(vitreo::supervisor_status_t::STATE_RUNNING))
       << s.reason_text;
-  EXPECT_GE(world.min_truth_distance_mm(), config.procedure.safety_margin_mm);
-  EXPECT_FALSE(world.tip_entered_trocar());
+  vitreo::testing::expect_kept_truth(world, config.procedure);
 }
 
 // Where the system has no thread to give, the planning thread's node plans in the handler, as
@@ -742,8 +738,7 @@ TEST(PlannerWorld, AStallIsSkippedThoughEveryModelMakesANewPlanButAPauseIsNoStal
   ASSERT_GE(rest_s, 0.0) << "no trajectory after the skip";
   ASSERT_GE(join_s, 0.0) << "the trajectory after the skip never reaches the plan";
   EXPECT_GE(join_s - rest_s, 4.9) << "joined at " << join_s << " mm, resting at " << rest_s;
-  EXPECT_GE(world.min_truth_distance_mm(), config.procedure.safety_margin_mm);
-  EXPECT_FALSE(world.tip_entered_trocar());
+  vitreo::testing::expect_kept_truth(world, config.procedure);
 }
 
 // A skip that reaches the plan's end ends the phase: there is nothing of it left to go on to.

@@ -14,6 +14,7 @@
 #include "../support/encode.hpp"
 #include "../support/no_thread.hpp"
 #include "../support/wall_clock_wait.hpp"
+#include "../support/world_truth.hpp"
 #include "vitreo/core/channels.hpp"
 #include "vitreo/core/geometry.hpp"
 #include "vitreo/world/lockstep_world.hpp"
@@ -51,8 +52,9 @@ class SupervisorFaults : public ::testing::Test {
   }
 
   void TearDown() override {
-    // Ground truth, whatever happened: the real tip never came closer than the margin.
-    EXPECT_GE(world_->min_truth_distance_mm(), config_.procedure.safety_margin_mm);
+    // Ground truth, whatever happened: the real tip never came closer than the margin, nor
+    // into the lens or the trocar.
+    vitreo::testing::expect_kept_truth(*world_, config_.procedure);
   }
 
   // Replaces the stand-in mapper's model by the sphere with this sigma.
@@ -1255,7 +1257,7 @@ TEST_F(SupervisorMeshThread, StatesAreAnsweredWhileANewModelsMeshIsBuilt) {
   ASSERT_TRUE(await_mesh());
   world_->step();
   ASSERT_NE(sup().check().surface(), before);
-  EXPECT_DOUBLE_EQ(sup().check().surface()->sigma_mm(0.05, -0.05), 0.15);
+  EXPECT_NEAR(sup().check().surface()->sigma_mm(0.05, -0.05), 0.15, 1e-12);
   EXPECT_GE(sup().model_seq(), seq_before + 4);
   EXPECT_EQ(sup().state(), State::kRunning) << sup().reason_text();
 }
@@ -1281,7 +1283,7 @@ TEST_F(SupervisorMeshThread, WithNoThreadToBeHadAModelsMeshIsBuiltInItsHandler) 
   use_sigma(0.15);
   EXPECT_FALSE(sup().mesh_pending());
   ASSERT_NE(sup().check().surface(), before);
-  EXPECT_DOUBLE_EQ(sup().check().surface()->sigma_mm(0.05, -0.05), 0.15);
+  EXPECT_NEAR(sup().check().surface()->sigma_mm(0.05, -0.05), 0.15, 1e-12);
   const int64_t sent = sup().commands_sent();
   world_->run_for(0.2);
   EXPECT_EQ(sup().commands_sent(), sent + 200);
@@ -1309,7 +1311,7 @@ TEST_F(SupervisorMeshThread, WithNoThreadToBeHadAQueuedModelIsBuiltOnceTheOneBef
   take_away_threads();
   release_.store(true);
   ASSERT_TRUE(await_mesh());
-  EXPECT_DOUBLE_EQ(sup().check().surface()->sigma_mm(0.05, -0.05), 0.12);
+  EXPECT_NEAR(sup().check().surface()->sigma_mm(0.05, -0.05), 0.12, 1e-12);
   const int64_t sent = sup().commands_sent();
   world_->run_for(0.2);
   EXPECT_EQ(sup().commands_sent(), sent + 200);

@@ -4,6 +4,7 @@
 
 #include <cstring>
 
+#include "../support/world_truth.hpp"
 #include "vitreo/core/channels.hpp"
 #include "vitreo/world/lockstep_world.hpp"
 #include "vitreo/world/scenario.hpp"
@@ -37,7 +38,7 @@ Outcome run_once(double seconds) {
   out.commands = world.commands_seen();
   out.ticks = world.utime() / world.period_us();
   out.supervisor_state = static_cast<int8_t>(world.supervisor().state());
-  EXPECT_GE(world.min_truth_distance_mm(), config.procedure.safety_margin_mm);
+  vitreo::testing::expect_kept_truth(world, config.procedure);
   return out;
 }
 

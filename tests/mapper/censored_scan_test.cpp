@@ -56,12 +56,15 @@ TEST(CensoredSite, MatchesTheIntegratedMomentsAndIsAnOrdinaryGaussianMeasurement
 TEST(CensoredSite, ALowerBoundNeverPassesTheFreeDepthInOneUpdate) {
   // The exact posterior's 99.99 % one-sided lower bound lies at or beyond the free depth; the
   // Gaussian's must not overshoot it (it would claim free space that was never seen).
+  int informative = 0;
   for (double z = -3.5; z <= 8.0; z += 0.25) {  // from the prior's own bound (-3.719) on
     const double var = 1.0, mean = 0.0, c = z;
     const CensoredSite site = censored_site(mean, var, c, 1e-6);
     if (!site.informative) continue;
+    ++informative;
     EXPECT_LT(site.posterior_mean_mm - 3.719 * std::sqrt(site.posterior_variance_mm2), c) << z;
   }
+  EXPECT_GE(informative, 20) << "too few free depths were news for the test to mean anything";
 }
 
 TEST(CensoredSite, FarBehindTheBandIsNoNews) {

@@ -70,6 +70,8 @@ TEST_F(CleanupTour, TransferAroundTheLensConeIsSafeAndDeterministic) {
         check_->check_motion(joints_of(leg[i], 0.0), joints_of(leg[i + 1], 0.0));
     EXPECT_TRUE(r.ok()) << i << ": " << r.describe();
   }
+  // And on the truth the model was fitted to: the margin, the lens, the trocar.
+  EXPECT_TRUE(testing::keeps_truth(leg, testing::AnalyticEye{}, config_->procedure));
   // The same seed gives the same transfer, point for point.
   EXPECT_EQ(plan_transfer(*check_, *robot_, a, b, options, 7), leg);
   // Shorter than going through the centre line at this depth, longer than the chord.
@@ -105,9 +107,10 @@ TEST_F(CleanupTour, VisitsEveryStopInAnAntColonyOrder) {
     for (const PathPoint& q : tour.path.points()) nearest = std::min(nearest, (q.p - p).norm());
     EXPECT_LE(nearest, config_->procedure.cleaning_radius_mm);
   }
-  // Every point of it is safe.
+  // Every point of it is safe, by the shared check and on the truth.
   for (const PathPoint& q : tour.path.points())
     EXPECT_TRUE(check_->check_pose(joints_of(q.p, 0.0)).ok());
+  EXPECT_TRUE(testing::keeps_truth(tour.path, testing::AnalyticEye{}, config_->procedure));
   // Deterministic.
   const TourResult again =
       plan_cleanup_tour(*planner_, *check_, *robot_, start, points, points, options);
@@ -143,6 +146,7 @@ TEST_F(CleanupTour, LazyCostsFindAnOrderAsShortAsEveryPairCosted) {
       plan_cleanup_tour(*planner_, *check_, *robot_, start, points, points, options);
   ASSERT_EQ(tour.visited, static_cast<int>(points.size())) << "each point is its own stop";
   EXPECT_EQ(tour.failed_legs, 0);
+  EXPECT_TRUE(testing::keeps_truth(tour.path, testing::AnalyticEye{}, config_->procedure));
 
   std::vector<Eigen::Vector3d> nodes = {start};
   nodes.insert(nodes.end(), points.begin(), points.end());
@@ -158,6 +162,8 @@ TEST_F(CleanupTour, LazyCostsFindAnOrderAsShortAsEveryPairCosted) {
         const std::vector<Eigen::Vector3d> leg =
             plan_transfer(*check_, *robot_, a, b, options, static_cast<uint32_t>(i * n + j));
         ASSERT_FALSE(leg.empty()) << i << "-" << j;
+        ASSERT_TRUE(testing::keeps_truth(leg, testing::AnalyticEye{}, config_->procedure))
+            << i << "-" << j;
         length = 0.0;
         for (size_t m = 1; m < leg.size(); ++m) length += (leg[m] - leg[m - 1]).norm();
       }

@@ -25,6 +25,7 @@ using testing::AnalyticEye;
 using testing::fitted_model;
 using testing::grid_cover;
 using testing::GridCover;
+using testing::keeps_truth;
 
 class CoveragePlannerTest : public ::testing::Test {
  protected:
@@ -49,20 +50,14 @@ CoveragePlanner* CoveragePlannerTest::planner_ = nullptr;
 
 TEST_F(CoveragePlannerTest, EveryPointKeepsTheMarginFromTheTrueSphere) {
   const AnalyticEye eye;
-  const LensCone cone(config_->procedure.lens, config_->procedure.instrument_radius_mm);
   const TipPath path = planner_->path_from(0);
   ASSERT_GT(path.size(), 1000u);
+  // The tip sphere (radius 0.25) keeps 0.5 mm from the true retina, out of the lens cone and
+  // the trocar.
+  EXPECT_TRUE(keeps_truth(path, eye, config_->procedure));
   double closest = 1e9;
-  for (const PathPoint& p : path.points()) {
-    // The tip sphere (radius 0.25) keeps 0.5 mm from the true retina.
-    const double tip = eye.distance_inside(p.p) - config_->procedure.instrument_radius_mm;
-    closest = std::min(closest, tip);
-    EXPECT_GE(tip, config_->procedure.safety_margin_mm) << p.p.transpose();
-    EXPECT_FALSE(cone.blocks(p.p))
-        << p.p.transpose() << " layer " << p.layer << " kind " << static_cast<int>(p.kind);
-    EXPECT_GE(p.p.norm(), config_->procedure.trocar_end_depth_mm)
-        << p.p.transpose() << " layer " << p.layer << " kind " << static_cast<int>(p.kind);
-  }
+  for (const PathPoint& p : path.points())
+    closest = std::min(closest, eye.distance_inside(p.p) - config_->procedure.instrument_radius_mm);
   // The outer lines really follow the wall (not far inside it): they keep the boundary slack
   // (braking room) and the check's own sampling slack, no more.
   EXPECT_LT(closest,
@@ -157,11 +152,7 @@ TEST_F(CoveragePlannerTest, ReplanTracksANewModel) {
   EXPECT_EQ(planner.layer_count(), layers);
   EXPECT_EQ(planner.layer(3).spec.ring_fractions, fractions);
   EXPECT_GT(planner.layer(3).path.length_mm(), before);
-  const AnalyticEye eye;
-  for (const PathPoint& p : planner.layer(3).path.points()) {
-    EXPECT_GE(eye.distance_inside(p.p) - config_->procedure.instrument_radius_mm,
-              config_->procedure.safety_margin_mm);
-  }
+  EXPECT_TRUE(keeps_truth(planner.path_from(0), AnalyticEye{}, config_->procedure));
 }
 
 TEST_F(CoveragePlannerTest, ThePathFromALayerStartsWithTheTransferIntoIt) {
@@ -172,6 +163,7 @@ TEST_F(CoveragePlannerTest, ThePathFromALayerStartsWithTheTransferIntoIt) {
   for (const int l : {1, 5, planner_->layer_count() - 1}) {
     const TipPath from = planner_->path_from(l);
     ASSERT_GE(from.size(), 2u);
+    EXPECT_TRUE(keeps_truth(from, AnalyticEye{}, config_->procedure)) << "layer " << l;
     EXPECT_EQ(from[0].p, planner_->layer(l - 1).rounded.back()) << "layer " << l;
     size_t transfer = 0;
     while (transfer < from.size() && from[transfer].kind == PathKind::kTransfer) {
@@ -222,6 +214,7 @@ TEST_F(CoveragePlannerTest, AReplanInTwoPartsBuildsWhatTheWholeReplanBuilds) {
   for (int l = 0; l < whole.layer_count(); ++l)
     EXPECT_TRUE(same_points(parts.layer(l).rounded, whole.layer(l).rounded)) << "layer " << l;
   EXPECT_TRUE(same_points(parts.path_from(current), whole.path_from(current)));
+  EXPECT_TRUE(keeps_truth(parts.path_from(0), AnalyticEye{}, config_->procedure));
   // A plan from scratch leaves none pending.
   parts.replan_near(first, current, 0.05, true);
   ASSERT_TRUE(parts.refresh_pending());
@@ -333,13 +326,8 @@ TEST_F(CoveragePlannerTest,
       points_not_in(refreshed, reach.from_mm, refreshed.length_mm(), whole.layer(current).rounded);
   EXPECT_EQ(missing_ahead, 0) << "of " << ahead;
   EXPECT_GT(ahead, 200);
-  // And it keeps the margin from the true sphere.
-  const AnalyticEye eye;
-  for (size_t i = 0; i < refreshed.size(); ++i) {
-    if (refreshed.arc_mm(i) < reach.from_mm) continue;
-    ASSERT_GE(eye.distance_inside(refreshed[i].p) - config_->procedure.instrument_radius_mm,
-              config_->procedure.safety_margin_mm);
-  }
+  // And it keeps the truth: the margin from the true sphere, out of the lens and the trocar.
+  EXPECT_TRUE(keeps_truth(parts.path_from(0), AnalyticEye{}, config_->procedure));
 }
 
 TEST_F(CoveragePlannerTest, ReplanDesignsTheLaterLayersAfreshWhenTheBottomMoves) {
@@ -374,10 +362,7 @@ TEST_F(CoveragePlannerTest, ReplanDesignsTheLaterLayersAfreshWhenTheBottomMoves)
   const AnalyticEye eye;
   const LensCone cone(config_->procedure.lens, config_->procedure.instrument_radius_mm);
   const TipPath path = planner.path_from(keep - 1);
-  for (const PathPoint& p : path.points()) {
-    ASSERT_GE(eye.distance_inside(p.p) - config_->procedure.instrument_radius_mm,
-              config_->procedure.safety_margin_mm);
-  }
+  ASSERT_TRUE(keeps_truth(path, eye, config_->procedure));
   const double below_mm = kept_depths.back() + 0.5 * config_->procedure.cleaning_radius_mm;
   const GridCover cover =
       grid_cover(path, config_->procedure.cleaning_radius_mm, Eigen::Vector3d(-10.3, -10.3, 0.1),
@@ -408,6 +393,7 @@ TEST_F(CoveragePlannerTest, PlansAreTheSameOnAnyNumberOfThreads) {
   auto expect_same = [&](const char* when) {
     const CoveragePlanner& one = *planners[0];
     ASSERT_GT(one.layer_count(), 5) << when;
+    EXPECT_TRUE(keeps_truth(one.path_from(0), eye, config_->procedure)) << when;
     for (size_t k = 1; k < planners.size(); ++k) {
       const CoveragePlanner& other = *planners[k];
       ASSERT_EQ(other.layer_count(), one.layer_count()) << when << ", " << k + 1 << " threads";
@@ -467,15 +453,14 @@ TEST_F(CoveragePlannerTest, ABridgeFromRestByTheWallGoesAlongTheShellNotThroughT
   ASSERT_FALSE(bridge.empty());
   EXPECT_LT((bridge.back() - to).norm(), 1e-12);
   Eigen::Vector3d previous = from;
-  double closest_mm = 1e9;
   for (const Eigen::Vector3d& x : bridge) {
     EXPECT_LE((x - previous).norm(), 1.02 * step);  // chords projected onto a shell stretch
-    // On the truth: the tip sphere keeps the margin from the true sphere all the way.
-    closest_mm =
-        std::min(closest_mm, eye.distance_inside(x) - config_->procedure.instrument_radius_mm);
     previous = x;
   }
-  EXPECT_GE(closest_mm, config_->procedure.safety_margin_mm);
+  // On the truth: the tip sphere keeps the margin from the true sphere all the way.
+  std::vector<Eigen::Vector3d> from_rest{from};
+  from_rest.insert(from_rest.end(), bridge.begin(), bridge.end());
+  EXPECT_TRUE(keeps_truth(from_rest, eye, config_->procedure));
 }
 
 TEST_F(CoveragePlannerTest, CoverageGridClearsWhatTheTipPasses) {
@@ -513,6 +498,41 @@ TEST_F(CoveragePlannerTest, CoverageGridClearsWhatTheTipPasses) {
   grid.remaining(&left, nullptr);
   EXPECT_TRUE(left.empty());
   EXPECT_EQ(grid.mark_missed_by_tour(), 0);
+}
+
+// The truth check that every path test relies on fails, naming the point, on each of its rules.
+TEST(KeepsTruth, NamesTheFirstPointThatBreaksARule) {
+  const ProcedureConfig procedure;
+  const AnalyticEye eye;  // the sphere through the entry point, 10.74 mm in radius
+  const Eigen::Vector3d fine(0.0, 0.0, 10.0);
+  const Eigen::Vector3d lens_centre(procedure.lens.centre_mm[0], procedure.lens.centre_mm[1],
+                                    procedure.lens.centre_mm[2]);
+  EXPECT_TRUE(keeps_truth(std::vector<Eigen::Vector3d>{fine, fine}, eye, procedure));
+  auto failure = [&](const std::vector<Eigen::Vector3d>& points) {
+    const ::testing::AssertionResult result = keeps_truth(points, eye, procedure);
+    return result ? std::string("passed") : std::string(result.message());
+  };
+  // The tip sphere 0.23 mm from the retina, at the second point.
+  EXPECT_NE(failure({fine, Eigen::Vector3d(0.0, 0.0, 21.0)}).find("point 1 of 2"),
+            std::string::npos);
+  EXPECT_NE(failure({fine, Eigen::Vector3d(0.0, 0.0, 21.0)}).find("from the true retina"),
+            std::string::npos);
+  EXPECT_NE(failure({fine, lens_centre}).find("meets the lens"), std::string::npos);
+  EXPECT_NE(failure({Eigen::Vector3d(0.0, 0.0, 2.0), fine}).find("in the trocar"),
+            std::string::npos);
+  // Between two points that keep the rules, a middle that does not: across the lens cone, 5 mm
+  // along the lens's direction, the ends as near either side of the cone as the rules allow.
+  const Eigen::Vector3d in_cone = 5.0 * lens_centre.normalized();
+  double side_mm = 0.0;
+  while (side_mm < 8.0 && failure({in_cone + side_mm * Eigen::Vector3d::UnitY()}) != "passed")
+    side_mm += 0.1;
+  const Eigen::Vector3d side_a = in_cone + side_mm * Eigen::Vector3d::UnitY(),
+                        side_b = in_cone - side_mm * Eigen::Vector3d::UnitY();
+  ASSERT_EQ(failure({side_a}), "passed");
+  ASSERT_EQ(failure({side_b}), "passed");
+  EXPECT_NE(failure({side_a, side_b}).find("meets the lens (between this point and the next)"),
+            std::string::npos);
+  EXPECT_EQ(failure({}), "no points to check");
 }
 
 TEST(CoveragePlannerConfig, ALensClearanceThatCoversTheEntryPointIsAnErrorNamingIt) {

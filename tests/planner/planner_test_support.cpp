@@ -2,12 +2,53 @@
 
 #include "planner_test_support.hpp"
 
+#include "vitreo/core/lens_cone.hpp"
+
 #include <Eigen/Dense>
 #include <map>
+#include <sstream>
 #include <tuple>
 #include <vector>
 
 namespace vitreo::planner::testing {
+
+::testing::AssertionResult keeps_truth(const std::vector<Eigen::Vector3d>& points,
+                                       const AnalyticEye& eye, const ProcedureConfig& procedure) {
+  const LensCone cone(procedure.lens, procedure.instrument_radius_mm);
+  auto problem = [&](const Eigen::Vector3d& p) -> std::string {
+    std::ostringstream why;
+    const double tip_mm = eye.distance_inside(p) - procedure.instrument_radius_mm;
+    if (!(tip_mm >= procedure.safety_margin_mm)) {
+      why << "the tip sphere is " << tip_mm << " mm from the true retina";
+    } else if (cone.blocks(p)) {
+      why << "the instrument's ray meets the lens";
+    } else if (!(p.norm() >= procedure.trocar_end_depth_mm)) {
+      why << "the tip is " << p.norm() << " mm deep, in the trocar";
+    }
+    return why.str();
+  };
+  if (points.empty()) return ::testing::AssertionFailure() << "no points to check";
+  for (size_t i = 0; i < points.size(); ++i) {
+    std::string why = problem(points[i]);
+    if (why.empty() && i + 1 < points.size()) {
+      why = problem(0.5 * (points[i] + points[i + 1]));
+      if (!why.empty()) why += " (between this point and the next)";
+    }
+    if (!why.empty()) {
+      return ::testing::AssertionFailure() << "point " << i << " of " << points.size() << " at ("
+                                           << points[i].transpose() << "): " << why;
+    }
+  }
+  return ::testing::AssertionSuccess();
+}
+
+::testing::AssertionResult keeps_truth(const TipPath& path, const AnalyticEye& eye,
+                                       const ProcedureConfig& procedure) {
+  std::vector<Eigen::Vector3d> points;
+  points.reserve(path.size());
+  for (const PathPoint& p : path.points()) points.push_back(p.p);
+  return keeps_truth(points, eye, procedure);
+}
 
 double AnalyticEye::distance_inside(const Eigen::Vector3d& p) const {
   if ((semi_axes.array() == semi_axes.x()).all()) {

@@ -9,8 +9,12 @@
 #include <algorithm>
 #include <cmath>
 #include <functional>
+#include <vector>
+
+#include <gtest/gtest.h>
 
 #include "vitreo/core/bspline.hpp"
+#include "vitreo/core/config/procedure_config.hpp"
 #include "vitreo/core/geometry.hpp"
 #include "vitreo/core/retina_model.hpp"
 #include "vitreo/planner/tip_path.hpp"
@@ -36,6 +40,14 @@ struct AnalyticEye {
   /// spheroid a dense search over the surface).
   double distance_inside(const Eigen::Vector3d& p) const;
 };
+
+/// What every test of a path asserts on the truth: at each point and each segment's middle the
+/// tip sphere keeps the margin from the analytic eye, the instrument's ray stays out of the lens
+/// cone and the tip deeper than the trocar's end. Fails naming the first point that does not.
+::testing::AssertionResult keeps_truth(const std::vector<Eigen::Vector3d>& points,
+                                       const AnalyticEye& eye, const ProcedureConfig& procedure);
+::testing::AssertionResult keeps_truth(const TipPath& path, const AnalyticEye& eye,
+                                       const ProcedureConfig& procedure);
 
 /// The angle [rad] by which the path turns at its interior point i.
 inline double turn_rad(const TipPath& path, size_t i) {

@@ -157,16 +157,19 @@ TEST(SafeSurface, ClosestPointMatchesDenseSampling) {
   const SafeSurface dut(model, 3.719, 0.75);
   std::mt19937 rng(5);
   std::uniform_real_distribution<double> angle(-1.2, 1.2), gap(0.05, 2.5);
+  int compared = 0;
   for (int trial = 0; trial < 40; ++trial) {
     const double phi = angle(rng), psi = angle(rng);
     const double r = dut.bound_radius_mm(phi, psi);
     const Eigen::Vector3d p = (r - gap(rng)) * direction(phi, psi);
     const ClosestPoint c = dut.closest(p);
     if (c.on_fan) continue;
+    ++compared;
     const double oracle = dense_distance(dut, p);
     EXPECT_NEAR(c.distance_mm, oracle, 1e-6) << "p = " << p.transpose();
     EXPECT_LE(c.distance_mm, oracle + 1e-9);
   }
+  EXPECT_GE(compared, 20) << "too few points had their closest point on the spline itself";
 }
 
 TEST(SafeSurface, ACappedQueryIsExactWithinItsCapAndALowerBoundBeyond) {

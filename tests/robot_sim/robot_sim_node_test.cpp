@@ -256,6 +256,7 @@ TEST_F(SimNode, ScansCarryTheirExactTimeAndThePoseAtThatTime) {
   drain();
   ASSERT_GT(scans_.size(), 150u);
   int off_tick = 0;
+  size_t between_states = 0;
   for (const vitreo::oct_scan_t& scan : scans_) {
     EXPECT_EQ(scan.utime, std::llround((scan.seq + 1) * 1e6 / 700.0));
     off_tick += scan.utime % 1000 != 0;
@@ -269,6 +270,7 @@ TEST_F(SimNode, ScansCarryTheirExactTimeAndThePoseAtThatTime) {
       }
     }
     if (!before) continue;
+    ++between_states;
     const double dt = (after->utime - before->utime) * 1e-6,
                  s = (scan.utime - before->utime) * 1e-6;
     JointVector q{};
@@ -287,6 +289,7 @@ TEST_F(SimNode, ScansCarryTheirExactTimeAndThePoseAtThatTime) {
     }
   }
   EXPECT_GT(off_tick, 100);  // 700 Hz scans fall between 1 kHz ticks
+  EXPECT_GE(between_states + 2, scans_.size()) << "scans with no state on either side";
 }
 
 TEST_F(SimNode, TruthIsTheEyeModelsAtEveryTick) {
