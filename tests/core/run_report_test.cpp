@@ -67,6 +67,45 @@ TEST(RunReport, TakesThePathOfTheLayersAndOfTheTourAndKeepsTheSkipsAndFailures) 
   EXPECT_NE(report_json(report).find("\"tour_length_mm\": 121.25"), std::string::npos);
 }
 
+// A run that entered the true lens, or went back into the trocar, was reported a success (exit 0)
+// as long as the retina's margin was kept: the verdict is all three rules, from the log too.
+TEST(RunReport, TheTruthsVerdictNamesEveryRuleBroken) {
+  EXPECT_EQ(truth_violations(1.3, 1.7, false, 0.5), "");
+  EXPECT_EQ(truth_violations(0.499, 1.7, false, 0.5),
+            "the tip sphere came 0.499 mm from the true retina, within the margin of 0.500 mm");
+  EXPECT_EQ(truth_violations(1.3, -2.116, false, 0.5),
+            "the instrument entered the true lens (clearance -2.116 mm)");
+  EXPECT_EQ(truth_violations(1.3, 0.0, true, 0.5),
+            "the instrument entered the true lens (clearance 0.000 mm); the tip went back into "
+            "the trocar");
+  EXPECT_NE(truth_violations(std::nan(""), 1.7, false, 0.5), "");
+
+  const std::string path = ::testing::TempDir() + "run_report_truth.lcmlog";
+  {
+    lcm::LogFile log(path, "w");
+    ASSERT_TRUE(log.good());
+    for (int k = 0; k < 3; ++k) {
+      vitreo::sim_truth_t truth{};
+      truth.utime = 1000000 + 1000 * k;
+      truth.seq = k;
+      truth.min_tip_retina_distance_mm = 1.2;
+      truth.min_shaft_lens_clearance_mm = k == 2 ? -0.3 : 1.0;
+      truth.tip_in_trocar = k == 1;  // only for a moment
+      testing::write_event(&log, channels::kSimTruth, truth.utime, truth);
+    }
+  }
+  const RunReport report = report_from_log(path);
+  std::remove(path.c_str());
+  ASSERT_TRUE(report.have_truth);
+  EXPECT_TRUE(report.tip_entered_trocar);
+  EXPECT_DOUBLE_EQ(report.min_shaft_lens_clearance_mm, -0.3);
+  const std::string text = format_report(report, 0.5);
+  EXPECT_NE(text.find("closest to lens       -0.300 mm (true, shaft: VIOLATED)"), std::string::npos)
+      << text;
+  EXPECT_NE(text.find("the tip went back into it: VIOLATED"), std::string::npos) << text;
+  EXPECT_NE(report_json(report).find("\"tip_entered_trocar\": true"), std::string::npos);
+}
+
 // The operator's progress line (vitreo-ctl status, vitreo-world) in every phase.
 TEST(RunReport, ThePlannersProgressNamesThePhaseWhatIsLeftAndHowLongItTakes) {
   vitreo::planner_status_t s{};

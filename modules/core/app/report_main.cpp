@@ -34,11 +34,12 @@ int main(int argc, char** argv) {
       std::cerr << "vitreo-report: " << path << ": no SIM_TRUTH in the log (" << report.log_events
                 << " events): nothing to evaluate the run against\n";
     if (!report.log_damage.empty()) std::cerr << "vitreo-report: " << report.log_damage << "\n";
-    const bool safe =
-        report.have_truth && report.min_tip_retina_distance_mm >= config.procedure.safety_margin_mm;
+    const std::string violations = vitreo::truth_violations(
+        report.min_tip_retina_distance_mm, report.min_shaft_lens_clearance_mm,
+        report.tip_entered_trocar, config.procedure.safety_margin_mm);
+    const bool safe = report.have_truth && violations.empty();
     const bool done = report.final_supervisor_state == "DONE";
-    if (report.have_truth && !safe)
-      std::cerr << "vitreo-report: the true clearance to the retina fell below the margin\n";
+    if (report.have_truth && !safe) std::cerr << "vitreo-report: UNSAFE: " << violations << "\n";
     if (cli.is_set("require-done") && !done)
       std::cerr << "vitreo-report: the procedure did not finish\n";
     return safe && report.log_damage.empty() && (done || !cli.is_set("require-done")) ? 0 : 1;

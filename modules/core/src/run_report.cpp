@@ -108,6 +108,7 @@ RunReport report_from_log(const std::string& path) {
       r.have_truth = true;
       r.min_tip_retina_distance_mm = truth.min_tip_retina_distance_mm;
       r.min_shaft_lens_clearance_mm = truth.min_shaft_lens_clearance_mm;
+      r.tip_entered_trocar = r.tip_entered_trocar || truth.tip_in_trocar;
       r.cleared_fraction = truth.cleared_fraction;
     } else if (channel == channels::kRobotState) {
       if (bad(decode_checked(e->data, size, &state))) continue;
@@ -168,6 +169,26 @@ RunReport report_from_log(const std::string& path) {
   return r;
 }
 
+std::string truth_violations(double min_tip_retina_distance_mm, double min_shaft_lens_clearance_mm,
+                             bool tip_entered_trocar, double margin_mm) {
+  std::ostringstream out;
+  out.setf(std::ios::fixed);
+  out.precision(3);
+  const char* separator = "";
+  if (!(min_tip_retina_distance_mm >= margin_mm)) {
+    out << "the tip sphere came " << min_tip_retina_distance_mm
+        << " mm from the true retina, within the margin of " << margin_mm << " mm";
+    separator = "; ";
+  }
+  if (!(min_shaft_lens_clearance_mm > 0.0)) {
+    out << separator << "the instrument entered the true lens (clearance "
+        << min_shaft_lens_clearance_mm << " mm)";
+    separator = "; ";
+  }
+  if (tip_entered_trocar) out << separator << "the tip went back into the trocar";
+  return out.str();
+}
+
 std::string format_report(const RunReport& r, double margin_mm) {
   std::ostringstream out;
   out.setf(std::ios::fixed);
@@ -177,7 +198,10 @@ std::string format_report(const RunReport& r, double margin_mm) {
     out << "closest to retina     " << r.min_tip_retina_distance_mm << " mm (true; limit "
         << margin_mm << " mm: " << (r.min_tip_retina_distance_mm >= margin_mm ? "kept" : "VIOLATED")
         << ")\n";
-    out << "closest to lens       " << r.min_shaft_lens_clearance_mm << " mm (true, shaft)\n";
+    out << "closest to lens       " << r.min_shaft_lens_clearance_mm
+        << " mm (true, shaft: " << (r.min_shaft_lens_clearance_mm > 0.0 ? "kept" : "VIOLATED")
+        << ")\n";
+    if (r.tip_entered_trocar) out << "trocar                the tip went back into it: VIOLATED\n";
     out << "vitreous cleared      " << 100.0 * r.cleared_fraction
         << " % of the true working volume\n";
   }
@@ -215,6 +239,7 @@ std::string report_json(const RunReport& r) {
   out << "{\"robot_duration_s\": " << r.robot_duration_s
       << ", \"min_tip_retina_distance_mm\": " << r.min_tip_retina_distance_mm
       << ", \"min_shaft_lens_clearance_mm\": " << r.min_shaft_lens_clearance_mm
+      << ", \"tip_entered_trocar\": " << (r.tip_entered_trocar ? "true" : "false")
       << ", \"cleared_fraction\": " << r.cleared_fraction << ", \"final_supervisor_state\": \""
       << r.final_supervisor_state
       << "\", \"planner_complete\": " << (r.planner_complete ? "true" : "false")

@@ -105,8 +105,14 @@ int main(int argc, char** argv) {
     const auto wall_start = std::chrono::steady_clock::now();
     world.run_for(0.5);  // the mapper's first model and the supervisor's first status
     if (!world.operator_request(vitreo::operator_command_t::START, 2.0)) {
-      std::cerr << "vitreo-world: the supervisor refused START: "
-                << world.supervisor_status().reason_text << "\n";
+      const vitreo::supervisor_status_t& status = world.supervisor_status();
+      if (status.operator_reply_seq < 0) {
+        std::cerr << "vitreo-world: the supervisor did not answer START within 2 s: "
+                  << status.reason_text << "\n";
+      } else {
+        std::cerr << "vitreo-world: the supervisor refused START: " << status.operator_reply
+                  << "\n";
+      }
       return 1;
     }
     auto state_of = [&] { return world.supervisor_status().state; };
@@ -186,7 +192,10 @@ int main(int argc, char** argv) {
           world.planner()->failed_trajectories() == 1 ? "trajectory" : "trajectories",
           world.planner()->failed_at_splices(), world.planner()->later_splices());
     }
-    const bool safe = world.min_truth_distance_mm() >= config.procedure.safety_margin_mm;
-    return safe && state_of() == vitreo::supervisor_status_t::STATE_DONE ? 0 : 1;
+    const std::string violations =
+        vitreo::truth_violations(world.min_truth_distance_mm(), world.min_truth_lens_clearance_mm(),
+                                 world.tip_entered_trocar(), config.procedure.safety_margin_mm);
+    if (!violations.empty()) std::cerr << "vitreo-world: UNSAFE: " << violations << "\n";
+    return violations.empty() && state_of() == vitreo::supervisor_status_t::STATE_DONE ? 0 : 1;
   });
 }

@@ -21,6 +21,7 @@ struct RunReport {
   bool have_truth = false;
   double min_tip_retina_distance_mm = 0.0;
   double min_shaft_lens_clearance_mm = 0.0;
+  bool tip_entered_trocar = false;  // at any moment of the log
   double cleared_fraction = 0.0;
   std::string final_supervisor_state;  // empty if no status was logged
   std::vector<StateChange> supervisor_changes;
@@ -41,6 +42,12 @@ struct RunReport {
   /// (truncated or garbled; the events after it, if any, are not read).
   std::string log_damage;
 };
+
+/// What the ground truth of a whole run says was broken, "" if nothing: the tip sphere closer
+/// to the retina than the margin, the instrument in the lens, the tip back in the trocar. The
+/// verdict of vitreo-world and vitreo-report alike.
+std::string truth_violations(double min_tip_retina_distance_mm, double min_shaft_lens_clearance_mm,
+                             bool tip_entered_trocar, double margin_mm);
 
 /// Reads a log. Throws std::runtime_error naming the file if it cannot be read or holds no
 /// event at all (empty, or not an LCM log).
