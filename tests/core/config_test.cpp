@@ -177,6 +177,22 @@ TEST(SystemConfig, ALensAroundTheEntryPointIsAnErrorNamingItsKey) {
       << message;
 }
 
+TEST(SystemConfig, ALensOutsideTheEyeOrOfNoSizeIsAnErrorNamingItsKey) {
+  // Both ran a whole procedure to DONE with the instrument 2 mm inside the true lens: the planner
+  // and the supervisor keep out of the configured lens alone.
+  std::string message =
+      error_after_edit("    centre_mm: [5.780, 0.0, 5.808]", "    centre_mm: [50.0, 0.0, 50.0]");
+  EXPECT_TRUE(std::regex_search(
+      message, std::regex(R"(\.yaml:\d+: procedure\.lens\.centre_mm: lies 70\.7\d* mm from the )"
+                          R"(entry point, beyond the globe)")))
+      << message;
+  message = error_after_edit("    equatorial_radius_mm: 4.6", "    equatorial_radius_mm: 1e-300");
+  EXPECT_TRUE(std::regex_search(
+      message, std::regex(R"(\.yaml:\d+: procedure\.lens\.equatorial_radius_mm: expected a )"
+                          R"(number in \[2\.5, 6\.5\])")))
+      << message;
+}
+
 TEST(SystemConfig, UnknownKey) {
   const std::string message =
       error_after_edit("  confidence: 0.9999", "  colour: blue\n  confidence: 0.9999");
@@ -225,6 +241,37 @@ TEST(ConfigSection, NotYaml) {
     FAIL() << "no error";
   } catch (const config::Error& error) {
     EXPECT_NE(std::string(error.what()).find("broken.yaml:"), std::string::npos) << error.what();
+  }
+}
+
+// yaml-cpp read "seed: 010" as octal 8 and "0x10" as 16; an integer is decimal digits.
+TEST(ConfigSection, IntegersAreDecimalDigitsOnly) {
+  const config::Section s = config::Section::parse(
+      "a: 010\nb: +7\nc: -12\nd: 0x10\ne: 5.0\nf: 1e3\ng: ''\n", "inline.yaml");
+  EXPECT_EQ(s.integer("a", 0, 100), 10);
+  EXPECT_EQ(s.integer("b", 0, 100), 7);
+  EXPECT_EQ(s.integer("c", -100, 100), -12);
+  for (const char* key : {"d", "e", "f", "g"}) {
+    try {
+      s.integer(key, -100, 100);
+      ADD_FAILURE() << key << ": no error";
+    } catch (const config::Error& error) {
+      EXPECT_NE(std::string(error.what()).find(std::string(": ") + key + ": expected an integer"),
+                std::string::npos)
+          << error.what();
+    }
+  }
+}
+
+// A second document was ignored: "---" and keys after it changed nothing, without a word.
+TEST(ConfigSection, ASecondDocumentIsAnErrorNamingItsLine) {
+  try {
+    config::Section::parse("a: 1\nb: 2\n---\na: 5\n", "two.yaml");
+    FAIL() << "no error";
+  } catch (const config::Error& error) {
+    EXPECT_NE(std::string(error.what()).find("two.yaml:4: a second YAML document"),
+              std::string::npos)
+        << error.what();
   }
 }
 

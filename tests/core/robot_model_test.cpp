@@ -132,14 +132,19 @@ TEST(RobotModel, ErrorsNameTheFileAndTheJoint) {
     EXPECT_NE(message.find("roll"), std::string::npos) << message;
   }
   std::filesystem::remove(path);
-  // urdfdom refuses these itself, naming the joint only on stderr: the error names it.
+  // urdfdom refuses the first three itself, naming the joint only on stderr: the error names it.
   const std::string limit =
       "<limit lower=\"0.0\" upper=\"0.024\" velocity=\"0.010\" effort=\"0.050\"/>";
   const std::pair<const char*, const char*> bad_limits[] = {
       {"", "missing <limit>"},
       {"<limit lower=\"0.0\" upper=\"0.024\" effort=\"0.050\"/>", "<limit> has no velocity"},
       {"<limit lower=\"0.0\" upper=\"nan\" velocity=\"0.010\" effort=\"0.050\"/>",
-       "upper \"nan\" is not a finite number"}};
+       "upper \"nan\" is not a finite number"},
+      // These urdfdom takes, the missing limit as 0: the robot moved within [0, upper].
+      {"<limit lowr=\"0.0\" upper=\"0.024\" velocity=\"0.010\" effort=\"0.050\"/>",
+       "<limit> has no lower"},
+      {"<limit lower=\"0.0\" uper=\"0.024\" velocity=\"0.010\" effort=\"0.050\"/>",
+       "<limit> has no upper"}};
   for (const auto& [replacement, expected] : bad_limits) {
     const std::string bad = write_temp(replaced(text, limit, replacement), "badlimit");
     try {

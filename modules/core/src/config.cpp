@@ -2,6 +2,7 @@
 
 #include <yaml-cpp/yaml.h>
 
+#include <charconv>
 #include <cmath>
 #include <filesystem>
 #include <map>
@@ -66,6 +67,16 @@ void reject_duplicate_keys(const YAML::Node& node, const std::string& file,
   }
 }
 
+// The one document of a file: yaml-cpp's Load reads the first and ignores the rest, so a second
+// one (a stray "---" and keys after it) would be dropped without a word.
+YAML::Node only_document(const std::vector<YAML::Node>& documents, const std::string& name) {
+  if (documents.size() > 1) {
+    throw Error(name + ":" + std::to_string(documents[1].Mark().line + 1) +
+                ": a second YAML document (after '---'): a configuration is one mapping of keys");
+  }
+  return documents.empty() ? YAML::Node() : documents.front();
+}
+
 }  // namespace
 
 std::string format_number(double value) {
@@ -97,7 +108,7 @@ Section Section::parse(const std::string& text, const std::string& name,
   shared->directory = directory;
   YAML::Node root;
   try {
-    root = YAML::Load(text);
+    root = only_document(YAML::LoadAll(text), name);
   } catch (const YAML::Exception& error) {
     throw Error(name + ":" + std::to_string(error.mark.line + 1) +
                 ": not valid YAML: " + error.msg);
@@ -113,7 +124,7 @@ Section Section::load_file(const std::string& path) {
   }
   YAML::Node root;
   try {
-    root = YAML::LoadFile(path);
+    root = only_document(YAML::LoadAllFromFile(path), path);
   } catch (const YAML::BadFile&) {
     throw Error(path + ": cannot read configuration file");
   } catch (const YAML::Exception& error) {
@@ -217,7 +228,12 @@ int64_t Section::integer(const std::string& key, int64_t min, int64_t max) const
   const YAML::Node found = value(key);
   long long result = 0;
   const std::string range = "[" + std::to_string(min) + ", " + std::to_string(max) + "]";
-  if (!found.IsScalar() || !YAML::convert<long long>::decode(found, result)) {
+  // Decimal digits only, read as decimal: yaml-cpp reads 010 as octal 8 and 0x10 as 16.
+  const std::string digits = found.IsScalar() ? found.Scalar() : std::string();
+  const char* first = digits.data() + (!digits.empty() && digits[0] == '+' ? 1 : 0);
+  const char* last = digits.data() + digits.size();
+  const auto [end, error] = std::from_chars(first, last, result, 10);
+  if (!found.IsScalar() || first == last || error != std::errc() || end != last) {
     fail_value(key, "an integer in " + range);
   }
   if (result < min || result > max) fail_value(key, "an integer in " + range);

@@ -39,7 +39,7 @@ Eigen::Isometry3d to_isometry(const urdf::Pose& pose) {
 }
 
 // What is wrong with a joint's <limit> in the URDF text, or "" (the joint's element is looked
-// up by its name; the attributes that urdfdom needs must be finite numbers).
+// up by its name; its four attributes must be there, finite numbers).
 std::string limit_problem(const std::string& text, const std::string& name) {
   const std::regex element("<joint[^>]*name\\s*=\\s*\"" + name + "\"[^>]*>([\\s\\S]*?)</joint>");
   std::smatch joint;
@@ -48,16 +48,12 @@ std::string limit_problem(const std::string& text, const std::string& name) {
   std::smatch limit;
   if (!std::regex_search(body, limit, std::regex("<limit\\b[^>]*>"))) return "missing <limit>";
   const std::string tag = limit[0];
-  // urdfdom defaults the position limits to 0; velocity and effort it requires.
-  const std::pair<const char*, bool> attributes[] = {
-      {"lower", false}, {"upper", false}, {"velocity", true}, {"effort", true}};
-  for (const auto& [attribute, required] : attributes) {
+  // urdfdom requires velocity and effort, but defaults a missing lower or upper to 0: a
+  // misspelt `lowr=` left roll limited to [0, 3.14] without a word.
+  for (const char* attribute : {"lower", "upper", "velocity", "effort"}) {
     std::smatch value;
     const std::regex quoted(std::string("\\b") + attribute + "\\s*=\\s*\"([^\"]*)\"");
-    if (!std::regex_search(tag, value, quoted)) {
-      if (required) return std::string("<limit> has no ") + attribute;
-      continue;
-    }
+    if (!std::regex_search(tag, value, quoted)) return std::string("<limit> has no ") + attribute;
     char* end = nullptr;
     const std::string number = value[1];
     const double v = std::strtod(number.c_str(), &end);
@@ -113,6 +109,8 @@ RobotModel RobotModel::load(const std::string& urdf_path) {
            "joint '" + name + "': must be " + (want_prismatic ? "prismatic" : "revolute"));
     }
     if (!joint->limits) fail(urdf_path, "joint '" + name + "': missing <limit>");
+    if (const std::string problem = limit_problem(text.str(), name); !problem.empty())
+      fail(urdf_path, "joint '" + name + "': " + problem);
     const double scale = want_prismatic ? kMetresToMm : 1.0;
     JointLimits& limits = robot.limits_[static_cast<size_t>(j)];
     limits.lower = joint->limits->lower * scale;

@@ -15,9 +15,12 @@ LensConfig LensConfig::from_section(const config::Section& s) {
       std::sqrt(c.axis[0] * c.axis[0] + c.axis[1] * c.axis[1] + c.axis[2] * c.axis[2]);
   if (norm < 1e-9) s.fail("axis", "expected a non-zero direction");
   for (double& v : c.axis) v /= norm;
-  c.equatorial_radius_mm = s.positive("equatorial_radius_mm");
-  c.half_thickness_mm = s.positive("half_thickness_mm");
-  c.margin_mm = s.non_negative("margin_mm");
+  // Within the range of human lenses (infant to cataractous, 6-10.5 mm across, 3-5.5 mm thick):
+  // the planner and the supervisor keep out of this lens alone, so a typo here, a lens of
+  // 1e-300 mm, is the lens protection turned off.
+  c.equatorial_radius_mm = s.number("equatorial_radius_mm", 2.5, 6.5);
+  c.half_thickness_mm = s.number("half_thickness_mm", 1.0, 3.5);
+  c.margin_mm = s.number("margin_mm", 0.0, 3.0);
   return c;
 }
 
@@ -32,6 +35,18 @@ ProcedureConfig ProcedureConfig::from_section(const config::Section& s) {
   c.tip_acceleration_mm_s2 = s.number("tip_acceleration_mm_s2", 0.1, 1000.0);
   c.nominal_globe_radius_mm = s.number("nominal_globe_radius_mm", 5.0, 20.0);
   c.lens = LensConfig::from_section(s.section("lens"));
+  // The entry point is on the globe, so no point of the eye is further from it than the
+  // globe's diameter: a lens beyond that is not in this eye.
+  const double lens_distance_mm = std::sqrt(c.lens.centre_mm[0] * c.lens.centre_mm[0] +
+                                            c.lens.centre_mm[1] * c.lens.centre_mm[1] +
+                                            c.lens.centre_mm[2] * c.lens.centre_mm[2]);
+  if (!(lens_distance_mm <= 2.0 * c.nominal_globe_radius_mm)) {
+    s.section("lens").fail("centre_mm", "lies " + config::format_number(lens_distance_mm) +
+                                            " mm from the entry point, beyond the globe (" +
+                                            "2 x nominal_globe_radius_mm = " +
+                                            config::format_number(2.0 * c.nominal_globe_radius_mm) +
+                                            " mm)");
+  }
   // The lens cone's apex is the entry point (the origin): the lens, inflated by its margin and
   // the instrument radius, must leave it outside, or no cone exists (the nodes would stop at
   // start-up with an error naming no key).
