@@ -18,8 +18,10 @@
 // published 99.99 % band over the offsets, with and without the representation variance.
 #include <Eigen/Core>
 #include <algorithm>
+#include <cctype>
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
 #include <cstring>
 #include <fstream>
 #include <functional>
@@ -84,15 +86,42 @@ std::function<double(double, double)> oct_profile(const std::string& path, doubl
   std::ifstream in(path);
   std::vector<double> xs, ys;
   std::string line;
+  int line_number = 0;
+  // A field as a finite number, or (the file's "no segmentation", any case) NaN; anything else
+  // is an error naming the file and the line.
+  auto field_value = [&](const std::string& text, const char* what) {
+    std::string lower = text;
+    for (char& c : lower) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+    if (lower == "nan") return std::nan("");
+    char* end = nullptr;
+    const double value = std::strtod(text.c_str(), &end);
+    if (text.empty() || *end != '\0' || !std::isfinite(value)) {
+      std::fprintf(stderr, "%s:%d: %s '%s' is not a number\n", path.c_str(), line_number, what,
+                   text.c_str());
+      std::exit(2);
+    }
+    return value;
+  };
   while (std::getline(in, line)) {
+    ++line_number;
     if (line.empty() || line[0] == '#' || line[0] == 'a') continue;
     std::stringstream ss(line);
     std::string field;
     std::vector<std::string> f;
     while (std::getline(ss, field, ',')) f.push_back(field);
-    if (f.size() < 5 || f[4] == "nan") continue;
-    xs.push_back(std::stod(f[1]));
-    ys.push_back(1e-3 * std::stod(f[4]));
+    if (f.size() < 5) {
+      std::fprintf(stderr, "%s:%d: expected at least 5 comma-separated fields, got %zu\n",
+                   path.c_str(), line_number, f.size());
+      std::exit(2);
+    }
+    const double x_mm = field_value(f[1], "x_mm"), ilm_um = field_value(f[4], "ILM depth");
+    if (std::isnan(ilm_um)) continue;  // no segmentation of the ILM at this A-scan
+    if (std::isnan(x_mm)) {
+      std::fprintf(stderr, "%s:%d: an ILM depth at no x_mm\n", path.c_str(), line_number);
+      std::exit(2);
+    }
+    xs.push_back(x_mm);
+    ys.push_back(1e-3 * ilm_um);
   }
   if (xs.size() < 10) {
     std::fprintf(stderr, "cannot read the OCT profile %s\n", path.c_str());

@@ -59,7 +59,9 @@ TEST(CommandLine, AForgottenValueAndARepeatedOptionAreErrorsNamingThem) {
       {{"prog", "--config", "--quiet"}, "option --config needs a value, got the option --quiet"},
       {{"prog", "--iterations", "5", "--iterations", "6"}, "option --iterations given twice"},
       {{"prog", "--iterations=5", "--iterations", "6"}, "option --iterations given twice"},
-      {{"prog", "--quiet", "--quiet"}, "option --quiet given twice"}};
+      {{"prog", "--quiet", "--quiet"}, "option --quiet given twice"},
+      {{"prog", "--config="}, "--config: an empty value"},
+      {{"prog", "--config", ""}, "--config: an empty value"}};
   for (const auto& [args, expected] : cases) {
     CommandLine cli = make();
     std::string error;

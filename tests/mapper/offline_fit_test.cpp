@@ -4,6 +4,8 @@
 
 #include <gtest/gtest.h>
 
+#include <cstdio>
+
 #include <cmath>
 #include <random>
 #include <sstream>
@@ -82,6 +84,7 @@ TEST(OfflineFit, FilterAndBatchRecoverASyntheticGlobe) {
       psi += 0.05;
     }
     ScanRow s;
+    s.line = k + 2;  // after the header
     s.t_s = k / 700.0;
     s.phi_rad = phi;
     s.psi_rad = psi;
@@ -90,9 +93,19 @@ TEST(OfflineFit, FilterAndBatchRecoverASyntheticGlobe) {
     if (k % 1000 == 3) s.s_mm = 0.5;                           // spurious peaks
     scans.push_back(s);
   }
+  // A reading no eye gives: the filter's gate refuses it, the batch fit (which has no gate)
+  // refuses its radius.
+  ScanRow absurd = scans.back();
+  absurd.line = 20002;
+  absurd.z_mm = 1e300;
+  scans.push_back(absurd);
   for (double a = -0.3; a <= 0.3; a += 0.02) {
     for (double b = -0.3; b <= 0.3; b += 0.02) truth.push_back({a, b, r(a, b)});
   }
+  // What the fits must beat: the prior alone (a fit of no scan).
+  const OfflineFitResult prior_only = fit_scans(config, {}, OfflineFitOptions{});
+  const double prior_rms_um =
+      compare_with_truth(*prior_only.model, truth, config.procedure.confidence).rms_error_um;
   for (bool batch : {false, true}) {
     OfflineFitOptions options;
     options.batch = batch;
@@ -115,10 +128,25 @@ TEST(OfflineFit, FilterAndBatchRecoverASyntheticGlobe) {
             0u)
             << e.what();
       }
-      EXPECT_EQ(fit.scans_rejected, 20);  // the gate caught every spurious peak
+      EXPECT_EQ(fit.scans_rejected, 21);  // the gate caught every spurious peak, and the absurd
       EXPECT_EQ(fit.scans_used, 20000 - 400 - 20);
+      EXPECT_EQ(fit.first_rejected_line, 5);  // the first spurious peak, k = 3
+      EXPECT_NE(fit.first_rejection.find("the filter's gate refused it"), std::string::npos)
+          << fit.first_rejection;
+    } else {
+      EXPECT_EQ(fit.scans_rejected, 1);
+      EXPECT_EQ(fit.scans_used, 20000 - 400);
+      EXPECT_EQ(fit.first_rejected_line, 20002);
+      EXPECT_NE(fit.first_rejection.find("r = z_mm + s_mm = 1e+300 mm is no retina's"),
+                std::string::npos)
+          << fit.first_rejection;
     }
-    EXPECT_LT(report.rms_error_um, batch ? 300.0 : 15.0) << "batch " << batch;
+    // Measured 1.3 um (filter) and 21.2 um (batch: no gate, the spurious peaks pull it), the
+    // prior alone 139 um.
+    EXPECT_LT(report.rms_error_um, batch ? 60.0 : 15.0) << "batch " << batch;
+    EXPECT_LT(report.rms_error_um, 0.25 * prior_rms_um) << "batch " << batch;
+    std::printf("%s: rms %.1f um (the prior alone %.1f um)\n", batch ? "batch" : "filter",
+                report.rms_error_um, prior_rms_um);
     EXPECT_DOUBLE_EQ(report.bound_coverage, 1.0) << "batch " << batch;
     const std::string json = fit_report_json(fit, report);
     for (const char* key : {"rms_error_um", "max_error_um", "p9999_error_um", "bound_coverage",

@@ -218,6 +218,12 @@ bool CommandLine::parse(int argc, char** argv) {
       if (!complaint.empty()) return fail("--" + name + ": " + complaint);
     }
   }
+  // `--eye=` fell back to the configuration's eye and `--log=` recorded nothing, unsaid.
+  for (const auto& [name, value] : values_) {
+    if (specs_.at(name).takes_value && value.empty()) {
+      return fail("--" + name + ": an empty value (leave the option out for its default)");
+    }
+  }
   if (positional_.size() < positional_min_) {
     return fail("missing " + positional_name_ + " (see --help)");
   }

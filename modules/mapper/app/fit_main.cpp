@@ -46,9 +46,24 @@ int main(int argc, char** argv) {
       const std::string path = cli.get("truth");
       truth = vitreo::parse_truth_csv(vitreo::read_text_file(path), path);
     }
+    // Before the fit, which may take minutes: a report that cannot be written is known now.
+    std::ofstream json_file;
+    if (cli.is_set("json")) {
+      json_file.open(cli.get("json"));
+      if (!json_file) throw std::runtime_error("--json: cannot write " + cli.get("json"));
+    }
     vitreo::OfflineFitOptions options;
     options.batch = cli.is_set("batch");
     const vitreo::OfflineFitResult fit = vitreo::fit_scans(config, scans, options);
+    if (fit.scans_rejected > 0) {
+      std::cerr << "vitreo-fit: " << fit.scans_rejected << " A-scans rejected; the first at "
+                << input << ":" << fit.first_rejected_line << ": " << fit.first_rejection << "\n";
+    }
+    // A fit of no reading is the prior: nothing was fitted, and the report would hide it.
+    if (fit.scans_used == 0 && fit.scans_rejected > 0) {
+      throw std::runtime_error(input + ": none of its in-range A-scans could be used (" +
+                               std::to_string(fit.scans_rejected) + " rejected)");
+    }
     std::optional<vitreo::TruthReport> report;
     if (truth) {
       vitreo::check_truth_in_domain(*fit.model, *truth, cli.get("truth"));
@@ -57,11 +72,9 @@ int main(int argc, char** argv) {
     const std::string json = vitreo::fit_report_json(fit, report);
     std::cout << json << std::endl;
     if (cli.is_set("json")) {
-      const std::string path = cli.get("json");
-      std::ofstream out(path);
-      out << json << "\n";
-      out.flush();
-      if (!out) throw std::runtime_error("cannot write " + path);
+      json_file << json << "\n";
+      json_file.flush();
+      if (!json_file) throw std::runtime_error("--json: cannot write " + cli.get("json"));
     }
     return 0;
   });

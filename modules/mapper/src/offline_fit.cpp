@@ -8,6 +8,7 @@
 #include <map>
 #include <sstream>
 
+#include "vitreo/core/config.hpp"
 #include "vitreo/core/files.hpp"
 #include "vitreo/core/geometry.hpp"
 #include "vitreo/core/robot_model.hpp"
@@ -139,6 +140,7 @@ std::vector<ScanRow> parse_scans_csv(const std::string& text, const std::string&
   double last_t = -1e300;
   for (size_t r = 0; r < table.size(); ++r) {
     ScanRow row;
+    row.line = table.line(r);
     row.t_s = table.number(r, 0);
     if (row.t_s < last_t)
       table.fail(table.line(r), table.column_number(0), "t_s", "time goes backwards");
@@ -197,35 +199,69 @@ OfflineFitResult fit_scans(const SystemConfig& config, const std::vector<ScanRow
   const SplineGrid grid = reachable_grid(config, robot);
   OfflineFitResult out;
   RetinaMapper mapper(config.mapper, grid, config.procedure.confidence, config.seed);
+  auto outside_domain = [&](const ScanRow& s) {
+    std::ostringstream why;
+    why << "(phi, psi) = (" << s.phi_rad << ", " << s.psi_rad << ") rad lies outside the model's "
+        << "domain [" << grid.phi_min_rad << ", " << grid.phi_max_rad() << "] x ["
+        << grid.psi_min_rad << ", " << grid.psi_max_rad() << "] rad";
+    return why.str();
+  };
+  auto rejected = [&](const ScanRow& s, const std::string& why) {
+    ++out.scans_rejected;
+    if (out.first_rejected_line != 0) return;
+    out.first_rejected_line = s.line;
+    out.first_rejection = why;
+  };
   const auto start = std::chrono::steady_clock::now();
   if (!options.batch) {
     double last_t = 0.0;
     for (const ScanRow& s : scans) {
       last_t = s.t_s;
       if (!s.s_mm) {
-        mapper.add_out_of_range(s.t_s, s.phi_rad, s.psi_rad,
-                                s.z_mm + config.robot_sim.oct_range_mm);
+        if (mapper.add_out_of_range(s.t_s, s.phi_rad, s.psi_rad,
+                                    s.z_mm + config.robot_sim.oct_range_mm) ==
+            ScanOutcome::kInvalid) {
+          rejected(
+              s, grid.contains(s.phi_rad, s.psi_rad) ? "not a finite reading" : outside_domain(s));
+        }
         continue;
       }
-      mapper.add_scan(s.t_s, s.phi_rad, s.psi_rad, s.z_mm + *s.s_mm);
+      const ScanOutcome outcome = mapper.add_scan(s.t_s, s.phi_rad, s.psi_rad, s.z_mm + *s.s_mm);
+      if (outcome == ScanOutcome::kInvalid) {
+        rejected(s,
+                 grid.contains(s.phi_rad, s.psi_rad) ? "not a finite reading" : outside_domain(s));
+      } else if (outcome == ScanOutcome::kGated) {
+        rejected(s, "the filter's gate refused it: r = z_mm + s_mm = " +
+                        config::format_number(s.z_mm + *s.s_mm) +
+                        " mm lies too far from the model");
+      }
     }
     mapper.flush(last_t);
     out.fit_seconds =
         std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
     out.model = mapper.model();
     out.scans_used = mapper.counters().used;
-    out.scans_rejected = mapper.counters().gated + mapper.counters().invalid;
     out.scans_out_of_range = mapper.counters().out_of_range;
     return out;
   }
+  // The batch fit has no gate: a radius no eye has (a z_mm of 1e300) made its cost infinite
+  // and Ceres's report the only message. No point of the globe lies further from the entry
+  // point than its diameter; twice that bounds any eye the configuration could mean.
+  const double max_radius_mm = 4.0 * config.procedure.nominal_globe_radius_mm;
   std::vector<RangeScan> in;
   for (const ScanRow& s : scans) {
     if (!s.s_mm) {
       ++out.scans_out_of_range;
-    } else if (!grid.contains(s.phi_rad, s.psi_rad)) {
-      ++out.scans_rejected;
+      continue;
+    }
+    const double r_mm = s.z_mm + *s.s_mm;
+    if (!grid.contains(s.phi_rad, s.psi_rad)) {
+      rejected(s, outside_domain(s));
+    } else if (!(r_mm > 0.0 && r_mm <= max_radius_mm)) {
+      rejected(s, "r = z_mm + s_mm = " + config::format_number(r_mm) + " mm is no retina's (0, " +
+                      config::format_number(max_radius_mm) + "] mm");
     } else {
-      in.push_back({s.phi_rad, s.psi_rad, s.z_mm + *s.s_mm});
+      in.push_back({s.phi_rad, s.psi_rad, r_mm});
     }
   }
   BatchFitOptions bo;

@@ -27,6 +27,7 @@ struct ScanRow {
   double psi_rad = 0.0;
   double z_mm = 0.0;
   std::optional<double> s_mm;  // empty: out of range
+  int line = 0;                // in its file, for messages
 };
 
 struct TruthRow {
@@ -51,6 +52,9 @@ struct OfflineFitResult {
   int64_t scans_used = 0;
   int64_t scans_rejected = 0;  // gated by the filter, or unusable (outside the domain, non-finite)
   int64_t scans_out_of_range = 0;
+  /// The first rejected scan's line and why ("" if none was rejected), for the user to look at.
+  int first_rejected_line = 0;
+  std::string first_rejection;
   double fit_seconds = 0.0;  // wall time of the fit itself
 };
 
