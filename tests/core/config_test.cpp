@@ -193,6 +193,15 @@ TEST(SystemConfig, ALensOutsideTheEyeOrOfNoSizeIsAnErrorNamingItsKey) {
       << message;
 }
 
+TEST(SystemConfig, ARetractionIntoTheTrocarIsAnErrorNamingItsKey) {
+  const std::string message =
+      error_after_edit("  retract_depth_mm: 4.0", "  retract_depth_mm: 0.0");
+  EXPECT_TRUE(std::regex_search(
+      message, std::regex(R"(\.yaml:\d+: supervisor\.retract_depth_mm: must be at least )"
+                          R"(procedure\.trocar_end_depth_mm \(3\.5 mm\))")))
+      << message;
+}
+
 TEST(SystemConfig, UnknownKey) {
   const std::string message =
       error_after_edit("  confidence: 0.9999", "  colour: blue\n  confidence: 0.9999");
@@ -260,6 +269,18 @@ TEST(ConfigSection, IntegersAreDecimalDigitsOnly) {
                 std::string::npos)
           << error.what();
     }
+  }
+}
+
+TEST(ConfigSection, AKeyThatIsNoNameIsAnErrorNamingItsLine) {
+  const config::Section root = config::Section::parse("a:\n  b: 1\n  [c, d]: 2\n", "keys.yaml");
+  EXPECT_EQ(root.section("a").integer("b", 0, 9), 1);
+  try {
+    root.expect_done();
+    FAIL() << "no error";
+  } catch (const config::Error& error) {
+    EXPECT_EQ(std::string(error.what()),
+              "keys.yaml:3: a: a key that is a list or a mapping, not a name");
   }
 }
 

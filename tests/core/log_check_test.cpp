@@ -89,6 +89,29 @@ TEST(LogCheck, ASlowChannelsRateIsItsIntervalsNotACountInTheWindow) {
   }
 }
 
+// A log no longer than its skipped ends reported every channel at "0 Hz", saying not why.
+TEST(LogCheck, ALogShorterThanItsSkippedEndsSaysSoOnceRatherThanZeroHzEverywhere) {
+  const SystemConfig config =
+      load_system_config(std::string(VITREO_SOURCE_DIR) + "/config/default.yaml");
+  const std::string path = ::testing::TempDir() + "log_check_short.lcmlog";
+  {
+    lcm::LogFile log(path, "w");
+    ASSERT_TRUE(log.good());
+    vitreo::sim_truth_t truth{};
+    write_event(&log, channels::kSimTruth, 0, truth);
+    truth.seq = 1;
+    write_event(&log, channels::kSimTruth, 1'200'000, truth);  // 1.2 s < 1.0 + 0.5 s skipped
+  }
+  const auto stats = analyse_log(path, config, LogCheckOptions{});
+  const std::vector<std::string> problems = log_problems(stats, LogCheckOptions{});
+  ASSERT_FALSE(problems.empty());
+  EXPECT_EQ(problems.front(),
+            "the log is no longer than the 1.5 s its start and end skips leave out: no span to "
+            "measure rates over");
+  for (const std::string& p : problems) EXPECT_EQ(p.find(" Hz, expected"), std::string::npos) << p;
+  std::remove(path.c_str());
+}
+
 // RETINA_MODEL goes out at 20 Hz while the model changes and at 4 Hz while it does not: any
 // rate between the two is right, one outside them (by more than the tolerance) is reported.
 TEST(LogCheck, AChannelSentFasterWithNewsIsCheckedAgainstItsRange) {

@@ -159,6 +159,27 @@ TEST(RobotModel, ErrorsNameTheFileAndTheJoint) {
   }
 }
 
+// urdfdom says why it refuses a file only on stderr: "not a valid URDF (check_urdf explains
+// why)" was all the error said of a broken tag or a joint declared twice.
+TEST(RobotModel, WhatUrdfdomSaysOfABrokenFileIsInTheError) {
+  const std::string text = read(kUrdf);
+  const std::pair<std::string, std::string> broken[] = {
+      {replaced(text, "</robot>", "<link name=\"extra\">\n</robot>"), "(urdfdom: "},
+      {replaced(text, "<joint name=\"roll\"", "<joint name=\"phi\""), "phi"}};
+  for (const auto& [bad_text, expected] : broken) {
+    const std::string path = write_temp(bad_text, "urdfdom");
+    try {
+      RobotModel::load(path);
+      ADD_FAILURE() << "no error for " << expected;
+    } catch (const config::Error& error) {
+      const std::string message = error.what();
+      EXPECT_NE(message.find("(urdfdom: "), std::string::npos) << message;
+      EXPECT_NE(message.find(expected), std::string::npos) << message;
+    }
+    std::filesystem::remove(path);
+  }
+}
+
 // Limits and a mount that parse but make no sense for this robot. Wide direction limits made
 // the mapper's prior span millions of control points (a hang, gigabytes), and a beam turned
 // back ran a whole procedure on readings of the wrong side.

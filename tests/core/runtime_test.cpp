@@ -53,8 +53,6 @@ std::vector<char*> argv_of(std::vector<std::string>& args) {
   return argv;
 }
 
-// Ctrl-C arrives while the loop waits in LCM: the wait fails with EINTR, which is the shutdown
-// request and not an LCM failure (every node used to exit 1 on a clean stop).
 TEST(RateLoop, PeriodsBeyondOneSecondOrBelowOneMicrosecondAreRefused) {
   // A robot at x1e-7 would sleep 10^4 s between ticks, deaf to a shutdown; at x1e-300 the
   // period overflowed the clock and the loop ran flat out.
@@ -66,6 +64,8 @@ TEST(RateLoop, PeriodsBeyondOneSecondOrBelowOneMicrosecondAreRefused) {
   EXPECT_THROW(RateLoop(0.5, 1.0), std::invalid_argument);
 }
 
+// Ctrl-C arrives while the loop waits in LCM: the wait fails with EINTR, which is the shutdown
+// request and not an LCM failure (every node used to exit 1 on a clean stop).
 TEST(EventLoop, ASignalDuringTheWaitStopsTheLoopCleanly) {
   lcm::LCM lcm("memq://");
   install_shutdown_handlers();

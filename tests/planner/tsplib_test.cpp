@@ -317,6 +317,7 @@ TEST(TsplibMalformed, ErrorsNameTheLine) {
        "unsupported EDGE_WEIGHT_TYPE 'MAN_2D'"},
       {"unknown keyword", header + "CAPACITY : 10\n", 5, "unknown or unsupported keyword CAPACITY"},
       {"missing colon", "NAME bad\n", 1, "expected 'KEYWORD : value'"},
+      {"empty file", "", 1, "empty file"},
       {"no data", header + "EOF\n", 5, "missing NODE_COORD_SECTION"},
       {"no TYPE",
        "NAME : bad\nDIMENSION : 3\nEDGE_WEIGHT_TYPE : EUC_2D\nNODE_COORD_SECTION\n1 0 0\n2 1 "

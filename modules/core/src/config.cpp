@@ -304,6 +304,11 @@ std::array<double, 3> Section::vector3(const std::string& key) const {
 
 void Section::expect_done() const {
   for (const auto& entry : *node_) {
+    if (!entry.first.IsScalar()) {  // "[a, b]: 1" named itself "procedure.: unknown key"
+      throw Error(shared_->file + ":" + std::to_string(entry.first.Mark().line + 1) + ": " +
+                  (prefix_.empty() ? "a key" : prefix_ + ": a key") +
+                  " that is a list or a mapping, not a name");
+    }
     const std::string key = entry.first.Scalar();
     const std::string path = dotted(key);
     if (!shared_->read_keys.count(path)) {

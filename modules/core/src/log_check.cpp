@@ -2,6 +2,7 @@
 
 #include <lcm/lcm-cpp.hpp>
 
+#include <algorithm>
 #include <cmath>
 #include <set>
 #include <sstream>
@@ -126,6 +127,7 @@ std::vector<ChannelLogStats> analyse_log(const std::string& path, const SystemCo
       ChannelLogStats missing;
       missing.channel = channel;
       missing.expected_rate_hz = rate * options.speed_factor;
+      missing.rate_measured = window_end > window_start;
       result.push_back(missing);
     }
   }
@@ -150,6 +152,7 @@ std::vector<ChannelLogStats> analyse_log(const std::string& path, const SystemCo
     if (in_window >= 2 && last_s > first_s) {
       entry.stats.rate_hz = static_cast<double>(in_window - 1) / (last_s - first_s);
     }
+    entry.stats.rate_measured = window_end > window_start;
     result.push_back(entry.stats);
   }
   return result;
@@ -161,6 +164,15 @@ std::vector<std::string> log_problems(const std::vector<ChannelLogStats>& stats,
     throw std::invalid_argument("log check options: " + error);
   }
   std::vector<std::string> problems;
+  // Every channel at "0 Hz" said nothing of why: no span was left to measure rates over.
+  const bool rates_measured = std::all_of(stats.begin(), stats.end(),
+                                          [](const ChannelLogStats& s) { return s.rate_measured; });
+  if (!rates_measured) {
+    std::ostringstream p;
+    p << "the log is no longer than the " << options.skip_start_s + options.skip_end_s
+      << " s its start and end skips leave out: no span to measure rates over";
+    problems.push_back(p.str());
+  }
   for (const ChannelLogStats& s : stats) {
     std::ostringstream p;
     if (s.messages == 0) {
@@ -172,7 +184,7 @@ std::vector<std::string> log_problems(const std::vector<ChannelLogStats>& stats,
       p << s.channel << ": " << s.out_of_order << " messages out of order";
     } else if (s.sequence_gaps > 0) {
       p << s.channel << ": " << s.sequence_gaps << " messages missing (sequence gaps)";
-    } else if (s.expected_rate_hz > 0.0) {
+    } else if (s.expected_rate_hz > 0.0 && rates_measured) {
       const double floor = s.slowest_rate_hz > 0.0 ? s.slowest_rate_hz : s.expected_rate_hz;
       const bool varies = floor < s.expected_rate_hz;
       if (s.rate_hz < floor * (1.0 - options.rate_tolerance) ||

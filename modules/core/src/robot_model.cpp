@@ -1,9 +1,11 @@
 #include "vitreo/core/robot_model.hpp"
 
+#include <console_bridge/console.h>
 #include <urdf_model/model.h>
 #include <urdf_parser/urdf_parser.h>
 
 #include <algorithm>
+#include <cctype>
 #include <cmath>
 #include <cstdlib>
 #include <fstream>
@@ -26,6 +28,34 @@ const char* const kJointNames[kNumJoints] = {"phi", "psi", "roll", "insertion"};
 [[noreturn]] void fail(const std::string& file, const std::string& what) {
   throw config::Error(file + ": " + what);
 }
+
+// urdfdom says why it refuses a file only through console_bridge, on stderr: its errors are kept
+// for the message while it parses (its other messages go to the console as before).
+class UrdfErrors : public console_bridge::OutputHandler {
+ public:
+  UrdfErrors() { console_bridge::useOutputHandler(this); }
+  ~UrdfErrors() override { console_bridge::restorePreviousOutputHandler(); }
+  UrdfErrors(const UrdfErrors&) = delete;
+  UrdfErrors& operator=(const UrdfErrors&) = delete;
+
+  void log(const std::string& text, console_bridge::LogLevel level, const char* file,
+           int line) override {
+    if (level < console_bridge::CONSOLE_BRIDGE_LOG_ERROR) {
+      console_.log(text, level, file, line);
+      return;
+    }
+    std::string clean = text;
+    while (!clean.empty() && std::isspace(static_cast<unsigned char>(clean.back())))
+      clean.pop_back();
+    text_ += (text_.empty() ? "" : "; ") + clean;
+  }
+  /// " (urdfdom: ...)", or "" if it said nothing.
+  std::string said() const { return text_.empty() ? "" : " (urdfdom: " + text_ + ")"; }
+
+ private:
+  console_bridge::OutputHandlerSTD console_;
+  std::string text_;
+};
 
 Eigen::Isometry3d to_isometry(const urdf::Pose& pose) {
   Eigen::Isometry3d t = Eigen::Isometry3d::Identity();
@@ -73,18 +103,21 @@ RobotModel RobotModel::load(const std::string& urdf_path) {
   if (!in) fail(urdf_path, "cannot read the robot description");
   std::stringstream text;
   text << in.rdbuf();
+  UrdfErrors urdf_errors;
   const urdf::ModelInterfaceSharedPtr model = urdf::parseURDF(text.str());
   if (!model) {
-    // urdfdom says why only on stderr. A missing joint usually breaks the tree too, and it
-    // refuses a joint without a usable <limit>: name the joint rather than the symptom.
+    // A missing joint usually breaks the tree too, and urdfdom refuses a joint without a usable
+    // <limit>: name the joint rather than the symptom, and say what urdfdom said.
     for (const char* name : kJointNames) {
       const std::regex declared(std::string("<joint[^>]*name\\s*=\\s*\"") + name + "\"");
       if (!std::regex_search(text.str(), declared))
-        fail(urdf_path, std::string("joint '") + name + "': missing");
+        fail(urdf_path, std::string("joint '") + name + "': missing" + urdf_errors.said());
       if (const std::string problem = limit_problem(text.str(), name); !problem.empty())
         fail(urdf_path, std::string("joint '") + name + "': " + problem);
     }
-    fail(urdf_path, "not a valid URDF (check_urdf explains why)");
+    fail(urdf_path, "not a valid URDF" + (urdf_errors.said().empty()
+                                              ? std::string(" (check_urdf explains why)")
+                                              : urdf_errors.said()));
   }
 
   // Also those off both chains: a moving part the kinematics ignore is no robot it describes.

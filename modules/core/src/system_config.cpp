@@ -15,7 +15,14 @@ SystemConfig load_system_config(const std::string& path) {
   c.mapper = MapperConfig::from_section(mapper);
   const config::Section planner = root.section("planner");
   c.planner = PlannerConfig::from_section(planner);
-  c.supervisor = SupervisorConfig::from_section(root.section("supervisor"));
+  const config::Section supervisor = root.section("supervisor");
+  c.supervisor = SupervisorConfig::from_section(supervisor);
+  // A retraction into the trocar was raised to its end without a word.
+  if (c.supervisor.retract_depth_mm < c.procedure.trocar_end_depth_mm) {
+    supervisor.fail("retract_depth_mm", "must be at least procedure.trocar_end_depth_mm (" +
+                                            config::format_number(c.procedure.trocar_end_depth_mm) +
+                                            " mm): the tip stays deeper than the trocar's end");
+  }
   // The robot follows its newest setpoint's velocity until its own watchdog holds it: a
   // supervisor that sends nothing for a while (descheduled) leaves it coasting that long.
   c.supervisor.check.command_coast_s =

@@ -45,9 +45,12 @@ RetinaMapper::RetinaMapper(const MapperConfig& config, const SplineGrid& grid, d
   if (options.process_noise_mm2_per_s > 0.0) {
     if (grid.size() > config.max_dense_control_points) {
       throw std::invalid_argument(
-          "mapper: process noise needs the dense covariance form, limited to " +
+          "mapper.process_noise_mm2_per_s > 0 needs the dense covariance form, limited to "
+          "mapper.max_dense_control_points = " +
           std::to_string(config.max_dense_control_points) + " control points; this grid has " +
-          std::to_string(grid.size()) + " (raise knot_spacing_mm or max_dense_control_points)");
+          std::to_string(grid.size()) +
+          " (raise mapper.knot_spacing_mm or mapper.max_dense_control_points, or set the "
+          "process noise to 0)");
     }
     filter_ = std::make_unique<DenseCovarianceFilter>(grid, options, prior_);
   } else {

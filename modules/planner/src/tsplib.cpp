@@ -227,6 +227,7 @@ class Parser {
         fail("unknown or unsupported keyword " + key);
       }
     }
+    if (line_number_ == 0) throw TsplibError(source_, 1, "empty file: no TSPLIB instance");
     if (!have_type) fail("missing TYPE");
     if (!have_dimension) fail("missing DIMENSION");
     if (!have_weight_type) fail("missing EDGE_WEIGHT_TYPE");

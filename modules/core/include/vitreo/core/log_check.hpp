@@ -19,6 +19,7 @@ struct ChannelLogStats {
   int64_t sensor_dropouts = 0;    // OCT_SCAN seqs the simulator reports lost by the sensor
   int64_t out_of_order = 0;       // sequence number not above the previous one
   double rate_hz = 0.0;           // intervals in the log less its skipped ends (wall time)
+  bool rate_measured = true;      // false: the skipped ends leave no span of the log
   double expected_rate_hz = 0.0;  // 0: event driven, no rate to check
   double slowest_rate_hz = 0.0;   // a channel sent faster when there is news: its floor (0: none)
   std::string first_failure;
@@ -49,7 +50,8 @@ std::vector<ChannelLogStats> analyse_log(const std::string& path, const SystemCo
                                          std::string* damage = nullptr);
 
 /// Problems in the stats (empty if none): a missing periodic channel, a rate out of
-/// tolerance, a gap, a reordering, a decode failure. Throws std::invalid_argument if
+/// tolerance (or, once, a log too short to measure rates over), a gap, a reordering, a decode
+/// failure. Throws std::invalid_argument if
 /// options.check() finds a problem.
 std::vector<std::string> log_problems(const std::vector<ChannelLogStats>& stats,
                                       const LogCheckOptions& options);
