@@ -45,6 +45,13 @@ std::string error_after_edit(const std::string& from, const std::string& to) {
   return message;
 }
 
+// Edits default.yaml and expects its load to fail with a message matching `pattern`.
+void expect_error_after_edit(const std::string& from, const std::string& to,
+                             const std::string& pattern) {
+  const std::string message = error_after_edit(from, to);
+  EXPECT_TRUE(std::regex_search(message, std::regex(pattern))) << message;
+}
+
 TEST(SystemConfig, DefaultFileLoads) {
   const SystemConfig c = load_system_config(kSource + "/config/default.yaml");
   EXPECT_EQ(c.procedure.safety_margin_mm, 0.5);
@@ -180,26 +187,18 @@ TEST(SystemConfig, ALensAroundTheEntryPointIsAnErrorNamingItsKey) {
 TEST(SystemConfig, ALensOutsideTheEyeOrOfNoSizeIsAnErrorNamingItsKey) {
   // Both ran a whole procedure to DONE with the instrument 2 mm inside the true lens: the planner
   // and the supervisor keep out of the configured lens alone.
-  std::string message =
-      error_after_edit("    centre_mm: [5.780, 0.0, 5.808]", "    centre_mm: [50.0, 0.0, 50.0]");
-  EXPECT_TRUE(std::regex_search(
-      message, std::regex(R"(\.yaml:\d+: procedure\.lens\.centre_mm: lies 70\.7\d* mm from the )"
-                          R"(entry point, beyond the globe)")))
-      << message;
-  message = error_after_edit("    equatorial_radius_mm: 4.6", "    equatorial_radius_mm: 1e-300");
-  EXPECT_TRUE(std::regex_search(
-      message, std::regex(R"(\.yaml:\d+: procedure\.lens\.equatorial_radius_mm: expected a )"
-                          R"(number in \[2\.5, 6\.5\])")))
-      << message;
+  expect_error_after_edit("    centre_mm: [5.780, 0.0, 5.808]", "    centre_mm: [50.0, 0.0, 50.0]",
+                          R"(\.yaml:\d+: procedure\.lens\.centre_mm: lies 70\.7\d* mm from the )"
+                          R"(entry point, beyond the globe)");
+  expect_error_after_edit("    equatorial_radius_mm: 4.6", "    equatorial_radius_mm: 1e-300",
+                          R"(\.yaml:\d+: procedure\.lens\.equatorial_radius_mm: expected a )"
+                          R"(number in \[2\.5, 6\.5\])");
 }
 
 TEST(SystemConfig, ARetractionIntoTheTrocarIsAnErrorNamingItsKey) {
-  const std::string message =
-      error_after_edit("  retract_depth_mm: 4.0", "  retract_depth_mm: 0.0");
-  EXPECT_TRUE(std::regex_search(
-      message, std::regex(R"(\.yaml:\d+: supervisor\.retract_depth_mm: must be at least )"
-                          R"(procedure\.trocar_end_depth_mm \(3\.5 mm\))")))
-      << message;
+  expect_error_after_edit("  retract_depth_mm: 4.0", "  retract_depth_mm: 0.0",
+                          R"(\.yaml:\d+: supervisor\.retract_depth_mm: must be at least )"
+                          R"(procedure\.trocar_end_depth_mm \(3\.5 mm\))");
 }
 
 TEST(SystemConfig, UnknownKey) {

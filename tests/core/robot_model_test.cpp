@@ -37,6 +37,21 @@ std::string replaced(std::string text, const std::string& from, const std::strin
   return text;
 }
 
+/// The error of loading text as the URDF (from a temporary file, named in `*path` if given),
+/// or "" if it loads.
+std::string load_error(const std::string& text, std::string* path = nullptr) {
+  const std::string file = write_temp(text, "broken");
+  if (path != nullptr) *path = file;
+  std::string message;
+  try {
+    RobotModel::load(file);
+  } catch (const config::Error& error) {
+    message = error.what();
+  }
+  std::filesystem::remove(file);
+  return message;
+}
+
 TEST(RobotModel, DefaultUrdfReproducesTheDirectionFormula) {
   const RobotModel robot = RobotModel::load(kUrdf);
   std::mt19937_64 rng(1);
@@ -122,16 +137,10 @@ TEST(RobotModel, MovingAJointInTheUrdfMovesTheTip) {
 
 TEST(RobotModel, ErrorsNameTheFileAndTheJoint) {
   const std::string text = read(kUrdf);
-  const std::string path = write_temp(replaced(text, "name=\"roll\"", "name=\"rol\""), "bad");
-  try {
-    RobotModel::load(path);
-    ADD_FAILURE() << "no error";
-  } catch (const config::Error& error) {
-    const std::string message = error.what();
-    EXPECT_NE(message.find(path), std::string::npos) << message;
-    EXPECT_NE(message.find("roll"), std::string::npos) << message;
-  }
-  std::filesystem::remove(path);
+  std::string path;
+  const std::string message = load_error(replaced(text, "name=\"roll\"", "name=\"rol\""), &path);
+  EXPECT_NE(message.find(path), std::string::npos) << message;
+  EXPECT_NE(message.find("roll"), std::string::npos) << message;
   // urdfdom refuses the first three itself, naming the joint only on stderr: the error names it.
   const std::string limit =
       "<limit lower=\"0.0\" upper=\"0.024\" velocity=\"0.010\" effort=\"0.050\"/>";
@@ -146,16 +155,9 @@ TEST(RobotModel, ErrorsNameTheFileAndTheJoint) {
       {"<limit lower=\"0.0\" uper=\"0.024\" velocity=\"0.010\" effort=\"0.050\"/>",
        "<limit> has no upper"}};
   for (const auto& [replacement, expected] : bad_limits) {
-    const std::string bad = write_temp(replaced(text, limit, replacement), "badlimit");
-    try {
-      RobotModel::load(bad);
-      ADD_FAILURE() << "no error for " << replacement;
-    } catch (const config::Error& error) {
-      const std::string message = error.what();
-      EXPECT_NE(message.find("joint 'insertion': "), std::string::npos) << message;
-      EXPECT_NE(message.find(expected), std::string::npos) << message;
-    }
-    std::filesystem::remove(bad);
+    const std::string message = load_error(replaced(text, limit, replacement));
+    EXPECT_NE(message.find("joint 'insertion': "), std::string::npos) << message;
+    EXPECT_NE(message.find(expected), std::string::npos) << message;
   }
 }
 
@@ -167,16 +169,9 @@ TEST(RobotModel, WhatUrdfdomSaysOfABrokenFileIsInTheError) {
       {replaced(text, "</robot>", "<link name=\"extra\">\n</robot>"), "(urdfdom: "},
       {replaced(text, "<joint name=\"roll\"", "<joint name=\"phi\""), "phi"}};
   for (const auto& [bad_text, expected] : broken) {
-    const std::string path = write_temp(bad_text, "urdfdom");
-    try {
-      RobotModel::load(path);
-      ADD_FAILURE() << "no error for " << expected;
-    } catch (const config::Error& error) {
-      const std::string message = error.what();
-      EXPECT_NE(message.find("(urdfdom: "), std::string::npos) << message;
-      EXPECT_NE(message.find(expected), std::string::npos) << message;
-    }
-    std::filesystem::remove(path);
+    const std::string message = load_error(bad_text);
+    EXPECT_NE(message.find("(urdfdom: "), std::string::npos) << message;
+    EXPECT_NE(message.find(expected), std::string::npos) << message;
   }
 }
 
@@ -210,15 +205,9 @@ TEST(RobotModel, NonsenseForAnRcmRobotIsAnErrorNamingTheJoint) {
   for (const auto& [edit, expected] : cases) {
     const std::string edited = replaced(text, edit.first, edit.second);
     ASSERT_NE(edited, text) << edit.first << " is not in " << kUrdf;
-    const std::string bad = write_temp(edited, "nonsense");
-    try {
-      RobotModel::load(bad);
-      ADD_FAILURE() << "no error for " << edit.second;
-    } catch (const config::Error& error) {
-      EXPECT_NE(std::string(error.what()).find(bad + ": " + expected), std::string::npos)
-          << error.what();
-    }
-    std::filesystem::remove(bad);
+    std::string path;
+    const std::string message = load_error(edited, &path);
+    EXPECT_NE(message.find(path + ": " + expected), std::string::npos) << message;
   }
   // A beam tilted within the allowance loads.
   const std::string tilted = write_temp(
