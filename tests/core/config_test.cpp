@@ -81,6 +81,19 @@ TEST(SystemConfig, AFileThatCannotBeReadIsNamedWithItsCause) {
   std::filesystem::remove_all(dir);
 }
 
+// vitreo-record and vitreo-world --log truncated an existing log without a word.
+TEST(Files, AnExistingLogIsKeptUnlessOverwritingIsAsked) {
+  const std::string dir = ::testing::TempDir() + "vitreo_new_log_" + std::to_string(::getpid());
+  std::filesystem::create_directories(dir);
+  const std::string log = dir + "/run.lcmlog";
+  EXPECT_EQ(new_log_problem(log, false), "");
+  std::ofstream(log) << "a record";
+  EXPECT_EQ(new_log_problem(log, false), log + ": exists already (give --force to overwrite it)");
+  EXPECT_EQ(new_log_problem(log, true), "");
+  EXPECT_EQ(new_log_problem(dir, true), dir + ": a directory, not a log file");
+  std::filesystem::remove_all(dir);
+}
+
 TEST(SystemConfig, MisspeltKeyNamesFileLineAndKey) {
   const std::string message =
       error_after_edit("  safety_margin_mm: 0.5", "  safety_margin_mn: 0.5");

@@ -2,8 +2,10 @@
 // that a recorder descheduled for a moment loses nothing (see log_recorder.hpp). Stops on
 // SIGINT/SIGTERM, flushes, and prints what it recorded per channel.
 #include <cstdio>
+#include <stdexcept>
 #include <string>
 
+#include "vitreo/core/files.hpp"
 #include "vitreo/core/log_recorder.hpp"
 #include "vitreo/core/node_cli.hpp"
 #include "vitreo/core/node_runtime.hpp"
@@ -16,10 +18,16 @@ int main(int argc, char** argv) {
     cli.option("channels", "channels to record (LCM regular expression)", ".*");
     cli.option("queue", "messages held while the recorder waits for the CPU", "65536");
     cli.flag("quiet", "print only errors");
+    cli.flag("force", "overwrite LOG if it exists");
     cli.check_number("queue", vitreo::NumberRule::whole_number(1.0, 1e8));
     cli.allow_positional("LOG", "the log file to create", 1, 1);
     if (!cli.parse(argc, argv)) return cli.exit_code();
     const int64_t queue = cli.get_whole("queue");
+    if (const std::string problem =
+            vitreo::new_log_problem(cli.positional()[0], cli.is_set("force"));
+        !problem.empty()) {
+      throw std::runtime_error(problem);
+    }
     vitreo::install_shutdown_handlers();
     auto lcm = vitreo::open_lcm(cli.get("lcm-url"), "vitreo-record");
     if (!lcm) return 1;

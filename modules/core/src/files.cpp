@@ -19,4 +19,12 @@ std::string why_unreadable(const std::string& path) {
   return "";
 }
 
+std::string new_log_problem(const std::string& path, bool overwrite) {
+  struct stat info {};
+  if (::stat(path.c_str(), &info) != 0) return "";  // nothing there (creating it may still fail)
+  if (S_ISDIR(info.st_mode)) return path + ": a directory, not a log file";
+  if (!overwrite) return path + ": exists already (give --force to overwrite it)";
+  return "";
+}
+
 }  // namespace vitreo

@@ -12,6 +12,7 @@
 #include <regex>
 
 #include "vitreo/core/channel_registry.hpp"
+#include "vitreo/core/files.hpp"
 #include "vitreo/core/node_cli.hpp"
 #include "vitreo/core/node_runtime.hpp"
 #include "vitreo/core/run_report.hpp"
@@ -52,6 +53,7 @@ int main(int argc, char** argv) {
     cli.option("eye", "eye preset (default: the configuration's robot_sim.eye)", "");
     cli.seed_option("seed (default: the configuration's seed)");
     cli.option("log", "record every message to this LCM log", "");
+    cli.flag("force", "overwrite the --log file if it exists");
     cli.option("log-channels",
                "record only channels matching this regular expression (ECMAScript, whole name)",
                ".*");
@@ -70,6 +72,10 @@ int main(int argc, char** argv) {
     const double progress_s = cli.get_number("progress");
 
     // Checked before anything is built or a log file is created (and so truncated).
+    if (const std::string problem = vitreo::new_log_problem(cli.get("log"), cli.is_set("force"));
+        cli.is_set("log") && !problem.empty()) {
+      throw std::invalid_argument("--log: " + problem);
+    }
     std::regex wanted;
     try {
       wanted = std::regex(cli.get("log-channels"));

@@ -1,6 +1,7 @@
 #pragma once
 // Why a file given as input cannot be read, so that an error can name the cause: a missing
-// file, a directory given where a file belongs, or one without read permission.
+// file, a directory given where a file belongs, or one without read permission; and why a log
+// to be recorded may not be created.
 
 #include <string>
 
@@ -10,5 +11,10 @@ namespace vitreo {
 /// "a directory, not a file", "not a regular file" or the system's reason (e.g. "Permission
 /// denied").
 std::string why_unreadable(const std::string& path);
+
+/// "" if a log may be recorded to `path`: nothing is there, or `overwrite` and it is not a
+/// directory; else why not, naming the path (a run's record is not lost unasked: lcm-logger
+/// refuses an existing file too).
+std::string new_log_problem(const std::string& path, bool overwrite);
 
 }  // namespace vitreo
