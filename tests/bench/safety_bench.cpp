@@ -19,6 +19,7 @@
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
+#include <cstring>
 #include <random>
 #include <string>
 #include <vector>
@@ -136,7 +137,19 @@ void stock_fcl(const char* name, const vitreo::safety::BoundSurface& a,
 }  // namespace
 
 int bench_main(int argc, char** argv) {
-  const int repetitions = argc > 1 ? std::max(3, std::atoi(argv[1])) : 30;
+  // [REPETITIONS]: a whole number >= 3 (anything else was read as 3 and ran the whole bench).
+  int repetitions = 30;
+  if (argc > 1) {
+    char* end = nullptr;
+    const long value = std::strtol(argv[1], &end, 10);
+    const bool help = std::strcmp(argv[1], "--help") == 0 || std::strcmp(argv[1], "-h") == 0;
+    if (help || argc > 2 || end == argv[1] || *end != '\0' || value < 3 || value > 100000) {
+      std::fprintf(help ? stdout : stderr,
+                   "usage: vitreo-bench-safety [REPETITIONS]  (3 to 100000, default 30)\n");
+      return help ? 0 : 2;
+    }
+    repetitions = static_cast<int>(value);
+  }
   const std::string root = VITREO_SOURCE_DIR;
   const vitreo::SystemConfig config = vitreo::load_system_config(root + "/config/default.yaml");
   const vitreo::RobotModel robot = vitreo::RobotModel::load(config.robot_urdf);
