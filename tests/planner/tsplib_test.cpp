@@ -485,6 +485,12 @@ TEST(TspCommand, MalformedFileExitsNonZeroNamingTheLine) {
   }
   EXPECT_NE(run(tsp_binary() + " " + good + " --bogus", &output), 0);
   EXPECT_NE(output.find("bogus"), std::string::npos) << output;
+  // A tour file that cannot be written is found before the solve (here 100 s of it).
+  EXPECT_NE(
+      run(tsp_binary() + " " + good + " --time-limit 100 --tour /nonexistent/dir/x.tour", &output),
+      0);
+  EXPECT_NE(output.find("--tour: cannot write /nonexistent/dir/x.tour"), std::string::npos)
+      << output;
   std::remove(problem.c_str());
   std::remove(good.c_str());
 }

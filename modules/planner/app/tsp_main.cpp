@@ -97,6 +97,13 @@ int main(int argc, char** argv) {
     const std::string path = cli.positional().front();
     const vitreo::tsp::TsplibInstance instance = vitreo::tsp::read_tsplib_file(path);
     const vitreo::tsp::CostMatrix cost = instance.cost_matrix();
+    // Opened before the solve, which may run for --time-limit: a file that cannot be written
+    // is known now.
+    std::ofstream tour_file;
+    if (cli.is_set("tour")) {
+      tour_file.open(cli.get("tour"));
+      if (!tour_file) throw std::runtime_error("--tour: cannot write " + cli.get("tour"));
+    }
 
     const auto started = std::chrono::steady_clock::now();
     const vitreo::tsp::AcsResult result = vitreo::tsp::solve_tour(cost, options);
@@ -105,14 +112,12 @@ int main(int argc, char** argv) {
     const int64_t length = instance.tour_length(result.tour);
 
     if (cli.is_set("tour")) {
-      const std::string tour_path = cli.get("tour");
-      std::ofstream out(tour_path);
       std::ostringstream comment;
       comment << "Length " << length << ", vitreo-tsp (ACS, seed " << options.seed << ", "
               << result.iterations << " iterations)";
-      vitreo::tsp::write_tsplib_tour(out, instance.name, comment.str(), result.tour);
-      out.flush();
-      if (!out) throw std::runtime_error("cannot write the tour file " + tour_path);
+      vitreo::tsp::write_tsplib_tour(tour_file, instance.name, comment.str(), result.tour);
+      tour_file.flush();
+      if (!tour_file) throw std::runtime_error("--tour: cannot write " + cli.get("tour"));
     }
 
     char time_text[32];
