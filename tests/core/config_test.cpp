@@ -91,6 +91,13 @@ TEST(Files, AnExistingLogIsKeptUnlessOverwritingIsAsked) {
   EXPECT_EQ(new_log_problem(log, false), log + ": exists already (give --force to overwrite it)");
   EXPECT_EQ(new_log_problem(log, true), "");
   EXPECT_EQ(new_log_problem(dir, true), dir + ": a directory, not a log file");
+  // A report is checked before the work that writes it, without truncating the one before.
+  EXPECT_EQ(why_unwritable(log), "");
+  EXPECT_EQ(std::filesystem::file_size(log), 8u);
+  EXPECT_EQ(why_unwritable(dir + "/new.json"), "");
+  EXPECT_FALSE(std::filesystem::exists(dir + "/new.json"));
+  EXPECT_EQ(why_unwritable(dir), "a directory, not a file");
+  EXPECT_EQ(why_unwritable(dir + "/missing/new.json"), "no such directory: " + dir + "/missing");
   std::filesystem::remove_all(dir);
 }
 
@@ -268,11 +275,11 @@ TEST(ConfigSection, NotYaml) {
 // yaml-cpp read "seed: 010" as octal 8 and "0x10" as 16; an integer is decimal digits.
 TEST(ConfigSection, IntegersAreDecimalDigitsOnly) {
   const config::Section s = config::Section::parse(
-      "a: 010\nb: +7\nc: -12\nd: 0x10\ne: 5.0\nf: 1e3\ng: ''\n", "inline.yaml");
+      "a: 010\nb: +7\nc: -12\nd: 0x10\ne: 5.0\nf: 1e3\ng: ''\nh: +-5\ni: ' 5'\n", "inline.yaml");
   EXPECT_EQ(s.integer("a", 0, 100), 10);
   EXPECT_EQ(s.integer("b", 0, 100), 7);
   EXPECT_EQ(s.integer("c", -100, 100), -12);
-  for (const char* key : {"d", "e", "f", "g"}) {
+  for (const char* key : {"d", "e", "f", "g", "h", "i"}) {
     try {
       s.integer(key, -100, 100);
       ADD_FAILURE() << key << ": no error";
@@ -285,10 +292,9 @@ TEST(ConfigSection, IntegersAreDecimalDigitsOnly) {
 }
 
 TEST(ConfigSection, AKeyThatIsNoNameIsAnErrorNamingItsLine) {
-  const config::Section root = config::Section::parse("a:\n  b: 1\n  [c, d]: 2\n", "keys.yaml");
-  EXPECT_EQ(root.section("a").integer("b", 0, 9), 1);
+  // Two of them were "a.: duplicate key".
   try {
-    root.expect_done();
+    config::Section::parse("a:\n  b: 1\n  [c, d]: 2\n  [e]: 3\n", "keys.yaml");
     FAIL() << "no error";
   } catch (const config::Error& error) {
     EXPECT_EQ(std::string(error.what()),

@@ -139,9 +139,11 @@ TEST(CommandLine, NumberRulesRejectNonFiniteAndOutOfRangeValuesNamingTheOption) 
   EXPECT_TRUE(parse(&defaults, {"prog"}));  // the default is checked too, and fine
 }
 
-// vitreo-world --seed -1 wrapped to 2^64 - 1, 1.7 became 1 and nan 2^63.
+// vitreo-world --seed -1 wrapped to 2^64 - 1, 1.7 became 1 and nan 2^63; 0x10 was 16 and 1e3
+// a thousand (decimal digits, as in the configuration).
 TEST(CommandLine, TheSeedIsAWholeNumberOrTheConfigurationsWhenNotGiven) {
-  for (const std::string bad : {"-1", "1.7", "nan", "1e16", "abc", ""}) {
+  for (const std::string bad :
+       {"-1", "1.7", "nan", "1e16", "abc", "", "0x10", "1e3", "+-5", "3.0"}) {
     CommandLine cli("prog", "test");
     cli.seed_option("seed");
     std::string error;
@@ -155,6 +157,10 @@ TEST(CommandLine, TheSeedIsAWholeNumberOrTheConfigurationsWhenNotGiven) {
   given.seed_option("seed");
   EXPECT_TRUE(parse(&given, {"prog", "--seed", "9000000000000000"}));
   EXPECT_EQ(given.get_whole("seed"), int64_t{9000000000000000});
+  CommandLine octal_looking("prog", "test");
+  octal_looking.seed_option("seed");
+  EXPECT_TRUE(parse(&octal_looking, {"prog", "--seed", "010"}));
+  EXPECT_EQ(octal_looking.get_whole("seed"), 10);
   CommandLine absent("prog", "test");
   absent.seed_option("seed");
   EXPECT_TRUE(parse(&absent, {"prog"}));

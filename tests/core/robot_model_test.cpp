@@ -159,6 +159,21 @@ TEST(RobotModel, ErrorsNameTheFileAndTheJoint) {
     EXPECT_NE(message.find("joint 'insertion': "), std::string::npos) << message;
     EXPECT_NE(message.find(expected), std::string::npos) << message;
   }
+  // XML's other quote is as good, and a joint commented out is no joint: the check reads the
+  // one urdfdom reads.
+  const std::string single_quoted =
+      "<limit lower='0.0' upper='0.024' velocity='0.010' effort='0.050'/>";
+  EXPECT_EQ(load_error(replaced(text, limit, single_quoted)), "");
+  EXPECT_NE(load_error(replaced(text, limit,
+                                "<limit lowr='0.0' upper='0.024' velocity='0.010' "
+                                "effort='0.050'/>"))
+                .find("joint 'insertion': <limit> has no lower"),
+            std::string::npos);
+  const std::string commented_out =
+      "<!-- <joint name=\"insertion\" type=\"prismatic\"><limit upper=\"1\"/></joint> -->\n";
+  EXPECT_EQ(load_error(replaced(text, "<joint name=\"insertion\"",
+                                commented_out + "<joint name=\"insertion\"")),
+            "");
 }
 
 // urdfdom says why it refuses a file only on stderr: "not a valid URDF (check_urdf explains

@@ -70,7 +70,7 @@ TEST_F(CleanupTour, TransferAroundTheLensConeIsSafeAndDeterministic) {
         check_->check_motion(joints_of(leg[i], 0.0), joints_of(leg[i + 1], 0.0));
     EXPECT_TRUE(r.ok()) << i << ": " << r.describe();
   }
-  // And on the truth the model was fitted to: the margin, the lens, the trocar.
+  // And on the truth the model was fitted to: its margin, the lens cone and the trocar.
   EXPECT_TRUE(testing::keeps_truth(leg, testing::AnalyticEye{}, config_->procedure));
   // The same seed gives the same transfer, point for point.
   EXPECT_EQ(plan_transfer(*check_, *robot_, a, b, options, 7), leg);

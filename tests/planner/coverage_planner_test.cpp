@@ -512,11 +512,17 @@ TEST(KeepsTruth, NamesTheFirstPointThatBreaksARule) {
     const ::testing::AssertionResult result = keeps_truth(points, eye, procedure);
     return result ? std::string("passed") : std::string(result.message());
   };
-  // The tip sphere 0.23 mm from the retina, at the second point.
-  EXPECT_NE(failure({fine, Eigen::Vector3d(0.0, 0.0, 21.0)}).find("point 1 of 2"),
-            std::string::npos);
-  EXPECT_NE(failure({fine, Eigen::Vector3d(0.0, 0.0, 21.0)}).find("from the true retina"),
-            std::string::npos);
+  // The tip sphere 0.49 mm from the retina at the second point, 0.53 mm at the first, 0.04 mm
+  // before it; and 0.23 mm at a point 11 mm on, which the points between reach first.
+  const std::string at_second =
+      failure({Eigen::Vector3d(0.0, 0.0, 20.7), Eigen::Vector3d(0.0, 0.0, 20.74)});
+  EXPECT_NE(at_second.find("point 1 of 2"), std::string::npos) << at_second;
+  EXPECT_NE(at_second.find("from the true retina"), std::string::npos) << at_second;
+  const std::string between = failure({fine, Eigen::Vector3d(0.0, 0.0, 21.0)});
+  EXPECT_NE(between.find("point 0 of 2"), std::string::npos) << between;
+  EXPECT_NE(between.find("from the true retina (between this point and the next)"),
+            std::string::npos)
+      << between;
   EXPECT_NE(failure({fine, lens_centre}).find("meets the lens"), std::string::npos);
   EXPECT_NE(failure({Eigen::Vector3d(0.0, 0.0, 2.0), fine}).find("in the trocar"),
             std::string::npos);

@@ -5,6 +5,8 @@
 #include "vitreo/core/lens_cone.hpp"
 
 #include <Eigen/Dense>
+#include <algorithm>
+#include <cmath>
 #include <map>
 #include <sstream>
 #include <tuple>
@@ -12,8 +14,14 @@
 
 namespace vitreo::planner::testing {
 
-::testing::AssertionResult keeps_truth(const std::vector<Eigen::Vector3d>& points,
-                                       const AnalyticEye& eye, const ProcedureConfig& procedure) {
+namespace {
+
+// The index of the first point of `points` at or after which (up to the next point) a rule is
+// broken, and why; -1 if none is.
+std::pair<long, std::string> first_broken(const std::vector<Eigen::Vector3d>& points,
+                                          const AnalyticEye& eye,
+                                          const ProcedureConfig& procedure) {
+  constexpr double kStepMm = 0.05;  // between two points, for the rules' sake
   const LensCone cone(procedure.lens, procedure.instrument_radius_mm);
   auto problem = [&](const Eigen::Vector3d& p) -> std::string {
     std::ostringstream why;
@@ -27,19 +35,31 @@ namespace vitreo::planner::testing {
     }
     return why.str();
   };
-  if (points.empty()) return ::testing::AssertionFailure() << "no points to check";
   for (size_t i = 0; i < points.size(); ++i) {
-    std::string why = problem(points[i]);
-    if (why.empty() && i + 1 < points.size()) {
-      why = problem(0.5 * (points[i] + points[i + 1]));
-      if (!why.empty()) why += " (between this point and the next)";
-    }
-    if (!why.empty()) {
-      return ::testing::AssertionFailure() << "point " << i << " of " << points.size() << " at ("
-                                           << points[i].transpose() << "): " << why;
+    if (std::string why = problem(points[i]); !why.empty()) return {static_cast<long>(i), why};
+    if (i + 1 == points.size()) break;
+    const Eigen::Vector3d step = points[i + 1] - points[i];
+    const int pieces = std::max(1, static_cast<int>(std::ceil(step.norm() / kStepMm)));
+    for (int k = 1; k < pieces; ++k) {
+      if (std::string why = problem(points[i] + (static_cast<double>(k) / pieces) * step);
+          !why.empty()) {
+        return {static_cast<long>(i), why + " (between this point and the next)"};
+      }
     }
   }
-  return ::testing::AssertionSuccess();
+  return {-1, ""};
+}
+
+}  // namespace
+
+::testing::AssertionResult keeps_truth(const std::vector<Eigen::Vector3d>& points,
+                                       const AnalyticEye& eye, const ProcedureConfig& procedure) {
+  if (points.empty()) return ::testing::AssertionFailure() << "no points to check";
+  const auto [i, why] = first_broken(points, eye, procedure);
+  if (i < 0) return ::testing::AssertionSuccess();
+  return ::testing::AssertionFailure()
+         << "point " << i << " of " << points.size() << " at ("
+         << points[static_cast<size_t>(i)].transpose() << "): " << why;
 }
 
 ::testing::AssertionResult keeps_truth(const TipPath& path, const AnalyticEye& eye,
@@ -47,7 +67,14 @@ namespace vitreo::planner::testing {
   std::vector<Eigen::Vector3d> points;
   points.reserve(path.size());
   for (const PathPoint& p : path.points()) points.push_back(p.p);
-  return keeps_truth(points, eye, procedure);
+  ::testing::AssertionResult result = keeps_truth(points, eye, procedure);
+  if (result) return result;
+  const auto [i, why] = first_broken(points, eye, procedure);
+  if (i >= 0) {
+    const PathPoint& p = path[static_cast<size_t>(i)];
+    result << " (layer " << p.layer << ", kind " << static_cast<int>(p.kind) << ")";
+  }
+  return result;
 }
 
 double AnalyticEye::distance_inside(const Eigen::Vector3d& p) const {

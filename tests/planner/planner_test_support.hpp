@@ -41,9 +41,10 @@ struct AnalyticEye {
   double distance_inside(const Eigen::Vector3d& p) const;
 };
 
-/// What every test of a path asserts on the truth: at each point and each segment's middle the
-/// tip sphere keeps the margin from the analytic eye, the instrument's ray stays out of the lens
-/// cone and the tip deeper than the trocar's end. Fails naming the first point that does not.
+/// What every test of a path asserts on the truth: at each point, and every 0.05 mm between two,
+/// the tip sphere keeps the margin from the analytic eye, the instrument's ray stays out of the
+/// configured lens's cone (an analytic eye has no lens of its own) and the tip deeper than the
+/// trocar's end. Fails naming the first point that does not (for a TipPath, its layer and kind).
 ::testing::AssertionResult keeps_truth(const std::vector<Eigen::Vector3d>& points,
                                        const AnalyticEye& eye, const ProcedureConfig& procedure);
 ::testing::AssertionResult keeps_truth(const TipPath& path, const AnalyticEye& eye,

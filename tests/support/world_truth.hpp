@@ -11,6 +11,7 @@
 namespace vitreo::testing {
 
 inline void expect_kept_truth(const world::LockstepWorld& world, const ProcedureConfig& procedure) {
+  ASSERT_TRUE(world.truth_seen()) << "no SIM_TRUTH: the minima below judge nothing";
   EXPECT_GE(world.min_truth_distance_mm(), procedure.safety_margin_mm)
       << "the tip sphere came within the margin of the true retina";
   EXPECT_GT(world.min_truth_lens_clearance_mm(), 0.0) << "the instrument entered the true lens";

@@ -2,6 +2,7 @@
 
 #include <yaml-cpp/yaml.h>
 
+#include <cctype>
 #include <charconv>
 #include <cmath>
 #include <filesystem>
@@ -43,7 +44,8 @@ std::string describe(const YAML::Node& node) {
 }
 
 // yaml-cpp keeps both of two equal keys and lookups find the first: a later line that means to
-// override an earlier one would be ignored without a word.
+// override an earlier one would be ignored without a word. And a key must be a name: "[a, b]: 1"
+// named itself "procedure.", as an unknown or a duplicate key.
 void reject_duplicate_keys(const YAML::Node& node, const std::string& file,
                            const std::string& prefix) {
   if (node.IsSequence()) {
@@ -55,9 +57,14 @@ void reject_duplicate_keys(const YAML::Node& node, const std::string& file,
   if (!node.IsMap()) return;
   std::map<std::string, int> first_line;
   for (const auto& entry : node) {
+    const int line = entry.first.Mark().line + 1;
+    if (!entry.first.IsScalar()) {
+      throw Error(file + ":" + std::to_string(line) + ": " +
+                  (prefix.empty() ? "a key" : prefix + ": a key") +
+                  " that is a list or a mapping, not a name");
+    }
     const std::string key = entry.first.Scalar();
     const std::string dotted = prefix.empty() ? key : prefix + "." + key;
-    const int line = entry.first.Mark().line + 1;
     const auto [at, inserted] = first_line.emplace(key, line);
     if (!inserted) {
       throw Error(file + ":" + std::to_string(line) + ": " + dotted +
@@ -78,6 +85,19 @@ YAML::Node only_document(const std::vector<YAML::Node>& documents, const std::st
 }
 
 }  // namespace
+
+bool parse_decimal_integer(const std::string& text, long long* value) {
+  // from_chars takes a leading '-' but no '+': one '+' before a digit is skipped, no more.
+  const bool plus =
+      text.size() > 1 && text[0] == '+' && std::isdigit(static_cast<unsigned char>(text[1]));
+  const char* first = text.data() + (plus ? 1 : 0);
+  const char* last = text.data() + text.size();
+  long long result = 0;
+  const auto [end, error] = std::from_chars(first, last, result, 10);
+  if (first == last || error != std::errc() || end != last) return false;
+  *value = result;
+  return true;
+}
 
 std::string format_number(double value) {
   std::ostringstream out;
@@ -228,12 +248,7 @@ int64_t Section::integer(const std::string& key, int64_t min, int64_t max) const
   const YAML::Node found = value(key);
   long long result = 0;
   const std::string range = "[" + std::to_string(min) + ", " + std::to_string(max) + "]";
-  // Decimal digits only, read as decimal: yaml-cpp reads 010 as octal 8 and 0x10 as 16.
-  const std::string digits = found.IsScalar() ? found.Scalar() : std::string();
-  const char* first = digits.data() + (!digits.empty() && digits[0] == '+' ? 1 : 0);
-  const char* last = digits.data() + digits.size();
-  const auto [end, error] = std::from_chars(first, last, result, 10);
-  if (!found.IsScalar() || first == last || error != std::errc() || end != last) {
+  if (!found.IsScalar() || !parse_decimal_integer(found.Scalar(), &result)) {
     fail_value(key, "an integer in " + range);
   }
   if (result < min || result > max) fail_value(key, "an integer in " + range);
@@ -304,11 +319,6 @@ std::array<double, 3> Section::vector3(const std::string& key) const {
 
 void Section::expect_done() const {
   for (const auto& entry : *node_) {
-    if (!entry.first.IsScalar()) {  // "[a, b]: 1" named itself "procedure.: unknown key"
-      throw Error(shared_->file + ":" + std::to_string(entry.first.Mark().line + 1) + ": " +
-                  (prefix_.empty() ? "a key" : prefix_ + ": a key") +
-                  " that is a list or a mapping, not a name");
-    }
     const std::string key = entry.first.Scalar();
     const std::string path = dotted(key);
     if (!shared_->read_keys.count(path)) {

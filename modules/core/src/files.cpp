@@ -5,6 +5,7 @@
 
 #include <cerrno>
 #include <cstring>
+#include <filesystem>
 
 namespace vitreo {
 
@@ -17,6 +18,21 @@ std::string why_unreadable(const std::string& path) {
   if (!S_ISREG(info.st_mode)) return "not a regular file";
   if (::access(path.c_str(), R_OK) != 0) return std::strerror(errno);
   return "";
+}
+
+std::string why_unwritable(const std::string& path) {
+  struct stat info {};
+  if (::stat(path.c_str(), &info) == 0) {
+    if (S_ISDIR(info.st_mode)) return "a directory, not a file";
+    return ::access(path.c_str(), W_OK) == 0 ? "" : std::strerror(errno);
+  }
+  if (errno != ENOENT) return std::strerror(errno);
+  const std::string parent = std::filesystem::path(path).parent_path().string();
+  const std::string directory = parent.empty() ? "." : parent;
+  if (::stat(directory.c_str(), &info) != 0 || !S_ISDIR(info.st_mode)) {
+    return "no such directory: " + directory;
+  }
+  return ::access(directory.c_str(), W_OK | X_OK) == 0 ? "" : std::strerror(errno);
 }
 
 std::string new_log_problem(const std::string& path, bool overwrite) {

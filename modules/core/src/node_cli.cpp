@@ -9,6 +9,8 @@
 #include <sstream>
 #include <stdexcept>
 
+#include "vitreo/core/config.hpp"
+
 namespace vitreo {
 
 std::atomic<bool> g_shutdown_requested{false};
@@ -61,8 +63,12 @@ NumberRule NumberRule::whole_number(double min, double max) {
 
 std::string NumberRule::check(const std::string& text) const {
   double value = 0.0;
-  const bool ok = parse_double(text, &value) && std::isfinite(value) &&
-                  (min_open ? value > min : value >= min) &&
+  long long whole_value = 0;
+  // A whole number is decimal digits, as in the configuration: stod read 0x10 as 16.
+  const bool parsed = whole ? config::parse_decimal_integer(text, &whole_value) &&
+                                  (value = static_cast<double>(whole_value), true)
+                            : parse_double(text, &value);
+  const bool ok = parsed && std::isfinite(value) && (min_open ? value > min : value >= min) &&
                   (max_open ? value < max : value <= max) && (!whole || value == std::floor(value));
   if (ok) return "";
   std::string range;
@@ -220,8 +226,15 @@ bool CommandLine::parse(int argc, char** argv) {
   }
   // `--eye=` fell back to the configuration's eye and `--log=` recorded nothing, unsaid.
   for (const auto& [name, value] : values_) {
-    if (specs_.at(name).takes_value && value.empty()) {
-      return fail("--" + name + ": an empty value (leave the option out for its default)");
+    const Spec& spec = specs_.at(name);
+    if (spec.takes_value && value.empty()) {
+      std::string hint;
+      if (!spec.required) {
+        hint = spec.default_value.empty()
+                   ? " (leave the option out instead)"
+                   : " (leave the option out for its default, '" + spec.default_value + "')";
+      }
+      return fail("--" + name + ": an empty value" + hint);
     }
   }
   if (positional_.size() < positional_min_) {
@@ -251,7 +264,9 @@ int64_t CommandLine::get_whole(const std::string& name) const {
   const std::string complaint =
       NumberRule::whole_number(-NumberRule::kMaxWholeNumber).check(get(name));
   if (!complaint.empty()) throw std::invalid_argument("--" + name + ": " + complaint);
-  return static_cast<int64_t>(get_number(name));
+  long long value = 0;
+  config::parse_decimal_integer(get(name), &value);  // the check above parsed it
+  return static_cast<int64_t>(value);
 }
 
 }  // namespace vitreo

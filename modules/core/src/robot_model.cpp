@@ -30,7 +30,8 @@ const char* const kJointNames[kNumJoints] = {"phi", "psi", "roll", "insertion"};
 }
 
 // urdfdom says why it refuses a file only through console_bridge, on stderr: its errors are kept
-// for the message while it parses (its other messages go to the console as before).
+// for the message while it parses (its other messages go to the console as before). The
+// handler is process-wide: models are loaded at start-up, not from two threads at once.
 class UrdfErrors : public console_bridge::OutputHandler {
  public:
   UrdfErrors() { console_bridge::useOutputHandler(this); }
@@ -68,13 +69,24 @@ Eigen::Isometry3d to_isometry(const urdf::Pose& pose) {
   return t;
 }
 
-// What is wrong with a joint's <limit> in the URDF text, or "" (the joint's element is looked
-// up by its name; its four attributes must be there, finite numbers).
+// The URDF's text without its comments: a joint commented out is no joint.
+std::string without_comments(const std::string& text) {
+  return std::regex_replace(text, std::regex("<!--[\\s\\S]*?-->"), "");
+}
+
+// The element of the joint called `name` in the text (XML allows either quote), or none.
+bool find_joint(const std::string& text, const std::string& name, std::smatch* joint) {
+  const std::regex element("<joint\\b[^>]*\\bname\\s*=\\s*([\"'])" + name +
+                           "\\1[^>]*>([\\s\\S]*?)</joint>");
+  return std::regex_search(text, *joint, element);
+}
+
+// What is wrong with a joint's <limit> in the URDF text (without comments), or "" (its four
+// attributes must be there, finite numbers).
 std::string limit_problem(const std::string& text, const std::string& name) {
-  const std::regex element("<joint[^>]*name\\s*=\\s*\"" + name + "\"[^>]*>([\\s\\S]*?)</joint>");
   std::smatch joint;
-  if (!std::regex_search(text, joint, element)) return "";
-  const std::string body = joint[1];
+  if (!find_joint(text, name, &joint)) return "";
+  const std::string body = joint[2];
   std::smatch limit;
   if (!std::regex_search(body, limit, std::regex("<limit\\b[^>]*>"))) return "missing <limit>";
   const std::string tag = limit[0];
@@ -82,10 +94,10 @@ std::string limit_problem(const std::string& text, const std::string& name) {
   // misspelt `lowr=` left roll limited to [0, 3.14] without a word.
   for (const char* attribute : {"lower", "upper", "velocity", "effort"}) {
     std::smatch value;
-    const std::regex quoted(std::string("\\b") + attribute + "\\s*=\\s*\"([^\"]*)\"");
+    const std::regex quoted(std::string("\\b") + attribute + "\\s*=\\s*([\"'])([\\s\\S]*?)\\1");
     if (!std::regex_search(tag, value, quoted)) return std::string("<limit> has no ") + attribute;
     char* end = nullptr;
-    const std::string number = value[1];
+    const std::string number = value[2];
     const double v = std::strtod(number.c_str(), &end);
     if (end == number.c_str() || *end != '\0' || !std::isfinite(v))
       return std::string("<limit> ") + attribute + " \"" + number + "\" is not a finite number";
@@ -103,16 +115,17 @@ RobotModel RobotModel::load(const std::string& urdf_path) {
   if (!in) fail(urdf_path, "cannot read the robot description");
   std::stringstream text;
   text << in.rdbuf();
+  const std::string xml = without_comments(text.str());  // for the checks urdfdom does not make
   UrdfErrors urdf_errors;
   const urdf::ModelInterfaceSharedPtr model = urdf::parseURDF(text.str());
   if (!model) {
     // A missing joint usually breaks the tree too, and urdfdom refuses a joint without a usable
     // <limit>: name the joint rather than the symptom, and say what urdfdom said.
     for (const char* name : kJointNames) {
-      const std::regex declared(std::string("<joint[^>]*name\\s*=\\s*\"") + name + "\"");
-      if (!std::regex_search(text.str(), declared))
+      std::smatch joint;
+      if (!find_joint(xml, name, &joint))
         fail(urdf_path, std::string("joint '") + name + "': missing" + urdf_errors.said());
-      if (const std::string problem = limit_problem(text.str(), name); !problem.empty())
+      if (const std::string problem = limit_problem(xml, name); !problem.empty())
         fail(urdf_path, std::string("joint '") + name + "': " + problem);
     }
     fail(urdf_path, "not a valid URDF" + (urdf_errors.said().empty()
@@ -142,7 +155,7 @@ RobotModel RobotModel::load(const std::string& urdf_path) {
            "joint '" + name + "': must be " + (want_prismatic ? "prismatic" : "revolute"));
     }
     if (!joint->limits) fail(urdf_path, "joint '" + name + "': missing <limit>");
-    if (const std::string problem = limit_problem(text.str(), name); !problem.empty())
+    if (const std::string problem = limit_problem(xml, name); !problem.empty())
       fail(urdf_path, "joint '" + name + "': " + problem);
     const double scale = want_prismatic ? kMetresToMm : 1.0;
     JointLimits& limits = robot.limits_[static_cast<size_t>(j)];

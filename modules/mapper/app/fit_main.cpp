@@ -5,6 +5,7 @@
 #include <optional>
 #include <stdexcept>
 
+#include "vitreo/core/files.hpp"
 #include "vitreo/core/node_cli.hpp"
 #include "vitreo/core/node_runtime.hpp"
 #include "vitreo/core/system_config.hpp"
@@ -46,11 +47,11 @@ int main(int argc, char** argv) {
       const std::string path = cli.get("truth");
       truth = vitreo::parse_truth_csv(vitreo::read_text_file(path), path);
     }
-    // Before the fit, which may take minutes: a report that cannot be written is known now.
-    std::ofstream json_file;
+    // Before the fit, which may take minutes: a report that cannot be written is known now
+    // (and one from before is left as it is until this one replaces it).
     if (cli.is_set("json")) {
-      json_file.open(cli.get("json"));
-      if (!json_file) throw std::runtime_error("--json: cannot write " + cli.get("json"));
+      if (const std::string why = vitreo::why_unwritable(cli.get("json")); !why.empty())
+        throw std::runtime_error("--json: cannot write " + cli.get("json") + " (" + why + ")");
     }
     vitreo::OfflineFitOptions options;
     options.batch = cli.is_set("batch");
@@ -60,9 +61,10 @@ int main(int argc, char** argv) {
                 << input << ":" << fit.first_rejected_line << ": " << fit.first_rejection << "\n";
     }
     // A fit of no reading is the prior: nothing was fitted, and the report would hide it.
-    if (fit.scans_used == 0 && fit.scans_rejected > 0) {
-      throw std::runtime_error(input + ": none of its in-range A-scans could be used (" +
-                               std::to_string(fit.scans_rejected) + " rejected)");
+    if (fit.scans_used == 0 && fit.scans_censored == 0) {
+      throw std::runtime_error(input + ": none of its A-scans could be used (" +
+                               std::to_string(fit.scans_rejected) + " rejected, " +
+                               std::to_string(fit.scans_out_of_range) + " out of range)");
     }
     std::optional<vitreo::TruthReport> report;
     if (truth) {
@@ -72,6 +74,7 @@ int main(int argc, char** argv) {
     const std::string json = vitreo::fit_report_json(fit, report);
     std::cout << json << std::endl;
     if (cli.is_set("json")) {
+      std::ofstream json_file(cli.get("json"));
       json_file << json << "\n";
       json_file.flush();
       if (!json_file) throw std::runtime_error("--json: cannot write " + cli.get("json"));

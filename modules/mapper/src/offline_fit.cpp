@@ -208,9 +208,12 @@ OfflineFitResult fit_scans(const SystemConfig& config, const std::vector<ScanRow
   };
   auto rejected = [&](const ScanRow& s, const std::string& why) {
     ++out.scans_rejected;
-    if (out.first_rejected_line != 0) return;
+    if (!out.first_rejection.empty()) return;
     out.first_rejected_line = s.line;
     out.first_rejection = why;
+  };
+  auto invalid = [&](const ScanRow& s) {
+    rejected(s, grid.contains(s.phi_rad, s.psi_rad) ? "not a finite reading" : outside_domain(s));
   };
   const auto start = std::chrono::steady_clock::now();
   if (!options.batch) {
@@ -221,15 +224,13 @@ OfflineFitResult fit_scans(const SystemConfig& config, const std::vector<ScanRow
         if (mapper.add_out_of_range(s.t_s, s.phi_rad, s.psi_rad,
                                     s.z_mm + config.robot_sim.oct_range_mm) ==
             ScanOutcome::kInvalid) {
-          rejected(
-              s, grid.contains(s.phi_rad, s.psi_rad) ? "not a finite reading" : outside_domain(s));
+          invalid(s);
         }
         continue;
       }
       const ScanOutcome outcome = mapper.add_scan(s.t_s, s.phi_rad, s.psi_rad, s.z_mm + *s.s_mm);
       if (outcome == ScanOutcome::kInvalid) {
-        rejected(s,
-                 grid.contains(s.phi_rad, s.psi_rad) ? "not a finite reading" : outside_domain(s));
+        invalid(s);
       } else if (outcome == ScanOutcome::kGated) {
         rejected(s, "the filter's gate refused it: r = z_mm + s_mm = " +
                         config::format_number(s.z_mm + *s.s_mm) +
@@ -242,6 +243,7 @@ OfflineFitResult fit_scans(const SystemConfig& config, const std::vector<ScanRow
     out.model = mapper.model();
     out.scans_used = mapper.counters().used;
     out.scans_out_of_range = mapper.counters().out_of_range;
+    out.scans_censored = mapper.counters().censored;
     return out;
   }
   // The batch fit has no gate: a radius no eye has (a z_mm of 1e300) made its cost infinite

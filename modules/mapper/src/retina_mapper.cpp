@@ -49,8 +49,8 @@ RetinaMapper::RetinaMapper(const MapperConfig& config, const SplineGrid& grid, d
           "mapper.max_dense_control_points = " +
           std::to_string(config.max_dense_control_points) + " control points; this grid has " +
           std::to_string(grid.size()) +
-          " (raise mapper.knot_spacing_mm or mapper.max_dense_control_points, or set the "
-          "process noise to 0)");
+          " (widen the knots, mapper.knot_spacing_mm or vitreo-fit's --spacing-mm, raise "
+          "mapper.max_dense_control_points, or set the process noise to 0)");
     }
     filter_ = std::make_unique<DenseCovarianceFilter>(grid, options, prior_);
   } else {

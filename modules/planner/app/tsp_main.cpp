@@ -10,6 +10,7 @@
 #include <stdexcept>
 #include <string>
 
+#include "vitreo/core/files.hpp"
 #include "vitreo/core/node_cli.hpp"
 #include "vitreo/core/node_runtime.hpp"
 #include "vitreo/planner/acs.hpp"
@@ -97,12 +98,11 @@ int main(int argc, char** argv) {
     const std::string path = cli.positional().front();
     const vitreo::tsp::TsplibInstance instance = vitreo::tsp::read_tsplib_file(path);
     const vitreo::tsp::CostMatrix cost = instance.cost_matrix();
-    // Opened before the solve, which may run for --time-limit: a file that cannot be written
-    // is known now.
-    std::ofstream tour_file;
+    // Before the solve, which may run for --time-limit: a file that cannot be written is known
+    // now (and one from before is left as it is until this one replaces it).
     if (cli.is_set("tour")) {
-      tour_file.open(cli.get("tour"));
-      if (!tour_file) throw std::runtime_error("--tour: cannot write " + cli.get("tour"));
+      if (const std::string why = vitreo::why_unwritable(cli.get("tour")); !why.empty())
+        throw std::runtime_error("--tour: cannot write " + cli.get("tour") + " (" + why + ")");
     }
 
     const auto started = std::chrono::steady_clock::now();
@@ -115,6 +115,7 @@ int main(int argc, char** argv) {
       std::ostringstream comment;
       comment << "Length " << length << ", vitreo-tsp (ACS, seed " << options.seed << ", "
               << result.iterations << " iterations)";
+      std::ofstream tour_file(cli.get("tour"));
       vitreo::tsp::write_tsplib_tour(tour_file, instance.name, comment.str(), result.tour);
       tour_file.flush();
       if (!tour_file) throw std::runtime_error("--tour: cannot write " + cli.get("tour"));

@@ -72,6 +72,8 @@ int main(int argc, char** argv) {
     const double progress_s = cli.get_number("progress");
 
     // Checked before anything is built or a log file is created (and so truncated).
+    if (cli.is_set("force") && !cli.is_set("log"))
+      throw std::invalid_argument("--force: only with --log (it lets the log overwrite a file)");
     if (const std::string problem = vitreo::new_log_problem(cli.get("log"), cli.is_set("force"));
         cli.is_set("log") && !problem.empty()) {
       throw std::invalid_argument("--log: " + problem);
@@ -199,8 +201,10 @@ int main(int argc, char** argv) {
           world.planner()->failed_at_splices(), world.planner()->later_splices());
     }
     const std::string violations =
-        vitreo::truth_violations(world.min_truth_distance_mm(), world.min_truth_lens_clearance_mm(),
-                                 world.tip_entered_trocar(), config.procedure.safety_margin_mm);
+        world.truth_seen() ? vitreo::truth_violations(
+                                 world.min_truth_distance_mm(), world.min_truth_lens_clearance_mm(),
+                                 world.tip_entered_trocar(), config.procedure.safety_margin_mm)
+                           : "no SIM_TRUTH came: nothing to judge the run by";
     if (!violations.empty()) std::cerr << "vitreo-world: UNSAFE: " << violations << "\n";
     return violations.empty() && state_of() == vitreo::supervisor_status_t::STATE_DONE ? 0 : 1;
   });

@@ -137,6 +137,7 @@ void LockstepWorld::observe(const Packet& packet) {
       min_truth_mm_ = std::min(min_truth_mm_, truth_.tip_retina_distance_mm);
       min_lens_mm_ = std::min(min_lens_mm_, truth_.shaft_lens_clearance_mm);
       entered_trocar_ = entered_trocar_ || truth_.tip_in_trocar;
+      truth_seen_ = true;
     }
   } else if (packet.channel == channels::kSupervisorStatus) {
     vitreo::supervisor_status_t s{};
@@ -308,6 +309,7 @@ void LockstepWorld::reset_truth_minimum() {
   min_truth_mm_ = 1e9;
   min_lens_mm_ = 1e9;
   entered_trocar_ = false;
+  truth_seen_ = false;
 }
 
 void LockstepWorld::on_channel(

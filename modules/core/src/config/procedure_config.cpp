@@ -15,9 +15,9 @@ LensConfig LensConfig::from_section(const config::Section& s) {
       std::sqrt(c.axis[0] * c.axis[0] + c.axis[1] * c.axis[1] + c.axis[2] * c.axis[2]);
   if (norm < 1e-9) s.fail("axis", "expected a non-zero direction");
   for (double& v : c.axis) v /= norm;
-  // Within the range of human lenses (infant to cataractous, 6-10.5 mm across, 3-5.5 mm thick):
-  // the planner and the supervisor keep out of this lens alone, so a typo here, a lens of
-  // 1e-300 mm, is the lens protection turned off.
+  // Human lenses (infant to cataractous) are 6-10.5 mm across and 3-5.5 mm thick; the ranges
+  // leave room around that, and catch what is no lens: the planner and the supervisor keep
+  // out of this lens alone, so a typo here, a lens of 1e-300 mm, turns the protection off.
   c.equatorial_radius_mm = s.number("equatorial_radius_mm", 2.5, 6.5);
   c.half_thickness_mm = s.number("half_thickness_mm", 1.0, 3.5);
   c.margin_mm = s.number("margin_mm", 0.0, 3.0);

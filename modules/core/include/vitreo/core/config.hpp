@@ -29,6 +29,12 @@ class Error : public std::runtime_error {
 /// A number as an error message shows it: six significant digits, as printf's %g.
 std::string format_number(double value);
 
+/// The whole text as a decimal integer: an optional sign, then digits only (no blanks, no 0x,
+/// no exponent; "010" is ten). False if it is not one or does not fit. The one reading of
+/// integers for configuration files and command lines: yaml-cpp read "010" as octal 8, and
+/// std::stod "0x10" as 16.
+bool parse_decimal_integer(const std::string& text, long long* value);
+
 class Section {
  public:
   /// Loads a YAML file whose top level is a mapping. Throws Error naming the file.

@@ -52,6 +52,7 @@ struct OfflineFitResult {
   int64_t scans_used = 0;
   int64_t scans_rejected = 0;  // gated by the filter, or unusable (outside the domain, non-finite)
   int64_t scans_out_of_range = 0;
+  int64_t scans_censored = 0;  // of those, used as "the retina lies beyond" (the filter's option)
   /// The first rejected scan's line and why ("" if none was rejected), for the user to look at.
   int first_rejected_line = 0;
   std::string first_rejection;

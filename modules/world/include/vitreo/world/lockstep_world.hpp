@@ -127,6 +127,9 @@ class LockstepWorld {
   double min_truth_distance_mm() const { return min_truth_mm_; }
   double min_truth_lens_clearance_mm() const { return min_lens_mm_; }
   bool tip_entered_trocar() const { return entered_trocar_; }
+  /// Whether any SIM_TRUTH came since the start (or the last reset_truth_minimum): without one
+  /// the minima above are their starting 1e9 and judge nothing.
+  bool truth_seen() const { return truth_seen_; }
   void reset_truth_minimum();
   const vitreo::supervisor_status_t& supervisor_status() const { return status_; }
   const vitreo::robot_state_t& robot_state() const { return state_; }
@@ -183,6 +186,7 @@ class LockstepWorld {
   vitreo::sim_truth_t truth_{};
   double min_truth_mm_ = 1e9, min_lens_mm_ = 1e9;
   bool entered_trocar_ = false;
+  bool truth_seen_ = false;
   vitreo::supervisor_status_t status_{};
   vitreo::robot_state_t state_{};
   vitreo::robot_command_t command_{};
