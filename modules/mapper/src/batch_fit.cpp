@@ -124,35 +124,39 @@ BatchFitResult batch_fit(const SplineGrid& grid, const GaussianPrior& prior,
     throw std::invalid_argument("batch fit: " + problem);
   }
   const int n = grid.size(), k = prior.num_modes();
-  std::vector<double> x(prior.mean_mm.data(), prior.mean_mm.data() + n);
-  std::vector<double> a(static_cast<size_t>(std::max(k, 1)), 0.0);
+  // One buffer, the control points first and the mode amplitudes after them: Ceres orders
+  // parameter blocks by their addresses (the covariance's columns among them), and two
+  // allocations would put the amplitudes before or after the points as the heap had it.
+  std::vector<double> parameters(static_cast<size_t>(n + std::max(k, 1)), 0.0);
+  std::copy(prior.mean_mm.data(), prior.mean_mm.data() + n, parameters.begin());
+  double* const x = parameters.data();
+  double* const a = parameters.data() + n;
   ceres::Problem::Options po;
   ceres::Problem problem(po);
   for (int c = 0; c < n; ++c) {
-    std::vector<double*> blocks = {&x[static_cast<size_t>(c)]};
+    std::vector<double*> blocks = {&x[c]};
     Eigen::VectorXd modes;
     if (k > 0) {
       modes = prior.modes_mm.row(c).transpose();
-      blocks.push_back(a.data());
+      blocks.push_back(a);
     }
     problem.AddResidualBlock(
         new PriorResidual(prior.mean_mm[c], 1.0 / std::sqrt(prior.diagonal_mm2[c]), modes), nullptr,
         blocks);
   }
-  if (k > 0) problem.AddResidualBlock(new ModePrior(k), nullptr, a.data());
+  if (k > 0) problem.AddResidualBlock(new ModePrior(k), nullptr, a);
   const double inv_sigma = 1.0 / std::sqrt(options.measurement_variance_mm2);
   for (const RangeScan& s : scans) {
     if (!grid.contains(s.phi_rad, s.psi_rad) || !std::isfinite(s.r_mm)) continue;
     const BasisRow h = basis_row(grid, s.phi_rad, s.psi_rad);
     std::vector<double*> blocks;
-    for (int j = 0; j < h.count; ++j)
-      blocks.push_back(&x[static_cast<size_t>(h.index[static_cast<size_t>(j)])]);
+    for (int j = 0; j < h.count; ++j) blocks.push_back(&x[h.index[static_cast<size_t>(j)]]);
     problem.AddResidualBlock(new ScanResidual(h, s.r_mm, inv_sigma), nullptr, blocks);
   }
   ceres::Solver::Summary summary;
   ceres::Solve(linear_options(), &problem, &summary);
   BatchFitResult result;
-  result.control_points_mm = Eigen::Map<const Eigen::VectorXd>(x.data(), n);
+  result.control_points_mm = Eigen::Map<const Eigen::VectorXd>(x, n);
   result.converged = summary.IsSolutionUsable();
   result.iterations = static_cast<int>(summary.iterations.size());
   result.report = summary.BriefReport();
@@ -166,8 +170,7 @@ BatchFitResult batch_fit(const SplineGrid& grid, const GaussianPrior& prior,
           const int ii = i + layout.offsets()[static_cast<size_t>(s)].first;
           const int jj = j + layout.offsets()[static_cast<size_t>(s)].second;
           if (ii < 0 || jj < 0 || ii >= grid.num_phi() || jj >= grid.num_psi()) continue;
-          pairs.emplace_back(&x[static_cast<size_t>(grid.index(i, j))],
-                             &x[static_cast<size_t>(grid.index(ii, jj))]);
+          pairs.emplace_back(&x[grid.index(i, j)], &x[grid.index(ii, jj)]);
           where.emplace_back(grid.index(i, j), s);
         }
       }
