@@ -13,7 +13,7 @@ if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
 endif()
 
 option(VITREO_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
-option(VITREO_TSAN "Build with ThreadSanitizer (the planner's planning thread)" OFF)
+option(VITREO_TSAN "Build with ThreadSanitizer (the planner's planning thread, the supervisor's mesh thread)" OFF)
 option(VITREO_BUILD_TESTS "Build tests and benchmarks" ON)
 # Off, every translation unit parses its own headers: a build that checks each file includes
 # what it uses.

@@ -3,8 +3,8 @@
   Vitreo's remote-centre-of-motion eye-surgery robot.
 
   The base frame is the RCM frame: origin at the scleral entry point, +z along the nominal
-  insertion direction (SYSTEM.md section 2). The chain psi -> phi -> roll -> insertion turns the
-  instrument about the origin so that, with all origins at zero, its axis is
+  insertion direction (docs/architecture.md, "Frames and units"). The chain psi -> phi -> roll
+  -> insertion turns the instrument about the origin so that, with all origins at zero, its axis is
     d = (sin phi, sin psi cos phi, cos psi cos phi).
   Units are URDF's: metres, radians, seconds. For this robot the joint `effort` limit is its
   acceleration limit (rad/s^2 or m/s^2), which Vitreo reads as such.

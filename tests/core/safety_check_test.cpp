@@ -31,10 +31,21 @@ RetinaModel sphere_model(double sigma_mm) {
   return RetinaModel(BsplineSurface(grid, points), std::move(band), 0.0);
 }
 
+// The lens these tests' poses were chosen around (the configuration's nominal lens with a 1 mm
+// margin; the default is 1.5 mm, to cover every eye preset's lens).
+ProcedureConfig procedure_of_these_tests() {
+  ProcedureConfig procedure;
+  procedure.lens.centre_mm = {5.78, 0.0, 5.84};
+  procedure.lens.axis = {0.7625, 0.0, -0.6470};
+  procedure.lens.margin_mm = 1.0;
+  return procedure;
+}
+
 class SafetyCheckTest : public ::testing::Test {
  protected:
   SafetyCheckTest()
-      : robot_(RobotModel::load(std::string(VITREO_SOURCE_DIR) + "/config/robot.urdf")),
+      : procedure_(procedure_of_these_tests()),
+        robot_(RobotModel::load(std::string(VITREO_SOURCE_DIR) + "/config/robot.urdf")),
         dut_(procedure_, SafetyCheckConfig{}, robot_) {
     dut_.set_model(sphere_model(0.05));
   }

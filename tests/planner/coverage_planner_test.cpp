@@ -526,9 +526,9 @@ TEST(KeepsTruth, NamesTheFirstPointThatBreaksARule) {
   EXPECT_NE(failure({fine, lens_centre}).find("meets the lens"), std::string::npos);
   EXPECT_NE(failure({Eigen::Vector3d(0.0, 0.0, 2.0), fine}).find("in the trocar"),
             std::string::npos);
-  // Between two points that keep the rules, a middle that does not: across the lens cone, 5 mm
+  // Between two points that keep the rules, a middle that does not: across the lens cone, 3 mm
   // along the lens's direction, the ends as near either side of the cone as the rules allow.
-  const Eigen::Vector3d in_cone = 5.0 * lens_centre.normalized();
+  const Eigen::Vector3d in_cone = 3.0 * lens_centre.normalized();
   double side_mm = 0.0;
   while (side_mm < 8.0 && failure({in_cone + side_mm * Eigen::Vector3d::UnitY()}) != "passed")
     side_mm += 0.1;

@@ -124,10 +124,13 @@ int main(int argc, char** argv) {
       return 1;
     }
     auto state_of = [&] { return world.supervisor_status().state; };
+    // Ctrl-C (or scripts/vitrectomy's TERM) ends the run between two steps, so that the log is
+    // closed whole; it used to kill the process with the log's tail unwritten.
+    vitreo::install_shutdown_handlers();
     auto finished = [&] {
       const int s = state_of();
       return s == vitreo::supervisor_status_t::STATE_DONE ||
-             s == vitreo::supervisor_status_t::STATE_ESTOP;
+             s == vitreo::supervisor_status_t::STATE_ESTOP || vitreo::g_shutdown_requested.load();
     };
     while (!finished() && world.time_s() < max_time_s) {
       world.run_until(finished, std::min(progress_s, max_time_s - world.time_s()));
@@ -147,6 +150,11 @@ int main(int argc, char** argv) {
         std::printf("\n");
         std::fflush(stdout);
       }
+    }
+    if (vitreo::g_shutdown_requested.load()) {
+      std::fprintf(stderr, "vitreo-world: interrupted after %.1f s of robot time%s\n",
+                   world.time_s(), recorder ? "; the log is closed" : "");
+      return 130;
     }
     const double wall_s =
         std::chrono::duration<double>(std::chrono::steady_clock::now() - wall_start).count();

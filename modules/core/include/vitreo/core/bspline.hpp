@@ -1,7 +1,7 @@
 #pragma once
 // Tensor-product B-spline surfaces with uniform knots, evaluated in the matrix form.
 //
-// A surface over the direction angles (phi, psi) [rad] (SYSTEM.md section 3). Knot interval
+// A surface over the direction angles (phi, psi) [rad] (docs/retina_model.md). Knot interval
 // i along phi covers [phi_min + i * h_phi, phi_min + (i + 1) * h_phi] and is shaped by the
 // control points i .. i + d, where d is the degree (1 linear, 2 quadratic C1, 3 cubic C2).
 // Within an interval with local coordinate t in [0, 1], the d + 1 basis weights are

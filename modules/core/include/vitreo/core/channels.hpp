@@ -1,5 +1,5 @@
 #pragma once
-// Every LCM channel of the system, in one place (SYSTEM.md section 1). Code never spells a
+// Every LCM channel of the system, in one place (docs/messages.md). Code never spells a
 // channel name as a string literal.
 
 namespace vitreo::channels {

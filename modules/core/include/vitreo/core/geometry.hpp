@@ -1,5 +1,5 @@
 #pragma once
-// Frames and the direction convention (SYSTEM.md section 2).
+// Frames and the direction convention (docs/architecture.md).
 //
 // RCM frame: origin at the scleral entry point, +z along the nominal insertion direction.
 // The instrument direction for angles (phi, psi) is

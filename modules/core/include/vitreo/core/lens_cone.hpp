@@ -1,6 +1,6 @@
 #pragma once
-// The lens exclusion cone (SYSTEM.md sections 3 and 5). The robot cannot see the lens, so the
-// stack keeps the whole instrument out of the cone of rays from the entry point that meet the
+// The lens exclusion cone (docs/planner.md, docs/supervisor.md). The robot cannot see the lens, so
+// the stack keeps the whole instrument out of the cone of rays from the entry point that meet the
 // nominal lens, inflated by a margin and by the instrument's radius.
 //
 // The lens is a spheroid (centre c, axis a, equatorial radius R, half thickness h). Inflating

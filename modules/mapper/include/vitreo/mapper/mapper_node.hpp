@@ -1,5 +1,6 @@
 #pragma once
-// mapper: turns OCT A-scans into the retina model and publishes it (SYSTEM.md sections 1, 3).
+// mapper: turns OCT A-scans into the retina model and publishes it (docs/retina_model.md,
+// docs/messages.md).
 //
 // Consumes OCT_SCAN. Each scan's joint pose gives the OCT frame through the robot's forward
 // kinematics; the retina point it saw is p = o + s a (origin o, axis a, distance s), which the

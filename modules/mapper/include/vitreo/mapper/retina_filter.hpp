@@ -1,6 +1,6 @@
 #pragma once
 // The recursive fit of the retina model: a Kalman filter whose state is the control points of
-// the B-spline surface r(phi, psi) (SYSTEM.md section 3).
+// the B-spline surface r(phi, psi) (docs/retina_model.md).
 //
 //   prior      x ~ N(m, P0),  P0 = D + U U^T  (D diagonal, U = N x k prior modes, k >= 0)
 //   process    x(t + dt) = x(t) + w,  w ~ N(0, q dt I)            (eq. 23, per second)

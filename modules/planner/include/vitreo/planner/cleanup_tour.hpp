@@ -1,5 +1,5 @@
 #pragma once
-// The cleanup tour (SYSTEM.md section 4.5): after the layers, visit every reachable checkpoint
+// The cleanup tour (docs/planner.md): after the layers, visit every reachable checkpoint
 // that is still uncleared.
 //
 // 1. Stops: the checkpoints' tip targets (CoverageGrid), thinned by a greedy set cover (a stop

@@ -1,5 +1,5 @@
 #pragma once
-// The coverage grid (SYSTEM.md section 4.5): checkpoints on a cubic lattice (1 mm by default)
+// The coverage grid (docs/planner.md): checkpoints on a cubic lattice (1 mm by default)
 // inside the margin surface of the newest model (at least the safety margin from the bound
 // surface: what the cleaning sphere must reach). A checkpoint is cleared, for good, when the
 // robot's actual tip passes within the cleaning radius of it.

@@ -1,5 +1,5 @@
 #pragma once
-// The layered clearing path on one retina model (SYSTEM.md section 4, docs/planner.md), with no
+// The layered clearing path on one retina model (docs/planner.md), with no
 // LCM: the node feeds it models and asks it for the path.
 //
 // A plan is: a polar frame about the deepest direction c (chosen on the first model and kept,

@@ -1,5 +1,5 @@
 #pragma once
-// planner: the clearing path on the live retina model (SYSTEM.md sections 1 and 4).
+// planner: the clearing path on the live retina model (docs/planner.md, docs/messages.md).
 //
 // Event driven, on robot time. Plans run either in the handler that needs them (Planning::kInline:
 // deterministic, as the lockstep world runs it) or on a planning thread of the node's own

@@ -1,5 +1,5 @@
 #pragma once
-// The planner's exact geometry of the safe surface (SYSTEM.md sections 3 and 5).
+// The planner's exact geometry of the safe surface (docs/planner.md, docs/supervisor.md).
 //
 // The bound surface is S(phi, psi) = r_lb(phi, psi) d(phi, psi) with the one-sided lower
 // confidence bound r_lb = r_hat - k sigma of the retina model, over the model's (phi, psi)

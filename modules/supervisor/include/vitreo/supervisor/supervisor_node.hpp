@@ -1,5 +1,5 @@
 #pragma once
-// supervisor: the only process that commands the robot (SYSTEM.md section 5; docs/supervisor.md).
+// supervisor: the only process that commands the robot (docs/supervisor.md).
 //
 // Locked to ROBOT_STATE: for every state it sends exactly one signed ROBOT_COMMAND, the setpoint
 // for the next control tick. In RUNNING that setpoint comes from the trajectory it last

@@ -1,5 +1,5 @@
 #pragma once
-// The lockstep world (SYSTEM.md section 6): the four real node classes in one process, each on
+// The lockstep world (docs/architecture.md): the four real node classes in one process, each on
 // its own in-memory LCM (memq://), joined by a router that plays the multicast bus. A virtual
 // clock ticks the simulator one control period at a time; between ticks every message in flight
 // is delivered until all nodes are quiet, so a run is bit-for-bit repeatable for a given seed.

@@ -40,10 +40,10 @@ struct PlannerConfig {
   double path_step_mm = 0.2;        // spacing of the geometric path's points
 
   // Trajectories.
-  double horizon_s = 15.0;            // length of each published trajectory
+  double horizon_s = 7.5;             // length of each published trajectory
   double waypoint_period_s = 0.05;    // time between its waypoints
   double refresh_s = 5.0;             // the continuation is published when less than this is left
-  double splice_lead_s = 0.1;         // a new trajectory takes over this far ahead of now
+  double splice_lead_s = 0.3;         // a new trajectory takes over this far ahead of now
   double republish_interval_s = 0.1;  // at most one trajectory per this (and per confirmation)
   double replan_interval_s = 0.5;     // at most one re-plan per this; newer models wait for it
 

@@ -11,11 +11,11 @@ namespace vitreo {
 /// Nominal crystalline lens in the RCM frame (average anatomy; the robot cannot measure it).
 /// Modelled as a spheroid: equatorial radius across its axis, half thickness along it.
 struct LensConfig {
-  std::array<double, 3> centre_mm{5.78, 0.0, 5.84};
-  std::array<double, 3> axis{0.7625, 0.0, -0.6470};  // optical axis, unit (normalised on load)
+  std::array<double, 3> centre_mm{5.780, 0.0, 5.808};
+  std::array<double, 3> axis{0.7626, 0.0, -0.6469};  // optical axis, unit (normalised on load)
   double equatorial_radius_mm = 4.6;
   double half_thickness_mm = 2.0;
-  double margin_mm = 1.0;  // inflation before the tangent cone is taken
+  double margin_mm = 1.5;  // inflation before the tangent cone is taken: covers every preset's lens
 
   static LensConfig from_section(const config::Section& section);
 };

@@ -1,7 +1,7 @@
 #pragma once
 // Configuration of the robot_sim node (the `robot_sim` section): rates, the eye preset, the
 // robot's own command watchdog, the truth grid, and every disturbance of the simulated patient
-// and sensor. Defaults are the paper's numbers (SYSTEM.md section 8).
+// and sensor. Defaults are the paper's numbers (docs/simulator.md).
 
 #include <array>
 #include <string>

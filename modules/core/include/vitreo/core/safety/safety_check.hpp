@@ -1,5 +1,5 @@
 #pragma once
-// The one safety check of the stack (SYSTEM.md section 5). The supervisor runs it on every
+// The one safety check of the stack (docs/supervisor.md). The supervisor runs it on every
 // trajectory it accepts and every setpoint it streams; the planner runs the same code on
 // everything it publishes, so a plan the planner considers safe is one the supervisor accepts.
 //
