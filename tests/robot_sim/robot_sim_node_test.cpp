@@ -361,6 +361,16 @@ TEST_F(SimNode, HandlingAForgedCommandDoesNotAllocate) {
   EXPECT_EQ(testing::heap_allocations() - before, 0);
   EXPECT_EQ(io().health().rejected(Reason::kAuth), 1);
   EXPECT_EQ(sim_->mode(), +vitreo::robot_state_t::MODE_ESTOP);
+  // Nor do the ticks whose ROBOT_STATUS reports it, though its texts are the longest yet (the
+  // encoding buffer grew for the first).
+  int64_t in_ticks = 0;
+  for (int i = 0; i < 300; ++i) {
+    const int64_t before_tick = testing::heap_allocations();
+    sim_->tick();
+    in_ticks += testing::heap_allocations() - before_tick;
+    drain();
+  }
+  EXPECT_EQ(in_ticks, 0);
 }
 
 TEST_F(SimNode, TickDoesNotAllocate) {

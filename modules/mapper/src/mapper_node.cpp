@@ -58,6 +58,8 @@ MapperNode::MapperNode(lcm::LCM* lcm, const SystemConfig& config, const RobotMod
       publish_period_us_(static_cast<int64_t>(std::llround(1e6 / config.mapper.publish_rate_hz))),
       unchanged_period_us_(
           static_cast<int64_t>(std::llround(1e6 / config.mapper.unchanged_model_rate_hz))) {
+  // The status's newest rejection text grows to its cap at most once, here, not at 20 Hz.
+  status_msg_.health.last_reject.reserve(255);
   io_.subscribe<vitreo::oct_scan_t>(
       channels::kOctScan, [this](const vitreo::oct_scan_t& scan) { return on_scan(scan); },
       SubscribeOptions{1000, true, kResyncAfter});

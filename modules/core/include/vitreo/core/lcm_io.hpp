@@ -138,7 +138,9 @@ struct SubscribeOptions {
 /// Handlers run inside lcm.handle(); nothing thrown by a handler escapes into LCM.
 class NodeIo {
  public:
-  explicit NodeIo(lcm::LCM* lcm) : lcm_(lcm) {}
+  // Room for any status or command from the start: a status's texts (up to 255 characters each)
+  // first grew the buffer on a fixed-rate loop's rejection branch (a forged command's ESTOP).
+  explicit NodeIo(lcm::LCM* lcm) : lcm_(lcm) { buffer_.reserve(kReservedPublishBytes); }
   NodeIo(const NodeIo&) = delete;
   NodeIo& operator=(const NodeIo&) = delete;
   ~NodeIo();
@@ -266,6 +268,7 @@ class NodeIo {
   InputHealth health_;
   const char* reject_detail_ = nullptr;
   std::vector<std::unique_ptr<InputBase>> inputs_;
+  static constexpr size_t kReservedPublishBytes = 8192;
   std::vector<uint8_t> buffer_;
 };
 
