@@ -54,11 +54,29 @@ class NodeInputs : public ::testing::Test {
   }
 
   // Publishes msg, encoded, on the bus and lets every node take it.
-  template <typename T>
-  void publish(const char* channel, const T& msg) {
-    const std::vector<uint8_t> bytes = encode(msg);
+  void publish_bytes(const char* channel, const std::vector<uint8_t>& bytes) {
     lcm_.publish(channel, bytes.data(), static_cast<unsigned>(bytes.size()));
     drain(lcm_);
+  }
+  template <typename T>
+  void publish(const char* channel, const T& msg) {
+    publish_bytes(channel, encode(msg));
+  }
+
+  // From now on, the mapper's newest model and the model seq the planner's status names in use;
+  // after 500 ticks, by which every reader has taken a valid model.
+  struct ModelsSeen {
+    std::optional<vitreo::retina_model_t> newest;
+    int64_t planner_in_use = -1;
+  };
+  const ModelsSeen& follow_models() {
+    on<vitreo::retina_model_t>(channels::kRetinaModel,
+                               [this](const auto& m) { models_seen_.newest = m; });
+    on<vitreo::planner_status_t>(channels::kPlannerStatus, [this](const auto& m) {
+      models_seen_.planner_in_use = m.model_seq;
+    });
+    run_ticks(500);
+    return models_seen_;
   }
 
   void run_ticks(int ticks) {
@@ -74,16 +92,12 @@ class NodeInputs : public ::testing::Test {
   void expect_rejected(const char* channel, Good& good, double* nan_field, Wrong wrong,
                        const vitreo::node_health_t& health) {
     const vitreo::node_health_t before = health;
-    auto publish = [&](const std::vector<uint8_t>& bytes) {
-      lcm_.publish(channel, bytes.data(), static_cast<unsigned>(bytes.size()));
-      drain(lcm_);
-    };
-    publish(encode(wrong));
+    publish_bytes(channel, encode(wrong));
     auto truncated = encode(good);
     truncated.resize(truncated.size() / 2);
-    publish(truncated);
+    publish_bytes(channel, truncated);
     *nan_field = std::nan("");
-    publish(encode(good));
+    publish(channel, good);
     run_ticks(1000);  // the node keeps running and publishes its status
     EXPECT_EQ(health.rejected_fingerprint, before.rejected_fingerprint + 1) << channel;
     EXPECT_EQ(health.rejected_malformed, before.rejected_malformed + 1) << channel;
@@ -100,6 +114,7 @@ class NodeInputs : public ::testing::Test {
   std::unique_ptr<MapperNode> mapper_;
   std::unique_ptr<PlannerNode> planner_;
   std::unique_ptr<SupervisorNode> supervisor_;
+  ModelsSeen models_seen_;
   vitreo::node_health_t robot_health_{}, mapper_health_{}, planner_health_{}, supervisor_health_{};
 };
 
@@ -128,28 +143,23 @@ TEST_F(NodeInputs, PlannerRejectsAnInvalidModelAgainWhenItComesAgain) {
   // The mapper's own model made invalid (a negative control point variance), sent twice with
   // the same content: the second is no "unchanged model" to the planner, and the model in use
   // stays the last valid one.
-  std::optional<vitreo::retina_model_t> model;
-  int64_t model_in_use = -1;
-  on<vitreo::retina_model_t>(channels::kRetinaModel, [&](const auto& m) { model = m; });
-  on<vitreo::planner_status_t>(channels::kPlannerStatus,
-                               [&](const auto& m) { model_in_use = m.model_seq; });
-  run_ticks(500);
-  ASSERT_TRUE(model.has_value());
+  const ModelsSeen& seen = follow_models();
+  ASSERT_TRUE(seen.newest.has_value());
   mapper_.reset();  // no newer valid model from here on
-  vitreo::retina_model_t bad = *model;
+  const vitreo::retina_model_t model = *seen.newest;
+  vitreo::retina_model_t bad = model;
   bad.covariance_band_mm2[0] = -1.0;
   const vitreo::node_health_t before = planner_health_;
   for (int k = 1; k <= 2; ++k) {
-    bad.seq = model->seq + k;
-    const std::vector<uint8_t> bytes = encode(bad);
-    lcm_.publish(channels::kRetinaModel, bytes.data(), static_cast<unsigned>(bytes.size()));
+    bad.seq = model.seq + k;
+    publish(channels::kRetinaModel, bad);
     run_ticks(200);
   }
   EXPECT_EQ(planner_health_.rejected_invalid, before.rejected_invalid + 2);
   EXPECT_NE(planner_health_.last_reject.find("negative variance"), std::string::npos)
       << planner_health_.last_reject;
-  ASSERT_GE(model_in_use, 0) << "no PLANNER_STATUS named a model";
-  EXPECT_LE(model_in_use, model->seq);
+  ASSERT_GE(seen.planner_in_use, 0) << "no PLANNER_STATUS named a model";
+  EXPECT_LE(seen.planner_in_use, model.seq);
 }
 
 TEST_F(NodeInputs, SupervisorRejectsBadTrajectories) {
@@ -268,21 +278,16 @@ TEST_F(NodeInputs, AReplayedStretchOfANodesOldMessagesIsRejectedByItsTime) {
 // to be implausible, it is forgotten, and the genuine stream (taken back by the sequence gate
 // after three) is taken again.
 TEST_F(NodeInputs, AForgedStampTakenBeforeAnyStateDoesNotShutTheChannel) {
-  std::optional<vitreo::retina_model_t> model;
-  int64_t planner_model = -1;
-  on<vitreo::retina_model_t>(channels::kRetinaModel, [&](const auto& m) { model = m; });
-  on<vitreo::planner_status_t>(channels::kPlannerStatus,
-                               [&](const auto& m) { planner_model = m.model_seq; });
-  run_ticks(500);
-  ASSERT_TRUE(model.has_value());
+  const ModelsSeen& seen = follow_models();
+  ASSERT_TRUE(seen.newest.has_value());
   // Readers that have seen no state yet.
   supervisor_.reset();
   planner_.reset();
   const auto key = AuthKey::from_bytes(std::vector<uint8_t>(32, 42));
   supervisor_ = std::make_unique<SupervisorNode>(&lcm_, config_, *robot_, key);
   planner_ = std::make_unique<PlannerNode>(&lcm_, config_, *robot_);
-  const int64_t genuine_seq = model->seq;  // (the listener's own gate takes the forged one)
-  vitreo::retina_model_t forged = *model;
+  const int64_t genuine_seq = seen.newest->seq;  // (the listener's own gate takes the forged one)
+  vitreo::retina_model_t forged = *seen.newest;
   forged.utime = int64_t{1} << 62;
   forged.seq = genuine_seq + 1000000;
   publish(channels::kRetinaModel, forged);
@@ -290,8 +295,8 @@ TEST_F(NodeInputs, AForgedStampTakenBeforeAnyStateDoesNotShutTheChannel) {
   run_ticks(2000);
   EXPECT_GT(supervisor_->model_seq(), genuine_seq) << "the genuine models were never taken again";
   EXPECT_LT(supervisor_->model_seq(), forged.seq) << "the genuine models were never taken again";
-  EXPECT_GT(planner_model, genuine_seq) << "the planner's model in use";
-  EXPECT_LT(planner_model, forged.seq) << "the planner's model in use";
+  EXPECT_GT(seen.planner_in_use, genuine_seq) << "the planner's model in use";
+  EXPECT_LT(seen.planner_in_use, forged.seq) << "the planner's model in use";
 }
 
 // One SUPERVISOR_STATUS claiming INT64_MAX rejected trajectories hid every later rejection from

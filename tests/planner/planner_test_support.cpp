@@ -50,16 +50,30 @@ std::pair<long, std::string> first_broken(const std::vector<Eigen::Vector3d>& po
   return {-1, ""};
 }
 
+// The verdict on `points`; a failure names the first point, and its layer and kind if `path`
+// (whose points these are) is given.
+::testing::AssertionResult truth_verdict(const std::vector<Eigen::Vector3d>& points,
+                                         const AnalyticEye& eye, const ProcedureConfig& procedure,
+                                         const TipPath* path) {
+  if (points.empty()) return ::testing::AssertionFailure() << "no points to check";
+  const auto [i, why] = first_broken(points, eye, procedure);
+  if (i < 0) return ::testing::AssertionSuccess();
+  const size_t at = static_cast<size_t>(i);
+  ::testing::AssertionResult result = ::testing::AssertionFailure()
+                                      << "point " << i << " of " << points.size() << " at ("
+                                      << points[at].transpose() << "): " << why;
+  if (path != nullptr) {
+    result << " (layer " << (*path)[at].layer << ", kind " << static_cast<int>((*path)[at].kind)
+           << ")";
+  }
+  return result;
+}
+
 }  // namespace
 
 ::testing::AssertionResult keeps_truth(const std::vector<Eigen::Vector3d>& points,
                                        const AnalyticEye& eye, const ProcedureConfig& procedure) {
-  if (points.empty()) return ::testing::AssertionFailure() << "no points to check";
-  const auto [i, why] = first_broken(points, eye, procedure);
-  if (i < 0) return ::testing::AssertionSuccess();
-  return ::testing::AssertionFailure()
-         << "point " << i << " of " << points.size() << " at ("
-         << points[static_cast<size_t>(i)].transpose() << "): " << why;
+  return truth_verdict(points, eye, procedure, nullptr);
 }
 
 ::testing::AssertionResult keeps_truth(const TipPath& path, const AnalyticEye& eye,
@@ -67,14 +81,7 @@ std::pair<long, std::string> first_broken(const std::vector<Eigen::Vector3d>& po
   std::vector<Eigen::Vector3d> points;
   points.reserve(path.size());
   for (const PathPoint& p : path.points()) points.push_back(p.p);
-  ::testing::AssertionResult result = keeps_truth(points, eye, procedure);
-  if (result) return result;
-  const auto [i, why] = first_broken(points, eye, procedure);
-  if (i >= 0) {
-    const PathPoint& p = path[static_cast<size_t>(i)];
-    result << " (layer " << p.layer << ", kind " << static_cast<int>(p.kind) << ")";
-  }
-  return result;
+  return truth_verdict(points, eye, procedure, &path);
 }
 
 double AnalyticEye::distance_inside(const Eigen::Vector3d& p) const {

@@ -63,13 +63,16 @@ NumberRule NumberRule::whole_number(double min, double max) {
 
 std::string NumberRule::check(const std::string& text) const {
   double value = 0.0;
-  long long whole_value = 0;
-  // A whole number is decimal digits, as in the configuration: stod read 0x10 as 16.
-  const bool parsed = whole ? config::parse_decimal_integer(text, &whole_value) &&
-                                  (value = static_cast<double>(whole_value), true)
-                            : parse_double(text, &value);
+  bool parsed = false;
+  if (whole) {  // decimal digits, as in the configuration: stod read 0x10 as 16
+    long long whole_value = 0;
+    parsed = config::parse_decimal_integer(text, &whole_value);
+    value = static_cast<double>(whole_value);
+  } else {
+    parsed = parse_double(text, &value);
+  }
   const bool ok = parsed && std::isfinite(value) && (min_open ? value > min : value >= min) &&
-                  (max_open ? value < max : value <= max) && (!whole || value == std::floor(value));
+                  (max_open ? value < max : value <= max);
   if (ok) return "";
   std::string range;
   const bool has_min = std::isfinite(min), has_max = std::isfinite(max);
