@@ -202,6 +202,15 @@ TEST(RobotModel, NonsenseForAnRcmRobotIsAnErrorNamingTheJoint) {
       {{"upper=\"0.024\"", "upper=\"5\""}, "joint 'insertion': limits [0, 5000] mm leave [0, 50]"},
       {{"lower=\"0.0\" upper=\"0.024\"", "lower=\"-0.001\" upper=\"0.024\""},
        "joint 'insertion': limits [-1, 24] mm leave [0, 50]"},
+      // Finite but not physical: a slip of the unit or the decimal point, which the stop reach
+      // would trust.
+      {{"velocity=\"0.010\"", "velocity=\"1e300\""},
+       "joint 'insertion': velocity limit 1e+300 m/s must be > 0 and at most 0.5 m/s"},
+      {{"velocity=\"3.0\" effort=\"20.0\"", "velocity=\"3.0\" effort=\"20000\""},
+       "joint 'roll': effort (acceleration limit) 20000 rad/s^2 must be > 0 and at most 1000 "
+       "rad/s^2"},
+      {{"velocity=\"3.0\"", "velocity=\"0\""},
+       "joint 'roll': velocity limit 0 rad/s must be > 0 and at most 10 rad/s"},
       {{"<child link=\"oct_sensor\"/>\n    <origin xyz=\"0 0 0\" rpy=\"0 0 0\"/>",
         "<child link=\"oct_sensor\"/>\n    <origin xyz=\"0 0 0\" rpy=\"3.14159265 0 0\"/>"},
        "joint 'oct_mount': the OCT beam (the z axis of oct_sensor) is 180 degrees off the "

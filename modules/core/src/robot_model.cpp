@@ -22,6 +22,14 @@ namespace {
 constexpr double kMetresToMm = 1000.0;
 constexpr double kMaxInsertionMm = 50.0;  // twice the deepest eye's axial length
 constexpr double kMaxOctTiltDeg = 30.0;   // the OCT looks ahead along the instrument
+// Caps on a joint's speed and acceleration, in Vitreo's units (rad or mm). Far above what an
+// instrument inside an eye is ever asked for (the default robot's 1.5-3 rad/s, 10 mm/s), they
+// catch a slip of the unit or the decimal point: the supervisor's stop reach trusts the
+// acceleration limit, and a robot that claims 1e300 would stop in no distance at all.
+constexpr double kMaxAngularVelocity = 10.0;         // rad/s
+constexpr double kMaxAngularAcceleration = 1000.0;   // rad/s^2
+constexpr double kMaxInsertionVelocityMm = 500.0;    // mm/s
+constexpr double kMaxInsertionAccelerationMm = 5e4;  // mm/s^2
 
 const char* const kJointNames[kNumJoints] = {"phi", "psi", "roll", "insertion"};
 
@@ -179,10 +187,22 @@ RobotModel RobotModel::load(const std::string& urdf_path) {
                config::format_number(kMaxInsertionMm) +
                "] (the depth from the entry point: never negative, and no eye is deeper)");
     }
-    if (!(limits.velocity > 0.0))
-      fail(urdf_path, "joint '" + name + "': velocity limit must be > 0");
-    if (!(limits.acceleration > 0.0)) {
-      fail(urdf_path, "joint '" + name + "': effort (acceleration limit) must be > 0");
+    const double max_velocity = want_prismatic ? kMaxInsertionVelocityMm : kMaxAngularVelocity;
+    const double max_acceleration =
+        want_prismatic ? kMaxInsertionAccelerationMm : kMaxAngularAcceleration;
+    // In the URDF's units, as the file has them.
+    const char* unit = want_prismatic ? " m/s" : " rad/s";
+    if (!(limits.velocity > 0.0 && limits.velocity <= max_velocity)) {
+      fail(urdf_path, "joint '" + name + "': velocity limit " +
+                          config::format_number(joint->limits->velocity) + unit +
+                          " must be > 0 and at most " +
+                          config::format_number(max_velocity / scale) + unit);
+    }
+    if (!(limits.acceleration > 0.0 && limits.acceleration <= max_acceleration)) {
+      fail(urdf_path, "joint '" + name + "': effort (acceleration limit) " +
+                          config::format_number(joint->limits->effort) + unit +
+                          "^2 must be > 0 and at most " +
+                          config::format_number(max_acceleration / scale) + unit + "^2");
     }
   }
 
