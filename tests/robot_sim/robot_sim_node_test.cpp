@@ -1,6 +1,7 @@
 // The simulator node on the in-memory bus: command acceptance (authentication, replay, staleness,
 // limits, the emergency-stop latch), the watchdog, HOLD within a tick, A-scans at their exact
-// times with the pose at that time, determinism, truth, and no allocation in tick().
+// times with the pose at that time, determinism, truth, missed periods, and no allocation in
+// tick().
 #include <gtest/gtest.h>
 
 #include <cstdlib>
@@ -347,6 +348,77 @@ TEST_F(SimNode, SameSeedSameBytesAndAnotherSeedOthers) {
   EXPECT_EQ(a.at(channels::kRobotState), c.at(channels::kRobotState));  // commands decide motion
 }
 
+// A stall of the real-time loop: its missed periods must move the robot as ticks would (or
+// robot time pauses, and every later state looks late to the supervisor), with nothing published
+// for them and their A-scans lost. The oracle is the same run ticked through the stall.
+TEST_F(SimNode, MissedPeriodsMoveTheRobotAsTicksWouldAndPublishNothing) {
+  struct Outcome {
+    int64_t utime;
+    JointVector q;
+    int8_t mode;
+    int64_t watchdog_holds;
+    double min_tip_retina_mm;
+    double cleared_fraction;
+    size_t states_published;
+    int64_t next_scan_seq;
+  };
+  auto run = [&](int stall_periods, bool ticked) {
+    sim_.reset();
+    states_.clear();
+    scans_.clear();
+    next_seq_ = 0;
+    build(4, true);
+    ticks(10);
+    track_for({0.0, 0.0, 0.0, 20.0}, 400);  // moving fast, then no command during the stall
+    const size_t before = states_.size();
+    if (ticked) {
+      ticks(stall_periods);
+    } else {
+      sim_->run_missed_periods(stall_periods);
+      drain();
+    }
+    const size_t published = states_.size() - before;
+    ticks(20);  // the next scans reveal the seq gap (39 ms after the last command at most)
+    sim_->finish_summary();  // sweeps the coverage still buffered
+    return Outcome{sim_->utime(),
+                   sim_->joint_position(),
+                   sim_->mode(),
+                   sim_->watchdog_holds(),
+                   sim_->truth().min_tip_retina_mm(),
+                   sim_->truth().coverage().cleared_fraction(),
+                   published,
+                   scans_.empty() ? -1 : scans_.back().seq};
+  };
+  for (int stall : {19, 80}) {  // within command_timeout_s (50 ms), and beyond it
+    const Outcome ticked = run(stall, true), missed = run(stall, false);
+    EXPECT_EQ(ticked.states_published, static_cast<size_t>(stall));
+    EXPECT_EQ(missed.states_published, 0u) << "nothing is published for a missed period";
+    EXPECT_EQ(missed.utime, ticked.utime);
+    for (int j = 0; j < kNumJoints; ++j) {
+      EXPECT_NEAR(missed.q[static_cast<size_t>(j)], ticked.q[static_cast<size_t>(j)], 1e-12)
+          << "joint " << j << ", stall of " << stall << " periods";
+    }
+    EXPECT_EQ(missed.mode, ticked.mode);
+    EXPECT_EQ(missed.watchdog_holds, ticked.watchdog_holds);
+    EXPECT_EQ(missed.watchdog_holds, stall > 50 ? 1 : 0);
+    EXPECT_NEAR(missed.min_tip_retina_mm, ticked.min_tip_retina_mm, 1e-12);
+    EXPECT_NEAR(missed.cleared_fraction, ticked.cleared_fraction, 1e-12);
+    EXPECT_EQ(missed.next_scan_seq, ticked.next_scan_seq) << "lost scans leave a gap in seq";
+    EXPECT_GT(sim_->scans_missed(), 0);
+    EXPECT_EQ(sim_->missed_periods_run(), stall);
+  }
+}
+
+TEST_F(SimNode, AStallLongerThanASecondIsRunThroughForOneSecondOnly) {
+  ticks(10);
+  const int64_t before = sim_->utime();
+  sim_->run_missed_periods(0);
+  sim_->run_missed_periods(-3);
+  EXPECT_EQ(sim_->utime(), before);
+  sim_->run_missed_periods(int64_t{1} << 40);
+  EXPECT_EQ(sim_->utime() - before, RobotSimNode::kMaxMissedRobotTimeUs);
+}
+
 // Commands are handled inside the fixed-rate loop too, and a forged one is exactly the input a
 // loop must meet without allocating.
 TEST_F(SimNode, HandlingAForgedCommandDoesNotAllocate) {
@@ -384,10 +456,12 @@ TEST_F(SimNode, TickDoesNotAllocate) {
     const double t = sim_->utime() * 1e-6;
     track({0.1 + 0.2 * std::sin(t), -0.05, 0.0, 8.0 + 3.0 * std::sin(0.5 * t)});  // outside tick()
     const int64_t before = testing::heap_allocations();
+    if (i % 500 == 0) sim_->run_missed_periods(7);  // a stall, run through inside the loop
     sim_->tick();
     in_ticks += testing::heap_allocations() - before;
   }
   EXPECT_EQ(in_ticks, 0);
+  EXPECT_EQ(sim_->missed_periods_run(), 42);
 }
 
 }  // namespace

@@ -36,7 +36,9 @@ int main(int argc, char** argv) {
               << ", running at " << config.robot_sim.control_rate_hz << " Hz x " << speed
               << std::endl;
     while (!vitreo::g_shutdown_requested.load()) {
-      loop.wait_next();
+      // Before the commands that queued up meanwhile: they are judged at the robot time they
+      // arrived in, not at the time the stall left behind.
+      sim.run_missed_periods(loop.wait_next());
       vitreo::drain(*lcm);
       sim.tick();
     }

@@ -119,9 +119,7 @@ Reason RobotSimNode::on_command(const vitreo::robot_command_t& cmd) {
   return Reason::kNone;
 }
 
-void RobotSimNode::tick() {
-  const int64_t start = utime_;
-  const int64_t end = utime_ + period_us_;
+void RobotSimNode::step_robot(int64_t start) {
   // The robot's own watchdog: without fresh commands it holds where it is.
   if (mode_ == vitreo::robot_state_t::MODE_TRACKING && start - last_command_utime_ > timeout_us_) {
     mode_ = vitreo::robot_state_t::MODE_HOLD;
@@ -129,15 +127,48 @@ void RobotSimNode::tick() {
     ++watchdog_holds_;
   }
   arm_.step(static_cast<double>(start) * 1e-6, static_cast<double>(period_us_) * 1e-6);
-  utime_ = end;
+  utime_ = start + period_us_;
+}
+
+void RobotSimNode::advance_scan_schedule() {
+  ++scan_index_;
+  next_scan_us_ = static_cast<int64_t>(
+      std::llround(static_cast<double>(scan_index_) * 1e6 / config_.robot_sim.oct_rate_hz));
+}
+
+const robot_sim::TruthSample& RobotSimNode::sample_truth(const Eigen::Isometry3d& tip) {
+  const robot_sim::EyePose pose = motion_.pose_at(utime_);
+  last_tip_rcm_ = tip.translation();
+  last_pose_ = pose;
+  return truth_.update(tip.translation(), tip.linear().col(2), arm_.position()[kInsertion], pose);
+}
+
+void RobotSimNode::run_missed_periods(int64_t periods) {
+  const int64_t run = std::clamp<int64_t>(periods, 0, kMaxMissedRobotTimeUs / period_us_);
+  for (int64_t i = 0; i < run; ++i) {
+    step_robot(utime_);
+    // The sensor's host stalled with the loop: these A-scans were never taken. Their seq numbers
+    // are skipped, as a lost scan's are, so the mapper sees the gap.
+    while (next_scan_us_ <= utime_) {
+      ++scan_seq_;
+      ++scans_missed_;
+      advance_scan_schedule();
+    }
+    sample_truth(robot_.tip_pose(arm_.position()));
+  }
+  missed_periods_run_ += run;
+}
+
+void RobotSimNode::tick() {
+  const int64_t start = utime_;
+  step_robot(start);
+  const int64_t end = utime_;
   ++ticks_;
 
   truth_msg_.scan_seq = -1;
   while (next_scan_us_ <= end) {
     take_scan(next_scan_us_, start);
-    ++scan_index_;
-    next_scan_us_ = static_cast<int64_t>(
-        std::llround(static_cast<double>(scan_index_) * 1e6 / config_.robot_sim.oct_rate_hz));
+    advance_scan_schedule();
   }
 
   const JointVector& q = arm_.position();
@@ -154,11 +185,8 @@ void RobotSimNode::tick() {
   state_msg_.last_command_seq = last_command_seq_;
   io_.publish(channels::kRobotState, state_msg_);
 
-  const robot_sim::EyePose pose = motion_.pose_at(end);
-  last_tip_rcm_ = tip.translation();
-  last_pose_ = pose;
-  const robot_sim::TruthSample& sample =
-      truth_.update(tip.translation(), tip.linear().col(2), q[kInsertion], pose);
+  const robot_sim::TruthSample& sample = sample_truth(tip);
+  const robot_sim::EyePose& pose = last_pose_;
   truth_msg_.utime = end;
   truth_msg_.seq = truth_seq_++;
   truth_msg_.tip_retina_distance_mm = sample.tip_retina_mm;
@@ -236,7 +264,7 @@ std::string RobotSimNode::finish_summary() {
   std::ostringstream out;
   out << "eye                   " << eye_.name() << " (seed " << config_.seed << ")\n";
   out << "robot time            " << static_cast<double>(utime_) * 1e-6 << " s (" << ticks_
-      << " ticks)\n";
+      << " ticks, " << missed_periods_run_ << " periods run after missed deadlines)\n";
   out << "closest tip-retina    " << truth_.min_tip_retina_mm() << " mm (true; margin "
       << config_.procedure.safety_margin_mm << " mm)\n";
   out << "closest shaft-retina  " << truth_.min_shaft_retina_mm() << " mm (outside the cannula)\n";
@@ -244,7 +272,7 @@ std::string RobotSimNode::finish_summary() {
   out << "cleared vitreous      " << 100.0 * truth_.coverage().cleared_fraction() << " % of "
       << truth_.coverage().working_volume_mm3() << " mm^3\n";
   out << "A-scans               " << oct_.scans() << " taken, " << oct_.dropped() << " lost, "
-      << oct_.spurious() << " spurious\n";
+      << oct_.spurious() << " spurious, " << scans_missed_ << " not taken in missed periods\n";
   out << "commands              " << commands_accepted_ << " accepted, " << h.rejected_total()
       << " rejected (auth " << h.rejected(Reason::kAuth) << ", stale " << h.rejected(Reason::kStale)
       << ", invalid " << h.rejected(Reason::kInvalid) << ", out of order "

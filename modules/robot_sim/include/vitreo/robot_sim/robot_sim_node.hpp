@@ -9,6 +9,12 @@
 // lockstep mode simply calls tick() (virtual robot time). tick() does not allocate, lock or
 // print after construction (LCM's own publish path aside).
 //
+// When the real-time loop misses periods (the host stalled it), run_missed_periods() moves the
+// robot through them before the next tick, so robot time keeps pace with the wall clock and the
+// truth covers the motion; nothing is published for them. Skipping them instead paused robot
+// time, and a supervisor whose clock ran on saw every later state as late for as long as the
+// stall had lasted (a watchdog HOLD per stall of about 5 ms or more).
+//
 // Command acceptance (every reject is counted by reason in ROBOT_STATUS.health):
 // - malformed, wrong type, non-finite, repeated or reordered seq: rejected by NodeIo;
 // - bad HMAC tag: rejected (auth) and an emergency stop is latched;
@@ -55,9 +61,18 @@ class RobotSimNode {
 
   /// Advances robot time by one control period and publishes what is due.
   void tick();
+  /// Advances robot time through `periods` control periods that the real-time loop missed
+  /// (RateLoop::wait_next's count), up to kMaxMissedRobotTimeUs: the watchdog, the servo and the
+  /// truth run as in a tick, the A-scans due in them are lost, and nothing is published.
+  void run_missed_periods(int64_t periods);
+  /// The longest stall run through; robot time pauses for the rest of a longer one.
+  static constexpr int64_t kMaxMissedRobotTimeUs = 1'000'000;
 
   int64_t utime() const { return utime_; }
   int64_t ticks() const { return ticks_; }
+  /// Periods run by run_missed_periods(), and the A-scans lost in them.
+  int64_t missed_periods_run() const { return missed_periods_run_; }
+  int64_t scans_missed() const { return scans_missed_; }
   const JointVector& joint_position() const { return arm_.position(); }
   const JointVector& joint_velocity() const { return arm_.velocity(); }
   int8_t mode() const { return mode_; }
@@ -79,6 +94,9 @@ class RobotSimNode {
  private:
   Reason on_command(const vitreo::robot_command_t& cmd);
   void latch_estop(const char* why);
+  void step_robot(int64_t start);  // the watchdog and the servo over the period from start
+  void advance_scan_schedule();
+  const robot_sim::TruthSample& sample_truth(const Eigen::Isometry3d& tip);
   void take_scan(int64_t scan_utime, int64_t tick_start_utime);
   void publish_status();
 
@@ -97,6 +115,8 @@ class RobotSimNode {
 
   int64_t utime_ = 0;
   int64_t ticks_ = 0;
+  int64_t missed_periods_run_ = 0;
+  int64_t scans_missed_ = 0;
   int64_t period_us_;
   int64_t timeout_us_;
   int64_t scan_index_ = 1;
