@@ -1,8 +1,8 @@
 // The supervisor's per-state path (ROBOT_STATE in, checked and signed ROBOT_COMMAND out, the
 // OCT readings, its own commands coming back on the bus, the periodic status) does not
 // allocate once it is streaming a trajectory: every heap allocation is counted while it runs
-// (tests/support/heap_counter.hpp). With the
-// mesh on its own thread too, where the event loop also calls service() on every cycle.
+// (tests/support/heap_counter.hpp), also where it holds or stops the robot. With the mesh on
+// its own thread too, where the event loop also calls service() on every cycle.
 #include <gtest/gtest.h>
 
 #include <atomic>
@@ -54,7 +54,7 @@ class SupervisorRealtime : public ::testing::TestWithParam<SupervisorNode::MeshB
   }
   // One control tick: an OCT reading now and then, the state, and whatever comes back. Encodes
   // into buffers kept between calls, so the test itself does not allocate here.
-  void tick(bool follow_setpoint) {
+  void tick(bool follow_setpoint, int64_t handled_late_us = 0) {
     utime_ += 1000;
     if (utime_ % 1429 < 1000) {
       scan_.utime = utime_;
@@ -66,7 +66,7 @@ class SupervisorRealtime : public ::testing::TestWithParam<SupervisorNode::MeshB
       lcm_.publish(channels::kOctScan, scan_buffer_.data(),
                    static_cast<unsigned>(scan_buffer_.size()));
     }
-    state_.utime = utime_;
+    state_.utime = utime_ - handled_late_us;
     state_.seq = state_seq_++;
     if (follow_setpoint && dut_->last_state_utime() >= 0) {
       for (int j = 0; j < kNumJoints; ++j)
@@ -110,6 +110,32 @@ class SupervisorRealtime : public ::testing::TestWithParam<SupervisorNode::MeshB
     }
   }
 
+  // START, answering the newest status, then a slow 20 s sweep far from the retina; returns
+  // where the sweep starts.
+  JointVector start_streaming() {
+    vitreo::operator_command_t start{};
+    start.seq = 1;
+    start.session_id = dut_->session_id();
+    start.command = vitreo::operator_command_t::START;
+    // Echo the utime of a status actually published: the supervisor publishes one at once on
+    // every state change and every 100 ms from its first; take the newest multiple.
+    start.status_utime = (utime_ / 100000) * 100000;
+    MessageSigner(*key_).sign(&start);
+    publish(channels::kOperator, start);
+    EXPECT_EQ(dut_->state(), SupervisorState::kRunning) << dut_->operator_reply();
+    const JointVector from = dut_->setpoint().position;
+    JointVector to = from;
+    to[kPhi] -= 0.3;  // away from the lens
+    to[kInsertion] += 3.0;
+    vitreo::trajectory_t t{};
+    waypoints_to_message(world::smooth_move(from, to, utime_, 20.0), &t);
+    t.utime = utime_;
+    t.seq = 1;
+    t.final_segment = true;
+    publish(channels::kTrajectory, t);
+    return from;
+  }
+
   lcm::LCM lcm_{"memq://"};
   SystemConfig config_;
   std::unique_ptr<RobotModel> robot_;
@@ -126,30 +152,7 @@ class SupervisorRealtime : public ::testing::TestWithParam<SupervisorNode::MeshB
 TEST_P(SupervisorRealtime, StreamingDoesNotAllocate) {
   VITREO_REQUIRE_HEAP_COUNTER();
   run(300);
-  // START, answering the newest status.
-  vitreo::operator_command_t start{};
-  start.seq = 1;
-  start.session_id = dut_->session_id();
-  start.status_utime = utime_ - 100000;  // a status went out at least every 100 ms
-  start.status_utime = std::max<int64_t>(start.status_utime, 0);
-  start.command = vitreo::operator_command_t::START;
-  MessageSigner signer(*key_);
-  // Echo the utime of a status actually published: the supervisor publishes one at once on
-  // every state change and every 100 ms from its first; take the newest multiple.
-  start.status_utime = (utime_ / 100000) * 100000;
-  signer.sign(&start);
-  publish(channels::kOperator, start);
-  ASSERT_EQ(dut_->state(), SupervisorState::kRunning) << dut_->operator_reply();
-  // A slow 20 s sweep, far from the retina.
-  JointVector from = dut_->setpoint().position, to = from;
-  to[kPhi] -= 0.3;  // away from the lens
-  to[kInsertion] += 3.0;
-  vitreo::trajectory_t t{};
-  waypoints_to_message(world::smooth_move(from, to, utime_, 20.0), &t);
-  t.utime = utime_;
-  t.seq = 1;
-  t.final_segment = true;
-  publish(channels::kTrajectory, t);
+  const JointVector from = start_streaming();
   ASSERT_EQ(dut_->trajectories_accepted(), 1) << dut_->last_rejection();
   run(500);  // warm up every buffer once
   const int64_t sent_before = dut_->commands_sent();
@@ -196,6 +199,59 @@ TEST_P(SupervisorRealtime, RejectingBadScansAndReplayedStatesDoesNotAllocate) {
   publish_bad_scan();
   EXPECT_NE(health.last_reject().find("range_mm not positive"), std::string::npos)
       << health.last_reject();
+}
+
+// What stops the robot inside the per-state path must not allocate either: states too late to
+// answer until five in a row hold, states that stop coming (the watchdog's hold, on the clock),
+// and the robot's own emergency stop. Each is met once per run, not warmed up: the first time
+// counts.
+TEST_P(SupervisorRealtime, LateStatesAndTheHoldTheyCauseDoNotAllocate) {
+  VITREO_REQUIRE_HEAP_COUNTER();
+  run(300);
+  start_streaming();
+  ASSERT_EQ(dut_->trajectories_accepted(), 1) << dut_->last_rejection();
+  run(500);
+  const int64_t stale = dut_->io().health().rejected(Reason::kStale);
+  const int64_t before = testing::heap_allocations();
+  for (int k = 0; k < 8; ++k) tick(true, 10'000);  // each state handled 10 ms after its stamp
+  const int64_t allocations = testing::heap_allocations() - before;
+  EXPECT_EQ(allocations, 0);
+  EXPECT_EQ(dut_->io().health().rejected(Reason::kStale) - stale, 8);
+  EXPECT_EQ(dut_->state(), SupervisorState::kHold) << dut_->reason_text();
+  EXPECT_EQ(dut_->reason(), SupervisorReason::kStateLate) << dut_->reason_text();
+}
+
+TEST_P(SupervisorRealtime, TheWatchdogsHoldWhenStatesStopDoesNotAllocate) {
+  VITREO_REQUIRE_HEAP_COUNTER();
+  run(300);
+  start_streaming();
+  ASSERT_EQ(dut_->trajectories_accepted(), 1) << dut_->last_rejection();
+  run(500);
+  const int64_t before = testing::heap_allocations();
+  for (int k = 0; k < 40; ++k) {  // 40 ms of robot time without a state
+    utime_ += 1000;
+    dut_->on_clock(utime_);
+    dut_->service();
+  }
+  const int64_t allocations = testing::heap_allocations() - before;
+  EXPECT_EQ(allocations, 0);
+  EXPECT_EQ(dut_->state(), SupervisorState::kHold) << dut_->reason_text();
+  EXPECT_EQ(dut_->reason(), SupervisorReason::kStateStale) << dut_->reason_text();
+}
+
+TEST_P(SupervisorRealtime, TheRobotsEmergencyStopDoesNotAllocate) {
+  VITREO_REQUIRE_HEAP_COUNTER();
+  run(300);
+  start_streaming();
+  ASSERT_EQ(dut_->trajectories_accepted(), 1) << dut_->last_rejection();
+  run(500);
+  state_.mode = vitreo::robot_state_t::MODE_ESTOP;
+  const int64_t before = testing::heap_allocations();
+  for (int k = 0; k < 50; ++k) tick(true);
+  const int64_t allocations = testing::heap_allocations() - before;
+  EXPECT_EQ(allocations, 0);
+  EXPECT_EQ(dut_->state(), SupervisorState::kEstop) << dut_->reason_text();
+  EXPECT_EQ(dut_->reason(), SupervisorReason::kRobotEstop) << dut_->reason_text();
 }
 
 // After a pause the supervisor answers the queued states at once; the echoes of those commands
