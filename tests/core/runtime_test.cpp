@@ -5,9 +5,12 @@
 
 #include <pthread.h>
 #include <sys/stat.h>
+#include <sys/syscall.h>
+#include <unistd.h>
 #include <lcm/lcm-cpp.hpp>
 
 #include <array>
+#include <atomic>
 #include <chrono>
 #include <csignal>
 #include <filesystem>
@@ -71,16 +74,36 @@ TEST(EventLoop, ASignalDuringTheWaitStopsTheLoopCleanly) {
   install_shutdown_handlers();
   g_shutdown_requested.store(false);
   const pthread_t loop_thread = pthread_self();
-  std::thread stopper([loop_thread] {
-    std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  const auto loop_tid = static_cast<long>(syscall(SYS_gettid));
+  // Only once the loop's thread sleeps in a system call (the wait): a signal sent before it
+  // started waiting set the request and the loop ended without one, whatever EINTR did.
+  std::atomic<bool> in_wait{false};
+  std::thread stopper([&] {
+    const std::string stat = "/proc/self/task/" + std::to_string(loop_tid) + "/stat";
+    for (int polls = 0; polls < 4000 && !in_wait.load(); ++polls) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(1));
+      std::ifstream file(stat);
+      std::string line;
+      std::getline(file, line);
+      // "pid (comm) S ...": the state follows the command's closing parenthesis.
+      const size_t close = line.rfind(')');
+      if (close != std::string::npos && close + 2 < line.size() && line[close + 2] == 'S')
+        in_wait.store(true);
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
     pthread_kill(loop_thread, SIGINT);  // to the waiting thread itself
   });
   int cycles = 0;
+  const auto started = std::chrono::steady_clock::now();
   const int status = run_event_loop(lcm, 5000, [&] { ++cycles; });
+  const double waited_s =
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count();
   stopper.join();
-  EXPECT_EQ(status, 0);
+  EXPECT_TRUE(in_wait.load()) << "the loop's thread was never seen waiting";
+  EXPECT_EQ(status, 0) << "an interrupted wait is not an LCM failure";
   EXPECT_TRUE(g_shutdown_requested.load());
-  EXPECT_LE(cycles, 1);  // the 5 s wait was cut short by the signal
+  EXPECT_EQ(cycles, 0);
+  EXPECT_LT(waited_s, 4.5);  // the 5 s wait was cut short by the signal
   g_shutdown_requested.store(false);
 }
 
