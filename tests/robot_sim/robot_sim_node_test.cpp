@@ -36,6 +36,7 @@ class SimNode : public ::testing::Test {
   void SetUp() override { build(1, false); }
 
   void on_message(const lcm::ReceiveBuffer* buffer, const std::string& channel) {
+    ++messages_;
     const auto* bytes = static_cast<const uint8_t*>(buffer->data);
     uint64_t& h = hashes_[channel];
     if (h == 0) h = 1469598103934665603ULL;
@@ -103,6 +104,7 @@ class SimNode : public ::testing::Test {
   MessageSigner signer_{AuthKey::from_bytes(kKey)};
   int64_t next_seq_ = 0;
   std::map<std::string, uint64_t> hashes_;
+  int64_t messages_ = 0;
   std::vector<vitreo::robot_state_t> states_;
   std::vector<vitreo::oct_scan_t> scans_;
   vitreo::sim_truth_t truth_{};
@@ -350,62 +352,83 @@ TEST_F(SimNode, SameSeedSameBytesAndAnotherSeedOthers) {
 
 // A stall of the real-time loop: its missed periods must move the robot as ticks would (or
 // robot time pauses, and every later state looks late to the supervisor), with nothing published
-// for them and their A-scans lost. The oracle is the same run ticked through the stall.
+// for them and their A-scans never taken. The oracle is the same run ticked through the stall.
 TEST_F(SimNode, MissedPeriodsMoveTheRobotAsTicksWouldAndPublishNothing) {
+  struct Scan {
+    int64_t utime;
+    int64_t seq;
+    bool in_range;
+    double distance_mm;
+  };
   struct Outcome {
     int64_t utime;
     JointVector q;
     int8_t mode;
     int64_t watchdog_holds;
+    double last_tip_retina_mm;  // the truth's newest sample, at the stall's end
     double min_tip_retina_mm;
     double cleared_fraction;
-    size_t states_published;
-    int64_t next_scan_seq;
+    int64_t messages_in_stall;  // on every channel
+    std::vector<Scan> scans_after;
   };
   auto run = [&](int stall_periods, bool ticked) {
     sim_.reset();
-    states_.clear();
     scans_.clear();
     next_seq_ = 0;
-    build(4, true);
+    build(4, true);  // the eye moves, and the OCT has noise, dropouts and spurious readings
     ticks(10);
     track_for({0.0, 0.0, 0.0, 20.0}, 400);  // moving fast, then no command during the stall
-    const size_t before = states_.size();
+    Outcome o{};
+    const int64_t before = messages_;
     if (ticked) {
       ticks(stall_periods);
     } else {
       sim_->run_missed_periods(stall_periods);
       drain();
     }
-    const size_t published = states_.size() - before;
-    ticks(20);  // the next scans reveal the seq gap (39 ms after the last command at most)
+    o.messages_in_stall = messages_ - before;
+    o.utime = sim_->utime();
+    o.q = sim_->joint_position();
+    o.mode = sim_->mode();
+    o.watchdog_holds = sim_->watchdog_holds();
+    o.last_tip_retina_mm = sim_->truth().last().tip_retina_mm;
+    const size_t scans_before = scans_.size();
+    ticks(200);  // 0.2 s of scans after the stall, read with the same draws
+    for (size_t i = scans_before; i < scans_.size(); ++i) {
+      o.scans_after.push_back(
+          {scans_[i].utime, scans_[i].seq, scans_[i].in_range != 0, scans_[i].distance_mm});
+    }
     sim_->finish_summary();  // sweeps the coverage still buffered
-    return Outcome{sim_->utime(),
-                   sim_->joint_position(),
-                   sim_->mode(),
-                   sim_->watchdog_holds(),
-                   sim_->truth().min_tip_retina_mm(),
-                   sim_->truth().coverage().cleared_fraction(),
-                   published,
-                   scans_.empty() ? -1 : scans_.back().seq};
+    o.min_tip_retina_mm = sim_->truth().min_tip_retina_mm();
+    o.cleared_fraction = sim_->truth().coverage().cleared_fraction();
+    return o;
   };
   for (int stall : {19, 80}) {  // within command_timeout_s (50 ms), and beyond it
     const Outcome ticked = run(stall, true), missed = run(stall, false);
-    EXPECT_EQ(ticked.states_published, static_cast<size_t>(stall));
-    EXPECT_EQ(missed.states_published, 0u) << "nothing is published for a missed period";
+    const int64_t scans_missed = sim_->scans_missed();
+    EXPECT_GT(ticked.messages_in_stall, 2 * stall);  // a state and a truth per tick, and scans
+    EXPECT_EQ(missed.messages_in_stall, 0) << "nothing is published for a missed period";
     EXPECT_EQ(missed.utime, ticked.utime);
-    for (int j = 0; j < kNumJoints; ++j) {
-      EXPECT_NEAR(missed.q[static_cast<size_t>(j)], ticked.q[static_cast<size_t>(j)], 1e-12)
-          << "joint " << j << ", stall of " << stall << " periods";
-    }
+    EXPECT_EQ(missed.q, ticked.q) << "the same servo steps, in the same order";
     EXPECT_EQ(missed.mode, ticked.mode);
     EXPECT_EQ(missed.watchdog_holds, ticked.watchdog_holds);
     EXPECT_EQ(missed.watchdog_holds, stall > 50 ? 1 : 0);
-    EXPECT_NEAR(missed.min_tip_retina_mm, ticked.min_tip_retina_mm, 1e-12);
-    EXPECT_NEAR(missed.cleared_fraction, ticked.cleared_fraction, 1e-12);
-    EXPECT_EQ(missed.next_scan_seq, ticked.next_scan_seq) << "lost scans leave a gap in seq";
-    EXPECT_GT(sim_->scans_missed(), 0);
+    EXPECT_EQ(missed.last_tip_retina_mm, ticked.last_tip_retina_mm);
+    EXPECT_EQ(missed.min_tip_retina_mm, ticked.min_tip_retina_mm);
+    EXPECT_EQ(missed.cleared_fraction, ticked.cleared_fraction);
     EXPECT_EQ(sim_->missed_periods_run(), stall);
+    // The scans never taken use no seq (a gap in seq is a scan taken and lost, which SIM_TRUTH
+    // accounts for) but make their draws: every later scan reads as in the ticked run.
+    EXPECT_NEAR(static_cast<double>(scans_missed), 0.7 * stall, 1.0);  // 700 Hz
+    ASSERT_EQ(missed.scans_after.size(), ticked.scans_after.size());
+    ASSERT_GT(missed.scans_after.size(), 100u);
+    for (size_t i = 0; i < missed.scans_after.size(); ++i) {
+      const Scan &m = missed.scans_after[i], &t = ticked.scans_after[i];
+      ASSERT_EQ(m.utime, t.utime) << "scan " << i << " after a stall of " << stall;
+      EXPECT_EQ(t.seq - m.seq, scans_missed) << "scan " << i;
+      EXPECT_EQ(m.in_range, t.in_range) << "scan " << i;
+      EXPECT_EQ(m.distance_mm, t.distance_mm) << "scan " << i;
+    }
   }
 }
 

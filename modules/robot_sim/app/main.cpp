@@ -36,8 +36,9 @@ int main(int argc, char** argv) {
               << ", running at " << config.robot_sim.control_rate_hz << " Hz x " << speed
               << std::endl;
     while (!vitreo::g_shutdown_requested.load()) {
-      // Before the commands that queued up meanwhile: they are judged at the robot time they
-      // arrived in, not at the time the stall left behind.
+      // Before the commands that queued up meanwhile, as a robot's own servo would have run on
+      // without them: they are judged at the stall's end (one older than command_timeout_s by
+      // then is refused as stale; the robot's watchdog has held it already).
       sim.run_missed_periods(loop.wait_next());
       vitreo::drain(*lcm);
       sim.tick();

@@ -21,6 +21,14 @@ OctSensor::OctSensor(const RobotSimConfig& config, uint64_t seed)
   enter_dropout_ = f > 0.0 ? std::min(1.0, f * leave_dropout_ / (1.0 - f)) : 0.0;
 }
 
+void OctSensor::skip() {
+  if (noise_sd_mm_ > 0.0) noise_rng_.normal();
+  const double u_dropout = dropout_rng_.uniform();
+  spurious_rng_.uniform();
+  spurious_rng_.uniform();
+  in_dropout_ = in_dropout_ ? u_dropout >= leave_dropout_ : u_dropout < enter_dropout_;
+}
+
 OctReading OctSensor::scan(const EyeModel& eye, const Eigen::Vector3d& origin_rcm,
                            const Eigen::Vector3d& axis_rcm, const EyePose& pose, double clear_mm) {
   ++scans_;

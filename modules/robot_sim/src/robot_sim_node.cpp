@@ -147,14 +147,16 @@ void RobotSimNode::run_missed_periods(int64_t periods) {
   const int64_t run = std::clamp<int64_t>(periods, 0, kMaxMissedRobotTimeUs / period_us_);
   for (int64_t i = 0; i < run; ++i) {
     step_robot(utime_);
-    // The sensor's host stalled with the loop: these A-scans were never taken. Their seq numbers
-    // are skipped, as a lost scan's are, so the mapper sees the gap.
+    // The sensor's host stalled with the loop: these A-scans were never taken, so they have no
+    // seq (a gap in seq is a scan taken and lost, which SIM_TRUTH accounts for).
     while (next_scan_us_ <= utime_) {
-      ++scan_seq_;
+      oct_.skip();
       ++scans_missed_;
       advance_scan_schedule();
     }
-    sample_truth(robot_.tip_pose(arm_.position()));
+    // The next published truth says so if the tip was in the trocar meanwhile: the report
+    // looks only at what is published.
+    tip_in_trocar_missed_ |= sample_truth(robot_.tip_pose(arm_.position())).tip_in_trocar;
   }
   missed_periods_run_ += run;
 }
@@ -193,7 +195,8 @@ void RobotSimNode::tick() {
   truth_msg_.min_tip_retina_distance_mm = truth_.min_tip_retina_mm();
   truth_msg_.shaft_lens_clearance_mm = sample.shaft_lens_mm;
   truth_msg_.min_shaft_lens_clearance_mm = truth_.min_shaft_lens_mm();
-  truth_msg_.tip_in_trocar = sample.tip_in_trocar;
+  truth_msg_.tip_in_trocar = sample.tip_in_trocar || tip_in_trocar_missed_;
+  tip_in_trocar_missed_ = false;
   truth_msg_.cleared_fraction = truth_.coverage().cleared_fraction();
   for (int i = 0; i < 3; ++i) truth_msg_.eye_offset_mm[i] = pose.offset_mm[i];
   truth_msg_.retina_pulse_mm = pose.pulse_mm;

@@ -33,6 +33,11 @@ class OctSensor {
   OctReading scan(const EyeModel& eye, const Eigen::Vector3d& origin_rcm,
                   const Eigen::Vector3d& axis_rcm, const EyePose& pose, double clear_mm = 0.0);
 
+  /// An A-scan due while the simulator's loop was stalled, never taken: its draws are made (and
+  /// the dropout burst goes on) so that every later scan reads as it would have, but nothing is
+  /// cast or counted.
+  void skip();
+
   double range_mm() const { return range_mm_; }
   int64_t scans() const { return scans_; }
   int64_t dropped() const { return dropped_; }

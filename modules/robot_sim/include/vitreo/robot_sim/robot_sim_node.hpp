@@ -11,9 +11,10 @@
 //
 // When the real-time loop misses periods (the host stalled it), run_missed_periods() moves the
 // robot through them before the next tick, so robot time keeps pace with the wall clock and the
-// truth covers the motion; nothing is published for them. Skipping them instead paused robot
-// time, and a supervisor whose clock ran on saw every later state as late for as long as the
-// stall had lasted (a watchdog HOLD per stall of about 5 ms or more).
+// truth covers the motion (the next SIM_TRUTH's tip_in_trocar also covers them); nothing is
+// published for them. Skipping them instead paused robot time, and a supervisor whose clock ran
+// on saw every later state as late for as long as the stall had lasted (its late-state HOLD
+// after a stall of about 10 ms or more).
 //
 // Command acceptance (every reject is counted by reason in ROBOT_STATUS.health):
 // - malformed, wrong type, non-finite, repeated or reordered seq: rejected by NodeIo;
@@ -63,7 +64,9 @@ class RobotSimNode {
   void tick();
   /// Advances robot time through `periods` control periods that the real-time loop missed
   /// (RateLoop::wait_next's count), up to kMaxMissedRobotTimeUs: the watchdog, the servo and the
-  /// truth run as in a tick, the A-scans due in them are lost, and nothing is published.
+  /// truth run as in a tick, the A-scans due in them are never taken (no seq is used; their
+  /// random draws are made), and nothing is published. Under a load that misses every period,
+  /// robot time keeps pace but states and scans come at a fraction of their rates.
   void run_missed_periods(int64_t periods);
   /// The longest stall run through; robot time pauses for the rest of a longer one.
   static constexpr int64_t kMaxMissedRobotTimeUs = 1'000'000;
@@ -117,6 +120,7 @@ class RobotSimNode {
   int64_t ticks_ = 0;
   int64_t missed_periods_run_ = 0;
   int64_t scans_missed_ = 0;
+  bool tip_in_trocar_missed_ = false;  // in a period run by run_missed_periods since the last tick
   int64_t period_us_;
   int64_t timeout_us_;
   int64_t scan_index_ = 1;
