@@ -112,6 +112,50 @@ TEST(LogCheck, ALogShorterThanItsSkippedEndsSaysSoOnceRatherThanZeroHzEverywhere
   std::remove(path.c_str());
 }
 
+// scripts/vitrectomy's logs leave RETINA_MODEL out (400 kB a model): checked with
+// --not-recorded RETINA_MODEL, its absence is no problem; without, it is. A channel that is not
+// a periodic one is refused, naming it.
+TEST(LogCheck, AChannelTheRecordingLeftOutIsNotExpected) {
+  const SystemConfig config =
+      load_system_config(std::string(VITREO_SOURCE_DIR) + "/config/default.yaml");
+  const std::string path = ::testing::TempDir() + "log_check_left_out.lcmlog";
+  {
+    lcm::LogFile log(path, "w");
+    ASSERT_TRUE(log.good());
+    vitreo::sim_truth_t truth{};
+    for (int i = 0; i < 4000; ++i) {
+      truth.seq = i;
+      write_event(&log, channels::kSimTruth, i * 1000, truth);
+    }
+  }
+  auto problems_with = [&](const LogCheckOptions& options) {
+    return log_problems(analyse_log(path, config, options), options);
+  };
+  auto names_the_model = [](const std::vector<std::string>& problems) {
+    for (const std::string& p : problems) {
+      if (p == "RETINA_MODEL: no messages") return true;
+    }
+    return false;
+  };
+  LogCheckOptions left_out;
+  left_out.not_recorded = {channels::kRetinaModel};
+  EXPECT_TRUE(names_the_model(problems_with(LogCheckOptions{})));
+  const std::vector<std::string> problems = problems_with(left_out);
+  EXPECT_FALSE(names_the_model(problems));
+  EXPECT_EQ(problems.size(), 7u) << "the other seven periodic channels have no messages";
+  for (const auto& s : analyse_log(path, config, left_out))
+    EXPECT_NE(s.channel, channels::kRetinaModel) << "not in the table either";
+  LogCheckOptions typo;
+  typo.not_recorded = {"RETINA_MODELS"};
+  EXPECT_EQ(typo.check().rfind("not_recorded: 'RETINA_MODELS' is not one of the periodic "
+                               "channels (MAPPER_STATUS, ",
+                               0),
+            0u)
+      << typo.check();
+  EXPECT_THROW(analyse_log(path, config, typo), std::invalid_argument);
+  std::remove(path.c_str());
+}
+
 // RETINA_MODEL goes out at 20 Hz while the model changes and at 4 Hz while it does not: any
 // rate between the two is right, one outside them (by more than the tolerance) is reported.
 TEST(LogCheck, AChannelSentFasterWithNewsIsCheckedAgainstItsRange) {

@@ -2,6 +2,7 @@
 // channels at their configured rates) and prints a table.
 #include <cstdio>
 #include <iostream>
+#include <sstream>
 #include <string>
 
 #include "vitreo/core/log_check.hpp"
@@ -16,6 +17,10 @@ int main(int argc, char** argv) {
     cli.option("tolerance", "allowed relative rate error", "0.10");
     cli.option("skip-start", "seconds of start-up to ignore for rates", "1.0");
     cli.option("speed", "speed factor of the recorded run", "1");
+    cli.option("not-recorded",
+               "channels the recording left out, comma-separated (scripts/vitrectomy's logs: "
+               "RETINA_MODEL)",
+               "");
     vitreo::NumberRule fraction = vitreo::NumberRule::between(0.0, 1.0);
     fraction.max_open = true;  // [0, 1)
     cli.check_number("tolerance", fraction);
@@ -29,6 +34,15 @@ int main(int argc, char** argv) {
     options.rate_tolerance = cli.get_number("tolerance");
     options.skip_start_s = cli.get_number("skip-start");
     options.speed_factor = cli.get_number("speed");
+    std::stringstream channels(cli.get("not-recorded"));
+    for (std::string channel; std::getline(channels, channel, ',');) {
+      if (!channel.empty()) options.not_recorded.insert(channel);
+    }
+    if (const std::string error = options.check(); !error.empty()) {
+      std::cerr << "vitreo-log-check: --not-recorded: " << error.substr(error.find(':') + 2)
+                << "\n";
+      return 2;
+    }
     std::string damage;
     const auto stats = vitreo::analyse_log(cli.positional()[0], config, options, &damage);
     std::printf("%-20s %9s %10s %10s %6s %8s %8s\n", "channel", "messages", "rate_hz", "expected",

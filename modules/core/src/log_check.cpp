@@ -25,6 +25,18 @@ std::string LogCheckOptions::check() const {
     out << "skip_start_s must be a finite number >= 0, got " << skip_start_s;
   } else if (!(std::isfinite(skip_end_s) && skip_end_s >= 0.0)) {
     out << "skip_end_s must be a finite number >= 0, got " << skip_end_s;
+  } else {
+    // The periodic channels alone: any other is not expected anyway.
+    const std::map<std::string, double> periodic = expected_rates_hz(SystemConfig{});
+    for (const std::string& channel : not_recorded) {
+      if (!periodic.count(channel)) {
+        out << "not_recorded: '" << channel << "' is not one of the periodic channels (";
+        for (auto it = periodic.begin(); it != periodic.end(); ++it)
+          out << (it == periodic.begin() ? "" : ", ") << it->first;
+        out << ")";
+        break;
+      }
+    }
   }
   return out.str();
 }
@@ -123,7 +135,7 @@ std::vector<ChannelLogStats> analyse_log(const std::string& path, const SystemCo
   const double window_end = static_cast<double>(last_us) * 1e-6 - options.skip_end_s;
   std::vector<ChannelLogStats> result;
   for (const auto& [channel, rate] : expected) {
-    if (!entries.count(channel)) {
+    if (!entries.count(channel) && !options.not_recorded.count(channel)) {
       ChannelLogStats missing;
       missing.channel = channel;
       missing.expected_rate_hz = rate * options.speed_factor;

@@ -4,6 +4,7 @@
 // simulator reports as lost in a sensor dropout (SIM_TRUTH) are not transport gaps.
 
 #include <map>
+#include <set>
 #include <string>
 #include <vector>
 
@@ -30,10 +31,14 @@ struct LogCheckOptions {
   double skip_end_s = 0.5;    // and shut-down when measuring rates
   double rate_tolerance = 0.10;
   double speed_factor = 1.0;  // robot time per wall time of the run that was recorded
+  /// Channels the recording left out on purpose (scripts/vitrectomy leaves out RETINA_MODEL):
+  /// none of their messages is expected. Each must be one of expected_rates_hz's.
+  std::set<std::string> not_recorded;
 
   /// "" if the options are usable, else what is wrong, naming the field: finite speed_factor
   /// > 0, 0 <= rate_tolerance < 1, finite skip_start_s and skip_end_s >= 0 (a 0 or NaN factor
-  /// or a NaN tolerance would switch the rate check off).
+  /// or a NaN tolerance would switch the rate check off), not_recorded only channels whose rate
+  /// the configuration promises.
   std::string check() const;
 };
 
