@@ -55,7 +55,7 @@ mapper:
   degree: 2                           # B-spline degree (2 = quadratic, C1)
   knot_spacing_mm: 1.0                # knot spacing on the retina
   publish_rate_hz: 20.0               # RETINA_MODEL and MAPPER_STATUS rate, on robot time
-  unchanged_model_rate_hz: 4.0        # RETINA_MODEL rate while no scan changes it (a keep-alive; < 1 / supervisor.model_timeout_s)
+  unchanged_model_rate_hz: 4.0        # RETINA_MODEL rate while no scan changes it (a keep-alive: its period must be below 0.8 x supervisor.model_timeout_s)
   measurement_sigma_mm: 0.0221        # A-scan noise: sensor + heartbeat + breathing (R = 0.000488 mm^2)
   process_noise_mm2_per_s: 0.0        # q of eq. 23 per control point; > 0 selects the dense covariance form
   batch_capacity: 64                  # control points a batch of scans may touch before it is folded
