@@ -106,7 +106,9 @@ TEST(CommandLine, NumberRulesRejectNonFiniteAndOutOfRangeValuesNamingTheOption) 
   fraction.min = 0.0;
   fraction.max = 1.0;
   fraction.max_open = true;
-  for (const std::string bad : {"0", "-1", "nan", "inf", "abc", "", " 2", "2x"}) {
+  // Numbers as the configuration reads them: std::stod took "0x2" as 2 and "infinity" as inf.
+  for (const std::string bad :
+       {"0", "-1", "nan", "inf", "infinity", "abc", "", " 2", "2 ", "2x", "0x2", "++2", "1e999"}) {
     CommandLine cli("prog", "test");
     cli.option("speed", "factor", "1");
     cli.check_number("speed", positive());
@@ -116,6 +118,14 @@ TEST(CommandLine, NumberRulesRejectNonFiniteAndOutOfRangeValuesNamingTheOption) 
     EXPECT_NE(error.find("prog: --speed: must be a finite number > 0, got '" + bad + "'"),
               std::string::npos)
         << error;
+  }
+  for (const std::string good : {"2", "+2", "0.5", ".5", "2.", "1e1", "2.5E-1"}) {
+    CommandLine cli("prog", "test");
+    cli.option("speed", "factor", "1");
+    cli.check_number("speed", positive());
+    std::string error;
+    EXPECT_TRUE(parse(&cli, {"prog", "--speed", good}, &error)) << good << ": " << error;
+    EXPECT_DOUBLE_EQ(cli.get_number("speed"), std::stod(good)) << good;
   }
   for (const std::string bad : {"1", "nan", "-0.1", "1.5"}) {
     CommandLine cli("prog", "test");

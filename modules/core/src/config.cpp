@@ -99,6 +99,19 @@ bool parse_decimal_integer(const std::string& text, long long* value) {
   return true;
 }
 
+bool parse_decimal_number(const std::string& text, double* value) {
+  // from_chars in the general format reads no hex; like the integers, it takes no '+' itself.
+  const bool plus = text.size() > 1 && text[0] == '+' &&
+                    (std::isdigit(static_cast<unsigned char>(text[1])) || text[1] == '.');
+  const char* first = text.data() + (plus ? 1 : 0);
+  const char* last = text.data() + text.size();
+  double result = 0.0;
+  const auto [end, error] = std::from_chars(first, last, result, std::chars_format::general);
+  if (first == last || error != std::errc() || end != last || !std::isfinite(result)) return false;
+  *value = result;
+  return true;
+}
+
 std::string format_number(double value) {
   std::ostringstream out;
   out << value;

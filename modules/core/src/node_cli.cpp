@@ -18,16 +18,8 @@ std::atomic<bool> g_shutdown_requested{false};
 namespace {
 extern "C" void on_shutdown_signal(int) { g_shutdown_requested.store(true); }
 
-// The whole text as a number (no blanks around it); false if it is not one.
 bool parse_double(const std::string& text, double* value) {
-  if (text.empty() || std::isspace(static_cast<unsigned char>(text.front())) != 0) return false;
-  size_t used = 0;
-  try {
-    *value = std::stod(text, &used);
-  } catch (...) {
-    return false;
-  }
-  return used == text.size();
+  return config::parse_decimal_number(text, value);
 }
 
 std::string number_text(double value) {

@@ -13,7 +13,7 @@ std::unique_ptr<lcm::LCM> open_lcm(const std::string& url, const std::string& pr
     std::cerr << program << ": cannot open LCM at '" << url << "'.";
     if (url.rfind("udpm://", 0) == 0) {
       std::cerr << " Usually there is no multicast route; as root: "
-                   "'ip link set lo multicast on && ip route add 224.0.0.0/4 dev lo', "
+                   "'ip link set lo up multicast on && ip route add 224.0.0.0/4 dev lo', "
                    "or run inside a private network namespace (see DEVELOPERS.md, Networking).";
     }
     std::cerr << "\n";

@@ -90,7 +90,11 @@ int main(int argc, char** argv) {
       options.max_iterations = options.time_limit_s > 0.0 ? 0 : 1000;
     }
     std::string error;
-    if (!options.is_valid(&error)) {  // e.g. --iterations 0 without --time-limit
+    if (options.max_iterations == 0 && !(options.time_limit_s > 0.0)) {
+      std::cerr << "vitreo-tsp: --iterations 0 (no limit) needs --time-limit (see --help)\n";
+      return 2;
+    }
+    if (!options.is_valid(&error)) {
       std::cerr << "vitreo-tsp: " << error << " (see --help)\n";
       return 2;
     }

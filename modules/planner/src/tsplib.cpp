@@ -468,7 +468,9 @@ int64_t tsplib_distance(EdgeWeightType type, const TsplibPoint& a, const TsplibP
 }
 
 TsplibError::TsplibError(const std::string& source, int line, const std::string& message)
-    : std::runtime_error(source + ":" + std::to_string(line) + ": " + message), line_(line) {}
+    // Line 0: the file as a whole (it cannot be read), not a line of it.
+    : std::runtime_error(source + (line > 0 ? ":" + std::to_string(line) : "") + ": " + message),
+      line_(line) {}
 
 int64_t TsplibInstance::tour_length(const std::vector<int>& tour) const {
   int64_t total = 0;

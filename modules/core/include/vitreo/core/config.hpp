@@ -35,6 +35,11 @@ std::string format_number(double value);
 /// std::stod "0x10" as 16.
 bool parse_decimal_integer(const std::string& text, long long* value);
 
+/// The whole text as a finite decimal number: an optional sign, digits with an optional point,
+/// an optional exponent ("2", "-0.5", "1e3"); no blanks, no 0x, no inf or nan. False if it is
+/// not one. Command lines read numbers so, as the configuration does (std::stod took "0x2" as 2).
+bool parse_decimal_number(const std::string& text, double* value);
+
 class Section {
  public:
   /// Loads a YAML file whose top level is a mapping. Throws Error naming the file.
