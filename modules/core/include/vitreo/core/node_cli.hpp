@@ -16,7 +16,8 @@ namespace vitreo {
 /// large enough for the biggest message burst (Linux does not enlarge it otherwise).
 inline constexpr char kDefaultLcmUrl[] = "udpm://239.255.76.67:7667?ttl=0&recv_buf_size=16777216";
 
-/// Default configuration file, relative to the repository root.
+/// Default configuration file, relative to the working directory (the tools run from the
+/// repository root).
 inline constexpr char kDefaultConfigFile[] = "config/default.yaml";
 
 /// What parse() requires of a number option's value: finite, within [min, max] (an open end
