@@ -76,6 +76,28 @@ TEST(CommandLine, AForgottenValueAndARepeatedOptionAreErrorsNamingThem) {
 }
 
 // `vitreo-ctl --lcm-url= status` asked LCM's default bus, and said it found no supervisor "on ".
+// vitreo-world --force without --log exited 1 as if a file had failed.
+TEST(CommandLine, AFlagThatOnlyQualifiesAnotherIsAUsageErrorAlone) {
+  auto make = [] {
+    CommandLine cli("prog", "test");
+    cli.option("log", "log file", "");
+    cli.flag("force", "overwrite the log");
+    cli.only_with("force", "log", "it lets the log overwrite a file");
+    return cli;
+  };
+  CommandLine alone = make();
+  std::string error;
+  EXPECT_FALSE(parse(&alone, {"prog", "--force"}, &error));
+  EXPECT_EQ(alone.exit_code(), 2);
+  EXPECT_NE(error.find("prog: --force: only with --log (it lets the log overwrite a file)"),
+            std::string::npos)
+      << error;
+  CommandLine both = make();
+  EXPECT_TRUE(parse(&both, {"prog", "--force", "--log", "x.lcmlog"}, &error)) << error;
+  CommandLine neither = make();
+  EXPECT_TRUE(parse(&neither, {"prog"}, &error)) << error;
+}
+
 TEST(CommandLine, AnEmptyLcmUrlIsAUsageError) {
   CommandLine cli("prog", "test");
   cli.node_options();

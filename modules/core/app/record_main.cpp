@@ -16,6 +16,10 @@ int main(int argc, char** argv) {
     cli.option("lcm-url", "LCM URL", vitreo::kDefaultLcmUrl);
     cli.check("lcm-url", vitreo::lcm_url_problem);
     cli.option("channels", "channels to record (LCM regular expression)", ".*");
+    cli.check("channels", [](const std::string& expression) {
+      const std::string why = vitreo::channel_regex_problem(expression);
+      return why.empty() ? why : "LCM refuses this channel expression: " + why;
+    });
     cli.option("queue", "messages held while the recorder waits for the CPU", "65536");
     cli.flag("quiet", "print only errors");
     cli.flag("force", "overwrite LOG if it exists");

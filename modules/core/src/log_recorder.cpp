@@ -9,25 +9,31 @@
 
 namespace vitreo {
 
+std::string channel_regex_problem(const std::string& expression) {
+  GError* regex_error = nullptr;
+  GRegex* regex = g_regex_new(("^" + expression + "$").c_str(), static_cast<GRegexCompileFlags>(0),
+                              static_cast<GRegexMatchFlags>(0), &regex_error);
+  if (regex != nullptr) {
+    g_regex_unref(regex);
+    return "";
+  }
+  const std::string why = regex_error != nullptr ? regex_error->message : "unknown error";
+  if (regex_error != nullptr) g_error_free(regex_error);
+  return why;
+}
+
 LogRecorder::LogRecorder(lcm::LCM& lcm, const std::string& path, LogRecorderOptions options)
     : lcm_(lcm), path_(path) {
   if (options.queue_capacity < 1) {
     throw std::runtime_error("log recorder: queue capacity must be at least 1 message, got " +
                              std::to_string(options.queue_capacity));
   }
-  // The expression is compiled here first as LCM compiles it (GRegex, anchored at both ends):
-  // LCM leaks a copy of an expression it refuses, and says why only on stderr.
-  GError* regex_error = nullptr;
-  GRegex* regex =
-      g_regex_new(("^" + options.channel_regex + "$").c_str(), static_cast<GRegexCompileFlags>(0),
-                  static_cast<GRegexMatchFlags>(0), &regex_error);
-  if (regex == nullptr) {
-    const std::string why = regex_error != nullptr ? regex_error->message : "unknown error";
-    if (regex_error != nullptr) g_error_free(regex_error);
+  // The expression is compiled here first as LCM compiles it: LCM leaks a copy of an expression
+  // it refuses, and says why only on stderr.
+  if (const std::string why = channel_regex_problem(options.channel_regex); !why.empty()) {
     throw std::runtime_error("LCM refused the channel expression '" + options.channel_regex +
                              "': " + why);
   }
-  g_regex_unref(regex);
   // Subscribed before the file is created, so that a refused expression leaves an existing log
   // untouched. Nothing is dispatched meanwhile: LCM calls on_message only inside a handle call
   // on this thread.

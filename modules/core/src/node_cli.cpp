@@ -122,6 +122,11 @@ void CommandLine::check_number(const std::string& name, const NumberRule& rule) 
   check(name, [rule](const std::string& text) { return rule.check(text); });
 }
 
+void CommandLine::only_with(const std::string& name, const std::string& other,
+                            const std::string& why) {
+  only_with_.push_back({name, other, why});
+}
+
 void CommandLine::check(const std::string& name,
                         std::function<std::string(const std::string&)> check) {
   if (!specs_.count(name) || !specs_.at(name).takes_value) {
@@ -210,6 +215,10 @@ bool CommandLine::parse(int argc, char** argv) {
     if (spec.required && !values_.count(name)) {
       return fail("option --" + name + " is required (see --help)");
     }
+  }
+  for (const OnlyWith& rule : only_with_) {
+    if (is_set(rule.name) && !is_set(rule.other))
+      return fail("--" + rule.name + ": only with --" + rule.other + " (" + rule.why + ")");
   }
   for (const auto& [name, checks] : checks_) {
     const std::string& value = get(name);

@@ -64,6 +64,15 @@ int main(int argc, char** argv) {
     // At least one control period (1 ms): a progress line per step is the most there can be.
     cli.check_number("max-time", vitreo::NumberRule::at_least(0.001));
     cli.check_number("progress", vitreo::NumberRule::at_least(0.001));
+    cli.only_with("force", "log", "it lets the log overwrite a file");
+    cli.check("log-channels", [](const std::string& expression) -> std::string {
+      try {
+        std::regex{expression};
+        return "";
+      } catch (const std::regex_error& e) {
+        return std::string("not a regular expression (") + e.what() + ")";
+      }
+    });
     if (!cli.parse(argc, argv)) return cli.exit_code();
     vitreo::SystemConfig config = vitreo::load_system_config(cli.get("config"));
     if (!cli.get("eye").empty()) config.robot_sim.eye_file = cli.get("eye");
@@ -72,19 +81,11 @@ int main(int argc, char** argv) {
     const double progress_s = cli.get_number("progress");
 
     // Checked before anything is built or a log file is created (and so truncated).
-    if (cli.is_set("force") && !cli.is_set("log"))
-      throw std::invalid_argument("--force: only with --log (it lets the log overwrite a file)");
     if (const std::string problem = vitreo::new_log_problem(cli.get("log"), cli.is_set("force"));
         cli.is_set("log") && !problem.empty()) {
       throw std::invalid_argument("--log: " + problem);
     }
-    std::regex wanted;
-    try {
-      wanted = std::regex(cli.get("log-channels"));
-    } catch (const std::regex_error& e) {
-      throw std::invalid_argument("--log-channels: not a regular expression: " +
-                                  cli.get("log-channels") + " (" + e.what() + ")");
-    }
+    const std::regex wanted(cli.get("log-channels"));  // checked by parse()
     vitreo::world::LockstepWorld world(config);
     std::unique_ptr<LogRecorder> recorder;
     if (!cli.get("log").empty()) {

@@ -17,6 +17,10 @@
 
 namespace vitreo {
 
+/// "" if LCM takes `expression` as a channel expression (GRegex, anchored at both ends), else
+/// GRegex's reason. For command lines, before anything is created.
+std::string channel_regex_problem(const std::string& expression);
+
 struct LogRecorderOptions {
   std::string channel_regex = ".*";  // LCM's channel regular expression (implicitly anchored)
   int queue_capacity = 1 << 16;      // messages held while the writer is descheduled (~20 s)

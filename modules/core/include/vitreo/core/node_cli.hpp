@@ -63,6 +63,8 @@ class CommandLine {
   void check_number(const std::string& name, const NumberRule& rule);
   /// parse() rejects a value of --name for which check returns a complaint (not "").
   void check(const std::string& name, std::function<std::string(const std::string&)> check);
+  /// parse() rejects --name given without --other ("--name: only with --other (why)").
+  void only_with(const std::string& name, const std::string& other, const std::string& why);
 
   /// Parses argv and checks every value given or defaulted against its check_number / check
   /// rules. On --help prints usage and returns false with exit_code 0; on an error prints one
@@ -95,6 +97,10 @@ class CommandLine {
   std::vector<std::string> order_;
   std::map<std::string, std::string> values_;
   std::map<std::string, std::vector<std::function<std::string(const std::string&)>>> checks_;
+  struct OnlyWith {
+    std::string name, other, why;
+  };
+  std::vector<OnlyWith> only_with_;
   std::vector<std::string> positional_;
   std::string positional_name_, positional_help_;
   size_t positional_min_ = 0, positional_max_ = 0;
