@@ -182,7 +182,10 @@ TEST(RobotModel, WhatUrdfdomSaysOfABrokenFileIsInTheError) {
   const std::string text = read(kUrdf);
   const std::pair<std::string, std::string> broken[] = {
       {replaced(text, "</robot>", "<link name=\"extra\">\n</robot>"), "(urdfdom: "},
-      {replaced(text, "<joint name=\"roll\"", "<joint name=\"phi\""), "phi"}};
+      {replaced(text, "<joint name=\"roll\"", "<joint name=\"phi\""), "phi"},
+      // Not XML, or no robot: "joint 'phi': missing" named a symptom.
+      {"robot: {joints: 4}\n", "not a URDF: no <robot> element"},
+      {"<?xml version=\"1.0\"?>\n<robots name=\"x\"/>\n", "not a URDF: no <robot> element"}};
   for (const auto& [bad_text, expected] : broken) {
     const std::string message = load_error(bad_text);
     EXPECT_NE(message.find("(urdfdom: "), std::string::npos) << message;

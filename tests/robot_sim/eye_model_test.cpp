@@ -101,6 +101,20 @@ std::string replaced(std::string text, const std::string& from, const std::strin
   return text.replace(at, from.size(), to);
 }
 
+// A missing preset was "cannot read configuration file": the user had given --eye.
+TEST(EyePresets, AMissingPresetIsNamedAsAnEyePreset) {
+  const std::string path = testing::TempDir() + "no_such_eye.yaml";
+  try {
+    EyePreset::load(path);
+    ADD_FAILURE() << "no error for a missing preset";
+  } catch (const config::Error& error) {
+    EXPECT_EQ(std::string(error.what()),
+              path +
+                  ": cannot read eye preset (--eye, or robot_sim.eye of the configuration) (no "
+                  "such file)");
+  }
+}
+
 TEST(EyePresets, BadPresetsFailNamingTheFileAndField) {
   const std::string good = emmetropic_text();
   expect_error(replaced(good, "  depth_mm: 0.12", "  depht_mm: 0.12"), "fovea.depth_mm");

@@ -151,15 +151,15 @@ Section Section::parse(const std::string& text, const std::string& name,
   return Section(shared, std::make_unique<YAML::Node>(root), "");
 }
 
-Section Section::load_file(const std::string& path) {
+Section Section::load_file(const std::string& path, const std::string& what) {
   if (const std::string why = why_unreadable(path); !why.empty()) {
-    throw Error(path + ": cannot read configuration file (" + why + ")");
+    throw Error(path + ": cannot read " + what + " (" + why + ")");
   }
   YAML::Node root;
   try {
     root = only_document(YAML::LoadAllFromFile(path), path);
   } catch (const YAML::BadFile&) {
-    throw Error(path + ": cannot read configuration file");
+    throw Error(path + ": cannot read " + what);
   } catch (const YAML::Exception& error) {
     throw Error(path + ":" + std::to_string(error.mark.line + 1) +
                 ": not valid YAML: " + error.msg);

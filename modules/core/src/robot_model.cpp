@@ -127,6 +127,9 @@ RobotModel RobotModel::load(const std::string& urdf_path) {
   UrdfErrors urdf_errors;
   const urdf::ModelInterfaceSharedPtr model = urdf::parseURDF(text.str());
   if (!model) {
+    // Not XML, or not a robot at all: the joints below would be named missing.
+    if (!std::regex_search(xml, std::regex("<robot\\b")))
+      fail(urdf_path, "not a URDF: no <robot> element" + urdf_errors.said());
     // A missing joint usually breaks the tree too, and urdfdom refuses a joint without a usable
     // <limit>: name the joint rather than the symptom, and say what urdfdom said.
     for (const char* name : kJointNames) {

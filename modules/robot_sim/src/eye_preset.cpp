@@ -32,7 +32,9 @@ std::array<double, 2> small_pair(const config::Section& s, const std::string& ke
 }  // namespace
 
 EyePreset EyePreset::load(const std::string& path) {
-  return from_section(config::Section::load_file(path));
+  // Named so: the file comes from --eye or robot_sim.eye, not from --config.
+  return from_section(config::Section::load_file(
+      path, "eye preset (--eye, or robot_sim.eye of the configuration)"));
 }
 
 EyePreset EyePreset::from_section(const config::Section& root) {

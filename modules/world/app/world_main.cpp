@@ -215,6 +215,11 @@ int main(int argc, char** argv) {
                                  world.tip_entered_trocar(), config.procedure.safety_margin_mm)
                            : "no SIM_TRUTH came: nothing to judge the run by";
     if (!violations.empty()) std::cerr << "vitreo-world: UNSAFE: " << violations << "\n";
-    return violations.empty() && state_of() == vitreo::supervisor_status_t::STATE_DONE ? 0 : 1;
+    const bool done = state_of() == vitreo::supervisor_status_t::STATE_DONE;
+    if (!done && state_of() != vitreo::supervisor_status_t::STATE_ESTOP) {
+      std::cerr << "vitreo-world: gave up at --max-time " << max_time_s
+                << " s of robot time without DONE (the start-up's 0.5 s and START come first)\n";
+    }
+    return violations.empty() && done ? 0 : 1;
   });
 }

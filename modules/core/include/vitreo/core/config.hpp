@@ -43,7 +43,8 @@ bool parse_decimal_number(const std::string& text, double* value);
 class Section {
  public:
   /// Loads a YAML file whose top level is a mapping. Throws Error naming the file.
-  static Section load_file(const std::string& path);
+  /// `what` names the kind of file in the error when it cannot be read.
+  static Section load_file(const std::string& path, const std::string& what = "configuration file");
   /// Parses YAML text; `name` stands for the file in messages and `directory` resolves paths.
   static Section parse(const std::string& text, const std::string& name,
                        const std::string& directory = ".");
