@@ -21,6 +21,7 @@
 
 #include "../support/censored_descent.hpp"
 #include "vitreo/core/geometry.hpp"
+#include "vitreo/core/node_cli.hpp"
 #include "vitreo/core/robot_model.hpp"
 #include "vitreo/core/system_config.hpp"
 #include "vitreo/mapper/mapper_node.hpp"
@@ -29,37 +30,20 @@
 
 int main(int argc, char** argv) {
   using namespace vitreo;
-  for (int i = 1; i < argc; ++i) {
-    const std::string arg = argv[i];
-    if (arg == "--help" || arg == "-h") {
-      std::printf("usage: vitreo-bench-censor [--layers] [--config FILE] [EYE.yaml ...]\n");
-      return 0;
-    }
-    if (arg == "--config") ++i;
-    if (arg != "--layers" && arg != "--config" && arg.rfind("--", 0) == 0) {
-      std::fprintf(stderr, "vitreo-bench-censor: unknown option %s (see --help)\n", arg.c_str());
-      return 2;
-    }
-  }
+  CommandLine cli("vitreo-bench-censor",
+                  "Censored descents through the first layers of each eye preset.");
+  cli.option("config", "configuration file",
+             std::string(VITREO_SOURCE_DIR) + "/config/default.yaml");
+  cli.flag("layers", "a line per layer");
+  cli.allow_positional("EYE.yaml", "eye presets (default: every one in config/eyes)", 0, 100);
+  if (!cli.parse(argc, argv)) return cli.exit_code();
   try {
-    std::string config_file = std::string(VITREO_SOURCE_DIR) + "/config/default.yaml";
-    for (int i = 1; i + 1 < argc; ++i) {
-      if (std::string(argv[i]) == "--config") config_file = argv[i + 1];
-    }
+    const std::string config_file = cli.get("config");
     const SystemConfig config = load_system_config(config_file);
     const RobotModel robot = RobotModel::load(config.robot_urdf);
     const SplineGrid grid = reachable_grid(config, robot);
-    std::vector<std::string> files;
-    bool verbose = false;
-    for (int i = 1; i < argc; ++i) {
-      if (std::string(argv[i]) == "--layers") {
-        verbose = true;
-      } else if (std::string(argv[i]) == "--config") {
-        ++i;
-      } else {
-        files.push_back(argv[i]);
-      }
-    }
+    std::vector<std::string> files = cli.positional();
+    const bool verbose = cli.is_set("layers");
     if (files.empty()) {
       for (const auto& entry :
            std::filesystem::directory_iterator(std::string(VITREO_SOURCE_DIR) + "/config/eyes")) {

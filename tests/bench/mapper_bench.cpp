@@ -17,6 +17,7 @@
 #include <string>
 #include <vector>
 
+#include "vitreo/core/node_cli.hpp"
 #include "vitreo/core/retina_model.hpp"
 #include "vitreo/mapper/covariance_filter.hpp"
 #include "vitreo/mapper/information_filter.hpp"
@@ -167,12 +168,10 @@ double dense_us(const SplineGrid& g, const GaussianPrior& prior, double q, int u
 }  // namespace
 
 int main(int argc, char** argv) {
-  if (argc > 2 || (argc == 2 && std::strcmp(argv[1], "--quick") != 0)) {
-    const bool help = std::strcmp(argv[1], "--help") == 0 || std::strcmp(argv[1], "-h") == 0;
-    std::fprintf(help ? stdout : stderr, "usage: vitreo-bench-mapper [--quick]\n");
-    return help ? 0 : 2;
-  }
-  const bool quick = argc > 1 && std::strcmp(argv[1], "--quick") == 0;
+  vitreo::CommandLine cli("vitreo-bench-mapper", "The mapper's update and publication costs.");
+  cli.flag("quick", "7000 scans instead of 35000");
+  if (!cli.parse(argc, argv)) return cli.exit_code();
+  const bool quick = cli.is_set("quick");
   const int scans = quick ? 7000 : 35000;
   const int per_publication = 350;
 

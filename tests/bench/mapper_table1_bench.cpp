@@ -32,6 +32,7 @@
 
 #include "vitreo/core/config/mapper_config.hpp"
 #include "vitreo/core/geometry.hpp"
+#include "vitreo/core/node_cli.hpp"
 #include "vitreo/core/retina_model.hpp"
 #include "vitreo/mapper/information_filter.hpp"
 #include "vitreo/mapper/priors.hpp"
@@ -210,15 +211,17 @@ Result fit_section(const Section& sec, double spacing_mm, double rep_variance, u
 }  // namespace
 
 int main(int argc, char** argv) {
-  if (argc > 2 || (argc == 2 && argv[1][0] == '-')) {
-    const bool help = std::strcmp(argv[1], "--help") == 0 || std::strcmp(argv[1], "-h") == 0;
-    std::fprintf(help ? stdout : stderr, "usage: vitreo-bench-mapper-table1 [SPECTRALIS_CSV]\n");
-    return help ? 0 : 2;
-  }
+  vitreo::CommandLine cli("vitreo-bench-mapper-table1",
+                          "The mapper's fit of retina profiles, beside the thesis's Table 1.");
+  cli.allow_positional("SPECTRALIS_CSV",
+                       "the OCT line scan (default data/retina/"
+                       "spectralis_linescan_fovea_disc_OD_ILM_BM.csv)",
+                       0, 1);
+  if (!cli.parse(argc, argv)) return cli.exit_code();
   const std::string oct_path =
-      argc > 1 ? argv[1]
-               : std::string(VITREO_SOURCE_DIR) +
-                     "/data/retina/spectralis_linescan_fovea_disc_OD_ILM_BM.csv";
+      !cli.positional().empty() ? cli.positional()[0]
+                                : std::string(VITREO_SOURCE_DIR) +
+                                      "/data/retina/spectralis_linescan_fovea_disc_OD_ILM_BM.csv";
   double oct_length = 0.0;
   const auto oct = oct_profile(oct_path, &oct_length);
   const std::vector<Section> sections = {

@@ -27,6 +27,7 @@
 #include "../support/heap_counter.hpp"
 #include "vitreo/core/channels.hpp"
 #include "vitreo/core/geometry.hpp"
+#include "vitreo/core/node_cli.hpp"
 #include "vitreo/core/node_runtime.hpp"
 #include "vitreo/core/parallel.hpp"
 #include "vitreo/core/safety/safety_check.hpp"
@@ -139,16 +140,18 @@ void stock_fcl(const char* name, const vitreo::safety::BoundSurface& a,
 int bench_main(int argc, char** argv) {
   // [REPETITIONS]: a whole number >= 3 (anything else was read as 3 and ran the whole bench).
   int repetitions = 30;
-  if (argc > 1) {
-    char* end = nullptr;
-    const long value = std::strtol(argv[1], &end, 10);
-    const bool help = std::strcmp(argv[1], "--help") == 0 || std::strcmp(argv[1], "-h") == 0;
-    if (help || argc > 2 || end == argv[1] || *end != '\0' || value < 3 || value > 100000) {
-      std::fprintf(help ? stdout : stderr,
-                   "usage: vitreo-bench-safety [REPETITIONS]  (3 to 100000, default 30)\n");
-      return help ? 0 : 2;
+  vitreo::CommandLine cli("vitreo-bench-safety", "The shared safety check's query costs.");
+  cli.allow_positional("REPETITIONS", "repetitions of each query set, 3 to 100000 (default 30)", 0,
+                       1);
+  if (!cli.parse(argc, argv)) return cli.exit_code();
+  if (!cli.positional().empty()) {
+    const std::string complaint =
+        vitreo::NumberRule::whole_number(3.0, 100000.0).check(cli.positional()[0]);
+    if (!complaint.empty()) {
+      std::fprintf(stderr, "vitreo-bench-safety: REPETITIONS: %s\n", complaint.c_str());
+      return 2;
     }
-    repetitions = static_cast<int>(value);
+    repetitions = std::stoi(cli.positional()[0]);
   }
   const std::string root = VITREO_SOURCE_DIR;
   const vitreo::SystemConfig config = vitreo::load_system_config(root + "/config/default.yaml");
