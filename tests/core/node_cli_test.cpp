@@ -75,7 +75,6 @@ TEST(CommandLine, AForgottenValueAndARepeatedOptionAreErrorsNamingThem) {
   EXPECT_EQ(fine.get("iterations"), "-3");  // one dash is a value (a negative number)
 }
 
-// `vitreo-ctl --lcm-url= status` asked LCM's default bus, and said it found no supervisor "on ".
 // vitreo-world --force without --log exited 1 as if a file had failed.
 TEST(CommandLine, AFlagThatOnlyQualifiesAnotherIsAUsageErrorAlone) {
   auto make = [] {
@@ -98,6 +97,7 @@ TEST(CommandLine, AFlagThatOnlyQualifiesAnotherIsAUsageErrorAlone) {
   EXPECT_TRUE(parse(&neither, {"prog"}, &error)) << error;
 }
 
+// `vitreo-ctl --lcm-url= status` asked LCM's default bus, and said it found no supervisor "on ".
 TEST(CommandLine, AnEmptyLcmUrlIsAUsageError) {
   CommandLine cli("prog", "test");
   cli.node_options();

@@ -432,6 +432,22 @@ TEST_F(SimNode, MissedPeriodsMoveTheRobotAsTicksWouldAndPublishNothing) {
   }
 }
 
+// The report judges the trocar on the published truth alone: a tip that was in the trocar only
+// during a stall must still be seen there.
+TEST_F(SimNode, ATipInTheTrocarOnlyDuringAStallIsInTheNextTruth) {
+  const double protrusion = sim_->eye().trocar_protrusion_mm();
+  ticks(10);
+  track_for({0.0, 0.0, 0.0, protrusion - 0.02}, 1500);  // at rest, 20 um inside the trocar
+  ASSERT_TRUE(truth_.tip_in_trocar);
+  track({0.0, 0.0, 0.0, protrusion - 0.02}, {0.0, 0.0, 0.0, 5.0});  // then deeper at 5 mm/s
+  sim_->run_missed_periods(40);
+  ASSERT_GT(sim_->joint_position()[kInsertion], protrusion + 0.005) << "out during the stall";
+  ticks(1);
+  EXPECT_TRUE(truth_.tip_in_trocar) << "the stall's periods are in the next truth";
+  ticks(1);
+  EXPECT_FALSE(truth_.tip_in_trocar) << "and only in that one";
+}
+
 TEST_F(SimNode, AStallLongerThanASecondIsRunThroughForOneSecondOnly) {
   ticks(10);
   const int64_t before = sim_->utime();

@@ -213,7 +213,7 @@ TEST_P(SupervisorRealtime, LateStatesAndTheHoldTheyCauseDoNotAllocate) {
   run(500);
   const int64_t stale = dut_->io().health().rejected(Reason::kStale);
   const int64_t before = testing::heap_allocations();
-  for (int k = 0; k < 8; ++k) tick(true, 10'000);  // each state handled 10 ms after its stamp
+  for (int k = 0; k < 8; ++k) tick(true, 10'000);  // each state 9 ms old when handled (limit 5 ms)
   const int64_t allocations = testing::heap_allocations() - before;
   EXPECT_EQ(allocations, 0);
   EXPECT_EQ(dut_->io().health().rejected(Reason::kStale) - stale, 8);

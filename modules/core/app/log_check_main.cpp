@@ -2,12 +2,27 @@
 // channels at their configured rates) and prints a table.
 #include <cstdio>
 #include <iostream>
+#include <set>
 #include <sstream>
 #include <string>
 
 #include "vitreo/core/log_check.hpp"
 #include "vitreo/core/node_cli.hpp"
 #include "vitreo/core/node_runtime.hpp"
+
+namespace {
+
+// "A,B" as {A, B}; empty names are left out.
+std::set<std::string> channel_list(const std::string& text) {
+  std::set<std::string> channels;
+  std::stringstream list(text);
+  for (std::string channel; std::getline(list, channel, ',');) {
+    if (!channel.empty()) channels.insert(channel);
+  }
+  return channels;
+}
+
+}  // namespace
 
 int main(int argc, char** argv) {
   return vitreo::guarded_main("vitreo-log-check", [&] {
@@ -27,6 +42,13 @@ int main(int argc, char** argv) {
     cli.check_number("skip-start", vitreo::NumberRule::at_least(0.0));
     // 0 (or NaN) would switch the rate check off.
     cli.check_number("speed", vitreo::NumberRule::above(0.0));
+    cli.check("not-recorded", [](const std::string& text) -> std::string {
+      vitreo::LogCheckOptions options;
+      options.not_recorded = channel_list(text);
+      if (options.not_recorded.empty()) return "no channel named";
+      const std::string error = options.check();  // "not_recorded: ..." if anything
+      return error.empty() ? error : error.substr(error.find(':') + 2);
+    });
     cli.allow_positional("LOG", "the log file", 1, 1);
     if (!cli.parse(argc, argv)) return cli.exit_code();
     const vitreo::SystemConfig config = vitreo::load_system_config(cli.get("config"));
@@ -34,15 +56,7 @@ int main(int argc, char** argv) {
     options.rate_tolerance = cli.get_number("tolerance");
     options.skip_start_s = cli.get_number("skip-start");
     options.speed_factor = cli.get_number("speed");
-    std::stringstream channels(cli.get("not-recorded"));
-    for (std::string channel; std::getline(channels, channel, ',');) {
-      if (!channel.empty()) options.not_recorded.insert(channel);
-    }
-    if (const std::string error = options.check(); !error.empty()) {
-      std::cerr << "vitreo-log-check: --not-recorded: " << error.substr(error.find(':') + 2)
-                << "\n";
-      return 2;
-    }
+    options.not_recorded = channel_list(cli.get("not-recorded"));
     std::string damage;
     const auto stats = vitreo::analyse_log(cli.positional()[0], config, options, &damage);
     std::printf("%-20s %9s %10s %10s %6s %8s %8s\n", "channel", "messages", "rate_hz", "expected",

@@ -124,6 +124,9 @@ void CommandLine::check_number(const std::string& name, const NumberRule& rule) 
 
 void CommandLine::only_with(const std::string& name, const std::string& other,
                             const std::string& why) {
+  for (const std::string& option : {name, other}) {
+    if (!specs_.count(option)) throw std::logic_error("only_with: undeclared option --" + option);
+  }
   only_with_.push_back({name, other, why});
 }
 
