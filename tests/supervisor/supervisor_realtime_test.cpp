@@ -61,7 +61,8 @@ class SupervisorRealtime : public ::testing::TestWithParam<SupervisorNode::MeshB
       scan_.seq = scan_seq_++;
       for (int j = 0; j < kNumJoints; ++j) scan_.joint_position[j] = state_.joint_position[j];
       scan_.range_mm = 3.7;
-      scan_.in_range = false;
+      scan_.in_range = scan_distance_mm_ > 0.0;
+      scan_.distance_mm = std::max(scan_distance_mm_, 0.0);
       scan_.encode(scan_buffer_.data(), 0, static_cast<int>(scan_buffer_.size()));
       lcm_.publish(channels::kOctScan, scan_buffer_.data(),
                    static_cast<unsigned>(scan_buffer_.size()));
@@ -147,6 +148,7 @@ class SupervisorRealtime : public ::testing::TestWithParam<SupervisorNode::MeshB
   vitreo::oct_scan_t scan_{}, bad_scan_{};
   std::vector<uint8_t> state_buffer_, scan_buffer_;
   int64_t utime_ = 0, state_seq_ = 0, scan_seq_ = 0, model_seq_ = 0;
+  double scan_distance_mm_ = -1.0;  // what the OCT reads (every 1.43 ms); <= 0: out of range
 };
 
 TEST_P(SupervisorRealtime, StreamingDoesNotAllocate) {
@@ -252,6 +254,26 @@ TEST_P(SupervisorRealtime, TheRobotsEmergencyStopDoesNotAllocate) {
   EXPECT_EQ(allocations, 0);
   EXPECT_EQ(dut_->state(), SupervisorState::kEstop) << dut_->reason_text();
   EXPECT_EQ(dut_->reason(), SupervisorReason::kRobotEstop) << dut_->reason_text();
+}
+
+// Advancing where sigma (0.2 mm here) exceeds oct_guard_sigma_mm needs an OCT reading that shows
+// room ahead: when the readings show the wall 0.3 mm ahead, the guard blocks the next setpoint
+// and holds, inside the per-state path.
+TEST_P(SupervisorRealtime, TheOctGuardsBlockedSetpointDoesNotAllocate) {
+  VITREO_REQUIRE_HEAP_COUNTER();
+  run(300);
+  start_streaming();
+  ASSERT_EQ(dut_->trajectories_accepted(), 1) << dut_->last_rejection();
+  run(500);
+  ASSERT_EQ(dut_->setpoints_blocked(), 0);
+  scan_distance_mm_ = 0.3;
+  const int64_t before = testing::heap_allocations();
+  for (int k = 0; k < 50; ++k) tick(true);  // no model either: its handler may allocate
+  const int64_t allocations = testing::heap_allocations() - before;
+  EXPECT_EQ(allocations, 0);
+  EXPECT_GE(dut_->setpoints_blocked(), 1);
+  EXPECT_EQ(dut_->state(), SupervisorState::kHold) << dut_->reason_text();
+  EXPECT_EQ(dut_->reason(), SupervisorReason::kOctGuard) << dut_->reason_text();
 }
 
 // After a pause the supervisor answers the queued states at once; the echoes of those commands
