@@ -19,6 +19,19 @@ namespace {
 
 using testing::write_event;
 
+// A log of SIM_TRUTH alone: one message (seq 0, 1, ...) at each of `utimes`; returns its path.
+std::string truth_log(const std::string& name, const std::vector<int64_t>& utimes) {
+  const std::string path = ::testing::TempDir() + name + ".lcmlog";
+  lcm::LogFile log(path, "w");
+  EXPECT_TRUE(log.good()) << path;
+  vitreo::sim_truth_t truth{};
+  for (size_t i = 0; i < utimes.size(); ++i) {
+    truth.seq = static_cast<int64_t>(i);
+    write_event(&log, channels::kSimTruth, utimes[i], truth);
+  }
+  return path;
+}
+
 const ChannelLogStats& stats_of(const std::vector<ChannelLogStats>& all, const char* channel) {
   for (const auto& s : all) {
     if (s.channel == channel) return s;
@@ -93,15 +106,8 @@ TEST(LogCheck, ASlowChannelsRateIsItsIntervalsNotACountInTheWindow) {
 TEST(LogCheck, ALogShorterThanItsSkippedEndsSaysSoOnceRatherThanZeroHzEverywhere) {
   const SystemConfig config =
       load_system_config(std::string(VITREO_SOURCE_DIR) + "/config/default.yaml");
-  const std::string path = ::testing::TempDir() + "log_check_short.lcmlog";
-  {
-    lcm::LogFile log(path, "w");
-    ASSERT_TRUE(log.good());
-    vitreo::sim_truth_t truth{};
-    write_event(&log, channels::kSimTruth, 0, truth);
-    truth.seq = 1;
-    write_event(&log, channels::kSimTruth, 1'200'000, truth);  // 1.2 s < 1.0 + 0.5 s skipped
-  }
+  // 1.2 s < 1.0 + 0.5 s skipped
+  const std::string path = truth_log("log_check_short", {0, 1'200'000});
   const auto stats = analyse_log(path, config, LogCheckOptions{});
   const std::vector<std::string> problems = log_problems(stats, LogCheckOptions{});
   ASSERT_FALSE(problems.empty());
@@ -118,16 +124,9 @@ TEST(LogCheck, ALogShorterThanItsSkippedEndsSaysSoOnceRatherThanZeroHzEverywhere
 TEST(LogCheck, AChannelTheRecordingLeftOutIsNotExpected) {
   const SystemConfig config =
       load_system_config(std::string(VITREO_SOURCE_DIR) + "/config/default.yaml");
-  const std::string path = ::testing::TempDir() + "log_check_left_out.lcmlog";
-  {
-    lcm::LogFile log(path, "w");
-    ASSERT_TRUE(log.good());
-    vitreo::sim_truth_t truth{};
-    for (int i = 0; i < 4000; ++i) {
-      truth.seq = i;
-      write_event(&log, channels::kSimTruth, i * 1000, truth);
-    }
-  }
+  std::vector<int64_t> utimes;
+  for (int64_t i = 0; i < 4000; ++i) utimes.push_back(i * 1000);  // 4 s at 1 kHz
+  const std::string path = truth_log("log_check_left_out", utimes);
   auto problems_with = [&](const LogCheckOptions& options) {
     return log_problems(analyse_log(path, config, options), options);
   };

@@ -137,6 +137,29 @@ class SupervisorRealtime : public ::testing::TestWithParam<SupervisorNode::MeshB
     return from;
   }
 
+  // 0.3 s of states, START and the sweep, then 0.5 s of streaming, which warms up every buffer
+  // once; false if the sweep was not accepted. `from`: where it starts.
+  bool streaming_warmed_up(JointVector* from = nullptr) {
+    run(300);
+    const JointVector start = start_streaming();
+    if (from != nullptr) *from = start;
+    if (dut_->trajectories_accepted() != 1) return false;
+    run(500);
+    return true;
+  }
+
+  // The heap allocations the calling thread makes in work().
+  template <typename Work>
+  static int64_t allocations_in(Work&& work) {
+    const int64_t before = testing::heap_allocations();
+    work();
+    return testing::heap_allocations() - before;
+  }
+  void expect_in(SupervisorState state, SupervisorReason reason) const {
+    EXPECT_EQ(dut_->state(), state) << dut_->reason_text();
+    EXPECT_EQ(dut_->reason(), reason) << dut_->reason_text();
+  }
+
   lcm::LCM lcm_{"memq://"};
   SystemConfig config_;
   std::unique_ptr<RobotModel> robot_;
@@ -153,10 +176,8 @@ class SupervisorRealtime : public ::testing::TestWithParam<SupervisorNode::MeshB
 
 TEST_P(SupervisorRealtime, StreamingDoesNotAllocate) {
   VITREO_REQUIRE_HEAP_COUNTER();
-  run(300);
-  const JointVector from = start_streaming();
-  ASSERT_EQ(dut_->trajectories_accepted(), 1) << dut_->last_rejection();
-  run(500);  // warm up every buffer once
+  JointVector from{};
+  ASSERT_TRUE(streaming_warmed_up(&from)) << dut_->last_rejection();
   const int64_t sent_before = dut_->commands_sent();
 
   int64_t allocations = 0;
@@ -209,51 +230,39 @@ TEST_P(SupervisorRealtime, RejectingBadScansAndReplayedStatesDoesNotAllocate) {
 // counts.
 TEST_P(SupervisorRealtime, LateStatesAndTheHoldTheyCauseDoNotAllocate) {
   VITREO_REQUIRE_HEAP_COUNTER();
-  run(300);
-  start_streaming();
-  ASSERT_EQ(dut_->trajectories_accepted(), 1) << dut_->last_rejection();
-  run(500);
+  ASSERT_TRUE(streaming_warmed_up()) << dut_->last_rejection();
   const int64_t stale = dut_->io().health().rejected(Reason::kStale);
-  const int64_t before = testing::heap_allocations();
-  for (int k = 0; k < 8; ++k) tick(true, 10'000);  // each state 9 ms old when handled (limit 5 ms)
-  const int64_t allocations = testing::heap_allocations() - before;
-  EXPECT_EQ(allocations, 0);
-  EXPECT_EQ(dut_->io().health().rejected(Reason::kStale) - stale, 8);
-  EXPECT_EQ(dut_->state(), SupervisorState::kHold) << dut_->reason_text();
-  EXPECT_EQ(dut_->reason(), SupervisorReason::kStateLate) << dut_->reason_text();
+  EXPECT_EQ(allocations_in([&] {
+              for (int k = 0; k < 8; ++k) tick(true, 10'000);  // each 9 ms old when handled
+            }),
+            0);
+  EXPECT_EQ(dut_->io().health().rejected(Reason::kStale) - stale, 8);  // the limit is 5 ms
+  expect_in(SupervisorState::kHold, SupervisorReason::kStateLate);
 }
 
 TEST_P(SupervisorRealtime, TheWatchdogsHoldWhenStatesStopDoesNotAllocate) {
   VITREO_REQUIRE_HEAP_COUNTER();
-  run(300);
-  start_streaming();
-  ASSERT_EQ(dut_->trajectories_accepted(), 1) << dut_->last_rejection();
-  run(500);
-  const int64_t before = testing::heap_allocations();
-  for (int k = 0; k < 40; ++k) {  // 40 ms of robot time without a state
-    utime_ += 1000;
-    dut_->on_clock(utime_);
-    dut_->service();
-  }
-  const int64_t allocations = testing::heap_allocations() - before;
-  EXPECT_EQ(allocations, 0);
-  EXPECT_EQ(dut_->state(), SupervisorState::kHold) << dut_->reason_text();
-  EXPECT_EQ(dut_->reason(), SupervisorReason::kStateStale) << dut_->reason_text();
+  ASSERT_TRUE(streaming_warmed_up()) << dut_->last_rejection();
+  EXPECT_EQ(allocations_in([&] {
+              for (int k = 0; k < 40; ++k) {  // 40 ms of robot time without a state
+                utime_ += 1000;
+                dut_->on_clock(utime_);
+                dut_->service();
+              }
+            }),
+            0);
+  expect_in(SupervisorState::kHold, SupervisorReason::kStateStale);
 }
 
 TEST_P(SupervisorRealtime, TheRobotsEmergencyStopDoesNotAllocate) {
   VITREO_REQUIRE_HEAP_COUNTER();
-  run(300);
-  start_streaming();
-  ASSERT_EQ(dut_->trajectories_accepted(), 1) << dut_->last_rejection();
-  run(500);
+  ASSERT_TRUE(streaming_warmed_up()) << dut_->last_rejection();
   state_.mode = vitreo::robot_state_t::MODE_ESTOP;
-  const int64_t before = testing::heap_allocations();
-  for (int k = 0; k < 50; ++k) tick(true);
-  const int64_t allocations = testing::heap_allocations() - before;
-  EXPECT_EQ(allocations, 0);
-  EXPECT_EQ(dut_->state(), SupervisorState::kEstop) << dut_->reason_text();
-  EXPECT_EQ(dut_->reason(), SupervisorReason::kRobotEstop) << dut_->reason_text();
+  EXPECT_EQ(allocations_in([&] {
+              for (int k = 0; k < 50; ++k) tick(true);
+            }),
+            0);
+  expect_in(SupervisorState::kEstop, SupervisorReason::kRobotEstop);
 }
 
 // Advancing where sigma (0.2 mm here) exceeds oct_guard_sigma_mm needs an OCT reading that shows
@@ -261,19 +270,15 @@ TEST_P(SupervisorRealtime, TheRobotsEmergencyStopDoesNotAllocate) {
 // and holds, inside the per-state path.
 TEST_P(SupervisorRealtime, TheOctGuardsBlockedSetpointDoesNotAllocate) {
   VITREO_REQUIRE_HEAP_COUNTER();
-  run(300);
-  start_streaming();
-  ASSERT_EQ(dut_->trajectories_accepted(), 1) << dut_->last_rejection();
-  run(500);
+  ASSERT_TRUE(streaming_warmed_up()) << dut_->last_rejection();
   ASSERT_EQ(dut_->setpoints_blocked(), 0);
   scan_distance_mm_ = 0.3;
-  const int64_t before = testing::heap_allocations();
-  for (int k = 0; k < 50; ++k) tick(true);  // no model either: its handler may allocate
-  const int64_t allocations = testing::heap_allocations() - before;
-  EXPECT_EQ(allocations, 0);
+  EXPECT_EQ(allocations_in([&] {
+              for (int k = 0; k < 50; ++k) tick(true);  // no model: its handler may allocate
+            }),
+            0);
   EXPECT_GE(dut_->setpoints_blocked(), 1);
-  EXPECT_EQ(dut_->state(), SupervisorState::kHold) << dut_->reason_text();
-  EXPECT_EQ(dut_->reason(), SupervisorReason::kOctGuard) << dut_->reason_text();
+  expect_in(SupervisorState::kHold, SupervisorReason::kOctGuard);
 }
 
 // After a pause the supervisor answers the queued states at once; the echoes of those commands
