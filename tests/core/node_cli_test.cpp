@@ -175,20 +175,22 @@ TEST(CommandLine, NumberRulesRejectNonFiniteAndOutOfRangeValuesNamingTheOption) 
 // a thousand (decimal digits, as in the configuration).
 TEST(CommandLine, TheSeedIsAWholeNumberOrTheConfigurationsWhenNotGiven) {
   for (const std::string bad :
-       {"-1", "1.7", "nan", "1e16", "abc", "", "0x10", "1e3", "+-5", "3.0"}) {
+       {"-1", "1.7", "nan", "9223372036854775808", "abc", "", "0x10", "1e3", "+-5", "3.0"}) {
     CommandLine cli("prog", "test");
     cli.seed_option("seed");
     std::string error;
     EXPECT_FALSE(parse(&cli, {"prog", "--seed", bad}, &error)) << bad;
     EXPECT_EQ(cli.exit_code(), 2);
-    EXPECT_NE(error.find("--seed: must be a whole number in [0, 9e+15], got '" + bad + "'"),
+    EXPECT_NE(error.find("--seed: must be a whole number in [0, 2^63 - 1] (as the configuration's "
+                         "seed), got '" +
+                         bad + "'"),
               std::string::npos)
         << error;
   }
   CommandLine given("prog", "test");
   given.seed_option("seed");
-  EXPECT_TRUE(parse(&given, {"prog", "--seed", "9000000000000000"}));
-  EXPECT_EQ(given.get_whole("seed"), int64_t{9000000000000000});
+  EXPECT_TRUE(parse(&given, {"prog", "--seed", "9223372036854775807"}));  // 2^63 - 1, exactly
+  EXPECT_EQ(given.get_whole("seed"), INT64_MAX);
   CommandLine octal_looking("prog", "test");
   octal_looking.seed_option("seed");
   EXPECT_TRUE(parse(&octal_looking, {"prog", "--seed", "010"}));

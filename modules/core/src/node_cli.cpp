@@ -115,7 +115,13 @@ std::string lcm_url_problem(const std::string& url) {
 
 void CommandLine::seed_option(const std::string& help) {
   option("seed", help, "");
-  check_number("seed", NumberRule::whole_number(0.0));
+  // The configuration's range exactly (a double would round near 2^63).
+  check("seed", [](const std::string& text) -> std::string {
+    long long value = 0;
+    if (config::parse_decimal_integer(text, &value) && value >= 0) return "";
+    return "must be a whole number in [0, 2^63 - 1] (as the configuration's seed), got '" + text +
+           "'";
+  });
 }
 
 void CommandLine::check_number(const std::string& name, const NumberRule& rule) {
@@ -268,11 +274,10 @@ double CommandLine::get_number(const std::string& name) const {
 }
 
 int64_t CommandLine::get_whole(const std::string& name) const {
-  const std::string complaint =
-      NumberRule::whole_number(-NumberRule::kMaxWholeNumber).check(get(name));
-  if (!complaint.empty()) throw std::invalid_argument("--" + name + ": " + complaint);
   long long value = 0;
-  config::parse_decimal_integer(get(name), &value);  // the check above parsed it
+  if (!config::parse_decimal_integer(get(name), &value)) {
+    throw std::invalid_argument("--" + name + ": expected a whole number, got '" + get(name) + "'");
+  }
   return static_cast<int64_t>(value);
 }
 

@@ -55,8 +55,8 @@ class CommandLine {
   void flag(const std::string& name, const std::string& help);
   /// Declares the common --config and --lcm-url options.
   void node_options();
-  /// Declares --seed: empty (the configuration's seed) or a whole number in [0, 9e15]; read it
-  /// with get_whole("seed").
+  /// Declares --seed: empty (the configuration's seed) or a whole number in [0, 2^63 - 1], the
+  /// configuration's range; read it with get_whole("seed").
   void seed_option(const std::string& help);
 
   /// parse() rejects a value of the declared option --name that rule does not accept.
