@@ -43,11 +43,8 @@ int main(int argc, char** argv) {
     // 0 (or NaN) would switch the rate check off.
     cli.check_number("speed", vitreo::NumberRule::above(0.0));
     cli.check("not-recorded", [](const std::string& text) -> std::string {
-      vitreo::LogCheckOptions options;
-      options.not_recorded = channel_list(text);
-      if (options.not_recorded.empty()) return "no channel named";
-      const std::string error = options.check();  // "not_recorded: ..." if anything
-      return error.empty() ? error : error.substr(error.find(':') + 2);
+      const std::set<std::string> channels = channel_list(text);
+      return channels.empty() ? "no channel named" : vitreo::not_recorded_problem(channels);
     });
     cli.allow_positional("LOG", "the log file", 1, 1);
     if (!cli.parse(argc, argv)) return cli.exit_code();

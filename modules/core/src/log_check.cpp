@@ -25,20 +25,25 @@ std::string LogCheckOptions::check() const {
     out << "skip_start_s must be a finite number >= 0, got " << skip_start_s;
   } else if (!(std::isfinite(skip_end_s) && skip_end_s >= 0.0)) {
     out << "skip_end_s must be a finite number >= 0, got " << skip_end_s;
-  } else {
-    // The periodic channels alone: any other is not expected anyway.
-    const std::map<std::string, double> periodic = expected_rates_hz(SystemConfig{});
-    for (const std::string& channel : not_recorded) {
-      if (!periodic.count(channel)) {
-        out << "not_recorded: '" << channel << "' is not one of the periodic channels (";
-        for (auto it = periodic.begin(); it != periodic.end(); ++it)
-          out << (it == periodic.begin() ? "" : ", ") << it->first;
-        out << ")";
-        break;
-      }
-    }
+  } else if (const std::string problem = not_recorded_problem(not_recorded); !problem.empty()) {
+    out << "not_recorded: " << problem;
   }
   return out.str();
+}
+
+std::string not_recorded_problem(const std::set<std::string>& channels) {
+  // The periodic channels alone: any other is not expected anyway.
+  const std::map<std::string, double> periodic = expected_rates_hz(SystemConfig{});
+  for (const std::string& channel : channels) {
+    if (periodic.count(channel)) continue;
+    std::ostringstream out;
+    out << "'" << channel << "' is not one of the periodic channels (";
+    for (auto it = periodic.begin(); it != periodic.end(); ++it)
+      out << (it == periodic.begin() ? "" : ", ") << it->first;
+    out << ")";
+    return out.str();
+  }
+  return "";
 }
 
 std::map<std::string, double> expected_rates_hz(const SystemConfig& c) {

@@ -18,10 +18,6 @@ std::atomic<bool> g_shutdown_requested{false};
 namespace {
 extern "C" void on_shutdown_signal(int) { g_shutdown_requested.store(true); }
 
-bool parse_double(const std::string& text, double* value) {
-  return config::parse_decimal_number(text, value);
-}
-
 std::string number_text(double value) {
   std::ostringstream out;
   out << value;
@@ -61,7 +57,7 @@ std::string NumberRule::check(const std::string& text) const {
     parsed = config::parse_decimal_integer(text, &whole_value);
     value = static_cast<double>(whole_value);
   } else {
-    parsed = parse_double(text, &value);
+    parsed = config::parse_decimal_number(text, &value);
   }
   const bool ok = parsed && std::isfinite(value) && (min_open ? value > min : value >= min) &&
                   (max_open ? value < max : value <= max);
@@ -267,7 +263,7 @@ bool CommandLine::is_set(const std::string& name) const { return values_.count(n
 double CommandLine::get_number(const std::string& name) const {
   const std::string& text = get(name);
   double value = 0.0;
-  if (!parse_double(text, &value)) {
+  if (!config::parse_decimal_number(text, &value)) {
     throw std::invalid_argument("--" + name + ": expected a number, got '" + text + "'");
   }
   return value;

@@ -21,24 +21,23 @@ OctSensor::OctSensor(const RobotSimConfig& config, uint64_t seed)
   enter_dropout_ = f > 0.0 ? std::min(1.0, f * leave_dropout_ / (1.0 - f)) : 0.0;
 }
 
-void OctSensor::skip() {
-  if (noise_sd_mm_ > 0.0) noise_rng_.normal();
+OctSensor::Draws OctSensor::draw() {
+  Draws d;
+  d.noise_mm = noise_sd_mm_ > 0.0 ? noise_sd_mm_ * noise_rng_.normal() : 0.0;
   const double u_dropout = dropout_rng_.uniform();
-  spurious_rng_.uniform();
-  spurious_rng_.uniform();
+  d.u_spurious = spurious_rng_.uniform();
+  d.u_value = spurious_rng_.uniform();
   in_dropout_ = in_dropout_ ? u_dropout >= leave_dropout_ : u_dropout < enter_dropout_;
+  return d;
 }
+
+void OctSensor::skip() { draw(); }
 
 OctReading OctSensor::scan(const EyeModel& eye, const Eigen::Vector3d& origin_rcm,
                            const Eigen::Vector3d& axis_rcm, const EyePose& pose, double clear_mm) {
   ++scans_;
   OctReading r;
-  const double noise = noise_sd_mm_ > 0.0 ? noise_sd_mm_ * noise_rng_.normal() : 0.0;
-  const double u_dropout = dropout_rng_.uniform();
-  const double u_spurious = spurious_rng_.uniform();
-  const double u_value = spurious_rng_.uniform();
-
-  in_dropout_ = in_dropout_ ? u_dropout >= leave_dropout_ : u_dropout < enter_dropout_;
+  const Draws d = draw();
   if (in_dropout_) {  // lost: no ray cast needed (its truth is not reported either)
     r.delivered = false;
     ++dropped_;
@@ -48,15 +47,15 @@ OctReading OctSensor::scan(const EyeModel& eye, const Eigen::Vector3d& origin_rc
       eye.ray_cast_mm(origin_rcm, axis_rcm, range_mm_ + kCastBeyondRangeMm, pose, clear_mm);
   r.true_in_range = hit && *hit <= range_mm_;
   r.true_distance_mm = hit ? *hit : 0.0;
-  if (u_spurious < spurious_fraction_) {
+  if (d.u_spurious < spurious_fraction_) {
     r.spurious = true;
     r.in_range = true;
-    r.distance_mm = u_value * range_mm_;
+    r.distance_mm = d.u_value * range_mm_;
     ++spurious_;
     return r;
   }
   if (hit) {
-    const double measured = *hit + noise;
+    const double measured = *hit + d.noise_mm;
     if (measured >= 0.0 && measured <= range_mm_) {
       r.in_range = true;
       r.distance_mm = measured;

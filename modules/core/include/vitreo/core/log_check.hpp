@@ -42,6 +42,10 @@ struct LogCheckOptions {
   std::string check() const;
 };
 
+/// "" if every one of `channels` is a periodic channel (one of expected_rates_hz's), else which
+/// is not, listing those that are.
+std::string not_recorded_problem(const std::set<std::string>& channels);
+
 /// Rates the configuration promises for each periodic channel (robot time).
 std::map<std::string, double> expected_rates_hz(const SystemConfig& config);
 /// For the channels sent at a lower rate when nothing changes (RETINA_MODEL): that rate.

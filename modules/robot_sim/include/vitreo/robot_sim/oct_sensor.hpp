@@ -48,6 +48,13 @@ class OctSensor {
   double noise_sd_mm_;
   double enter_dropout_, leave_dropout_;  // per-scan transition probabilities
   double spurious_fraction_;
+  // One A-scan's draws, one from each stream whatever the scan comes to, and the dropout burst
+  // stepped: scan() and skip() alike, so the streams stay where ticking would leave them.
+  struct Draws {
+    double noise_mm, u_spurious, u_value;
+  };
+  Draws draw();
+
   bool in_dropout_ = false;
   Rng noise_rng_, dropout_rng_, spurious_rng_;
   int64_t scans_ = 0, dropped_ = 0, spurious_ = 0;
