@@ -8,6 +8,8 @@
 //    volume (WorkingVolume: 0.5 mm inside the true retina, outside the lens cone, deeper than
 //    the trocar), sampled on a 0.25 mm grid;
 //  - the true coverage of V by the path: the fraction of V (0.5 mm grid) within r_c of it;
+//  - on stderr, the floor of an ideal layout: the hexagonal pattern with its rows along every
+//    boundary of V and no joins (docs/planner.md, "Known limits");
 //  - the full plan's time (the median of --plans fresh plans), and the re-plan time over a
 //    sequence of tightening models.
 // Times are CPU time of this thread (independent of other load).
@@ -246,6 +248,41 @@ Row run(const std::string& eye_file, const vitreo::SystemConfig& config,
   const double rc = config.procedure.cleaning_radius_mm;
   row.bound_mm = row.volume_mm3 / (M_PI * rc * rc);
   row.ratio = row.length_mm / row.bound_mm;
+  {
+    // The floor of the layout docs/planner.md asks for ("Known limits"): the hexagonal
+    // pattern's rows laid along every boundary of V (retina, lens cone, trocar), no joins. Its
+    // first row lies r_d / 2 inside the boundary and owns a band 1.25 r_d deep where inner rows
+    // own 1.5 r_d, so it sweeps as if V were larger by the band r_d / 4 deep along the
+    // boundary: the part of V farther than r_d / 4 from any point outside it is V less that
+    // band (a sample is in it if 64 points of the sphere of that radius about it are in V).
+    const double rd = rc - config.planner.design_slack_mm;
+    const double band_mm = 0.25 * rd;
+    constexpr int kDirections = 64;
+    std::vector<Eigen::Vector3d> sphere;
+    for (int k = 0; k < kDirections; ++k) {  // Fibonacci sphere
+      const double z = 1.0 - (2.0 * k + 1.0) / kDirections;
+      const double around = M_PI * (3.0 - std::sqrt(5.0)) * k;
+      const double r = std::sqrt(1.0 - z * z);
+      sphere.emplace_back(band_mm * r * std::cos(around), band_mm * r * std::sin(around),
+                          band_mm * z);
+    }
+    size_t sampled = 0, deep = 0;
+    for (size_t i = 0; i < inside.size(); i += 8) {
+      ++sampled;
+      const Eigen::Vector3d& p = inside[i];
+      deep += std::all_of(sphere.begin(), sphere.end(),
+                          [&](const Eigen::Vector3d& u) { return volume.contains_rcm(p + u); });
+    }
+    const double band_mm3 =
+        row.volume_mm3 * (1.0 - static_cast<double>(deep) / static_cast<double>(sampled));
+    const double hexagonal_mm2 = M_PI * rd * rd / 1.2092;
+    const double floor_mm = (row.volume_mm3 + band_mm3) / hexagonal_mm2;
+    std::fprintf(stderr,
+                 "%s: hexagonal rows along every boundary, no joins: V %.0f + band %.0f mm^3 "
+                 "(%.3f mm deep) at %.2f mm^2 per mm = %.0f mm, %.2f x the bound\n",
+                 row.eye.c_str(), row.volume_mm3, band_mm3, band_mm, hexagonal_mm2, floor_mm,
+                 floor_mm / row.bound_mm);
+  }
   const PathIndex index(path, rc);
   size_t covered = 0, checked = 0;
   const vitreo::LensCone cone(config.procedure.lens, config.procedure.instrument_radius_mm);
