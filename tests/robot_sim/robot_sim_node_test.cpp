@@ -417,6 +417,9 @@ TEST_F(SimNode, MissedPeriodsMoveTheRobotAsTicksWouldAndPublishNothing) {
     EXPECT_EQ(missed.min_tip_retina_mm, ticked.min_tip_retina_mm);
     EXPECT_EQ(missed.cleared_fraction, ticked.cleared_fraction);
     EXPECT_EQ(sim_->missed_periods_run(), stall);
+    // ROBOT_STATUS reports both counts (the status of the 0.2 s after the stall).
+    EXPECT_EQ(status_.missed_periods_run, stall);
+    EXPECT_EQ(status_.oct_not_taken, scans_missed);
     // The scans never taken use no seq (a gap in seq is a scan taken and lost, which SIM_TRUTH
     // accounts for) but make their draws: every later scan reads as in the ticked run.
     EXPECT_NEAR(static_cast<double>(scans_missed), 0.7 * stall, 1.0);  // 700 Hz

@@ -258,6 +258,8 @@ void RobotSimNode::publish_status() {
   status_msg_.oct_scans = oct_.scans();
   status_msg_.oct_dropped = oct_.dropped();
   status_msg_.oct_spurious = oct_.spurious();
+  status_msg_.missed_periods_run = missed_periods_run_;
+  status_msg_.oct_not_taken = scans_missed_;
   io_.publish(channels::kRobotStatus, status_msg_);
 }
 
