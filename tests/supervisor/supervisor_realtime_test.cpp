@@ -7,10 +7,12 @@
 
 #include <atomic>
 #include <cstdint>
+#include <string>
 
 #include "../support/heap_counter.hpp"
 #include "../support/wall_clock_wait.hpp"
 #include "vitreo/core/channels.hpp"
+#include "vitreo/core/safety/safety_check.hpp"
 #include "vitreo/core/system_config.hpp"
 #include "vitreo/supervisor/supervisor_node.hpp"
 #include "vitreo/world/scenario.hpp"
@@ -111,9 +113,10 @@ class SupervisorRealtime : public ::testing::TestWithParam<SupervisorNode::MeshB
     }
   }
 
-  // START, answering the newest status, then a slow 20 s sweep far from the retina; returns
-  // where the sweep starts.
-  JointVector start_streaming() {
+  // START, answering the newest status, then a trajectory from the setpoint: by default a slow
+  // 20 s sweep far from the retina (`to` null), else a move to *to in duration_s. Returns where
+  // it starts.
+  JointVector start_streaming(const JointVector* to = nullptr, double duration_s = 20.0) {
     vitreo::operator_command_t start{};
     start.seq = 1;
     start.session_id = dut_->session_id();
@@ -125,11 +128,11 @@ class SupervisorRealtime : public ::testing::TestWithParam<SupervisorNode::MeshB
     publish(channels::kOperator, start);
     EXPECT_EQ(dut_->state(), SupervisorState::kRunning) << dut_->operator_reply();
     const JointVector from = dut_->setpoint().position;
-    JointVector to = from;
-    to[kPhi] -= 0.3;  // away from the lens
-    to[kInsertion] += 3.0;
+    JointVector sweep_to = from;
+    sweep_to[kPhi] -= 0.3;  // away from the lens
+    sweep_to[kInsertion] += 3.0;
     vitreo::trajectory_t t{};
-    waypoints_to_message(world::smooth_move(from, to, utime_, 20.0), &t);
+    waypoints_to_message(world::smooth_move(from, to ? *to : sweep_to, utime_, duration_s), &t);
     t.utime = utime_;
     t.seq = 1;
     t.final_segment = true;
@@ -279,6 +282,46 @@ TEST_P(SupervisorRealtime, TheOctGuardsBlockedSetpointDoesNotAllocate) {
             0);
   EXPECT_GE(dut_->setpoints_blocked(), 1);
   expect_in(SupervisorState::kHold, SupervisorReason::kOctGuard);
+}
+
+// A move straight out to 4 um beyond the margin passes the check of its waypoints (the margin
+// alone), but its last setpoints do not pass the setpoint check (the margin and the 10 um
+// tracking allowance every setpoint keeps): the margin blocks one and holds, inside the
+// per-state path.
+TEST_P(SupervisorRealtime, TheMarginsBlockedSetpointDoesNotAllocate) {
+  VITREO_REQUIRE_HEAP_COUNTER();
+  run(300);
+  safety::SafetyCheck check(config_.procedure, config_.supervisor.check, *robot_);
+  check.set_model(*model_);
+  const double margin_mm = check.margin_mm();
+  JointVector to = dut_->setpoint().position;
+  to[kPhi] -= 0.3;  // away from the lens
+  // The depth 4 um beyond the margin, by bisection (the clearance falls with depth here).
+  double near_mm = to[kInsertion], far_mm = robot_->limits(kInsertion).upper;
+  for (int k = 0; k < 60; ++k) {
+    to[kInsertion] = 0.5 * (near_mm + far_mm);
+    (check.tip_clearance_mm(to) > margin_mm + 0.004 ? near_mm : far_mm) = to[kInsertion];
+  }
+  to[kInsertion] = near_mm;
+  ASSERT_GT(near_mm, 15.0);  // across the eye
+  start_streaming(&to, 8.0);
+  ASSERT_EQ(dut_->trajectories_accepted(), 1) << dut_->last_rejection();
+  // Streaming, with a model every 0.1 s, to 30 um beyond the margin (the block comes at about
+  // 10 um, 0.17 s later on this profile).
+  for (int k = 0; check.tip_clearance_mm(dut_->setpoint().position) > margin_mm + 0.03; ++k) {
+    ASSERT_LT(k, 8000) << "the move never came within 30 um of the margin";
+    if (k % 100 == 0) publish_model();
+    tick(true);
+  }
+  ASSERT_EQ(dut_->setpoints_blocked(), 0);
+  EXPECT_EQ(allocations_in([&] {
+              for (int k = 0; k < 300; ++k) tick(true);  // within model_timeout_s
+            }),
+            0);
+  EXPECT_EQ(dut_->setpoints_blocked(), 1);
+  expect_in(SupervisorState::kHold, SupervisorReason::kSetpointBlocked);
+  EXPECT_NE(std::string(dut_->reason_text()).find("margin"), std::string::npos)
+      << dut_->reason_text();
 }
 
 // After a pause the supervisor answers the queued states at once; the echoes of those commands
