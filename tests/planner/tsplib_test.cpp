@@ -476,10 +476,15 @@ TEST(TspCommand, MalformedFileExitsNonZeroNamingTheLine) {
   const std::string good = temp_path("good.tsp");
   std::ofstream(good) << "NAME : good\nTYPE : TSP\nDIMENSION : 3\nEDGE_WEIGHT_TYPE : EUC_2D\n"
                          "NODE_COORD_SECTION\n1 0 0\n2 3 0\n3 0 4\nEOF\n";
-  ASSERT_EQ(run(tsp_binary() + " " + good + " --seed 7", &output), 0) << output;
-  for (const std::string flags : {"--seed -1", "--seed ' -1'", "--seed 1x", "--iterations ''"}) {
-    EXPECT_NE(run(tsp_binary() + " " + good + " " + flags, &output), 0) << flags;
-    EXPECT_NE(output.find("--" + flags.substr(2, flags.find(' ') - 2) + ": expected"),
+  // --seed takes what the nodes' --seed and the configuration take: 0 to 2^63 - 1.
+  for (const std::string seed : {"7", "+7", "0", "9223372036854775807"})
+    EXPECT_EQ(run(tsp_binary() + " " + good + " --seed " + seed, &output), 0) << seed << output;
+  for (const std::string flags : {"--seed -1", "--seed ' -1'", "--seed 1x",
+                                  "--seed 9223372036854775808", "--iterations ''"}) {
+    EXPECT_EQ(run(tsp_binary() + " " + good + " " + flags, &output), 2) << flags;
+    const std::string option = flags.substr(0, flags.find(' '));
+    EXPECT_NE(output.find(option == "--seed" ? "--seed: must be a whole number in [0, 2^63 - 1]"
+                                             : "--iterations: expected"),
               std::string::npos)
         << flags << ": " << output;
   }

@@ -109,14 +109,14 @@ std::string lcm_url_problem(const std::string& url) {
   return url.empty() ? "an empty URL would be LCM's default, not the one meant" : "";
 }
 
-void CommandLine::seed_option(const std::string& help) {
-  option("seed", help, "");
+void CommandLine::seed_option(const std::string& help, const std::string& default_value) {
+  option("seed", help, default_value);
   // The configuration's range exactly (a double would round near 2^63).
   check("seed", [](const std::string& text) -> std::string {
     long long value = 0;
     if (config::parse_decimal_integer(text, &value) && value >= 0) return "";
-    return "must be a whole number in [0, 2^63 - 1] (as the configuration's seed), got '" + text +
-           "'";
+    return "must be a whole number in [0, 2^63 - 1] (the range of a configuration's seed), got '" +
+           text + "'";
   });
 }
 

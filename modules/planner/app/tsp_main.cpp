@@ -64,19 +64,18 @@ int main(int argc, char** argv) {
                             "Solves a symmetric TSPLIB instance with the Ant Colony System and "
                             "2-opt/Or-opt local search.");
     cli.allow_positional("FILE", "TSPLIB .tsp file", 1, 1);
-    cli.option("seed", "random seed (same seed and iterations: same tour)", "1");
+    cli.seed_option("random seed (same seed and iterations: same tour)", "1");
     cli.option("iterations", "iteration budget (default 1000, or no limit with --time-limit)", "");
     cli.option("time-limit", "extra stop after S seconds of wall time (0 = none)", "0");
     cli.option("tour", "write the best tour to this TSPLIB TOUR file", "");
     cli.flag("json", "print one JSON line {name, n, length, time_s}");
     // Usage errors exit 2 (parse() reports them), a bad file 1.
-    cli.check("seed", count_complaint);
     cli.check("iterations", count_complaint);
     cli.check_number("time-limit", vitreo::NumberRule::at_least(0.0));
     if (!cli.parse(argc, argv)) return cli.exit_code();
 
     vitreo::tsp::AcsOptions options;
-    options.seed = count(cli, "seed");
+    options.seed = static_cast<uint64_t>(cli.get_whole("seed"));
     options.time_limit_s = cli.get_number("time-limit");
     if (cli.is_set("iterations")) {
       const uint64_t iterations = count(cli, "iterations");

@@ -55,9 +55,10 @@ class CommandLine {
   void flag(const std::string& name, const std::string& help);
   /// Declares the common --config and --lcm-url options.
   void node_options();
-  /// Declares --seed: empty (the configuration's seed) or a whole number in [0, 2^63 - 1], the
-  /// configuration's range; read it with get_whole("seed").
-  void seed_option(const std::string& help);
+  /// Declares --seed: a whole number in [0, 2^63 - 1], the configuration's range, or empty
+  /// (the default_value given, by default empty: the configuration's seed); read it with
+  /// get_whole("seed").
+  void seed_option(const std::string& help, const std::string& default_value = "");
 
   /// parse() rejects a value of the declared option --name that rule does not accept.
   void check_number(const std::string& name, const NumberRule& rule);
