@@ -181,8 +181,8 @@ TEST(CommandLine, TheSeedIsAWholeNumberOrTheConfigurationsWhenNotGiven) {
     std::string error;
     EXPECT_FALSE(parse(&cli, {"prog", "--seed", bad}, &error)) << bad;
     EXPECT_EQ(cli.exit_code(), 2);
-    EXPECT_NE(error.find("--seed: must be a whole number in [0, 2^63 - 1] (as the configuration's "
-                         "seed), got '" +
+    EXPECT_NE(error.find("--seed: must be a whole number in [0, 2^63 - 1] (the range of a "
+                         "configuration's seed), got '" +
                          bad + "'"),
               std::string::npos)
         << error;
@@ -199,6 +199,10 @@ TEST(CommandLine, TheSeedIsAWholeNumberOrTheConfigurationsWhenNotGiven) {
   absent.seed_option("seed");
   EXPECT_TRUE(parse(&absent, {"prog"}));
   EXPECT_TRUE(absent.get("seed").empty());
+  CommandLine with_default("prog", "test");  // vitreo-tsp's, which reads no configuration
+  with_default.seed_option("seed", "1");
+  EXPECT_TRUE(parse(&with_default, {"prog"}));
+  EXPECT_EQ(with_default.get_whole("seed"), 1);
 }
 
 TEST(CommandLine, ACustomCheckNamesTheOption) {
