@@ -44,8 +44,12 @@ double LensCone::angular_clearance_rad(const Eigen::Vector3d& d_in) const {
     const double heading = 2.0 * M_PI * k / kHeadings;
     const Eigen::Vector3d t = std::cos(heading) * u + std::sin(heading) * w;
     auto at = [&](double angle) { return std::cos(angle) * d + std::sin(angle) * t; };
+    // March up to the best so far, that angle itself included: a crossing between the last
+    // whole step and it is nearer than the best (stopping at the last whole step missed such
+    // crossings, by up to a step).
     double lo = 0.0;
-    for (double angle = kStep; angle <= std::min(best, M_PI); angle += kStep) {
+    for (int step = 1; lo < best; ++step) {
+      const double angle = std::min(step * kStep, best);
       if (blocks(at(angle)) != inside) {
         double hi = angle;
         for (int i = 0; i < 40; ++i) {

@@ -31,7 +31,8 @@ class LensCone {
   double value(const Eigen::Vector3d& d) const;
 
   /// Smallest angle [rad] between d and any ray of the cone's surface, positive outside the
-  /// cone and negative inside; found by bisection along great circles, accurate to ~1e-6 rad.
+  /// cone and negative inside; found by bisection along 64 great circles through d, so at most
+  /// 1 / cos(2.8 deg) = 1.0012 times the true angle (to ~1e-6 rad), never less.
   /// Costs tens of value() calls: for planning, not for 1 kHz checks.
   double angular_clearance_rad(const Eigen::Vector3d& d) const;
 
