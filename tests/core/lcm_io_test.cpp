@@ -193,6 +193,8 @@ void fuzz(const T& seed_message, uint64_t seed, int iterations) {
     }
   }
   EXPECT_LT(accepted, iterations);
+  // A flipped bit of a number often leaves a valid message: the re-encoding check above ran.
+  EXPECT_GT(accepted, 0);
 }
 
 TEST(DecodeChecked, MutationFuzz) {

@@ -128,7 +128,8 @@ TEST(ParallelFor, TheCriticalPathCountsTheSlowestThread) {
   });
   const double grown_ms = critical_path_cpu_ms() - before_ms;
   EXPECT_GE(grown_ms, 60.0);
-  EXPECT_LT(grown_ms, 1000.0);
+  // Counted once, not per thread or twice over (CPU time: the machine's load does not add).
+  EXPECT_LT(grown_ms, 100.0);
   // In order on one thread it is the thread's own CPU time.
   const double cpu_before_ms = thread_cpu_ms(), path_before_ms = critical_path_cpu_ms();
   parallel_for(2, 1, [](int i) {

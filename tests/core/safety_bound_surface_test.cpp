@@ -161,7 +161,7 @@ TEST(SafetyBoundSurface, ObliqueWallsNearTheEntryPoint) {
   // grazing angle: the axial gap overstates the Euclidean clearance there.
   const RetinaModel model = make_model(1.0, 0.0, 0.02, 0.02, 3);
   const BoundSurface dut(model, kSigmaK);
-  int oblique = 0;
+  int oblique = 0, compared = 0;
   for (const Pose& pose : random_poses(model, 80, 1.3, 5)) {
     const DirectionDepth dd = to_direction_depth(pose.p);
     if (direction(dd.phi, dd.psi).z() > 0.5) continue;  // keep rays > 60 degrees off the axis
@@ -169,12 +169,14 @@ TEST(SafetyBoundSurface, ObliqueWallsNearTheEntryPoint) {
     const double truth = oracle_distance(model, pose.p);
     const SurfaceDistance d = dut.distance(pose.p);
     if (!d.safe_side) continue;  // conservative by construction
+    ++compared;
     const double reported = d.distance_mm;
     EXPECT_LE(reported, truth + 1e-9) << pose.p.transpose();
     EXPECT_LT(truth, 0.9 * pose.axial_gap_mm) << "the wall should be oblique here";
     EXPECT_GT(reported, truth - 0.06);
   }
   EXPECT_GE(oblique, 10);
+  EXPECT_GE(compared, 10);  // poses on the safe side, where the three comparisons ran
 }
 
 // Distance from p to triangle abc, computed independently of the code under test: the plane

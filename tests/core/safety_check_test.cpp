@@ -454,8 +454,13 @@ TEST_F(SafetyCheckTest, FromUtimeSkipsThePastPart) {
 TEST_F(SafetyCheckTest, PoseClearanceIsDeterministicAndNearTheAxialGapNearTheAxis) {
   const JointVector q{0.2, -0.1, 0.0, depth_for_axial_gap(0.2, -0.1, 0.8)};
   const PoseReport a = dut_.check_pose(q);
-  const PoseReport b = dut_.check_pose(q);
+  // Another check built on the same model gives the same bits, also after other queries.
+  SafetyCheck other(procedure_, SafetyCheckConfig{}, robot_);
+  other.set_model(sphere_model(0.05));
+  other.check_pose({-0.3, 0.2, 0.0, 9.0});
+  const PoseReport b = other.check_pose(q);
   EXPECT_EQ(a.tip_clearance_mm, b.tip_clearance_mm);
+  EXPECT_EQ(dut_.check_pose(q).tip_clearance_mm, a.tip_clearance_mm);
   EXPECT_LE(a.tip_clearance_mm, 0.8);
   EXPECT_GT(a.tip_clearance_mm, 0.7);
 }

@@ -161,9 +161,24 @@ TEST(PlannerWorld, StreamsSplicesAndClearsSafely) {
   LockstepWorld& world = stand_in.world;
   ASSERT_TRUE(start_procedure(world)) << world.supervisor().reason_text();
 
-  int64_t trajectories = 0, splice_rejections = 0;
+  int64_t trajectories = 0;
   vitreo::planner_status_t status{};
   vitreo::coverage_t coverage{};
+  // On every supervisor status (10 Hz and at each change of state): splice rejections, and
+  // holds for a trajectory that ran out before its successor came.
+  testing::RejectionCount splice_rejections("does not continue");
+  int ran_out = 0;
+  std::string ran_out_text;
+  world.on_channel(
+      channels::kSupervisorStatus, [&](const std::string&, const std::vector<uint8_t>& b) {
+        vitreo::supervisor_status_t st{};
+        st.decode(b.data(), 0, static_cast<int>(b.size()));
+        splice_rejections.observe(st);
+        if (st.reason_code == static_cast<int8_t>(SupervisorReason::kTrajectoryEnded)) {
+          ++ran_out;
+          ran_out_text = st.reason_text;
+        }
+      });
   world.on_channel(channels::kTrajectory,
                    [&](const std::string&, const std::vector<uint8_t>&) { ++trajectories; });
   world.on_channel(channels::kPlannerStatus,
@@ -173,23 +188,18 @@ TEST(PlannerWorld, StreamsSplicesAndClearsSafely) {
   world.on_channel(channels::kCoverage, [&](const std::string&, const std::vector<uint8_t>& b) {
     coverage.decode(b.data(), 0, static_cast<int>(b.size()));
   });
-  int64_t rejected_seen = 0;
+  const int64_t blocked_before = world.supervisor().setpoints_blocked();
   for (int k = 0; k < 25; ++k) {
     // A new model every second (alternating sigma): the planner re-plans and splices.
     stand_in.new_model(k);
     world.run_for(1.0);
-    const auto& s = world.supervisor_status();
-    if (s.trajectories_rejected > rejected_seen) {
-      rejected_seen = s.trajectories_rejected;
-      if (s.last_rejection.find("does not continue") != std::string::npos) ++splice_rejections;
-    }
-    // Never in a hold of the planner's making for long: a blocked setpoint or a trajectory that
-    // ran out would show here.
-    EXPECT_NE(s.reason_code, 13) << "t " << world.time_s() << ": " << s.reason_text;
   }
   const auto& s = world.supervisor_status();
   EXPECT_GE(s.trajectories_accepted, 5);
-  EXPECT_EQ(splice_rejections, 0);
+  EXPECT_EQ(splice_rejections.count, 0) << splice_rejections.last;
+  // Never in a hold of the planner's making: no trajectory ran out, no setpoint was blocked.
+  EXPECT_EQ(ran_out, 0) << ran_out_text;
+  EXPECT_EQ(world.supervisor().setpoints_blocked(), blocked_before);
   EXPECT_EQ(s.state, static_cast<int8_t>(vitreo::supervisor_status_t::STATE_RUNNING))
       << s.reason_text;
   // Progress through the layers, on the newest model, reported.
@@ -549,6 +559,9 @@ TEST(PlannerWorld, ANewModelThatForbidsOnlyTheCopiedPrefixKeepsTheSpliceFromGoin
               world.planner()->failed_trajectories() - failed_before,
               world.planner()->last_message().c_str());
   EXPECT_GT(world.planner()->failed_trajectories(), failed_before);
+  // And the planner goes on: trajectories on the spike do go out (5 in 3 s), so the check above
+  // ran.
+  EXPECT_GE(checked, 1);
   stand_in.expect_safe();
 }
 

@@ -31,7 +31,8 @@ Outcome run_once(double seconds) {
   world.on_channel(channels::kRetinaModel,
                    [&](const std::string&, const std::vector<uint8_t>&) { ++out.models; });
   world.run_for(0.3);
-  world.operator_request(vitreo::operator_command_t::START);
+  EXPECT_TRUE(world.operator_request(vitreo::operator_command_t::START))
+      << world.supervisor().operator_reply();
   world.run_for(seconds);
   out.state = world.robot_state();
   out.truth = world.truth();

@@ -66,13 +66,30 @@ TEST_F(CoveragePlannerTest, EveryPointKeepsTheMarginFromTheTrueSphere) {
 
 TEST_F(CoveragePlannerTest, LayersAreShellsJoinedSmoothly) {
   const double step = config_->planner.path_step_mm;
+  int layers_checked = 0;
   for (int l = 0; l < planner_->layer_count(); ++l) {
     const PlannedLayer& layer = planner_->layer(l);
     if (layer.path.empty()) continue;
+    ++layers_checked;
+    // The depths of the layer's lines: its shell and its wall loops' (the slab next to it).
+    std::vector<double> depths{layer.spec.outer.depth_mm};
+    for (const ShellOutline& loop : layer.spec.wall_loops) depths.push_back(loop.depth_mm);
+    const auto [shallowest, deepest] = std::minmax_element(depths.begin(), depths.end());
+    auto off_every_depth_mm = [&](double r) {
+      double off = 1e9;
+      for (double d : depths) off = std::min(off, std::abs(r - d));
+      return off;
+    };
     int corners = 0, tight_line_points = 0;
     for (size_t i = 0; i < layer.path.size(); ++i) {
-      // On the layer's shell, or on a wall loop of the slab next to it.
-      EXPECT_NEAR(layer.path[i].p.norm(), layer.spec.outer.depth_mm, 1.5) << "layer " << l;
+      // A line's point lies on one of those shells (to the 0.01 mm by which the plan rounds
+      // sharp vertices), a join's between them.
+      const double r = layer.path[i].p.norm();
+      if (layer.path[i].kind == PathKind::kLine) {
+        EXPECT_LT(off_every_depth_mm(r), 0.01) << "layer " << l << " point " << i << " at " << r;
+      }
+      EXPECT_GE(r, *shallowest - 0.01) << "layer " << l << " point " << i;
+      EXPECT_LE(r, *deepest + 0.01) << "layer " << l << " point " << i;
       if (i > 0) {
         // No jumps.
         EXPECT_LE((layer.path[i].p - layer.path[i - 1].p).norm(), 1.5 * step) << "layer " << l;
@@ -96,6 +113,7 @@ TEST_F(CoveragePlannerTest, LayersAreShellsJoinedSmoothly) {
     // Layers alternate: outward from c, then inward to it.
     EXPECT_EQ(layer.outward, l % 2 == 0);
   }
+  EXPECT_GT(layers_checked, 8);
 }
 
 // Vertices of a path that turn by more than 0.35 rad (the timing stops at them) but less than

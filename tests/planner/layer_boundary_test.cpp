@@ -113,6 +113,7 @@ TEST(LayerBoundary, OuterLineMatchesTheSphere) {
     const LayerBoundary layer = dut.layer(depth, 24);
     ASSERT_TRUE(layer.centre_feasible);
     EXPECT_EQ(layer.components, 1);
+    ASSERT_EQ(layer.outer_alpha.size(), 24u);  // one root per heading
     // Shell |p| = z meets the sphere of radius R - m about c where
     // cos(alpha) = (z^2 + 2 R m - m^2) / (2 z R).
     const double alpha =

@@ -160,7 +160,7 @@ TEST(CoverageGrid, CircularMoveHasNoGapsAtSpeed) {
     const double tolerance = 2.0 * chord * chord / (8.0 * radius) + 2.0 * sagitta + 1e-5;
     const Eigen::Vector3d span = Eigen::Vector3d::Constant(radius);
     // Over-count check against the circle allows for the polygon lying inside it by the sagitta.
-    int marked = 0;
+    int marked = 0, interior = 0;
     for (int i = 0; i < grid.dims()[0]; ++i) {
       for (int j = 0; j < grid.dims()[1]; ++j) {
         for (int k = 0; k < grid.dims()[2]; ++k) {
@@ -174,11 +174,13 @@ TEST(CoverageGrid, CircularMoveHasNoGapsAtSpeed) {
           }
           if (d <= r - tolerance) {
             EXPECT_TRUE(cleared) << "gap " << d << " mm from the path at step " << step_mm;
+            ++interior;
           }
         }
       }
     }
-    EXPECT_GT(marked, 1000);
+    EXPECT_GT(interior, 1000);  // voxels the no-gap check ran on
+    EXPECT_GT(marked, interior);
     expect_agreement(grid, dense_oracle(grid, path, r), to_circle, r, tolerance);
   }
 }

@@ -128,13 +128,18 @@ TEST(OctSensor, StreamsAreIndependent) {
   both.disturbances.dropout_fraction = 0.2;
   OctSensor a(noisy, 4), b(both, 4);
   const Pose p = facing_wall(2.0);
+  int compared = 0;
   for (int i = 0; i < 2000; ++i) {
     const OctReading ra = a.scan(eye, p.origin, p.axis, {});
     const OctReading rb = b.scan(eye, p.origin, p.axis, {});
     if (rb.delivered) {
       EXPECT_EQ(ra.distance_mm, rb.distance_mm);
+      ++compared;
     }
   }
+  // Both premises: b did drop about a fifth (binomial sd 18), and the rest were compared.
+  EXPECT_NEAR(static_cast<double>(b.dropped()), 400.0, 100.0);
+  EXPECT_EQ(compared + b.dropped(), 2000);
 }
 
 }  // namespace

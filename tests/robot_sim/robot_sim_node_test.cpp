@@ -297,10 +297,20 @@ TEST_F(SimNode, ScansCarryTheirExactTimeAndThePoseAtThatTime) {
 
 TEST_F(SimNode, TruthIsTheEyeModelsAtEveryTick) {
   ticks(10);
-  track_for(kWork, 1500);
-  const Eigen::Vector3d tip = robot_->tip_position(sim_->joint_position());
-  EXPECT_NEAR(truth_.tip_retina_distance_mm,
-              sim_->eye().retina_distance_mm(tip) - config_.procedure.instrument_radius_mm, 1e-9);
+  // Each tick's SIM_TRUTH, while the tip moves in (the first 300 ticks) and at rest.
+  int compared = 0;
+  for (int i = 0; i < 1500; ++i) {
+    track(kWork);
+    sim_->tick();
+    drain();
+    if (truth_.utime != sim_->utime()) continue;
+    const Eigen::Vector3d tip = robot_->tip_position(sim_->joint_position());
+    ASSERT_NEAR(truth_.tip_retina_distance_mm,
+                sim_->eye().retina_distance_mm(tip) - config_.procedure.instrument_radius_mm, 1e-9)
+        << "tick " << i;
+    ++compared;
+  }
+  EXPECT_EQ(compared, 1500);
   EXPECT_FALSE(truth_.tip_in_trocar);
   EXPECT_GT(truth_.cleared_fraction, 0.0);
   EXPECT_GT(truth_.working_volume_mm3, 1000.0);
