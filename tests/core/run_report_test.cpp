@@ -12,6 +12,7 @@
 #include "log_test_support.hpp"
 #include "vitreo/core/channels.hpp"
 #include "vitreo/planner_status_t.hpp"
+#include "vitreo/robot_status_t.hpp"
 #include "vitreo/sim_truth_t.hpp"
 #include "vitreo/trajectory_t.hpp"
 
@@ -158,6 +159,54 @@ void expect_throw_naming(const std::string& path, const std::string& what) {
   } catch (const std::runtime_error& e) {
     EXPECT_NE(std::string(e.what()).find(path + ": " + what), std::string::npos) << e.what();
   }
+}
+
+// The simulator's real-time loop as its newest ROBOT_STATUS gives it: the deadlines it missed,
+// the periods run after them and the A-scans not taken in them (the whole runs' stall counts).
+TEST(RunReport, TheSimulatorsLoopIsTakenFromItsNewestStatus) {
+  const std::string path = ::testing::TempDir() + "run_report_robot_status.lcmlog";
+  {
+    lcm::LogFile log(path, "w");
+    ASSERT_TRUE(log.good());
+    for (int k = 1; k <= 2; ++k) {
+      vitreo::robot_status_t status{};
+      status.utime = 100000 * k;
+      status.seq = k;
+      status.health.loop_cycles = 364904 * k;
+      status.health.deadline_misses = 6 * k;
+      status.health.loop_jitter_p99_us = 40.0 * k;
+      status.missed_periods_run = 7 * k;
+      status.oct_not_taken = 5 * k;
+      status.watchdog_holds = k - 1;
+      testing::write_event(&log, channels::kRobotStatus, status.utime, status);
+    }
+  }
+  const RunReport report = report_from_log(path);
+  std::remove(path.c_str());
+  ASSERT_TRUE(report.have_robot_status);
+  EXPECT_EQ(report.robot_loop_cycles, 729808);
+  EXPECT_EQ(report.robot_deadline_misses, 12);
+  EXPECT_EQ(report.robot_missed_periods_run, 14);
+  EXPECT_EQ(report.robot_oct_not_taken, 10);
+  EXPECT_EQ(report.robot_watchdog_holds, 1);
+  const std::string text = format_report(report, 0.5);
+  EXPECT_NE(text.find("simulator loop        12 of 729808 deadlines missed (p99 lateness 80 us), "
+                      "14 periods run after them, 10 A-scans not taken in them; robot watchdog "
+                      "holds 1\n"),
+            std::string::npos)
+      << text;
+  const std::string json = report_json(report);
+  EXPECT_NE(json.find("\"robot_deadline_misses\": 12, \"robot_missed_periods_run\": 14, "
+                      "\"robot_oct_not_taken\": 10, \"robot_watchdog_holds\": 1"),
+            std::string::npos)
+      << json;
+  // No ROBOT_STATUS, no line.
+  const std::string truth_only = ::testing::TempDir() + "run_report_no_robot_status.lcmlog";
+  write_truth_log(truth_only, 3);
+  const RunReport without = report_from_log(truth_only);
+  std::remove(truth_only.c_str());
+  EXPECT_FALSE(without.have_robot_status);
+  EXPECT_EQ(format_report(without, 0.5).find("simulator loop"), std::string::npos);
 }
 
 // `printf garbage > bad.lcmlog` and an empty file were reported as runs (exit 0).

@@ -154,6 +154,13 @@ RunReport report_from_log(const std::string& path) {
     } else if (channel == channels::kRobotStatus) {
       if (bad(decode_checked(e->data, size, &robot))) continue;
       robot_rejects = rejected_in(robot.health);
+      r.have_robot_status = true;
+      r.robot_loop_cycles = robot.health.loop_cycles;
+      r.robot_deadline_misses = robot.health.deadline_misses;
+      r.robot_jitter_p99_us = robot.health.loop_jitter_p99_us;
+      r.robot_missed_periods_run = robot.missed_periods_run;
+      r.robot_oct_not_taken = robot.oct_not_taken;
+      r.robot_watchdog_holds = robot.watchdog_holds;
     } else if (const ChannelType* type = find_channel_type(channel)) {
       DecodedHeader header;
       bad(type->decode(e->data, size, &header, nullptr));
@@ -226,6 +233,14 @@ std::string format_report(const RunReport& r, double margin_mm) {
   out << "A-scans               " << r.scans_used << " used, " << r.scans_out_of_range
       << " out of range (" << r.scans_censored << " of them used as free space), " << r.scans_gated
       << " gated\n";
+  if (r.have_robot_status) {
+    out.precision(0);
+    out << "simulator loop        " << r.robot_deadline_misses << " of " << r.robot_loop_cycles
+        << " deadlines missed (p99 lateness " << r.robot_jitter_p99_us << " us), "
+        << r.robot_missed_periods_run << " periods run after them, " << r.robot_oct_not_taken
+        << " A-scans not taken in them; robot watchdog holds " << r.robot_watchdog_holds << "\n";
+    out.precision(3);
+  }
   out << "rejected inputs       " << r.rejected_inputs << " (all nodes); undecodable in log "
       << r.undecodable << "\n";
   out << "log                   " << r.log_events << " events"
@@ -250,6 +265,10 @@ std::string report_json(const RunReport& r) {
       << ", \"planner_trajectories_failed\": " << r.planner_trajectories_failed
       << ", \"coverage_total\": " << r.coverage_total
       << ", \"coverage_cleared\": " << r.coverage_cleared
+      << ", \"robot_deadline_misses\": " << r.robot_deadline_misses
+      << ", \"robot_missed_periods_run\": " << r.robot_missed_periods_run
+      << ", \"robot_oct_not_taken\": " << r.robot_oct_not_taken
+      << ", \"robot_watchdog_holds\": " << r.robot_watchdog_holds
       << ", \"rejected_inputs\": " << r.rejected_inputs << ", \"undecodable\": " << r.undecodable
       << ", \"log_events\": " << r.log_events
       << ", \"log_damaged\": " << (r.log_damage.empty() ? "false" : "true") << "}";

@@ -34,9 +34,16 @@ struct RunReport {
   int32_t planner_trajectories_failed = 0;  // the planner's own check, never published
   int32_t coverage_total = 0, coverage_cleared = 0, coverage_unreachable = 0;
   int64_t scans_used = 0, scans_out_of_range = 0, scans_censored = 0, scans_gated = 0;
-  int64_t rejected_inputs = 0;  // over every node's status
-  int64_t undecodable = 0;      // messages in the log that fail the checked decoder
-  int64_t log_events = 0;       // events read from the log
+  // The simulator's real-time loop, from its newest ROBOT_STATUS (all 0 without one).
+  bool have_robot_status = false;
+  int64_t robot_loop_cycles = 0, robot_deadline_misses = 0;
+  double robot_jitter_p99_us = 0.0;
+  int64_t robot_missed_periods_run = 0;  // run after the missed deadlines, nothing published
+  int64_t robot_oct_not_taken = 0;       // A-scans due in them
+  int64_t robot_watchdog_holds = 0;      // the robot held itself for lack of commands
+  int64_t rejected_inputs = 0;           // over every node's status
+  int64_t undecodable = 0;               // messages in the log that fail the checked decoder
+  int64_t log_events = 0;                // events read from the log
   /// Empty if every byte of the log is in an event; else where it is not, naming the file and
   /// the offset: bytes between events (skipped), or a tail that is not a complete event
   /// (truncated or garbled; the events after it, if any, are not read).
