@@ -1,8 +1,8 @@
 // The lens cone against an oracle that shares none of its algebra: a ray from the entry point is
-// in the cone iff it meets the inflated spheroid, found by marching along the ray in the lens's
-// own frame ((radial / R)^2 + (along / H)^2 <= 1, R and H the inflated semi-axes). The planner,
-// the safety check and the simulator's working volume all use LensCone, so their tests of the
-// lens rest on this one.
+// in the cone iff it meets the inflated spheroid, found by a ternary search along the ray in the
+// lens's own frame ((radial / R)^2 + (along / H)^2 <= 1, R and H the inflated semi-axes). The
+// planner, the safety check and the simulator's working volume all use LensCone, so their tests of
+// the lens rest on this one.
 #include <gtest/gtest.h>
 
 #include <Eigen/Core>
@@ -37,7 +37,11 @@ double smallest_implicit_along(const LensConfig& lens, double extra_margin_mm,
   double lo = 0.0, hi = 40.0;
   for (int i = 0; i < 200; ++i) {
     const double a = lo + (hi - lo) / 3.0, b = hi - (hi - lo) / 3.0;
-    (implicit(a) < implicit(b) ? hi : lo) = implicit(a) < implicit(b) ? b : a;
+    if (implicit(a) < implicit(b)) {
+      hi = b;
+    } else {
+      lo = a;
+    }
   }
   return implicit(0.5 * (lo + hi));
 }
