@@ -202,10 +202,9 @@ Row run(const std::string& eye_file, const vitreo::SystemConfig& config,
       std::fprintf(stderr, " %s %.0f mm at %.2f mm^2;", name, s.length_mm,
                    s.length_mm > 0 ? s.volume_mm3 / s.length_mm : 0.0);
     };
-    std::fprintf(
-        stderr, "%s: design efficiency (hexagonal %.2f mm^2):", row.eye.c_str(),
-        M_PI * std::pow(config.procedure.cleaning_radius_mm - config.planner.design_slack_mm, 2) /
-            1.2092);
+    std::fprintf(stderr, "%s: design efficiency (hexagonal %.2f mm^2):", row.eye.c_str(),
+                 vitreo::planner::hexagonal_sweep_mm2(config.procedure.cleaning_radius_mm -
+                                                      config.planner.design_slack_mm));
     kind("outer lines", d.outer_share);
     kind("interior rings", d.interior_share);
     kind("wall rings", d.wall_ring_share);
@@ -259,13 +258,8 @@ Row run(const std::string& eye_file, const vitreo::SystemConfig& config,
     const double band_mm = 0.25 * rd;
     constexpr int kDirections = 64;
     std::vector<Eigen::Vector3d> sphere;
-    for (int k = 0; k < kDirections; ++k) {  // Fibonacci sphere
-      const double z = 1.0 - (2.0 * k + 1.0) / kDirections;
-      const double around = M_PI * (3.0 - std::sqrt(5.0)) * k;
-      const double r = std::sqrt(1.0 - z * z);
-      sphere.emplace_back(band_mm * r * std::cos(around), band_mm * r * std::sin(around),
-                          band_mm * z);
-    }
+    for (int k = 0; k < kDirections; ++k)
+      sphere.push_back(band_mm * vitreo::fibonacci_direction(k, kDirections));
     size_t sampled = 0, deep = 0;
     for (size_t i = 0; i < inside.size(); i += 8) {
       ++sampled;
@@ -275,7 +269,7 @@ Row run(const std::string& eye_file, const vitreo::SystemConfig& config,
     }
     const double band_mm3 =
         row.volume_mm3 * (1.0 - static_cast<double>(deep) / static_cast<double>(sampled));
-    const double hexagonal_mm2 = M_PI * rd * rd / 1.2092;
+    const double hexagonal_mm2 = vitreo::planner::hexagonal_sweep_mm2(rd);
     const double floor_mm = (row.volume_mm3 + band_mm3) / hexagonal_mm2;
     std::fprintf(stderr,
                  "%s: hexagonal rows along every boundary, no joins: V %.0f + band %.0f mm^3 "

@@ -8,7 +8,6 @@
 #include <Eigen/Core>
 #include <algorithm>
 #include <cmath>
-#include <limits>
 #include <random>
 
 #include "vitreo/core/lens_cone.hpp"
@@ -35,7 +34,7 @@ double smallest_implicit_along(const LensConfig& lens, double extra_margin_mm,
     return std::pow(radial / radius, 2) + std::pow(along / half_thickness, 2);
   };
   double lo = 0.0, hi = 40.0;
-  for (int i = 0; i < 200; ++i) {
+  for (int i = 0; i < 100; ++i) {  // (2/3)^100 of 40 mm: to rounding
     const double a = lo + (hi - lo) / 3.0, b = hi - (hi - lo) / 3.0;
     if (implicit(a) < implicit(b)) {
       hi = b;
@@ -82,35 +81,42 @@ TEST(LensCone, BlocksExactlyTheRaysThatMeetTheInflatedLens) {
 TEST(LensCone, TheAngularClearanceIsTheAngleToTheNearestRayOfTheOtherSide) {
   const LensConfig lens;
   const LensCone cone(lens, 0.25);
+  auto meets = [&](const Eigen::Vector3d& d) {
+    return smallest_implicit_along(lens, 0.25, d) < 1.0;
+  };
   const Eigen::Vector3d towards_lens =
       Eigen::Vector3d(lens.centre_mm[0], lens.centre_mm[1], lens.centre_mm[2]).normalized();
   const Eigen::Vector3d across = towards_lens.unitOrthogonal();
   for (double tilt : {0.0, 0.2, 0.35, 0.5, 0.8}) {
     const Eigen::Vector3d d = std::cos(tilt) * towards_lens + std::sin(tilt) * across;
     const double clearance = cone.angular_clearance_rad(d);
-    // Brute force over the directions around d on a grid of 1e-3 rad: the nearest whose side (by
-    // the oracle) differs.
-    const bool d_meets = smallest_implicit_along(lens, 0.25, d) < 1.0;
+    const bool d_meets = meets(d);
+    EXPECT_EQ(clearance < 0.0, d_meets) << "tilt " << tilt;
+    // Brute force on the great circles the clearance searches (64 headings about d, from the
+    // same basis): along each, the first angle, on a 1 mrad march refined by bisection to
+    // 1e-7 rad, where the oracle's side changes; the nearest of them.
     const Eigen::Vector3d u = d.unitOrthogonal(), w = d.cross(u);
     double nearest = M_PI;
-    for (int heading = 0; heading < 16; ++heading) {
-      const double h = 2.0 * M_PI * heading / 16;
+    for (int heading = 0; heading < 64; ++heading) {
+      const double h = 2.0 * M_PI * heading / 64;
       const Eigen::Vector3d t = std::cos(h) * u + std::sin(h) * w;
-      for (double angle = 1e-3; angle < std::min(nearest, 1.2); angle += 1e-3) {
-        const Eigen::Vector3d e = std::cos(angle) * d + std::sin(angle) * t;
-        if ((smallest_implicit_along(lens, 0.25, e) < 1.0) != d_meets) {
-          nearest = angle;
-          break;
+      auto at = [&](double angle) { return std::cos(angle) * d + std::sin(angle) * t; };
+      for (double angle = 1e-3; angle < 1.2; angle += 1e-3) {
+        if (meets(at(angle)) == d_meets) continue;
+        double lo = angle - 1e-3, hi = angle;
+        while (hi - lo > 1e-7) {
+          const double mid = 0.5 * (lo + hi);
+          (meets(at(mid)) == d_meets ? lo : hi) = mid;
         }
+        nearest = std::min(nearest, hi);
+        break;
       }
     }
-    EXPECT_EQ(clearance < 0.0, d_meets) << "tilt " << tilt;
-    // The oracle's grid is 1e-3 rad and 16 headings, the clearance searches 64: it may find a
-    // nearer crossing between the oracle's headings, never a farther one.
-    EXPECT_LE(std::abs(clearance), nearest + 1e-3) << "tilt " << tilt;
-    // And the oracle's headings are at most 11.25 degrees off the nearest crossing's, where the
-    // crossing lies at most 1 / cos(11.25 deg) = 1.02 times farther.
-    EXPECT_GE(std::abs(clearance), 0.97 * nearest - 1e-3) << "tilt " << tilt;
+    ASSERT_LT(nearest, 1.2) << "tilt " << tilt << ": no crossing found";
+    // Before, the search stopped at its last whole 0.02 rad step below the best so far and
+    // missed nearer crossings between the two: 0.5535 instead of 0.5500 rad at tilt 0.2, and
+    // 0.0902 instead of 0.0840 at tilt 0.8.
+    EXPECT_NEAR(std::abs(clearance), nearest, 1e-5) << "tilt " << tilt;
   }
 }
 

@@ -196,8 +196,10 @@ TEST(RunReport, TheSimulatorsLoopIsTakenFromItsNewestStatus) {
             std::string::npos)
       << text;
   const std::string json = report_json(report);
-  EXPECT_NE(json.find("\"robot_deadline_misses\": 12, \"robot_missed_periods_run\": 14, "
-                      "\"robot_oct_not_taken\": 10, \"robot_watchdog_holds\": 1"),
+  EXPECT_NE(json.find("\"have_robot_status\": true, \"robot_loop_cycles\": 729808, "
+                      "\"robot_deadline_misses\": 12, \"robot_jitter_p99_us\": 80, "
+                      "\"robot_missed_periods_run\": 14, \"robot_oct_not_taken\": 10, "
+                      "\"robot_watchdog_holds\": 1"),
             std::string::npos)
       << json;
   // No ROBOT_STATUS, no line.
@@ -207,6 +209,7 @@ TEST(RunReport, TheSimulatorsLoopIsTakenFromItsNewestStatus) {
   std::remove(truth_only.c_str());
   EXPECT_FALSE(without.have_robot_status);
   EXPECT_EQ(format_report(without, 0.5).find("simulator loop"), std::string::npos);
+  EXPECT_NE(report_json(without).find("\"have_robot_status\": false"), std::string::npos);
 }
 
 // `printf garbage > bad.lcmlog` and an empty file were reported as runs (exit 0).

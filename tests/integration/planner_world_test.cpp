@@ -166,7 +166,7 @@ TEST(PlannerWorld, StreamsSplicesAndClearsSafely) {
   vitreo::coverage_t coverage{};
   // On every supervisor status (10 Hz and at each change of state): splice rejections, and
   // holds for a trajectory that ran out before its successor came.
-  testing::RejectionCount splice_rejections("does not continue");
+  RejectionCount splice_rejections = rejections_from_now(world, "does not continue");
   int ran_out = 0;
   std::string ran_out_text;
   world.on_channel(
@@ -505,9 +505,9 @@ TEST(PlannerWorld, FastReplansSpliceOnWhatStreamsOverAJointLimitAndOntoAHoldFrom
 // point and past it stays clear. (A lead of 1 s, not 0.3, leaves the tip 1.7 mm apart at those
 // points: a spike narrow enough for 0.3 s at 3.5 mm/s needs finer knots than the model has.)
 // Every TRAJECTORY that goes out on that model must pass its check from its own time on.
-// Measured: 1 refused, then 1 published on the spike, passing. With the prefix left out of the
-// planner's check (checked from the splice point on), none was refused and trajectory 8 went out
-// inside the spike's margin 0.26 s after its start.
+// Measured: 1 refused, then 5 published on the spike in 3 s, passing. With the prefix left out of
+// the planner's check (checked from the splice point on), none was refused and trajectory 8 went
+// out inside the spike's margin 0.26 s after its start.
 TEST(PlannerWorld, ANewModelThatForbidsOnlyTheCopiedPrefixKeepsTheSpliceFromGoingOut) {
   const double lead_s = 1.0;
   StandInWorld stand_in(PlannerNode::Planning::kInline, [&](SystemConfig* c) {
@@ -559,8 +559,7 @@ TEST(PlannerWorld, ANewModelThatForbidsOnlyTheCopiedPrefixKeepsTheSpliceFromGoin
               world.planner()->failed_trajectories() - failed_before,
               world.planner()->last_message().c_str());
   EXPECT_GT(world.planner()->failed_trajectories(), failed_before);
-  // And the planner goes on: trajectories on the spike do go out (5 in 3 s), so the check above
-  // ran.
+  // And the planner goes on: trajectories on the spike do go out, so the check above ran.
   EXPECT_GE(checked, 1);
   stand_in.expect_safe();
 }

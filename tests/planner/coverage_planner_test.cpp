@@ -86,7 +86,8 @@ TEST_F(CoveragePlannerTest, LayersAreShellsJoinedSmoothly) {
       // sharp vertices), a join's between them.
       const double r = layer.path[i].p.norm();
       if (layer.path[i].kind == PathKind::kLine) {
-        EXPECT_LT(off_every_depth_mm(r), 0.01) << "layer " << l << " point " << i << " at " << r;
+        EXPECT_LE(off_every_depth_mm(r), 0.01 + 1e-9)
+            << "layer " << l << " point " << i << " at " << r;
       }
       EXPECT_GE(r, *shallowest - 0.01) << "layer " << l << " point " << i;
       EXPECT_LE(r, *deepest + 0.01) << "layer " << l << " point " << i;

@@ -41,9 +41,6 @@ struct SphereSection {
   }
 };
 
-// The swept volume per mm of line of the hexagonal covering (Kershner's density 1.2092).
-double hexagonal_yield_mm2(double radius) { return M_PI * radius * radius / 1.2092; }
-
 // Oracle: every point of section k (up to covers[k]) on a grid offset from the design's own
 // samples is within the design radius of a site, except a reported remainder. The section's
 // sites are the rows' fractions of walls[k] and its wall rings on walls[k], with those of its
@@ -120,7 +117,7 @@ TEST(RingDesign, CoversTheSectionOfASphere) {
     EXPECT_LT(row.site_alpha_rad.front(), row.wall_alpha_rad) << row.depth_mm;
   }
   EXPECT_EQ(d.outer_share.length_mm, 0.0);
-  const double hexagonal = hexagonal_yield_mm2(o.design_radius_mm);
+  const double hexagonal = hexagonal_sweep_mm2(o.design_radius_mm);
   const double interior = d.interior_share.volume_mm3 / d.interior_share.length_mm;
   EXPECT_LT(interior, hexagonal);
   EXPECT_GT(interior, 0.5 * hexagonal);
@@ -143,7 +140,7 @@ TEST(RingDesign, LayersThatCoverTheirOwnBandNeedLessRing) {
     EXPECT_LT(uncovered_fraction(*d, x.wall, x.cover, x.top, x.cover_bottom, o.design_radius_mm),
               1e-3);
   }
-  const double hexagonal = hexagonal_yield_mm2(o.design_radius_mm);
+  const double hexagonal = hexagonal_sweep_mm2(o.design_radius_mm);
   const double own_yield = own.interior_share.volume_mm3 / own.interior_share.length_mm;
   const double pinned_yield = pinned.interior_share.volume_mm3 / pinned.interior_share.length_mm;
   EXPECT_LT(own.ring_length_mm, 0.97 * pinned.ring_length_mm)
@@ -213,7 +210,7 @@ TEST(RingDesign, InAConeTheRingsAloneComeToOneAndAHalfTimesTheVolumeBound) {
   EXPECT_NEAR(d.ring_length_mm / bound, 1.50, 0.02);
   // The interior rings sweep 84 % of the hexagonal pattern's yield.
   const double interior = d.interior_share.volume_mm3 / d.interior_share.length_mm;
-  EXPECT_NEAR(interior / hexagonal_yield_mm2(o.design_radius_mm), 0.84, 0.02);
+  EXPECT_NEAR(interior / hexagonal_sweep_mm2(o.design_radius_mm), 0.84, 0.02);
 }
 
 TEST(RingDesign, TheThesisLayoutInTheSameConeIsTwoAndAHalfTimesAsLong) {

@@ -137,8 +137,9 @@ TEST(OctSensor, StreamsAreIndependent) {
       ++compared;
     }
   }
-  // Both premises: b did drop about a fifth (binomial sd 18), and the rest were compared.
-  EXPECT_NEAR(static_cast<double>(b.dropped()), 400.0, 100.0);
+  // Both premises: b did drop about a fifth, and the rest were compared. Dropouts come in bursts
+  // (mean length 10), so the count's sd over 2000 scans is about 70, not a binomial's 18.
+  EXPECT_NEAR(static_cast<double>(b.dropped()), 400.0, 250.0);
   EXPECT_EQ(compared + b.dropped(), 2000);
 }
 

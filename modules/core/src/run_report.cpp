@@ -265,7 +265,10 @@ std::string report_json(const RunReport& r) {
       << ", \"planner_trajectories_failed\": " << r.planner_trajectories_failed
       << ", \"coverage_total\": " << r.coverage_total
       << ", \"coverage_cleared\": " << r.coverage_cleared
+      << ", \"have_robot_status\": " << (r.have_robot_status ? "true" : "false")
+      << ", \"robot_loop_cycles\": " << r.robot_loop_cycles
       << ", \"robot_deadline_misses\": " << r.robot_deadline_misses
+      << ", \"robot_jitter_p99_us\": " << r.robot_jitter_p99_us
       << ", \"robot_missed_periods_run\": " << r.robot_missed_periods_run
       << ", \"robot_oct_not_taken\": " << r.robot_oct_not_taken
       << ", \"robot_watchdog_holds\": " << r.robot_watchdog_holds

@@ -21,15 +21,6 @@ Eigen::Vector3d retina_direction(const std::array<double, 2>& position_deg) {
   return {std::sin(h) * std::cos(v), std::sin(v), -std::cos(h) * std::cos(v)};
 }
 
-/// Directions spread evenly over the sphere (Fibonacci lattice).
-Eigen::Vector3d fibonacci_direction(int i, int n) {
-  const double golden = M_PI * (3.0 - std::sqrt(5.0));
-  const double z = 1.0 - (2.0 * i + 1.0) / n;
-  const double r = std::sqrt(std::max(0.0, 1.0 - z * z));
-  const double a = golden * i;
-  return {r * std::cos(a), r * std::sin(a), z};
-}
-
 /// max over x in [0, 1] of 6 n x^(2n-1) (1 - x^(2n))^2: the steepest slope of the profile
 /// (1 - (r/R)^(2n))^3 per unit height and per unit R.
 double profile_max_slope(double n) {

@@ -24,6 +24,15 @@ inline Eigen::Vector3d direction(double phi, double psi) {
 }
 
 /// Tip position for direction angles and insertion depth z [mm].
+/// Direction i of n spread evenly over the unit sphere (the Fibonacci lattice).
+inline Eigen::Vector3d fibonacci_direction(int i, int n) {
+  const double golden = M_PI * (3.0 - std::sqrt(5.0));
+  const double z = 1.0 - (2.0 * i + 1.0) / n;
+  const double r = std::sqrt(std::max(0.0, 1.0 - z * z));
+  const double a = golden * i;
+  return {r * std::cos(a), r * std::sin(a), z};
+}
+
 inline Eigen::Vector3d tip_position(double phi, double psi, double depth_mm) {
   return depth_mm * direction(phi, psi);
 }

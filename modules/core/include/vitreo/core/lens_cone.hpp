@@ -31,9 +31,10 @@ class LensCone {
   double value(const Eigen::Vector3d& d) const;
 
   /// Smallest angle [rad] between d and any ray of the cone's surface, positive outside the
-  /// cone and negative inside; found by bisection along 64 great circles through d, so at most
-  /// 1 / cos(2.8 deg) = 1.0012 times the true angle (to ~1e-6 rad), never less.
-  /// Costs tens of value() calls: for planning, not for 1 kHz checks.
+  /// cone and negative inside; the nearest crossing on 64 great circles through d (a march of
+  /// 0.02 rad, then bisection to ~1e-6 rad), so never less than the true angle, and where the
+  /// cone's surface is flat across the circles' spacing at most 1 / cos(2.8 deg) = 1.0012 times
+  /// it. Costs a few thousand value() calls: for planning and evaluation, not for 1 kHz checks.
   double angular_clearance_rad(const Eigen::Vector3d& d) const;
 
   const Eigen::Vector3d& centre_mm() const { return centre_; }

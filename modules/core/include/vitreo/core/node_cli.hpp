@@ -55,8 +55,8 @@ class CommandLine {
   void flag(const std::string& name, const std::string& help);
   /// Declares the common --config and --lcm-url options.
   void node_options();
-  /// Declares --seed: a whole number in [0, 2^63 - 1], the configuration's range, or empty
-  /// (the default_value given, by default empty: the configuration's seed); read it with
+  /// Declares --seed: a whole number in [0, 2^63 - 1], the configuration's range. When it is
+  /// not given, default_value (by default empty: the configuration's seed); read a number with
   /// get_whole("seed").
   void seed_option(const std::string& help, const std::string& default_value = "");
 

@@ -41,6 +41,7 @@
 // section need not cover (inside the lens cone: DesignOptions::needless_alpha_rad) weigh
 // nothing and ask for no site, and a ring's length leaves out its arcs there (the path does).
 
+#include <cmath>
 #include <utility>
 #include <vector>
 
@@ -100,6 +101,12 @@ struct LineShare {
   double length_mm = 0.0;
   double volume_mm3 = 0.0;
 };
+
+/// What a line of the hexagonal covering by discs of radius r sweeps per mm of its length
+/// [mm^2]: pi r^2 over the plane's thinnest covering density, 1.2092 (Kershner).
+inline double hexagonal_sweep_mm2(double radius_mm) {
+  return M_PI * radius_mm * radius_mm / 1.2092;
+}
 
 struct CoverageDesign {
   std::vector<RowDesign> rows;
