@@ -120,6 +120,13 @@ TEST(RobotModel, MovingAJointInTheUrdfMovesTheTip) {
         Eigen::Vector3d(0, 0, q[kInsertion])));
   EXPECT_LT((tilted.tip_position(q) - by_hand).norm(), 1e-12);
   EXPECT_GT((tilted.tip_position(q) - nominal.tip_position(q)).norm(), 0.05);
+  // Both load, but neither is an RCM robot about the entry point, which the safety check and
+  // the simulator need (they refuse it with this message).
+  EXPECT_EQ(nominal.rcm_problem(), "");
+  EXPECT_EQ(moved.rcm_problem(), moved_path +
+                                     ": the tool tip is not on the insertion axis at the insertion "
+                                     "depth (not an RCM robot about the entry point)");
+  EXPECT_NE(tilted.rcm_problem(), "");
 
   // The OCT frame follows its own mount.
   const std::string oct_path =
@@ -228,7 +235,12 @@ TEST(RobotModel, NonsenseForAnRcmRobotIsAnErrorNamingTheJoint) {
         "    <axis xyz=\"0 0 1\"/>\n"
         "    <limit lower=\"-1\" upper=\"1\" velocity=\"1\" effort=\"1\"/>\n  </joint>\n"
         "</robot>"},
-       "joint 'wrist': only phi, psi, roll and insertion may move"}};
+       "joint 'wrist': only phi, psi, roll and insertion may move"},
+      // psi hung from the tool tip: a loop of parents, which urdfdom accepts. The chain's walk
+      // ran on, allocating, until memory ran out.
+      {{"<joint name=\"psi\" type=\"revolute\">\n    <parent link=\"rcm_base\"/>",
+        "<joint name=\"psi\" type=\"revolute\">\n    <parent link=\"tool_tip\"/>"},
+       "link 'tool_tip': its chain of parent joints loops"}};
   for (const auto& [edit, expected] : cases) {
     const std::string edited = replaced(text, edit.first, edit.second);
     ASSERT_NE(edited, text) << edit.first << " is not in " << kUrdf;

@@ -4,11 +4,18 @@
 // tick().
 #include <gtest/gtest.h>
 
+#include <unistd.h>
+
+#include <cstdio>
 #include <cstdlib>
+#include <fstream>
+#include <iterator>
 #include <map>
+#include <string>
 
 #include "../support/heap_counter.hpp"
 #include "vitreo/core/channels.hpp"
+#include "vitreo/core/config.hpp"
 #include "vitreo/core/lcm_io.hpp"
 #include "vitreo/core/system_config.hpp"
 #include "vitreo/robot_sim/robot_sim_node.hpp"
@@ -112,6 +119,31 @@ class SimNode : public ::testing::Test {
 };
 
 const JointVector kWork{0.1, -0.05, 0.0, 8.0};
+
+// A URDF whose tip is off the insertion axis (here the insertion joint moved 1 mm sideways)
+// loads, but the simulator's trocar assumes the shaft through the entry point: it is refused,
+// naming the file, as the supervisor's safety check refuses it. The simulator ran it, its tip
+// 1.7 mm inside the retina at start.
+TEST_F(SimNode, ARobotThatIsNotAnRcmRobotIsRefused) {
+  std::ifstream in(config_.robot_urdf);
+  std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  const std::string from = "<child link=\"instrument\"/>\n    <origin xyz=\"0 0 0\"";
+  const size_t at = text.find(from);
+  ASSERT_NE(at, std::string::npos);
+  text.replace(at, from.size(), "<child link=\"instrument\"/>\n    <origin xyz=\"0.001 0 0\"");
+  const std::string path = ::testing::TempDir() + "not_rcm_" + std::to_string(::getpid()) + ".urdf";
+  std::ofstream(path) << text;
+  const RobotModel off_axis = RobotModel::load(path);
+  try {
+    RobotSimNode refused(&lcm_, config_, off_axis, AuthKey::from_bytes(kKey), 0.0);
+    ADD_FAILURE() << "a robot off the RCM was simulated";
+  } catch (const config::Error& e) {
+    EXPECT_NE(std::string(e.what()).find(path + ": the tool tip is not on the insertion axis"),
+              std::string::npos)
+        << e.what();
+  }
+  std::remove(path.c_str());
+}
 
 TEST_F(SimNode, ForgedCommandLatchesAnEmergencyStopThatOnlyAnAuthenticResetReleases) {
   ticks(10);

@@ -15,6 +15,7 @@
 
 #include "vitreo/core/config.hpp"
 #include "vitreo/core/files.hpp"
+#include "vitreo/core/geometry.hpp"
 
 namespace vitreo {
 namespace {
@@ -215,6 +216,12 @@ RobotModel RobotModel::load(const std::string& urdf_path) {
     std::vector<Step> reversed;
     std::array<bool, kNumJoints> seen{};
     for (urdf::LinkConstSharedPtr l = link; l->parent_joint; l = l->getParent()) {
+      // A chain longer than the model has links comes back to a link it passed: urdfdom does
+      // not refuse such a loop, and the walk ran on for ever, allocating.
+      if (reversed.size() >= model->links_.size()) {
+        fail(urdf_path, "link '" + link_name + "': its chain of parent joints loops (through '" +
+                            l->name + "')");
+      }
       const urdf::Joint& joint = *l->parent_joint;
       Step step;
       step.origin = to_isometry(joint.parent_to_joint_origin_transform);
@@ -263,6 +270,20 @@ RobotModel RobotModel::load(const std::string& urdf_path) {
              config::format_number(kMaxOctTiltDeg) + " allowed (it must look ahead of the tip)");
   }
   return robot;
+}
+
+std::string RobotModel::rcm_problem() const {
+  const JointVector probes[] = {
+      {0.0, 0.0, 0.0, 10.0}, {0.4, -0.3, 1.0, 7.0}, {-0.8, 0.6, -2.0, 20.0}};
+  for (const JointVector& q : probes) {
+    const Eigen::Vector3d expected = q[kInsertion] * direction(q[kPhi], q[kPsi]);
+    if ((tip_position(q) - expected).norm() > 1e-6) {
+      return source_ +
+             ": the tool tip is not on the insertion axis at the insertion depth (not "
+             "an RCM robot about the entry point)";
+    }
+  }
+  return "";
 }
 
 Eigen::Isometry3d RobotModel::pose(const JointVector& q, const std::vector<Step>& chain) {

@@ -6,6 +6,7 @@
 #include <sstream>
 
 #include "vitreo/core/channels.hpp"
+#include "vitreo/core/config.hpp"
 
 namespace vitreo {
 namespace {
@@ -41,6 +42,11 @@ RobotSimNode::RobotSimNode(lcm::LCM* lcm, const SystemConfig& config, const Robo
       period_us_(static_cast<int64_t>(std::llround(1e6 / config.robot_sim.control_rate_hz))),
       timeout_us_(static_cast<int64_t>(std::llround(config.robot_sim.command_timeout_s * 1e6))),
       status_period_us_(static_cast<int64_t>(std::llround(1e6 / config.robot_sim.status_rate_hz))) {
+  // The trocar, the shaft's truth and the eye's sweep assume the shaft passes through the entry
+  // point. A URDF that is not so ran here, and the supervisor alone refused it.
+  if (const std::string problem = robot.rcm_problem(); !problem.empty()) {
+    throw config::Error(problem + "; the simulator's trocar needs one");
+  }
   next_scan_us_ = static_cast<int64_t>(std::llround(1e6 / config_.robot_sim.oct_rate_hz));
   message_.reserve(kMessageCapacity);
   status_msg_.message.reserve(kMessageCapacity);

@@ -104,15 +104,8 @@ SafetyCheck::SafetyCheck(const ProcedureConfig& procedure, const SafetyCheckConf
       k_sigma_(sigma_multiplier(procedure.confidence, BoundSide::kOneSided)),
       lens_(std::make_unique<Lens>()) {
   // The tip must lie on the insertion axis at the insertion depth (RCM kinematics).
-  const JointVector probes[] = {
-      {0.0, 0.0, 0.0, 10.0}, {0.4, -0.3, 1.0, 7.0}, {-0.8, 0.6, -2.0, 20.0}};
-  for (const JointVector& q : probes) {
-    const Eigen::Vector3d expected = q[kInsertion] * direction(q[kPhi], q[kPsi]);
-    if ((robot_.tip_position(q) - expected).norm() > 1e-6) {
-      throw config::Error(robot_.source() +
-                          ": the safety check needs the tool tip on the insertion axis at the "
-                          "insertion depth (an RCM robot)");
-    }
+  if (const std::string problem = robot_.rcm_problem(); !problem.empty()) {
+    throw config::Error(problem + "; the safety check needs one");
   }
   const LensConfig& lens = procedure.lens;
   lens_->ellipsoid = std::make_shared<fcl::Ellipsoidd>(

@@ -46,6 +46,11 @@ class RobotModel {
   Eigen::Isometry3d oct_pose(const JointVector& q) const { return pose(q, oct_chain_); }
   Eigen::Vector3d tip_position(const JointVector& q) const { return tip_pose(q).translation(); }
 
+  /// "" if the tool tip lies at z d(phi, psi) for insertion z (a remote centre of motion at the
+  /// entry point, which the safety check, the planner and the simulator's trocar assume), else
+  /// what is wrong, naming the file. load() accepts other chains (a moved or tilted joint).
+  std::string rcm_problem() const;
+
   /// True if q is within the position limits (with a tolerance in joint units).
   bool within_limits(const JointVector& q, double tolerance = 0.0) const;
   /// How long a stop from joint velocities v takes when every joint decelerates uniformly and
