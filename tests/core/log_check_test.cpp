@@ -75,6 +75,35 @@ TEST(LogCheck, SensorDropoutsReportedBySimTruthAreNotTransportGaps) {
   std::remove(path.c_str());
 }
 
+// Seqs 2^63 apart (a damaged or forged field) overflowed the gap's signed difference: the
+// negative gap counted as short, and listing its seqs ran on until memory ran out. Now the gap
+// is counted, saturating, and not listed.
+TEST(LogCheck, SeqsFurtherApartThanAnInt64HoldsAreAGapNotARunaway) {
+  const std::string path = ::testing::TempDir() + "log_check_seq_overflow.lcmlog";
+  {
+    lcm::LogFile log(path, "w");
+    ASSERT_TRUE(log.good());
+    const int64_t seqs[] = {-(int64_t{1} << 62) - 1, (int64_t{1} << 62) + 1,
+                            std::numeric_limits<int64_t>::max()};
+    int64_t utime = 1000000;
+    for (const int64_t seq : seqs) {
+      vitreo::sim_truth_t truth{};
+      truth.utime = utime;
+      truth.seq = seq;
+      write_event(&log, channels::kSimTruth, utime, truth);
+      utime += 1000;
+    }
+  }
+  const SystemConfig config =
+      load_system_config(std::string(VITREO_SOURCE_DIR) + "/config/default.yaml");
+  const auto stats = analyse_log(path, config, LogCheckOptions{});
+  std::remove(path.c_str());
+  const ChannelLogStats& truth = stats_of(stats, channels::kSimTruth);
+  EXPECT_EQ(truth.messages, 3);
+  EXPECT_EQ(truth.sequence_gaps, std::numeric_limits<int64_t>::max());  // saturated
+  EXPECT_EQ(truth.out_of_order, 0);
+}
+
 // A 4 Hz channel in a 5.1 s log: the window without the skipped ends (3.6 s) holds 14 or 15
 // of its messages by phase, 3.9 or 4.2 Hz counted; its intervals give the rate itself.
 TEST(LogCheck, ASlowChannelsRateIsItsIntervalsNotACountInTheWindow) {

@@ -4,6 +4,8 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
+#include <limits>
 #include <set>
 #include <sstream>
 #include <stdexcept>
@@ -109,9 +111,14 @@ std::vector<ChannelLogStats> analyse_log(const std::string& path, const SystemCo
       if (header.seq <= entry.last_seq) {
         ++entry.stats.out_of_order;
       } else {
-        const int64_t gap = header.seq - entry.last_seq - 1;
-        entry.stats.sequence_gaps += gap;
-        if (gap <= kListedGapMax) {
+        // In unsigned arithmetic: seqs 2^63 apart (a damaged or forged field) overflowed the
+        // signed difference, and the short-gap listing below then ran on until memory ran out.
+        const uint64_t gap =
+            static_cast<uint64_t>(header.seq) - static_cast<uint64_t>(entry.last_seq) - 1;
+        const auto room =
+            static_cast<uint64_t>(std::numeric_limits<int64_t>::max() - entry.stats.sequence_gaps);
+        entry.stats.sequence_gaps += static_cast<int64_t>(std::min(gap, room));
+        if (gap <= static_cast<uint64_t>(kListedGapMax)) {
           for (int64_t s = entry.last_seq + 1; s < header.seq; ++s) entry.missing.push_back(s);
         }
       }
