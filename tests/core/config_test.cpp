@@ -98,6 +98,13 @@ TEST(Files, AnExistingLogIsKeptUnlessOverwritingIsAsked) {
   EXPECT_FALSE(std::filesystem::exists(dir + "/new.json"));
   EXPECT_EQ(why_unwritable(dir), "a directory, not a file");
   EXPECT_EQ(why_unwritable(dir + "/missing/new.json"), "no such directory: " + dir + "/missing");
+  // Not one of the run's inputs, also by another name: `vitreo-tsp --tour X.tsp X.tsp` wrote
+  // the tour over the instance, `vitreo-fit --json` over the scans.
+  const std::string other_name = dir + "/./run.lcmlog";
+  EXPECT_EQ(why_unwritable(log, {dir + "/scans.csv", other_name}),
+            "it is the input " + other_name + " itself");
+  EXPECT_EQ(why_unwritable(dir + "/new.json", {log}), "");
+  EXPECT_EQ(std::filesystem::file_size(log), 8u);
   std::filesystem::remove_all(dir);
 }
 

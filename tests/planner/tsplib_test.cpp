@@ -496,6 +496,12 @@ TEST(TspCommand, MalformedFileExitsNonZeroNamingTheLine) {
       0);
   EXPECT_NE(output.find("--tour: cannot write /nonexistent/dir/x.tour"), std::string::npos)
       << output;
+  // Nor over the instance itself: it would be gone.
+  EXPECT_EQ(run(tsp_binary() + " " + good + " --tour " + good, &output), 1);
+  EXPECT_NE(output.find("--tour: cannot write " + good + " (it is the input " + good + " itself)"),
+            std::string::npos)
+      << output;
+  EXPECT_EQ(run(tsp_binary() + " " + good, &output), 0) << "the instance is intact: " << output;
   std::remove(problem.c_str());
   std::remove(good.c_str());
 }

@@ -20,10 +20,17 @@ std::string why_unreadable(const std::string& path) {
   return "";
 }
 
-std::string why_unwritable(const std::string& path) {
+std::string why_unwritable(const std::string& path, const std::vector<std::string>& inputs) {
   struct stat info {};
   if (::stat(path.c_str(), &info) == 0) {
     if (S_ISDIR(info.st_mode)) return "a directory, not a file";
+    for (const std::string& input : inputs) {
+      struct stat read {};
+      if (::stat(input.c_str(), &read) == 0 && read.st_dev == info.st_dev &&
+          read.st_ino == info.st_ino) {
+        return "it is the input " + input + " itself";
+      }
+    }
     return ::access(path.c_str(), W_OK) == 0 ? "" : std::strerror(errno);
   }
   if (errno != ENOENT) return std::strerror(errno);

@@ -4,6 +4,8 @@
 #include <iostream>
 #include <optional>
 #include <stdexcept>
+#include <string>
+#include <vector>
 
 #include "vitreo/core/files.hpp"
 #include "vitreo/core/node_cli.hpp"
@@ -50,7 +52,9 @@ int main(int argc, char** argv) {
     // Before the fit, which may take minutes: a report that cannot be written is known now
     // (and one from before is left as it is until this one replaces it).
     if (cli.is_set("json")) {
-      if (const std::string why = vitreo::why_unwritable(cli.get("json")); !why.empty())
+      std::vector<std::string> inputs{input, cli.get("config")};
+      if (truth) inputs.push_back(cli.get("truth"));
+      if (const std::string why = vitreo::why_unwritable(cli.get("json"), inputs); !why.empty())
         throw std::runtime_error("--json: cannot write " + cli.get("json") + " (" + why + ")");
     }
     vitreo::OfflineFitOptions options;

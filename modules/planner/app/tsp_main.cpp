@@ -104,7 +104,7 @@ int main(int argc, char** argv) {
     // Before the solve, which may run for --time-limit: a file that cannot be written is known
     // now (and one from before is left as it is until this one replaces it).
     if (cli.is_set("tour")) {
-      if (const std::string why = vitreo::why_unwritable(cli.get("tour")); !why.empty())
+      if (const std::string why = vitreo::why_unwritable(cli.get("tour"), {path}); !why.empty())
         throw std::runtime_error("--tour: cannot write " + cli.get("tour") + " (" + why + ")");
     }
 

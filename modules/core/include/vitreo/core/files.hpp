@@ -4,6 +4,7 @@
 // to be recorded may not be created.
 
 #include <string>
+#include <vector>
 
 namespace vitreo {
 
@@ -13,9 +14,10 @@ namespace vitreo {
 std::string why_unreadable(const std::string& path);
 
 /// "" if `path` may be written without touching it now: an existing file this process may
-/// write, or a new one in a directory it may write to; else why not. (Opening it to find out
-/// would truncate a previous report before the work that replaces it has succeeded.)
-std::string why_unwritable(const std::string& path);
+/// write, or a new one in a directory it may write to, and none of `inputs` (the files the run
+/// reads: writing one would replace what it was made from); else why not. (Opening it to find
+/// out would truncate a previous report before the work that replaces it has succeeded.)
+std::string why_unwritable(const std::string& path, const std::vector<std::string>& inputs = {});
 
 /// "" if a log may be recorded to `path`: nothing is there, or `overwrite` and it is not a
 /// directory; else why not, naming the path (a run's record is not lost unasked: lcm-logger
