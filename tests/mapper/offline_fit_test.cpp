@@ -53,6 +53,7 @@ TEST(ScanCsv, ErrorsNameTheLineAndColumn) {
   EXPECT_EQ(error_of(header + "1,0,0,1,1\n0.5,0,0,1,1\n"),
             "scans.csv:3:1 (t_s): time goes backwards");
   EXPECT_EQ(error_of(header + "0,0,0,1,-1\n"), "scans.csv:2:5 (s_mm): negative distance");
+  EXPECT_EQ(error_of(header + "0,0,0,-5,1\n"), "scans.csv:2:4 (z_mm): negative insertion depth");
   EXPECT_EQ(error_of("t_s,phi_rad,psi,z_mm,s_mm\n"),
             "scans.csv:1:3 (psi): unknown column (expected t_s,phi_rad,psi_rad,z_mm,s_mm)");
   EXPECT_EQ(error_of("t_s,phi_rad,psi_rad,z_mm\n"), "scans.csv:1:5 (s_mm): missing column");
@@ -63,6 +64,16 @@ TEST(ScanCsv, ErrorsNameTheLineAndColumn) {
             "scans.csv:3:1: no data line after the header: nothing to read");
   EXPECT_THROW(parse_truth_csv("phi_rad,psi_rad,r_mm\n", "t"), CsvError);
   EXPECT_THROW(parse_truth_csv("phi_rad,psi_rad,r_mm\n0,0,x\n", "t"), CsvError);
+  for (const char* r : {"0", "-5", "1e308"}) {
+    try {
+      parse_truth_csv(std::string("phi_rad,psi_rad,r_mm\n0,0,20\n0,0,") + r + "\n", "truth.csv");
+      ADD_FAILURE() << "r_mm " << r << " accepted";
+    } catch (const CsvError& e) {
+      EXPECT_EQ(std::string(e.what()),
+                "truth.csv:3:3 (r_mm): must be > 0 and at most 100 mm (the retina's distance "
+                "from the entry point)");
+    }
+  }
   EXPECT_THROW(read_text_file("/nonexistent/scans.csv"), CsvError);
 }
 

@@ -148,6 +148,9 @@ std::vector<ScanRow> parse_scans_csv(const std::string& text, const std::string&
     row.phi_rad = table.number(r, 1);
     row.psi_rad = table.number(r, 2);
     row.z_mm = table.number(r, 3);
+    // The batch fit took a depth behind the entry point, which the filter rejects.
+    if (row.z_mm < 0.0)
+      table.fail(table.line(r), table.column_number(3), "z_mm", "negative insertion depth");
     if (!table.field(r, 4).empty()) {
       row.s_mm = table.number(r, 4);
       if (*row.s_mm < 0.0)
@@ -158,12 +161,20 @@ std::vector<ScanRow> parse_scans_csv(const std::string& text, const std::string&
   return rows;
 }
 
+constexpr double kMaxTruthRadiusMm = 100.0;
+
 std::vector<TruthRow> parse_truth_csv(const std::string& text, const std::string& name) {
   const CsvTable table(text, name, {"phi_rad", "psi_rad", "r_mm"});
   std::vector<TruthRow> rows;
   rows.reserve(table.size());
   for (size_t r = 0; r < table.size(); ++r) {
     rows.push_back({table.number(r, 0), table.number(r, 1), table.number(r, 2), table.line(r)});
+    // The retina's distance from the entry point: 0, negative or 1e308 gave a report of
+    // nonsense or of nulls, and exit 0.
+    if (!(rows.back().r_mm > 0.0 && rows.back().r_mm <= kMaxTruthRadiusMm)) {
+      table.fail(table.line(r), table.column_number(2), "r_mm",
+                 "must be > 0 and at most 100 mm (the retina's distance from the entry point)");
+    }
   }
   return rows;
 }
