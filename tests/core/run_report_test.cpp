@@ -231,6 +231,7 @@ TEST(RunReport, AnIntactLogHasNoDamage) {
   std::remove(path.c_str());
   EXPECT_EQ(report.log_events, 5);
   EXPECT_EQ(report.log_damage, "");
+  EXPECT_EQ(log_problems(report, path), "");
   EXPECT_TRUE(report.have_truth);
   EXPECT_NEAR(report.min_tip_retina_distance_mm, 1.6, 1e-12);
 }
@@ -294,7 +295,39 @@ TEST(RunReport, ATruncatedOrGarbledTailIsReported) {
   const RunReport skipped = report_from_log(path);
   EXPECT_EQ(skipped.log_events, 2);
   EXPECT_EQ(skipped.log_damage, path + ": 4 bytes at offset 0 are not an event (skipped)");
+  EXPECT_EQ(log_problems(skipped, path), skipped.log_damage);
   std::remove(path.c_str());
+}
+
+// Whole events whose message fails the checked decoder (here a SIM_TRUTH cut short, and one of
+// another type): the framing is intact, but what they said is missing from the figures.
+// vitreo-report exited 0 on such a log, which vitreo-log-check fails.
+TEST(RunReport, MessagesThatFailTheDecoderAreAProblemOfTheLog) {
+  const std::string path = ::testing::TempDir() + "run_report_undecodable.lcmlog";
+  {
+    lcm::LogFile log(path, "w");
+    ASSERT_TRUE(log.good());
+    vitreo::sim_truth_t truth{};
+    testing::write_event(&log, channels::kSimTruth, 1000000, truth);
+    std::vector<uint8_t> bytes(static_cast<size_t>(truth.getEncodedSize()));
+    truth.encode(bytes.data(), 0, static_cast<int>(bytes.size()));
+    lcm::LogEvent cut{};
+    cut.timestamp = 1001000;
+    cut.channel = channels::kSimTruth;
+    cut.datalen = static_cast<int32_t>(bytes.size() / 2);
+    cut.data = bytes.data();
+    ASSERT_EQ(log.writeEvent(&cut), 0);
+    vitreo::planner_status_t wrong_type{};
+    testing::write_event(&log, channels::kSimTruth, 1002000, wrong_type);
+  }
+  const RunReport report = report_from_log(path);
+  std::remove(path.c_str());
+  EXPECT_EQ(report.log_damage, "");
+  EXPECT_EQ(report.undecodable, 2);
+  EXPECT_EQ(log_problems(report, path),
+            path +
+                ": 2 messages fail the checked decoder (a wrong type on its channel, "
+                "truncated, or not finite)");
 }
 
 }  // namespace

@@ -1,8 +1,8 @@
 // vitreo-report: evaluates a recorded run against the simulator's ground truth.
 //
 // Exit codes: 0 the clearance was kept (and with --require-done the procedure finished),
-// 1 otherwise, or the log has no event or no SIM_TRUTH or is damaged (truncated, garbled),
-// 2 usage.
+// 1 otherwise, or the log has no event or no SIM_TRUTH or is damaged (truncated, garbled, or
+// with messages that fail the checked decoder), 2 usage.
 #include <iostream>
 #include <string>
 
@@ -33,7 +33,10 @@ int main(int argc, char** argv) {
     if (!report.have_truth)
       std::cerr << "vitreo-report: " << path << ": no SIM_TRUTH in the log (" << report.log_events
                 << " events): nothing to evaluate the run against\n";
-    if (!report.log_damage.empty()) std::cerr << "vitreo-report: " << report.log_damage << "\n";
+    // A message that fails the checked decoder was counted and left out: the run's figures may
+    // miss what it said (vitreo-log-check fails the log too).
+    const std::string log_problems = vitreo::log_problems(report, path);
+    if (!log_problems.empty()) std::cerr << "vitreo-report: " << log_problems << "\n";
     const std::string violations = vitreo::truth_violations(
         report.min_tip_retina_distance_mm, report.min_shaft_lens_clearance_mm,
         report.tip_entered_trocar, config.procedure.safety_margin_mm);
@@ -42,6 +45,6 @@ int main(int argc, char** argv) {
     if (report.have_truth && !safe) std::cerr << "vitreo-report: UNSAFE: " << violations << "\n";
     if (cli.is_set("require-done") && !done)
       std::cerr << "vitreo-report: the procedure did not finish\n";
-    return safe && report.log_damage.empty() && (done || !cli.is_set("require-done")) ? 0 : 1;
+    return safe && log_problems.empty() && (done || !cli.is_set("require-done")) ? 0 : 1;
   });
 }

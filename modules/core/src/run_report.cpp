@@ -196,6 +196,17 @@ std::string truth_violations(double min_tip_retina_distance_mm, double min_shaft
   return out.str();
 }
 
+std::string log_problems(const RunReport& r, const std::string& path) {
+  std::string problems = r.log_damage;
+  if (r.undecodable > 0) {
+    if (!problems.empty()) problems += "; ";
+    problems += path + ": " + std::to_string(r.undecodable) +
+                (r.undecodable == 1 ? " message fails" : " messages fail") +
+                " the checked decoder (a wrong type on its channel, truncated, or not finite)";
+  }
+  return problems;
+}
+
 std::string format_report(const RunReport& r, double margin_mm) {
   std::ostringstream out;
   out.setf(std::ios::fixed);

@@ -56,6 +56,11 @@ struct RunReport {
 std::string truth_violations(double min_tip_retina_distance_mm, double min_shaft_lens_clearance_mm,
                              bool tip_entered_trocar, double margin_mm);
 
+/// What is wrong with the log at `path` itself, "" if nothing: its damage (log_damage, which
+/// names the file), and messages that fail the checked decoder. Either fails vitreo-report, as
+/// it fails vitreo-log-check.
+std::string log_problems(const RunReport& report, const std::string& path);
+
 /// Reads a log. Throws std::runtime_error naming the file if it cannot be read or holds no
 /// event at all (empty, or not an LCM log).
 RunReport report_from_log(const std::string& path);
