@@ -270,6 +270,29 @@ TEST(ConfigSection, TypesAndRanges) {
   EXPECT_NO_THROW(s.expect_done());
 }
 
+// "expected a list of 3 numbers, got a list" said neither how long the list was nor which of its
+// items was wrong.
+TEST(ConfigSection, AListSaysItsLengthAndItsBadItem) {
+  const config::Section s = config::Section::parse(
+      "short: [5.78, 0.0]\nwords: [1, b, 3]\nnested: [1, [2], 3]\n", "lists.yaml");
+  const std::pair<const char*, std::string> cases[] = {
+      {"short", "lists.yaml:1: short: expected a list of 3 numbers, got a list of 2 items"},
+      {"words",
+       "lists.yaml:2: words: expected a list of 3 numbers, but item 2 is \"b\", not a "
+       "finite number"},
+      {"nested",
+       "lists.yaml:3: nested: expected a list of 3 numbers, but item 2 is a list of 1 "
+       "item, not a finite number"}};
+  for (const auto& [key, expected] : cases) {
+    try {
+      s.vector3(key);
+      ADD_FAILURE() << key << " accepted";
+    } catch (const config::Error& e) {
+      EXPECT_EQ(std::string(e.what()), expected);
+    }
+  }
+}
+
 TEST(ConfigSection, NotYaml) {
   try {
     config::Section::parse("a: [1, 2\nb: 3\n", "broken.yaml");

@@ -38,7 +38,8 @@ int edit_distance(const std::string& a, const std::string& b) {
 
 std::string describe(const YAML::Node& node) {
   if (node.IsScalar()) return "\"" + node.Scalar() + "\"";
-  if (node.IsSequence()) return "a list";
+  if (node.IsSequence())
+    return "a list of " + std::to_string(node.size()) + (node.size() == 1 ? " item" : " items");
   if (node.IsMap()) return "a mapping";
   return "nothing";
 }
@@ -318,7 +319,8 @@ std::vector<double> Section::numbers(const std::string& key, size_t count) const
   for (const auto& item : found) {
     double v = 0.0;
     if (!item.IsScalar() || !YAML::convert<double>::decode(item, v) || !std::isfinite(v)) {
-      fail_value(key, expected);
+      fail(key, "expected " + expected + ", but item " + std::to_string(result.size() + 1) +
+                    " is " + describe(item) + ", not a finite number");
     }
     result.push_back(v);
   }
