@@ -147,9 +147,15 @@ int main(int argc, char** argv) {
     cli.check_number("iterations", vitreo::NumberRule::whole_number(0.0));
     cli.check_number("ants", vitreo::NumberRule::whole_number(1.0, 1e6));
     cli.check_number("candidates", vitreo::NumberRule::whole_number(1.0, 1e6));
-    for (const char* name : {"time-limit", "q0", "beta", "rho", "xi"}) {
-      cli.check_number(name, vitreo::NumberRule{});  // finite; AcsOptions checks the ranges
-    }
+    // AcsOptions's own ranges, as usage errors naming the option (they were "ACS options: q0
+    // must be in [0, 1]", exit 1).
+    cli.check_number("time-limit", vitreo::NumberRule::at_least(0.0));
+    cli.check_number("q0", vitreo::NumberRule::between(0.0, 1.0));
+    cli.check_number("beta", vitreo::NumberRule::at_least(0.0));
+    vitreo::NumberRule evaporation = vitreo::NumberRule::between(0.0, 1.0);
+    evaporation.min_open = true;
+    cli.check_number("rho", evaporation);
+    cli.check_number("xi", vitreo::NumberRule::between(0.0, 1.0));
     if (!cli.parse(argc, argv)) return cli.exit_code();
 
     if (!cli.get("scaling").empty()) return scaling(split_commas(cli.get("scaling")));
@@ -169,6 +175,10 @@ int main(int argc, char** argv) {
     options.candidates = static_cast<int>(cli.get_whole("candidates"));
     options.local_search_options.or_opt = !cli.is_set("no-or-opt");
     options.local_search = !cli.is_set("no-local-search");
+    if (std::string error; !options.is_valid(&error)) {  // what no single option says
+      std::cerr << "vitreo-bench-acs: " << error << " (see --help)\n";
+      return 2;
+    }
 
     std::vector<Row> rows;
     for (const std::string& name : split_commas(cli.get("instances"))) {

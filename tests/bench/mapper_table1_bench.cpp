@@ -27,12 +27,15 @@
 #include <functional>
 #include <random>
 #include <sstream>
+#include <stdexcept>
 #include <string>
 #include <vector>
 
 #include "vitreo/core/config/mapper_config.hpp"
+#include "vitreo/core/files.hpp"
 #include "vitreo/core/geometry.hpp"
 #include "vitreo/core/node_cli.hpp"
+#include "vitreo/core/node_runtime.hpp"
 #include "vitreo/core/retina_model.hpp"
 #include "vitreo/mapper/information_filter.hpp"
 #include "vitreo/mapper/priors.hpp"
@@ -83,7 +86,10 @@ double pit(double s, double t) {
 }
 
 // The Spectralis ILM profile [mm], x centred on the line, linear trend removed.
+// A bad file throws, naming it (and the line): guarded_main prints it and exits 1.
 std::function<double(double, double)> oct_profile(const std::string& path, double* length) {
+  if (const std::string why = vitreo::why_unreadable(path); !why.empty())
+    throw std::runtime_error("cannot read the OCT profile " + path + " (" + why + ")");
   std::ifstream in(path);
   std::vector<double> xs, ys;
   std::string line;
@@ -97,9 +103,8 @@ std::function<double(double, double)> oct_profile(const std::string& path, doubl
     char* end = nullptr;
     const double value = std::strtod(text.c_str(), &end);
     if (text.empty() || *end != '\0' || !std::isfinite(value)) {
-      std::fprintf(stderr, "%s:%d: %s '%s' is not a number\n", path.c_str(), line_number, what,
-                   text.c_str());
-      std::exit(2);
+      throw std::runtime_error(path + ":" + std::to_string(line_number) + ": " + what + " '" +
+                               text + "' is not a number");
     }
     return value;
   };
@@ -111,22 +116,22 @@ std::function<double(double, double)> oct_profile(const std::string& path, doubl
     std::vector<std::string> f;
     while (std::getline(ss, field, ',')) f.push_back(field);
     if (f.size() < 5) {
-      std::fprintf(stderr, "%s:%d: expected at least 5 comma-separated fields, got %zu\n",
-                   path.c_str(), line_number, f.size());
-      std::exit(2);
+      throw std::runtime_error(path + ":" + std::to_string(line_number) +
+                               ": expected at least 5 comma-separated fields, got " +
+                               std::to_string(f.size()));
     }
     const double x_mm = field_value(f[1], "x_mm"), ilm_um = field_value(f[4], "ILM depth");
     if (std::isnan(ilm_um)) continue;  // no segmentation of the ILM at this A-scan
     if (std::isnan(x_mm)) {
-      std::fprintf(stderr, "%s:%d: an ILM depth at no x_mm\n", path.c_str(), line_number);
-      std::exit(2);
+      throw std::runtime_error(path + ":" + std::to_string(line_number) +
+                               ": an ILM depth at no x_mm");
     }
     xs.push_back(x_mm);
     ys.push_back(1e-3 * ilm_um);
   }
   if (xs.size() < 10) {
-    std::fprintf(stderr, "cannot read the OCT profile %s\n", path.c_str());
-    std::exit(2);
+    throw std::runtime_error(path + ": " + std::to_string(xs.size()) +
+                             " ILM depths, at least 10 needed for the OCT profile");
   }
   const double x0 = 0.5 * (xs.front() + xs.back());
   *length = xs.back() - xs.front();
@@ -210,7 +215,7 @@ Result fit_section(const Section& sec, double spacing_mm, double rep_variance, u
 
 }  // namespace
 
-int main(int argc, char** argv) {
+int bench_main(int argc, char** argv) {
   vitreo::CommandLine cli("vitreo-bench-mapper-table1",
                           "The mapper's fit of retina profiles, beside the thesis's Table 1.");
   cli.allow_positional("SPECTRALIS_CSV",
@@ -282,4 +287,8 @@ int main(int argc, char** argv) {
     std::printf("\n");
   }
   return 0;
+}
+
+int main(int argc, char** argv) {
+  return vitreo::guarded_main("vitreo-bench-mapper-table1", [&] { return bench_main(argc, argv); });
 }

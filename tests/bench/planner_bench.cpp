@@ -474,6 +474,8 @@ int bench_main(int argc, char** argv) {
     }
     std::sort(eyes.begin(), eyes.end());
   }
+  // Every preset read before the table starts, so that a bad one is the only output.
+  for (const std::string& e : eyes) vitreo::robot_sim::EyeModel::load(e);
   std::printf(
       "| eye | layers | path L [mm] | V [mm^3] | V/(pi r_c^2) [mm] | L / bound | V within r_c | "
       "plan [ms] | re-plan p50 / p99 / max [ms] |\n");

@@ -97,6 +97,29 @@ TEST(CommandLine, AFlagThatOnlyQualifiesAnotherIsAUsageErrorAlone) {
   EXPECT_TRUE(parse(&neither, {"prog"}, &error)) << error;
 }
 
+// `vitreo-world --quiet --verbose` was accepted, and printed nothing.
+TEST(CommandLine, FlagsThatContradictEachOtherAreAUsageErrorTogether) {
+  auto make = [] {
+    CommandLine cli("prog", "test");
+    cli.flag("quiet", "no progress lines");
+    cli.flag("verbose", "longer progress lines");
+    cli.not_with("verbose", "quiet", "--quiet prints no progress line to say more in");
+    return cli;
+  };
+  CommandLine both = make();
+  std::string error;
+  EXPECT_FALSE(parse(&both, {"prog", "--quiet", "--verbose"}, &error));
+  EXPECT_EQ(both.exit_code(), 2);
+  EXPECT_NE(error.find("prog: --verbose: not with --quiet (--quiet prints no progress line to say "
+                       "more in)"),
+            std::string::npos)
+      << error;
+  for (const char* one : {"--quiet", "--verbose"}) {
+    CommandLine alone = make();
+    EXPECT_TRUE(parse(&alone, {"prog", one}, &error)) << one << ": " << error;
+  }
+}
+
 // `vitreo-ctl --lcm-url= status` asked LCM's default bus, and said it found no supervisor "on ".
 TEST(CommandLine, AnEmptyLcmUrlIsAUsageError) {
   CommandLine cli("prog", "test");

@@ -129,7 +129,15 @@ void CommandLine::only_with(const std::string& name, const std::string& other,
   for (const std::string& option : {name, other}) {
     if (!specs_.count(option)) throw std::logic_error("only_with: undeclared option --" + option);
   }
-  only_with_.push_back({name, other, why});
+  only_with_.push_back({name, other, why, true});
+}
+
+void CommandLine::not_with(const std::string& name, const std::string& other,
+                           const std::string& why) {
+  for (const std::string& option : {name, other}) {
+    if (!specs_.count(option)) throw std::logic_error("not_with: undeclared option --" + option);
+  }
+  only_with_.push_back({name, other, why, false});
 }
 
 void CommandLine::check(const std::string& name,
@@ -222,8 +230,10 @@ bool CommandLine::parse(int argc, char** argv) {
     }
   }
   for (const OnlyWith& rule : only_with_) {
-    if (is_set(rule.name) && !is_set(rule.other))
-      return fail("--" + rule.name + ": only with --" + rule.other + " (" + rule.why + ")");
+    if (is_set(rule.name) && is_set(rule.other) != rule.together) {
+      return fail("--" + rule.name + (rule.together ? ": only with --" : ": not with --") +
+                  rule.other + " (" + rule.why + ")");
+    }
   }
   for (const auto& [name, checks] : checks_) {
     const std::string& value = get(name);

@@ -65,6 +65,7 @@ int main(int argc, char** argv) {
     cli.check_number("max-time", vitreo::NumberRule::at_least(0.001));
     cli.check_number("progress", vitreo::NumberRule::at_least(0.001));
     cli.only_with("force", "log", "it lets the log overwrite a file");
+    cli.not_with("verbose", "quiet", "--quiet prints no progress line to say more in");
     cli.check("log-channels", [](const std::string& expression) -> std::string {
       try {
         std::regex{expression};

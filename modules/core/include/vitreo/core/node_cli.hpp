@@ -66,6 +66,8 @@ class CommandLine {
   void check(const std::string& name, std::function<std::string(const std::string&)> check);
   /// parse() rejects --name given without --other ("--name: only with --other (why)").
   void only_with(const std::string& name, const std::string& other, const std::string& why);
+  /// parse() rejects --name given with --other ("--name: not with --other (why)").
+  void not_with(const std::string& name, const std::string& other, const std::string& why);
 
   /// Parses argv and checks every value given or defaulted against its check_number / check
   /// rules. On --help prints usage and returns false with exit_code 0; on an error prints one
@@ -100,6 +102,7 @@ class CommandLine {
   std::map<std::string, std::vector<std::function<std::string(const std::string&)>>> checks_;
   struct OnlyWith {
     std::string name, other, why;
+    bool together = true;  // only together (only_with), else never together (not_with)
   };
   std::vector<OnlyWith> only_with_;
   std::vector<std::string> positional_;
