@@ -9,8 +9,10 @@
 #include <chrono>
 #include <iostream>
 #include <map>
+#include <optional>
 #include <string>
 #include <thread>
+#include <utility>
 
 #include "vitreo/core/auth.hpp"
 #include "vitreo/core/channels.hpp"
@@ -101,6 +103,11 @@ int main(int argc, char** argv) {
       while (!done() && std::chrono::steady_clock::now() < end) lcm->handleTimeout(20);
       return done();
     };
+    // A request's key before any wait: a missing key file was reported only once a supervisor
+    // answered, and without one as "no SUPERVISOR_STATUS" (exit 3).
+    std::optional<vitreo::AuthKey> key;
+    if (command->second != vitreo::operator_command_t::STATUS)
+      key.emplace(vitreo::AuthKey::load(config.command_key_file));
     if (!wait_for([&] { return have_status; }, timeout_s)) {
       std::cerr << "vitreo-ctl: no SUPERVISOR_STATUS within " << timeout_s
                 << " s: is the supervisor running on " << cli.get("lcm-url") << "?\n";
@@ -114,7 +121,7 @@ int main(int argc, char** argv) {
       return 0;
     }
 
-    vitreo::MessageSigner signer(vitreo::AuthKey::load(config.command_key_file));
+    vitreo::MessageSigner signer(std::move(*key));
     vitreo::operator_command_t request{};
     // Above both the last accepted and the last answered request (a refused one is answered but
     // does not advance the supervisor's sequence).
