@@ -16,6 +16,7 @@
 #include <string>
 #include <vector>
 
+#include "../support/run_command.hpp"
 #include "vitreo/planner/acs.hpp"
 #include "vitreo/planner/tsplib.hpp"
 
@@ -426,13 +427,7 @@ TEST(TsplibTour, RejectsAToursThatIsNotAPermutation) {
 std::string tsp_binary() { return std::string(VITREO_BINARY_DIR) + "/bin/vitreo-tsp"; }
 
 int run(const std::string& command, std::string* output) {
-  FILE* pipe = popen((command + " 2>&1").c_str(), "r");
-  if (!pipe) return -1;
-  char buffer[512];
-  output->clear();
-  while (fgets(buffer, sizeof buffer, pipe)) *output += buffer;
-  const int status = pclose(pipe);
-  return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  return vitreo::testing::run_command(command, output);
 }
 
 std::string temp_path(const std::string& name) {

@@ -1,27 +1,19 @@
 // vitreo-ctl's own errors, from the executable: a request whose command key cannot be read is
 // named at once, before any wait for the supervisor (it was "no SUPERVISOR_STATUS", exit 3).
 #include <gtest/gtest.h>
-#include <sys/wait.h>
 #include <unistd.h>
 
-#include <cstdio>
 #include <filesystem>
 #include <fstream>
 #include <iterator>
 #include <string>
 
+#include "../support/run_command.hpp"
+
 namespace vitreo {
 namespace {
 
-int run(const std::string& command, std::string* output) {
-  FILE* pipe = popen((command + " 2>&1").c_str(), "r");
-  if (!pipe) return -1;
-  char buffer[512];
-  output->clear();
-  while (fgets(buffer, sizeof buffer, pipe)) *output += buffer;
-  const int status = pclose(pipe);
-  return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-}
+using testing::run_command;
 
 TEST(VitreoCtl, ARequestWhoseKeyCannotBeReadNamesTheKeyFileAtOnce) {
   // The default configuration beside its robot, with the key file pointing nowhere.
@@ -43,11 +35,11 @@ TEST(VitreoCtl, ARequestWhoseKeyCannotBeReadNamesTheKeyFileAtOnce) {
   const std::string ctl = std::string(VITREO_BINARY_DIR) + "/bin/vitreo-ctl --config " + dir +
                           "/default.yaml --lcm-url memq:// --timeout-s 0.2 ";
   std::string output;
-  EXPECT_EQ(run(ctl + "start", &output), 1) << output;
+  EXPECT_EQ(run_command(ctl + "start", &output), 1) << output;
   EXPECT_NE(output.find(key + ": cannot read the command key file"), std::string::npos) << output;
   EXPECT_EQ(output.find("SUPERVISOR_STATUS"), std::string::npos) << output;
   // A status request signs nothing: it needs no key, and says there is no supervisor.
-  EXPECT_EQ(run(ctl + "status", &output), 3) << output;
+  EXPECT_EQ(run_command(ctl + "status", &output), 3) << output;
   EXPECT_NE(output.find("no SUPERVISOR_STATUS within 0.2 s"), std::string::npos) << output;
   std::filesystem::remove_all(dir);
 }
