@@ -219,8 +219,15 @@ RobotModel RobotModel::load(const std::string& urdf_path) {
       // A chain longer than the model has links comes back to a link it passed: urdfdom does
       // not refuse such a loop, and the walk ran on for ever, allocating.
       if (reversed.size() >= model->links_.size()) {
+        const std::string through = l->name;
+        // The loop's links own each other (child_links are shared): free them, or the model
+        // leaks once this error drops it.
+        for (const auto& entry : model->links_) {
+          entry.second->child_links.clear();
+          entry.second->child_joints.clear();
+        }
         fail(urdf_path, "link '" + link_name + "': its chain of parent joints loops (through '" +
-                            l->name + "')");
+                            through + "')");
       }
       const urdf::Joint& joint = *l->parent_joint;
       Step step;
