@@ -126,18 +126,22 @@ void CommandLine::check_number(const std::string& name, const NumberRule& rule) 
 
 void CommandLine::only_with(const std::string& name, const std::string& other,
                             const std::string& why) {
-  for (const std::string& option : {name, other}) {
-    if (!specs_.count(option)) throw std::logic_error("only_with: undeclared option --" + option);
-  }
-  only_with_.push_back({name, other, why, true});
+  add_pair_rule({name, other, why, true});
 }
 
 void CommandLine::not_with(const std::string& name, const std::string& other,
                            const std::string& why) {
-  for (const std::string& option : {name, other}) {
-    if (!specs_.count(option)) throw std::logic_error("not_with: undeclared option --" + option);
+  add_pair_rule({name, other, why, false});
+}
+
+void CommandLine::add_pair_rule(PairRule rule) {
+  for (const std::string& option : {rule.name, rule.other}) {
+    if (!specs_.count(option)) {
+      throw std::logic_error(std::string(rule.together ? "only_with" : "not_with") +
+                             ": undeclared option --" + option);
+    }
   }
-  only_with_.push_back({name, other, why, false});
+  pair_rules_.push_back(std::move(rule));
 }
 
 void CommandLine::check(const std::string& name,
@@ -229,7 +233,7 @@ bool CommandLine::parse(int argc, char** argv) {
       return fail("option --" + name + " is required (see --help)");
     }
   }
-  for (const OnlyWith& rule : only_with_) {
+  for (const PairRule& rule : pair_rules_) {
     if (is_set(rule.name) && is_set(rule.other) != rule.together) {
       return fail("--" + rule.name + (rule.together ? ": only with --" : ": not with --") +
                   rule.other + " (" + rule.why + ")");

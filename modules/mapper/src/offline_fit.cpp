@@ -173,7 +173,8 @@ std::vector<TruthRow> parse_truth_csv(const std::string& text, const std::string
     // nonsense or of nulls, and exit 0.
     if (!(rows.back().r_mm > 0.0 && rows.back().r_mm <= kMaxTruthRadiusMm)) {
       table.fail(table.line(r), table.column_number(2), "r_mm",
-                 "must be > 0 and at most 100 mm (the retina's distance from the entry point)");
+                 "must be > 0 and at most " + config::format_number(kMaxTruthRadiusMm) +
+                     " mm (the retina's distance from the entry point)");
     }
   }
   return rows;

@@ -100,11 +100,12 @@ class CommandLine {
   std::vector<std::string> order_;
   std::map<std::string, std::string> values_;
   std::map<std::string, std::vector<std::function<std::string(const std::string&)>>> checks_;
-  struct OnlyWith {
+  struct PairRule {
     std::string name, other, why;
     bool together = true;  // only together (only_with), else never together (not_with)
   };
-  std::vector<OnlyWith> only_with_;
+  std::vector<PairRule> pair_rules_;
+  void add_pair_rule(PairRule rule);
   std::vector<std::string> positional_;
   std::string positional_name_, positional_help_;
   size_t positional_min_ = 0, positional_max_ = 0;
